@@ -1,0 +1,55 @@
+"""Domain exceptions of the control core.
+
+Every message names the thing that is wrong, where it is, and how to fix it. All classes subclass
+``ValueError`` (through :class:`ControlError`) so callers that only know built-ins still catch them.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+__all__ = [
+    "ControlError",
+    "GraphError",
+    "DesignError",
+    "InfeasibleLMIError",
+    "UnstabilizableError",
+    "UndetectableError",
+    "DesignWarning",
+]
+
+
+class ControlError(ValueError):
+    """Base class of every error raised by :mod:`controllers`."""
+
+
+class GraphError(ControlError):
+    """The communication graph is malformed or violates Assumption 1 of the paper.
+
+    All problems found are collected in :attr:`problems` (one sentence each) and reported at once,
+    so a scenario author can fix every edge in one pass.
+    """
+
+    def __init__(self, problems: Iterable[str], header: str = "invalid containment graph") -> None:
+        self.problems: list[str] = list(problems)
+        lines = "\n".join(f"  - {p}" for p in self.problems)
+        super().__init__(f"{header} ({len(self.problems)} problem(s)):\n{lines}")
+
+
+class DesignError(ControlError):
+    """A controller design step failed (gains, LMI, observer, hand-given matrices)."""
+
+
+class InfeasibleLMIError(DesignError):
+    """The LMI (7) ``A P + P A^T - 2 B B^T < 0`` (or a derived LMI) has no solution with the margin."""
+
+
+class UnstabilizableError(DesignError):
+    """``(A, B)`` is not stabilizable (PBH test), so LMI (7) has no solution (Remark 1)."""
+
+
+class UndetectableError(DesignError):
+    """``(C, A)`` is not detectable (PBH test), so no L makes ``A + L C`` Hurwitz (Theorem 4)."""
+
+
+class DesignWarning(UserWarning):
+    """A hand-given design quantity is accepted but is not exactly what the theorems assume."""

@@ -1,0 +1,157 @@
+"""The ``cosim`` command line (typer). One module per command group; this one holds ``run`` and ``design``."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+
+app = typer.Typer(help="Co-simulation of multi-agent containment control: FMU plants, controllers over "
+                       "Zenoh, MCAP logs.", no_args_is_help=True, add_completion=False,
+                  pretty_exceptions_enable=False)
+
+
+class Mode(str, Enum):
+    distributed = "distributed"
+    inprocess = "inprocess"
+
+
+def fail(message: str, code: int = 2) -> None:
+    typer.echo(f"cosim: error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def load_or_exit(path: Path, t_end: float | None = None, step: float | None = None):
+    from cosim.scenario import ScenarioError, load_scenario
+
+    try:
+        s = load_scenario(path)
+        return s.with_overrides(t_end=t_end, step=step) if (t_end or step) else s
+    except ScenarioError as exc:
+        fail(str(exc))
+
+
+def default_log_path(name: str) -> Path:
+    return Path("logs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+
+
+def _jsonable(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    raise TypeError(type(obj).__name__)
+
+
+@app.command()
+def run(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    mode: Mode = typer.Option(Mode.distributed, help="distributed: one process per plant and controller "
+                              "over Zenoh; inprocess: everything in this process"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="MCAP log (default logs/NAME-TIME.mcap)"),
+    as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON on stdout"),
+    t_end: Optional[float] = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
+    step: Optional[float] = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
+                                            help="progress bar (default: only on a terminal)"),
+    connect: Optional[list[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to"),
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) to listen on"),
+    group_size: Optional[int] = typer.Option(None, "--group-size", help="nodes hosted per worker process"),
+    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
+    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="real-time factor for --pacing realtime"),
+) -> None:
+    """Run a scenario end to end and write its MCAP log."""
+    from cosim.build import StepSizeError
+    from cosim.plants.base import PlantError
+
+    s = load_or_exit(scenario, t_end, step)
+    out = out or default_log_path(s.name)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        if mode is Mode.inprocess:
+            from cosim.inprocess import run_inprocess
+
+            result = run_inprocess(s, out=out, progress=progress)
+        else:
+            from cosim.runtime import run_distributed
+
+            result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
+                                     group_size=group_size, pacing=pacing, rt_factor=rt_factor)
+    except StepSizeError as exc:
+        fail(str(exc))
+    except KeyboardInterrupt:
+        fail(f"interrupted; the log written so far is in {out}", 130)
+    except (PlantError, RuntimeError, ValueError) as exc:
+        fail(f"{exc} (the log written so far is in {out})", 1)
+    for w in result.warnings:
+        typer.echo(f"cosim: warning: {w}", err=True)
+    if as_json:
+        typer.echo(json.dumps(result.to_json(), default=_jsonable))
+    else:
+        typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s ({result.steps / max(result.wall_s, 1e-9):,.0f}"
+                   f" steps/s), log {result.log_path}")
+        for name, dist in result.hull_distance_final.items():
+            typer.echo(f"  follower {name}: distance to the leaders' hull at t_end = {dist:.3e}")
+
+
+@app.command()
+def design(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    as_json: bool = typer.Option(False, "--json", help="print everything as JSON"),
+) -> None:
+    """Graph analysis (Assumption 1, L1, hull weights) and every designed quantity of a scenario."""
+    from controllers.errors import ControlError
+    from cosim.build import build_design, build_graph, check_macro_step
+
+    s = load_or_exit(scenario)
+    try:
+        graph = build_graph(s)
+        d = build_design(s, graph)
+        level, advice = check_macro_step(s.with_overrides(), d, graph) if s.spec.law.step_check != "off" else ("ok", "")
+    except ControlError as exc:
+        fail(f"{scenario}: {exc}")
+    except ValueError as exc:  # StepSizeError: still show the design
+        level, advice = "refuse", str(exc)
+    info = d.to_dict()
+    info["graph"] = {"followers": s.followers, "leaders": s.leaders,
+                     "laplacian": np.asarray(graph.laplacian).tolist(),
+                     "L1": np.asarray(graph.L1).tolist(), "L2": np.asarray(graph.L2).tolist()}
+    info["step_check"] = {"h": s.spec.run.step, "level": level, "message": advice}
+    if as_json:
+        typer.echo(json.dumps(info, default=_jsonable))
+        return
+    for key, val in info.items():
+        if key == "graph":
+            continue
+        typer.echo(f"{key}: {json.dumps(val, default=_jsonable)}")
+
+
+def _register_groups() -> None:
+    """Command groups live in their own modules; each adds itself to ``app``."""
+    import importlib
+
+    for module in ("fmu_cmd", "analysis_cmd", "node_cmd"):
+        try:
+            mod = importlib.import_module(f"cosim.cli.{module}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"cosim.cli.{module}":
+                raise
+            continue
+        mod.register(app)
+
+
+_register_groups()
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

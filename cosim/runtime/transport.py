@@ -1,0 +1,388 @@
+"""The one choke point for Eclipse Zenoh calls in cosim.
+
+Every ``zenoh`` call of the distributed runtime goes through this module, so that
+
+* every session is configured the same way (see :class:`NetworkOptions` and :func:`session_config`):
+  explicit listen/connect endpoints, multicast scouting off, BLOCK congestion control, the
+  low-latency unicast transport with QoS off (it only takes effect when *both* ends set it, so
+  every cosim session sets it), a short lease (a frozen peer is dropped after ~1 s), small
+  ``ZENOH_RUNTIME`` thread pools, optional user/password authentication and TLS;
+* every failure raises :class:`TransportError` naming the node, the key expression and the call.
+
+Measured facts behind these choices: ``/work/shared/ZENOH_NOTES.md`` (not part of the repository;
+the relevant figures are repeated in ``docs/DISTRIBUTED.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import threading
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Iterable, Sequence
+
+#: Small thread pools per process: the defaults start 8+ threads per session; a 2-core machine
+#: running 17 sessions does better with few (``ZENOH_NOTES``: 8 -> 4 threads). Must not be empty.
+DEFAULT_ZENOH_RUNTIME = "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (max_threads: 1), rx: (max_threads: 1), net: (max_threads: 1))"
+
+#: lease [ms] announced by every session: a frozen (SIGSTOPped) peer's link is closed after it.
+DEFAULT_LEASE_MS = 1000
+
+
+class TransportError(RuntimeError):
+    """A Zenoh call failed. The message names the node, the call and the key expression."""
+
+    def __init__(self, node: str, call: str, key: str | None, reason: object) -> None:
+        self.node, self.call, self.key, self.reason = node, call, key, reason
+        where = f" on key {key!r}" if key else ""
+        super().__init__(f"node {node}: zenoh {call}{where} failed: {reason}")
+
+
+@dataclass(frozen=True)
+class NetworkOptions:
+    """How a cosim process joins the run's Zenoh network.
+
+    ``mode`` is ``"peer"`` for the hub (the scheduler listens) and ``"client"`` for the nodes,
+    which connect to the hub's endpoint(s): the hub routes between its clients (peers do not relay
+    for other peers, ``ZENOH_NOTES``). ``listen``/``connect`` are Zenoh endpoints such as
+    ``tcp/127.0.0.1:7447`` or ``tls/host:7447``. ``user``/``password``: Zenoh user/password
+    authentication (a hub with ``auth_dictionary`` accepts only the users listed there).
+    ``tls_*``: certificate files for ``tls/`` endpoints.
+    """
+
+    mode: str = "client"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    user: str | None = None
+    password: str | None = None
+    auth_dictionary: str | None = None  # file "user:password" per line (hub side)
+    tls_root_ca: str | None = None
+    tls_certificate: str | None = None
+    tls_private_key: str | None = None
+    tls_verify_name: bool = False
+    lease_ms: int = DEFAULT_LEASE_MS
+    connect_timeout_ms: int = 10_000
+    lowlatency: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)  # raw "a/b/c": value config insertions
+
+    def with_(self, **kw: Any) -> "NetworkOptions":
+        return replace(self, **kw)
+
+    def to_args(self) -> list[str]:
+        """Command-line flags of ``cosim node ...`` that reproduce these options (not the mode)."""
+        args: list[str] = []
+        for ep in self.connect:
+            args += ["--connect", ep]
+        for ep in self.listen:
+            args += ["--listen", ep]
+        if self.user is not None:
+            args += ["--user", self.user]
+        if self.password is not None:
+            args += ["--password-env", "COSIM_ZENOH_PASSWORD"]
+        for flag, val in (("--tls-root-ca", self.tls_root_ca), ("--tls-certificate", self.tls_certificate),
+                          ("--tls-private-key", self.tls_private_key)):
+            if val:
+                args += [flag, val]
+        if self.lease_ms != DEFAULT_LEASE_MS:
+            args += ["--lease-ms", str(self.lease_ms)]
+        return args
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free now on ``host`` (the OS picks it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def session_config(opts: NetworkOptions) -> dict[str, Any]:
+    """The Zenoh configuration (as ``{"a/b": value}`` insertions) for ``opts``."""
+    cfg: dict[str, Any] = {
+        "mode": opts.mode,
+        "scouting/multicast/enabled": False,
+        "scouting/delay": 0,
+        "listen/endpoints": list(opts.listen),
+        "connect/endpoints": list(opts.connect),
+        "transport/link/tx/lease": int(opts.lease_ms),
+        "transport/link/tx/keep_alive": 4,
+        "transport/unicast/lowlatency": bool(opts.lowlatency),
+        "transport/unicast/qos/enabled": not opts.lowlatency,
+        "timestamping/enabled": False,
+    }
+    if opts.mode == "client":
+        cfg["connect/timeout_ms"] = int(opts.connect_timeout_ms)
+        cfg["connect/exit_on_failure"] = True
+        cfg["connect/retry"] = {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5}
+    else:
+        cfg["scouting/gossip/enabled"] = False
+    if opts.user is not None or opts.password is not None or opts.auth_dictionary is not None:
+        usr: dict[str, Any] = {}
+        if opts.user is not None:
+            usr["user"] = opts.user
+        if opts.password is not None:
+            usr["password"] = opts.password
+        if opts.auth_dictionary is not None:
+            usr["dictionary_file"] = opts.auth_dictionary
+        cfg["transport/auth/usrpwd"] = usr
+    tls: dict[str, Any] = {}
+    if opts.tls_root_ca:
+        tls["root_ca_certificate"] = opts.tls_root_ca
+    if opts.tls_certificate:
+        tls["listen_certificate" if opts.listen else "connect_certificate"] = opts.tls_certificate
+    if opts.tls_private_key:
+        tls["listen_private_key" if opts.listen else "connect_private_key"] = opts.tls_private_key
+    if tls:
+        tls["verify_name_on_connect"] = bool(opts.tls_verify_name)
+        cfg["transport/link/tls"] = tls
+    cfg.update(opts.extra)
+    return cfg
+
+
+def _zenoh():
+    os.environ.setdefault("ZENOH_RUNTIME", DEFAULT_ZENOH_RUNTIME)
+    if not os.environ["ZENOH_RUNTIME"].strip():  # an empty value makes zenoh panic
+        os.environ["ZENOH_RUNTIME"] = DEFAULT_ZENOH_RUNTIME
+    import zenoh
+
+    return zenoh
+
+
+class Transport:
+    """One Zenoh session of one cosim process (a node, a worker, the scheduler).
+
+    All publishers use reliable delivery with BLOCK congestion control (lockstep must not lose a
+    sample). Subscribers take a callback ``f(key: str, payload: bytes)``, run on Zenoh's receive
+    thread; exceptions inside are caught and handed to ``on_error`` (the process must then fail).
+    """
+
+    def __init__(self, node: str, opts: NetworkOptions, on_error: Callable[[BaseException], None] | None = None) -> None:
+        self.node = node
+        self.opts = opts
+        self.on_error = on_error
+        self._z = _zenoh()
+        self._closed = False
+        self._lock = threading.Lock()
+        self._entities: list[Any] = []
+        self.subscriptions: list[str] = []  # declared key expressions, in order (for inspection)
+        self.publications: list[str] = []
+        z = self._z
+        try:
+            conf = z.Config()
+            for key, val in session_config(opts).items():
+                conf.insert_json5(key, json.dumps(val))
+        except Exception as exc:  # noqa: BLE001 - re-raised with context
+            raise TransportError(node, "Config.insert_json5", None, exc) from exc
+        try:
+            self.session = z.open(conf)
+        except Exception as exc:  # noqa: BLE001
+            eps = ", ".join(opts.connect or opts.listen) or "no endpoint"
+            raise TransportError(node, "open", None, f"{exc} (endpoints: {eps})") from exc
+
+    # ------------------------------------------------------------------ entities
+    def publisher(self, key: str) -> "Publisher":
+        z = self._z
+        try:
+            pub = self.session.declare_publisher(
+                key,
+                congestion_control=z.CongestionControl.BLOCK,
+                reliability=z.Reliability.RELIABLE,
+                express=False,
+            )
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(self.node, "declare_publisher", key, exc) from exc
+        self._entities.append(pub)
+        self.publications.append(key)
+        return Publisher(self, key, pub)
+
+    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> Any:
+        on_error = self.on_error
+        node = self.node
+
+        def _cb(sample: Any) -> None:
+            try:
+                callback(str(sample.key_expr), sample.payload.to_bytes())
+            except BaseException as exc:  # noqa: BLE001 - never unwind into zenoh's thread
+                if on_error is not None:
+                    on_error(exc)
+                else:  # pragma: no cover
+                    import traceback
+
+                    traceback.print_exc()
+
+        try:
+            sub = self.session.declare_subscriber(key, _cb)
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(node, "declare_subscriber", key, exc) from exc
+        self._entities.append(sub)
+        self.subscriptions.append(key)
+        return sub
+
+    def put(self, key: str, payload: bytes) -> None:
+        z = self._z
+        try:
+            self.session.put(key, payload, congestion_control=z.CongestionControl.BLOCK)
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(self.node, "put", key, exc) from exc
+
+    def token(self, key: str) -> Any:
+        try:
+            tok = self.session.liveliness().declare_token(key)
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(self.node, "liveliness.declare_token", key, exc) from exc
+        self._entities.append(tok)
+        return tok
+
+    def watch_liveliness(self, key: str, callback: Callable[[str, bool], None]) -> Any:
+        """``callback(key, alive)`` for every token matching ``key``: current ones (history) and
+        every later appearance (True) and disappearance (False)."""
+        z = self._z
+        on_error = self.on_error
+
+        def _cb(sample: Any) -> None:
+            try:
+                callback(str(sample.key_expr), sample.kind == z.SampleKind.PUT)
+            except BaseException as exc:  # noqa: BLE001
+                if on_error is not None:
+                    on_error(exc)
+
+        try:
+            sub = self.session.liveliness().declare_subscriber(key, _cb, history=True)
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(self.node, "liveliness.declare_subscriber", key, exc) from exc
+        self._entities.append(sub)
+        self.subscriptions.append(key)
+        return sub
+
+    def alive_tokens(self, key: str, timeout_s: float = 1.0) -> list[str]:
+        """The key expressions of the liveliness tokens matching ``key`` now."""
+        try:
+            replies = self.session.liveliness().get(key, timeout=timeout_s)
+            out = []
+            for r in replies:
+                if r.ok is not None:
+                    out.append(str(r.ok.key_expr))
+            return out
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(self.node, "liveliness.get", key, exc) from exc
+
+    def queryable(self, key: str, reply: Callable[[str], bytes]) -> Any:
+        """Answer ``get(key)`` with ``reply(selector_key)`` (the configure step)."""
+        on_error = self.on_error
+
+        def _cb(query: Any) -> None:
+            try:
+                query.reply(key, reply(str(query.key_expr)))
+            except BaseException as exc:  # noqa: BLE001
+                if on_error is not None:
+                    on_error(exc)
+
+        try:
+            q = self.session.declare_queryable(key, _cb)
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(self.node, "declare_queryable", key, exc) from exc
+        self._entities.append(q)
+        return q
+
+    def get(self, key: str, timeout_s: float) -> bytes | None:
+        """The first reply's payload to ``get(key)``, or ``None`` when nobody answered in time."""
+        try:
+            for r in self.session.get(key, timeout=timeout_s):
+                if r.ok is not None:
+                    return r.ok.payload.to_bytes()
+            return None
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(self.node, "get", key, exc) from exc
+
+    def peers(self) -> list[str]:
+        """Zenoh ids of the sessions this one is connected to (routers and peers)."""
+        info = self.session.info
+        return [str(z) for z in list(info.routers_zid()) + list(info.peers_zid())]
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception:  # noqa: BLE001 - closing anyway
+                pass
+        self._entities.clear()
+        try:
+            self.session.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def __enter__(self) -> "Transport":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Publisher:
+    """A declared publisher; ``put(payload)`` is the hot path (one Zenoh call)."""
+
+    __slots__ = ("_t", "key", "_pub", "put")
+
+    def __init__(self, transport: Transport, key: str, pub: Any) -> None:
+        self._t = transport
+        self.key = key
+        self._pub = pub
+        raw = pub.put
+
+        def put(payload: bytes, _raw=raw) -> None:
+            try:
+                _raw(payload)
+            except Exception as exc:  # noqa: BLE001
+                raise TransportError(transport.node, "Publisher.put", key, exc) from exc
+
+        self.put = put
+
+    def matching(self) -> bool:
+        try:
+            return bool(self._pub.matching_status.matching)
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(self._t.node, "Publisher.matching_status", self.key, exc) from exc
+
+
+def network_options_from(
+    *,
+    mode: str,
+    listen: Iterable[str] | None = None,
+    connect: Iterable[str] | None = None,
+    user: str | None = None,
+    password: str | None = None,
+    auth_dictionary: str | None = None,
+    tls_root_ca: str | None = None,
+    tls_certificate: str | None = None,
+    tls_private_key: str | None = None,
+    lease_ms: int | None = None,
+) -> NetworkOptions:
+    return NetworkOptions(
+        mode=mode,
+        listen=tuple(listen or ()),
+        connect=tuple(connect or ()),
+        user=user,
+        password=password,
+        auth_dictionary=auth_dictionary,
+        tls_root_ca=tls_root_ca,
+        tls_certificate=tls_certificate,
+        tls_private_key=tls_private_key,
+        lease_ms=int(lease_ms) if lease_ms else DEFAULT_LEASE_MS,
+    )
+
+
+__all__ = [
+    "DEFAULT_LEASE_MS",
+    "DEFAULT_ZENOH_RUNTIME",
+    "NetworkOptions",
+    "Publisher",
+    "Transport",
+    "TransportError",
+    "free_tcp_port",
+    "network_options_from",
+    "session_config",
+]

@@ -1,0 +1,411 @@
+"""Scenario files (TOML): everything a run needs, validated on load.
+
+A scenario names the agents (plant, initial state, role), the graph, the leaders' input signals, the law
+and its parameters, the macro step and the horizon. ``load_scenario`` reports *all* problems at once, each
+as ``<file>: <key>: <reason>``, so a user fixes a broken file in one pass. See ``examples/`` for files.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from cosim.plants.spec import PlantSpec
+
+Matrix = list[list[float]]
+LawKind = Literal["discontinuous", "static", "adaptive", "observer", "observer_adaptive"]
+OBSERVER_LAWS = ("observer", "observer_adaptive")
+ADAPTIVE_LAWS = ("adaptive", "observer_adaptive")
+NS_PER_S = 1_000_000_000
+
+
+class ScenarioError(ValueError):
+    """A scenario is malformed; ``problems`` lists every ``<file>: <key>: <reason>``."""
+
+    def __init__(self, problems: list[str]) -> None:
+        self.problems = problems
+        super().__init__("invalid scenario:\n  " + "\n  ".join(problems))
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class RunSpec(_Strict):
+    name: str = "run"
+    step: float = Field(gt=0, description="macro step h [s]")
+    t_end: float = Field(gt=0, description="horizon [s]")
+    seed: int = 0
+    pacing: Literal["asap", "realtime"] = "asap"
+    realtime_factor: float = Field(1.0, gt=0)
+
+
+class LogSpec(_Strict):
+    """Logging interval: ``every`` k-th macro step, or a time ``interval`` [s]; neither means automatic
+    (at most ``max_records`` recorded steps, so a 500,000-step run stays well under 100 MB)."""
+
+    every: int | None = Field(None, ge=1)
+    interval: float | None = Field(None, gt=0)
+    max_records: int = Field(20_000, ge=2)
+
+    @model_validator(mode="after")
+    def _one_of(self) -> "LogSpec":
+        if self.every is not None and self.interval is not None:
+            raise ValueError("give either 'every' or 'interval', not both")
+        return self
+
+
+class ModelSpec(_Strict):
+    A: Matrix
+    B: Matrix
+    C: Matrix | None = None
+    D: Matrix | None = None
+
+
+ScalarOrPerAgent = float | dict[str, float]
+
+
+class LawSpec(_Strict):
+    kind: LawKind
+    kappa: float = Field(0.1, gt=0, description="boundary-layer width")
+    phi: ScalarOrPerAgent = 0.005
+    tau: ScalarOrPerAgent = 5.0
+    d0: ScalarOrPerAgent = 1.0
+    c1: float | Literal["auto"] = "auto"
+    c2: float | Literal["auto"] = "auto"
+    step_check: Literal["refuse", "warn", "off"] = "refuse"
+
+    @field_validator("c1", "c2")
+    @classmethod
+    def _positive(cls, v: Any) -> Any:
+        if v != "auto" and v <= 0:
+            raise ValueError("must be > 0 or 'auto'")
+        return v
+
+    @field_validator("phi", "tau")
+    @classmethod
+    def _positive_map(cls, v: Any) -> Any:
+        vals = v.values() if isinstance(v, dict) else [v]
+        if any(x <= 0 for x in vals):
+            raise ValueError("must be > 0")
+        return v
+
+
+class DesignSpec(_Strict):
+    """Designed quantities: ``"auto"`` (LMI (7), observer by pole placement) or given by hand."""
+
+    P: Matrix | Literal["auto"] = "auto"
+    K: Matrix | Literal["auto"] = "auto"
+    Gamma: Matrix | Literal["auto"] = "auto"
+    L: Matrix | Literal["auto"] = "auto"
+    observer_poles: list[float] | None = None
+
+
+class GraphSpec(_Strict):
+    """``edges``: ``[from, to]`` pairs, "from" sends to "to" (a_to,from = 1); ``undirected``: both ways."""
+
+    edges: list[tuple[str, str]] = Field(default_factory=list)
+    undirected: list[tuple[str, str]] = Field(default_factory=list)
+
+    @field_validator("edges", "undirected", mode="before")
+    @classmethod
+    def _names(cls, v: Any) -> Any:
+        if isinstance(v, list):
+            return [[str(a) for a in e] if isinstance(e, list) else e for e in v]
+        return v
+
+    def directed_edges(self) -> list[tuple[str, str]]:
+        out = list(self.edges)
+        for a, b in self.undirected:
+            out += [(a, b), (b, a)]
+        return out
+
+
+class SignalTermSpec(_Strict):
+    kind: Literal["sin", "cos", "const"]
+    amplitude: float | list[float]
+    omega: float = 0.0
+    phase: float = 0.0
+
+
+class AgentSpec(_Strict):
+    name: str
+    role: Literal["follower", "leader"] = "follower"
+    x0: list[float]
+    v0: list[float] | None = None
+    K: Matrix | None = None
+    input: list[SignalTermSpec] = Field(default_factory=list)
+    gamma: float | None = Field(None, gt=0, description="bound on ||u_j|| (Assumption 2); auto if absent")
+    plant: PlantSpec = Field(default_factory=PlantSpec)
+
+    @field_validator("name", mode="before")
+    @classmethod
+    def _str_name(cls, v: Any) -> Any:
+        return str(v) if isinstance(v, int) else v
+
+
+class NetworkSpec(_Strict):
+    """Zenoh networking for the distributed runtime (loopback peer mode by default)."""
+
+    listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    connect: list[str] = Field(default_factory=list)
+    username: str | None = None
+    password: str | None = None
+    tls_root_ca: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
+    group_size: int = Field(1, ge=1, description="nodes hosted per worker process")
+    step_timeout: float = Field(2.0, gt=0, description="seconds without progress before a node is hung")
+
+
+class ScenarioModel(_Strict):
+    run: RunSpec
+    log: LogSpec = Field(default_factory=LogSpec)
+    model: ModelSpec
+    law: LawSpec
+    design: DesignSpec = Field(default_factory=DesignSpec)
+    graph: GraphSpec
+    agents: list[AgentSpec]
+    network: NetworkSpec = Field(default_factory=NetworkSpec)
+
+
+@dataclass
+class Scenario:
+    """A validated scenario plus where it came from (the text is stored in every log)."""
+
+    spec: ScenarioModel
+    source_text: str
+    path: Path | None
+
+    @property
+    def base_dir(self) -> Path:
+        return self.path.parent if self.path is not None else Path.cwd()
+
+    @property
+    def name(self) -> str:
+        return self.spec.run.name
+
+    @property
+    def h_ns(self) -> int:
+        return round(self.spec.run.step * NS_PER_S)
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.spec.run.t_end * NS_PER_S)) // self.h_ns
+
+    @property
+    def followers(self) -> list[str]:
+        return [a.name for a in self.spec.agents if a.role == "follower"]
+
+    @property
+    def leaders(self) -> list[str]:
+        return [a.name for a in self.spec.agents if a.role == "leader"]
+
+    @property
+    def agent_names(self) -> list[str]:
+        """Followers first, then leaders (the order of L = [[L1, L2], [0, 0]])."""
+        return self.followers + self.leaders
+
+    def agent(self, name: str) -> AgentSpec:
+        for a in self.spec.agents:
+            if a.name == name:
+                return a
+        raise KeyError(f"no agent named {name!r}")
+
+    def log_every(self) -> int:
+        """The recording decimation k: record steps 0, k, 2k, ... and the last step."""
+        log = self.spec.log
+        if log.every is not None:
+            return log.every
+        if log.interval is not None:
+            return max(1, round(log.interval * NS_PER_S / self.h_ns))
+        return max(1, -(-self.steps // log.max_records))
+
+    def with_overrides(self, *, t_end: float | None = None, step: float | None = None) -> "Scenario":
+        """The same scenario with another horizon and/or macro step (CLI --t-end / --step)."""
+        data = self.spec.model_dump()
+        if t_end is not None:
+            data["run"]["t_end"] = t_end
+        if step is not None:
+            data["run"]["step"] = step
+        return Scenario(ScenarioModel.model_validate(data), self.source_text, self.path)
+
+    def model_matrices(self, agent: str | None = None) -> dict[str, np.ndarray]:
+        """A, B, C, D of the scenario's ``[model]`` (C defaults to the identity: state feedback)."""
+        m = self.spec.model
+        A = np.asarray(m.A, dtype=float)
+        B = np.asarray(m.B, dtype=float)
+        C = np.eye(A.shape[0]) if m.C is None else np.asarray(m.C, dtype=float)
+        D = np.zeros((C.shape[0], B.shape[1])) if m.D is None else np.asarray(m.D, dtype=float)
+        return {"A": A, "B": B, "C": C, "D": D}
+
+
+def _loc(loc: tuple, data: dict) -> str:
+    """``agents[3].x0`` style key path; agents are named by their name where it is known."""
+    parts: list[str] = []
+    node: Any = data
+    for item in loc:
+        if isinstance(item, int):
+            label = str(item)
+            if isinstance(node, list) and item < len(node) and isinstance(node[item], dict) and "name" in node[item]:
+                label = f"{item} (name {node[item]['name']!r})"
+            parts[-1] = f"{parts[-1]}[{label}]" if parts else f"[{label}]"
+            node = node[item] if isinstance(node, list) and item < len(node) else None
+        else:
+            parts.append(str(item))
+            node = node.get(item) if isinstance(node, dict) else None
+    return ".".join(parts)
+
+
+def _shape(x: Any) -> tuple[int, ...]:
+    return np.asarray(x, dtype=float).shape
+
+
+def _semantic_problems(spec: ScenarioModel) -> list[str]:
+    """Checks across tables: matrix shapes, roles, graph names, law requirements, Assumption 1."""
+    from controllers.errors import GraphError
+    from controllers.graph import ContainmentGraph
+
+    p: list[str] = []
+    A, B = spec.model.A, spec.model.B
+    try:
+        n = _shape(A)[0]
+        if _shape(A) != (n, n):
+            p.append(f"model.A: must be square, got shape {_shape(A)}")
+        if len(_shape(B)) != 2 or _shape(B)[0] != n:
+            p.append(f"model.B: must have {n} rows (n of A), got shape {_shape(B)}")
+        m = _shape(B)[1] if len(_shape(B)) == 2 else 1
+    except ValueError as exc:
+        return [f"model: ragged matrix ({exc})"]
+    C = spec.model.C if spec.model.C is not None else np.eye(n).tolist()
+    if _shape(C)[1:] != (n,):
+        p.append(f"model.C: must have {n} columns, got shape {_shape(C)}")
+    q = _shape(C)[0]
+    if spec.model.D is not None and _shape(spec.model.D) != (q, m):
+        p.append(f"model.D: must have shape ({q}, {m}), got {_shape(spec.model.D)}")
+    kind = spec.law.kind
+    if kind not in OBSERVER_LAWS and not np.array_equal(np.asarray(C, dtype=float), np.eye(n)):
+        p.append(f"model.C: the state-feedback law {kind!r} measures the whole state: C must be the identity"
+                 " (use law.kind = 'observer' or 'observer_adaptive' for output feedback)")
+    if kind in OBSERVER_LAWS and spec.model.C is None:
+        p.append(f"model.C: the output-feedback law {kind!r} needs the measurement matrix C")
+
+    names = [a.name for a in spec.agents]
+    dup = sorted({x for x in names if names.count(x) > 1})
+    if dup:
+        p.append(f"agents: duplicate names {dup}")
+    for i, a in enumerate(spec.agents):
+        where = f"agents[{i} (name {a.name!r})]"
+        if len(a.x0) != n:
+            p.append(f"{where}.x0: must have {n} entries (n of model.A), got {len(a.x0)}")
+        if a.v0 is not None and len(a.v0) != n:
+            p.append(f"{where}.v0: must have {n} entries, got {len(a.v0)}")
+        if a.role == "leader":
+            if a.K is None:
+                p.append(f"{where}.K: a leader needs its feedback gain K_j (shape ({m}, {n}))")
+            elif _shape(a.K) != (m, n):
+                p.append(f"{where}.K: must have shape ({m}, {n}), got {_shape(a.K)}")
+            if not a.input:
+                p.append(f"{where}.input: a leader needs a bounded input signal w_j(t) (nonzero, Assumption 2)")
+            for k, term in enumerate(a.input):
+                amp = np.atleast_1d(np.asarray(term.amplitude, dtype=float))
+                if amp.size not in (1, m):
+                    p.append(f"{where}.input[{k}].amplitude: must be a number or {m} numbers, got {amp.size}")
+        else:
+            for key in ("K", "gamma"):
+                if getattr(a, key) is not None:
+                    p.append(f"{where}.{key}: only leaders take {key!r}")
+            if a.input:
+                p.append(f"{where}.input: only leaders take an input signal")
+        for key in ("A", "B", "C", "D"):
+            if getattr(a.plant, key) is not None and a.plant.type != "statespace":
+                p.append(f"{where}.plant.{key}: only a statespace plant takes matrices (use plant.nominal for an FMU)")
+    followers = [a.name for a in spec.agents if a.role == "follower"]
+    leaders = [a.name for a in spec.agents if a.role == "leader"]
+    if not followers:
+        p.append("agents: no follower (role defaults to 'follower')")
+    if not leaders:
+        p.append("agents: no leader (give some agents role = 'leader')")
+    for key in ("phi", "tau", "d0"):
+        val = getattr(spec.law, key)
+        if isinstance(val, dict):
+            extra = sorted(set(val) - set(followers))
+            missing = sorted(set(followers) - set(val))
+            if extra:
+                p.append(f"law.{key}: {extra} are not followers")
+            if missing:
+                p.append(f"law.{key}: no value for followers {missing}")
+    d = spec.design
+    for key, shape in (("P", (n, n)), ("K", (m, n)), ("Gamma", (n, n)), ("L", (n, q))):
+        val = getattr(d, key)
+        if val != "auto" and _shape(val) != shape:
+            p.append(f"design.{key}: must have shape {shape}, got {_shape(val)}")
+    known = set(names)
+    edges = spec.graph.directed_edges()
+    unknown = sorted({x for e in edges for x in e if x not in known})
+    if unknown:
+        p.append(f"graph: edges name unknown agents {unknown} (agents are {names})")
+    elif followers and leaders and not dup:
+        try:
+            ContainmentGraph(followers, leaders, edges)
+        except GraphError as exc:
+            p += [f"graph: {msg}" for msg in getattr(exc, "problems", [str(exc)])]
+    return p
+
+
+def parse_scenario(text: str, path: Path | None = None) -> Scenario:
+    """Validate scenario ``text``; raise ``ScenarioError`` listing every problem as ``file: key: reason``."""
+    where = str(path) if path is not None else "<scenario>"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError([f"{where}: not valid TOML: {exc}"]) from None
+    try:
+        spec = ScenarioModel.model_validate(data)
+    except ValidationError as exc:
+        problems = []
+        for err in exc.errors():
+            msg = err["msg"]
+            if err["type"] == "extra_forbidden":
+                msg = "unknown key (misspelled?)"
+            elif err["type"] == "missing":
+                msg = "required key is missing"
+            problems.append(f"{where}: {_loc(err['loc'], data)}: {msg}")
+        raise ScenarioError(problems) from None
+    problems = [f"{where}: {msg}" for msg in _semantic_problems(spec)]
+    if problems:
+        raise ScenarioError(problems)
+    scenario = Scenario(spec, text, path)
+    plant_problems = _plant_problems(scenario)
+    if plant_problems:
+        raise ScenarioError([f"{where}: {msg}" for msg in plant_problems])
+    return scenario
+
+
+def _plant_problems(scenario: Scenario) -> list[str]:
+    """FMU plants are checked against their model descriptions (names, causality, types) on load."""
+    try:
+        from cosim.plants.factory import check_plant_spec
+    except ImportError:  # the FMU backend is optional at this layer
+        return []
+    out: list[str] = []
+    model = scenario.model_matrices()
+    for i, a in enumerate(scenario.spec.agents):
+        for msg in check_plant_spec(a.name, a.plant, model, np.asarray(a.x0, dtype=float), scenario.base_dir):
+            out.append(f"agents[{i} (name {a.name!r})].plant: {msg}")
+    return out
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file (see ``parse_scenario``)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError([f"{path}: cannot read the scenario file: {exc.strerror}"]) from None
+    return parse_scenario(text, path)
