@@ -50,17 +50,13 @@ def build_design(s: Scenario, graph: ContainmentGraph | None = None) -> Design:
     leaders = {}
     for name in s.leaders:
         a = s.agent(name)
-        leaders[name] = {
-            "K": np.asarray(a.K, dtype=float),
-            "signal": signals[name],
-            "x0": np.asarray(a.x0, dtype=float),
-            "gamma": a.gamma,
-        }
+        v0 = np.asarray(a.v0, dtype=float) if a.v0 is not None else np.zeros(len(a.x0))
+        leaders[name] = (np.asarray(a.K, dtype=float), signals[name], np.asarray(a.x0, dtype=float), v0)
     return design_containment(
         m["A"], m["B"], m["C"] if law.kind in OBSERVER_LAWS else None, graph, law.kind,
         kappa=law.kappa, phi=law.phi, tau=law.tau, leaders=leaders, t_end=s.spec.run.t_end,
         P=_matrix_or_none(d.P), K=_matrix_or_none(d.K), Gamma=_matrix_or_none(d.Gamma),
-        L=_matrix_or_none(d.L), c1=law.c1, c2=law.c2, observer_poles=d.observer_poles,
+        L=_matrix_or_none(d.L), c1=law.c1, c2=law.c2, observer_poles=d.observer_poles, d0=law.d0,
     )
 
 
@@ -77,9 +73,13 @@ def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = Non
 
 
 def build_plant(s: Scenario, name: str) -> Plant:
-    from cosim.plants.factory import make_plant
-
     a = s.agent(name)
+    try:
+        from cosim.plants.factory import make_plant
+    except ImportError:  # TEMP until the FMU backend lands
+        from cosim.plants.statespace import StateSpacePlant
+        m = s.model_matrices()
+        return StateSpacePlant(name, m["A"], m["B"], m["C"], m["D"], a.x0)
     return make_plant(name, a.plant, s.model_matrices(), np.asarray(a.x0, dtype=float), s.base_dir)
 
 

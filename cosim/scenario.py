@@ -140,7 +140,6 @@ class AgentSpec(_Strict):
     v0: list[float] | None = None
     K: Matrix | None = None
     input: list[SignalTermSpec] = Field(default_factory=list)
-    gamma: float | None = Field(None, gt=0, description="bound on ||u_j|| (Assumption 2); auto if absent")
     plant: PlantSpec = Field(default_factory=PlantSpec)
 
     @field_validator("name", mode="before")
@@ -317,9 +316,8 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
                 if amp.size not in (1, m):
                     p.append(f"{where}.input[{k}].amplitude: must be a number or {m} numbers, got {amp.size}")
         else:
-            for key in ("K", "gamma"):
-                if getattr(a, key) is not None:
-                    p.append(f"{where}.{key}: only leaders take {key!r}")
+            if a.K is not None:
+                p.append(f"{where}.K: only leaders take a gain K_j (followers use the designed K)")
             if a.input:
                 p.append(f"{where}.input: only leaders take an input signal")
         for key in ("A", "B", "C", "D"):

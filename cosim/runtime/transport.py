@@ -24,7 +24,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 #: Small thread pools per process: the defaults start 8+ threads per session; a 2-core machine
 #: running 17 sessions does better with few (``ZENOH_NOTES``: 8 -> 4 threads). Must not be empty.
-DEFAULT_ZENOH_RUNTIME = "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (max_threads: 1), rx: (max_threads: 1), net: (max_threads: 1))"
+DEFAULT_ZENOH_RUNTIME = "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1), net: (worker_threads: 1))"
 
 #: lease [ms] announced by every session: a frozen (SIGSTOPped) peer's link is closed after it.
 DEFAULT_LEASE_MS = 1000
@@ -63,7 +63,7 @@ class NetworkOptions:
     tls_verify_name: bool = False
     lease_ms: int = DEFAULT_LEASE_MS
     connect_timeout_ms: int = 10_000
-    lowlatency: bool = True
+    lowlatency: bool = os.environ.get("COSIM_LL", "1") == "1"
     extra: dict[str, Any] = field(default_factory=dict)  # raw "a/b/c": value config insertions
 
     def with_(self, **kw: Any) -> "NetworkOptions":

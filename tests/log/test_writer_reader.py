@@ -47,8 +47,7 @@ def test_round_trip(tmp_path):
     log = read_log(p)
     assert log.complete and log.warnings == []
     assert log.agents == ["1", "2", "3"]
-    assert log.signal_names == ["u", "x", "d"] or log.signal_names == ["u", "x", "d"][::1]
-    assert set(log.signal_names) == {"x", "u", "d"}
+    assert log.signal_names == ["u", "x", "d"]
     assert log.meta["run_id"] == "r1" and log.meta["h_ns"] == str(H_NS) and log.h_ns == H_NS
     assert log.log_every == 1
     assert log.summary == {"steps": 200, "status": "ok", "final": [1.0, 2.0]}

@@ -1,0 +1,734 @@
+"""Gain design of the containment laws: LMI (7), K, Gamma, alpha, observer gain L, residual sets.
+
+Everything here is offline (called once per scenario). The entry point is
+:func:`design_containment`, which returns a JSON-serialisable :class:`Design`.
+
+LMI objective (the paper's LMI (7) ``A P + P A^T - 2 B B^T < 0`` has a large solution family,
+so a plain feasibility solve depends on the solver). :func:`solve_lmi` picks a well-defined,
+well-conditioned point in two convex stages:
+
+1. **max-margin stage** -- maximise ``t`` subject to ``A P + P A^T - 2 B B^T <= -t I``,
+   ``t I <= P <= I``. The cap ``P <= I`` only fixes the scale and loses no generality: if P
+   solves (7) so does ``s P`` for ``0 < s < 1`` (``s (A P + P A^T - 2BB^T) - 2 (1 - s) B B^T < 0``).
+   ``t I <= P`` keeps P away from singular, i.e. bounds the gain ``K = -B^T P^{-1}``.
+   The optimal value ``t*`` is unique (though the maximiser need not be).
+2. **analytic-centre stage** -- the unique maximiser of
+   ``log det(-(A P + P A^T - 2BB^T) - t1 I) + log det(P - t1 I) + log det(I - P)`` with
+   ``t1 = max(margin, t*/2)``: the analytic centre of a bounded convex set, strictly concave, hence
+   unique; Clarabel and SCS agree on it to about 1e-5.
+
+For the paper example this gives ``K = -[0.8123 2.1913]`` and ``alpha = 0.4646`` (see
+:mod:`controllers.paper` and the tests); the paper's printed ``K = -[1.6203 4.7567]`` is another
+point of the same family and is accepted by hand (:func:`P_from_K`).
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+import scipy.linalg as sla
+
+from .errors import (
+    DesignError,
+    DesignWarning,
+    InfeasibleLMIError,
+    UndetectableError,
+    UnstabilizableError,
+)
+from .graph import ContainmentGraph
+from .signals import LeaderSignal, leader_input_bound
+
+__all__ = [
+    "LAW_KINDS",
+    "STATE_FEEDBACK_KINDS",
+    "OBSERVER_KINDS",
+    "Design",
+    "design_containment",
+    "solve_lmi",
+    "P_from_K",
+    "lmi_margin",
+    "alpha_of",
+    "gains_from_P",
+    "design_observer",
+    "check_stabilizable",
+    "check_detectable",
+    "theorem2_bound",
+    "theorem3_bound",
+]
+
+LAW_KINDS = ("discontinuous", "static", "adaptive", "observer", "observer_adaptive")
+STATE_FEEDBACK_KINDS = ("discontinuous", "static", "adaptive")
+OBSERVER_KINDS = ("observer", "observer_adaptive")
+FIXED_GAIN_KINDS = ("discontinuous", "static", "observer")
+ADAPTIVE_KINDS = ("adaptive", "observer_adaptive")
+
+_SOLVERS = ("CLARABEL", "SCS")
+
+
+# ---------------------------------------------------------------------------- helpers
+def _mat(X: Any, name: str, shape: tuple[int | None, int | None] | None = None) -> np.ndarray:
+    try:
+        M = np.atleast_2d(np.asarray(X, dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"{name} is not a numeric matrix: {exc}") from None
+    if M.ndim != 2:
+        raise DesignError(f"{name} must be a 2-D matrix, got shape {M.shape}")
+    if shape is not None:
+        for k, (got, want) in enumerate(zip(M.shape, shape)):
+            if want is not None and got != want:
+                raise DesignError(f"{name} has shape {M.shape}; expected {tuple('*' if s is None else s for s in shape)}")
+    if not np.all(np.isfinite(M)):
+        raise DesignError(f"{name} contains non-finite entries")
+    return M
+
+
+def _sym(P: np.ndarray) -> np.ndarray:
+    return 0.5 * (P + P.T)
+
+
+def lmi_margin(A: np.ndarray, B: np.ndarray, P: np.ndarray) -> float:
+    """``-lambda_max(A P + P A^T - 2 B B^T)``: > 0 iff P satisfies LMI (7)."""
+    M = A @ P + P @ A.T - 2.0 * B @ B.T
+    return float(-np.linalg.eigvalsh(_sym(M))[-1])
+
+
+def alpha_of(A: np.ndarray, B: np.ndarray, P: np.ndarray) -> float:
+    """Decay rate ``alpha = -lambda_max(A P + P A^T - 2 B B^T) / lambda_max(P)``, eq. (alf), Theorem 2."""
+    return lmi_margin(A, B, P) / float(np.linalg.eigvalsh(_sym(P))[-1])
+
+
+def gains_from_P(B: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``K = -B^T P^{-1}`` (Theorem 1) and ``Gamma = P^{-1} B B^T P^{-1}`` (Theorem 3) = ``K^T K``."""
+    Pinv_B = np.linalg.solve(P, B)  # P^{-1} B
+    K = -Pinv_B.T
+    Gamma = _sym(Pinv_B @ Pinv_B.T)
+    return K, Gamma
+
+
+def _pbh_modes(A: np.ndarray, M_other: np.ndarray, side: str, tol: float = 1e-9) -> list[tuple[complex, np.ndarray, int]]:
+    """Eigenvalues with Re >= 0 failing the PBH rank test (side "B": [A - s I, B]; "C": [A - s I; C])."""
+    n = A.shape[0]
+    bad = []
+    for s in np.linalg.eigvals(A):
+        if s.real < -tol:
+            continue
+        if side == "B":
+            T = np.hstack([A - s * np.eye(n), M_other])
+        else:
+            T = np.vstack([A - s * np.eye(n), M_other])
+        sv = np.linalg.svd(T, compute_uv=False)
+        scale = max(1.0, float(np.abs(A).max()), float(np.abs(M_other).max()) if M_other.size else 1.0)
+        rank = int((sv > tol * scale * max(T.shape)).sum())
+        if rank < n:
+            # a left (B) / right (C) null vector names the mode
+            if side == "B":
+                _, _, vh = np.linalg.svd(T.conj().T)
+                vec = vh[-1].conj()
+            else:
+                _, _, vh = np.linalg.svd(T)
+                vec = vh[-1].conj()
+            if not any(abs(s - b[0]) < 1e-7 for b in bad):
+                bad.append((complex(s), vec, rank))
+    return bad
+
+
+def _fmt_eig(s: complex) -> str:
+    return f"{s.real:.6g}" if abs(s.imag) < 1e-12 else f"{s.real:.6g}{s.imag:+.6g}j"
+
+
+def _fmt_vec(v: np.ndarray) -> str:
+    v = v / v[np.argmax(np.abs(v))]
+    if np.allclose(v.imag, 0):
+        return "[" + ", ".join(f"{x:.4g}" for x in v.real) + "]"
+    return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+
+
+def check_stabilizable(A: np.ndarray, B: np.ndarray) -> None:
+    """PBH test: raise :class:`UnstabilizableError` naming each mode with Re >= 0 that B cannot reach.
+
+    Remark 1: LMI (7) is feasible iff (A, B) is stabilizable.
+    """
+    A = _mat(A, "A"); B = _mat(B, "B", (A.shape[0], None))
+    bad = _pbh_modes(A, B, "B")
+    if bad:
+        parts = [
+            f"eigenvalue {_fmt_eig(s)} of A (left eigenvector {_fmt_vec(v)}, PBH rank {r} < n = {A.shape[0]})"
+            for s, v, r in bad
+        ]
+        raise UnstabilizableError(
+            "(A, B) is not stabilizable: the input matrix B cannot reach the unstable/marginal mode(s) "
+            + "; ".join(parts)
+            + ". LMI (7) A P + P A^T - 2 B B^T < 0 then has no solution (Remark 1). Fix: actuate that "
+            "mode (change B) or stabilise it in the plant model A."
+        )
+
+
+def check_detectable(C: np.ndarray, A: np.ndarray) -> None:
+    """PBH test: raise :class:`UndetectableError` naming each mode with Re >= 0 that C cannot see (Thm 4)."""
+    A = _mat(A, "A"); C = _mat(C, "C", (None, A.shape[0]))
+    bad = _pbh_modes(A, C, "C")
+    if bad:
+        parts = [
+            f"eigenvalue {_fmt_eig(s)} of A (eigenvector {_fmt_vec(v)}, PBH rank {r} < n = {A.shape[0]})"
+            for s, v, r in bad
+        ]
+        raise UndetectableError(
+            "(C, A) is not detectable: the output matrix C does not see the unstable/marginal mode(s) "
+            + "; ".join(parts)
+            + ". No observer gain L makes A + L C Hurwitz (Theorem 4). Fix: measure that mode (change C)."
+        )
+
+
+def _solve(prob: cp.Problem, what: str) -> str:
+    """Solve with Clarabel, falling back to SCS; return the status (never raises on solver failure)."""
+    last = "not solved"
+    for s in _SOLVERS:
+        if s not in cp.installed_solvers():
+            continue
+        try:
+            kw = {"eps": 1e-9, "max_iters": 100000} if s == "SCS" else {}
+            prob.solve(solver=s, **kw)
+            last = f"{s}: {prob.status}"
+            if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+                return last
+        except cp.error.SolverError as exc:  # try the next solver
+            last = f"{s}: solver error {exc}"
+    return last
+
+
+def solve_lmi(A: np.ndarray, B: np.ndarray, margin: float = 1e-6) -> np.ndarray:
+    """Solve LMI (7) ``A P + P A^T - 2 B B^T < 0`` (Theorem 1) for a well-defined ``P > 0``.
+
+    Two convex stages (module docstring): max-margin with ``t I <= P <= I``, then the analytic centre of
+    ``{P : A P + P A^T - 2BB^T <= -t1 I, t1 I <= P <= I}``, ``t1 = max(margin, t*/2)``.
+    The returned P satisfies ``lambda_max(A P + P A^T - 2 B B^T) <= -margin`` (checked).
+
+    Raises
+    ------
+    UnstabilizableError
+        (A, B) fails the PBH test (checked first; names the mode).
+    InfeasibleLMIError
+        The solver finds no P with the margin (message carries the solver status).
+    """
+    A = _mat(A, "A"); n = A.shape[0]
+    if A.shape != (n, n):
+        raise DesignError(f"A has shape {A.shape}; it must be square")
+    B = _mat(B, "B", (n, None))
+    if margin <= 0:
+        raise DesignError(f"solve_lmi: margin = {margin} must be > 0 (LMI (7) is strict)")
+    check_stabilizable(A, B)
+    I = np.eye(n)
+    BB = B @ B.T
+    P = cp.Variable((n, n), symmetric=True)
+    t = cp.Variable()
+    lmi = A @ P + P @ A.T - 2.0 * BB
+    prob = _problem = cp.Problem(cp.Maximize(t), [lmi << -t * I, P >> t * I, P << I])
+    status = _solve(prob, "max-margin")
+    if t.value is None or prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or float(t.value) < margin:
+        raise InfeasibleLMIError(
+            f"LMI (7) A P + P A^T - 2 B B^T <= -{margin:g} I has no solution with t I <= P <= I "
+            f"(stage 1, solver status {status}, best t = {None if t.value is None else float(t.value):.3g}). "
+            "Fix: lower `margin`, or rescale the model (very fast open-loop modes need tiny P)."
+        )
+    t1 = max(margin, 0.5 * float(t.value))
+    P2 = cp.Variable((n, n), symmetric=True)
+    lmi2 = A @ P2 + P2 @ A.T - 2.0 * BB
+    obj = cp.log_det(-lmi2 - t1 * I) + cp.log_det(P2 - t1 * I) + cp.log_det(I - P2)
+    prob2 = cp.Problem(cp.Maximize(obj))
+    status2 = _solve(prob2, "analytic centre")
+    Pv = None if P2.value is None else _sym(np.asarray(P2.value))
+    if Pv is None or lmi_margin(A, B, Pv) < margin or np.linalg.eigvalsh(Pv)[0] <= 0:
+        # the centre stage should never fail once stage 1 succeeded; fall back to the stage-1 point
+        Pv = _sym(np.asarray(P.value))
+        if lmi_margin(A, B, Pv) < margin:
+            raise InfeasibleLMIError(
+                f"LMI (7): analytic-centre stage failed ({status2}) and the stage-1 point has margin "
+                f"{lmi_margin(A, B, Pv):.3g} < {margin:g}. Fix: lower `margin`."
+            )
+    return Pv
+
+
+def P_from_K(A: np.ndarray, B: np.ndarray, K: np.ndarray, margin: float = 1e-9) -> np.ndarray:
+    """A P > 0 solving LMI (7) with ``K = -B^T P^{-1}`` exactly, for a hand-given K (Theorem 1).
+
+    With ``X = P^{-1}`` the conditions read ``B^T X = -K`` (linear) and
+    ``X A + A^T X - 2 K^T K < 0`` (congruence of (7) by X, using ``X B B^T X = K^T K``), an LMI in X.
+    We take the analytic centre of ``{X : X A + A^T X - 2K^TK <= -t1 I, t1 I <= X <= mu I, B^T X = -K}``
+    after a max-margin stage (``t1`` = half the best margin, ``mu = 1e3 (1 + ||K||)`` only bounds
+    the set when it is unbounded). Raises :class:`InfeasibleLMIError` if no such X exists, i.e. the
+    given K is not a Theorem 1 gain.
+    """
+    A = _mat(A, "A"); n = A.shape[0]; B = _mat(B, "B", (n, None)); p = B.shape[1]
+    K = _mat(K, "K", (p, n))
+    I = np.eye(n)
+    KK = K.T @ K
+    mu = 1e3 * (1.0 + float(np.linalg.norm(K, 2)))
+    X = cp.Variable((n, n), symmetric=True)
+    t = cp.Variable()
+    lmi = X @ A + A.T @ X - 2.0 * KK
+    cons_eq = [B.T @ X == -K]
+    prob = cp.Problem(cp.Maximize(t), [lmi << -t * I, X >> t * I, X << mu * I] + cons_eq)
+    status = _solve(prob, "K-LMI")
+    if t.value is None or prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or float(t.value) <= margin:
+        raise InfeasibleLMIError(
+            f"the given K = {K.tolist()} is not -B^T P^-1 for any P > 0 solving LMI (7) "
+            f"(solver status {status}, best margin {None if t.value is None else float(t.value):.3g}). "
+            "Fix: use K = 'auto' or a K from a solution of (7)."
+        )
+    t1 = 0.5 * float(t.value)
+    X2 = cp.Variable((n, n), symmetric=True)
+    lmi2 = X2 @ A + A.T @ X2 - 2.0 * KK
+    obj = cp.log_det(-lmi2 - t1 * I) + cp.log_det(X2 - t1 * I) + cp.log_det(mu * I - X2)
+    prob2 = cp.Problem(cp.Maximize(obj), [B.T @ X2 == -K])
+    _solve(prob2, "K-LMI centre")
+    Xv = X2.value if X2.value is not None else X.value
+    Xv = _sym(np.asarray(Xv))
+    # enforce B^T X = -K exactly against solver tolerance: symmetric projection onto the affine set
+    Bp = np.linalg.pinv(B.T)
+    R = -K - B.T @ Xv
+    Xv = _sym(Xv + Bp @ R + (Bp @ R).T - Bp @ B.T @ Bp @ R)
+    P = _sym(np.linalg.inv(Xv))
+    if lmi_margin(A, B, P) <= 0:
+        raise InfeasibleLMIError(f"the given K = {K.tolist()}: recovered P violates LMI (7) (margin {lmi_margin(A, B, P):.3g})")
+    return P
+
+
+def design_observer(A: np.ndarray, C: np.ndarray, poles: Sequence[complex] | None = None) -> np.ndarray:
+    """Observer gain L (n x q) with ``A + L C`` Hurwitz (Theorem 4; eq. (observer)), via ``control.place``.
+
+    Default poles: ``-omega0 * (2, 3, ..., n + 1)`` with ``omega0 = max(1, max |eig(A)|)`` -- real,
+    distinct (``place`` needs multiplicity <= rank C) and 2x-(n+1)x faster than the plant's fastest
+    mode, fast enough for the estimate to settle before the leaders' transients, slow enough not to
+    dominate the macro-step limit. For the paper example (``|eig A| = 1``) this is ``{-2, -3}`` and
+    gives PAPER_NOTES' ``L = [[-6], [-11]]``.
+    """
+    import control  # local import keeps module import light
+
+    A = _mat(A, "A"); n = A.shape[0]; C = _mat(C, "C", (None, n))
+    check_detectable(C, A)
+    if poles is None:
+        w0 = max(1.0, float(np.max(np.abs(np.linalg.eigvals(A)))))
+        poles = [-w0 * (k + 2) for k in range(n)]
+    poles = np.asarray(poles, dtype=complex)
+    if poles.size != n:
+        raise DesignError(f"observer_poles has {poles.size} entries; A + L C has n = {n} poles")
+    if np.any(poles.real >= 0):
+        raise DesignError(f"observer_poles {poles.tolist()} must all have negative real part")
+    pp = poles.real if np.allclose(poles.imag, 0) else poles
+    try:
+        Kd = np.asarray(control.place(A.T, C.T, pp))  # eig(A^T - C^T Kd) = poles
+    except Exception as exc:  # control / scipy raise ValueError for impossible placements
+        raise DesignError(f"observer pole placement at {poles.tolist()} failed: {exc}. Fix: give distinct poles") from None
+    L = -Kd.T
+    _check_observer(A, C, L)
+    return L
+
+
+def _check_observer(A: np.ndarray, C: np.ndarray, L: np.ndarray) -> None:
+    eig = np.linalg.eigvals(A + L @ C)
+    if np.max(eig.real) >= 0:
+        raise DesignError(
+            f"A + L C is not Hurwitz (eigenvalues {[_fmt_eig(e) for e in eig]}); Theorem 4 needs it. "
+            "Fix: give another L or observer_poles."
+        )
+
+
+# ---------------------------------------------------------------------------- residual sets
+def theorem2_bound(P: np.ndarray, alpha: float, M: int, kappa: float, gamma_max: float, lambda_min_L1: float) -> dict[str, Any]:
+    """Theorem 2's residual set D1 (eq. (d)): ``||xi||^2 <= 2 lambda_max(P) M kappa gamma / (alpha lambda_min(L1))``.
+
+    From ``V1' <= -alpha V1 + M kappa gamma`` (eq. (lyasc13)) and
+    ``V1 >= lambda_min(L1) ||xi||^2 / (2 lambda_max(P))``.
+    """
+    lmax = float(np.linalg.eigvalsh(P)[-1])
+    r2 = 2.0 * lmax * M * kappa * gamma_max / (alpha * lambda_min_L1)
+    return {
+        "radius_sq": r2,
+        "xi_norm": math.sqrt(r2),
+        "rate": alpha,
+        "formula": "||xi||^2 <= 2 lambda_max(P) M kappa max_j gamma_j / (alpha lambda_min(L1))  (eq. (d))",
+    }
+
+
+def theorem3_bound(
+    P: np.ndarray,
+    alpha: float,
+    kappa: float,
+    phi: Sequence[float],
+    tau: Sequence[float],
+    beta: float,
+    lambda_min_L1: float,
+) -> dict[str, Any]:
+    """Theorem 3's residual set D2 (eq. (d2k)) with PAPER_NOTES correction 5, and a rigorous variant.
+
+    * ``paper``: ``||xi||^2 <= lambda_max(P) [sum_i beta^2 phi_i + M kappa / 2] / (lambda_min(L1)(alpha - rho))``,
+      ``rho = min_i phi_i tau_i`` (needs ``rho < alpha``): the ball outside which ``V2' <= -rho V2``.
+    * ``rigorous``: comparison lemma on ``V2' <= -rho' V2 + c``, ``c = sum beta^2 phi_i / 2 + M kappa / 4``,
+      ``rho' = min(alpha, min_i phi_i tau_i)``: ``limsup V2 <= c / rho'`` and
+      ``V2 >= lambda_min(L1) ||xi||^2 / (2 lambda_max(P))`` give
+      ``||xi||^2 <= lambda_max(P) [sum beta^2 phi_i + M kappa / 2] / (lambda_min(L1) rho')``.
+    """
+    lmax = float(np.linalg.eigvalsh(P)[-1])
+    phi = np.asarray(phi, float); tau = np.asarray(tau, float)
+    M = phi.size
+    core = float((beta**2 * phi).sum() + 0.5 * M * kappa)
+    rho = float((phi * tau).min())
+    out: dict[str, Any] = {"beta": beta, "rho": rho}
+    if rho < alpha:
+        r2 = lmax * core / (lambda_min_L1 * (alpha - rho))
+        out["paper"] = {
+            "radius_sq": r2,
+            "xi_norm": math.sqrt(r2),
+            "rate": rho,
+            "formula": "||xi||^2 <= lambda_max(P)/(lambda_min(L1)(alpha-rho)) [sum_i beta^2 phi_i + M kappa/2], "
+            "rho = min_i phi_i tau_i  (eq. (d2k), corrected)",
+        }
+    else:
+        out["paper"] = None
+        out["paper_reason"] = f"rho = min phi_i tau_i = {rho:.4g} >= alpha = {alpha:.4g}: Theorem 3's rate condition fails"
+    rho_r = min(alpha, rho)
+    r2r = lmax * core / (lambda_min_L1 * rho_r)
+    out["rigorous"] = {
+        "radius_sq": r2r,
+        "xi_norm": math.sqrt(r2r),
+        "rate": rho_r,
+        "formula": "||xi||^2 <= lambda_max(P) [sum_i beta^2 phi_i + M kappa/2] / (lambda_min(L1) min(alpha, min_i phi_i tau_i))",
+    }
+    return out
+
+
+# ---------------------------------------------------------------------------- the Design
+def _to_list(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, dict):
+        return {str(k): _to_list(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_to_list(v) for v in x]
+    return x
+
+
+@dataclass
+class Design:
+    """Everything the laws and the analysis need, from :func:`design_containment`.
+
+    Matrices are numpy arrays; :meth:`to_dict` turns them into nested lists (JSON).
+    ``bounds`` holds the residual sets of Theorems 2-4 as numbers (bounds on ``||xi||``; the distance
+    of follower i to the leaders' convex hull is ``<= ||xi_i|| <= ||xi||``).
+    """
+
+    law_kind: str
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray | None
+    P: np.ndarray
+    K: np.ndarray
+    Gamma: np.ndarray
+    alpha: float
+    lmi_margin: float
+    L: np.ndarray | None
+    c1: float | None
+    c2: float | None
+    gammas: dict[str, float]
+    lambda_min_L1: float
+    hull_weights: np.ndarray
+    followers: list[str]
+    leaders: list[str]
+    kappa: float
+    phi: dict[str, float]
+    tau: dict[str, float]
+    bounds: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return int(self.A.shape[0])
+
+    @property
+    def p(self) -> int:
+        return int(self.B.shape[1])
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {k: _to_list(getattr(self, k)) for k in self.__dataclass_fields__}
+        d["version"] = 1
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Design":
+        arr = lambda v: None if v is None else np.asarray(v, dtype=float)  # noqa: E731
+        return cls(
+            law_kind=str(d["law_kind"]),
+            A=arr(d["A"]), B=arr(d["B"]), C=arr(d.get("C")),
+            P=arr(d["P"]), K=arr(d["K"]), Gamma=arr(d["Gamma"]),
+            alpha=float(d["alpha"]), lmi_margin=float(d["lmi_margin"]),
+            L=arr(d.get("L")),
+            c1=None if d.get("c1") is None else float(d["c1"]),
+            c2=None if d.get("c2") is None else float(d["c2"]),
+            gammas={str(k): float(v) for k, v in d.get("gammas", {}).items()},
+            lambda_min_L1=float(d["lambda_min_L1"]),
+            hull_weights=arr(d["hull_weights"]),
+            followers=[str(x) for x in d["followers"]], leaders=[str(x) for x in d["leaders"]],
+            kappa=float(d["kappa"]),
+            phi={str(k): float(v) for k, v in d["phi"].items()},
+            tau={str(k): float(v) for k, v in d["tau"].items()},
+            bounds=dict(d.get("bounds", {})),
+            notes=list(d.get("notes", [])),
+        )
+
+
+def _per_follower(value: float | Mapping[str, float], followers: Sequence[str], name: str) -> dict[str, float]:
+    if isinstance(value, Mapping):
+        missing = [f for f in followers if f not in value]
+        extra = [k for k in value if k not in followers]
+        if missing or extra:
+            raise DesignError(f"{name} per follower: missing {missing}, not followers {extra}; give every follower once")
+        out = {f: float(value[f]) for f in followers}
+    else:
+        out = {f: float(value) for f in followers}
+    bad = [f for f, v in out.items() if not v > 0]
+    if bad:
+        raise DesignError(f"{name} must be > 0; followers {bad} have {[out[f] for f in bad]}")
+    return out
+
+
+def design_containment(
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray | None,
+    graph: ContainmentGraph,
+    law_kind: str,
+    *,
+    kappa: float = 0.1,
+    phi: float | Mapping[str, float] = 0.005,
+    tau: float | Mapping[str, float] = 5.0,
+    leaders: Mapping[str, tuple] | None = None,
+    t_end: float = 50.0,
+    K: np.ndarray | None = None,
+    Gamma: np.ndarray | None = None,
+    P: np.ndarray | None = None,
+    L: np.ndarray | None = None,
+    c1: float | str = "auto",
+    c2: float | str = "auto",
+    c1_factor: float = 1.0,
+    observer_poles: Sequence[complex] | None = None,
+    lmi_margin_min: float = 1e-6,
+    d0: float | Mapping[str, float] = 1.0,
+) -> Design:
+    """Design a containment law of the paper (Theorems 1-4) and its residual-set bounds.
+
+    Parameters
+    ----------
+    A, B, C:
+        Agent model eq. (1). ``C`` is used by the observer kinds (``None`` or ``I`` for state feedback).
+    graph:
+        Validated :class:`ContainmentGraph` (Assumption 1).
+    law_kind:
+        One of :data:`LAW_KINDS`.
+    kappa, phi, tau:
+        Boundary layer width; sigma-modification ``phi_i`` and adaptation rate ``tau_i`` (scalar or
+        per follower) of eq. (acons).
+    leaders:
+        ``{name: (K_j, signal, x0)}`` or ``(K_j, signal, x0, v0)``: leader ``u_j = K_j x_j + w_j(t)``
+        (or ``K_j v_j + w_j`` for the observer kinds). Used for ``gamma_j`` (Assumption 2),
+        ``c2 = "auto"`` and the bounds. May be omitted for the adaptive kinds with ``c2`` unused.
+    t_end:
+        Horizon of ``gamma_j = max ||u_j||`` over ``[0, t_end]``.
+    K, Gamma, P, L:
+        Hand-given matrices (validated): ``P`` must satisfy (7); ``K`` alone is accepted if it equals
+        ``-B^T P^{-1}`` for some P solving (7) (found by :func:`P_from_K`); ``Gamma`` is compared
+        with ``K^T K`` (warning if different); ``L`` must make ``A + L C`` Hurwitz.
+    c1, c2:
+        ``"auto"``: ``c1 = c1_factor / lambda_min(L1)`` (``c1_factor >= 1``), ``c2 = max_j gamma_j``
+        (Theorem 1); a number is checked against these (warning if smaller).
+    observer_poles:
+        Poles of ``A + L C`` for :func:`design_observer` (default there).
+    d0:
+        Initial adaptive gains (only used by the advisor's a-priori estimate; stored in notes).
+    """
+    if law_kind not in LAW_KINDS:
+        raise DesignError(f"law kind {law_kind!r} is unknown; use one of {LAW_KINDS}")
+    A = _mat(A, "A"); n = A.shape[0]
+    if A.shape != (n, n):
+        raise DesignError(f"A has shape {A.shape}; it must be square")
+    B = _mat(B, "B", (n, None)); p = B.shape[1]
+    notes: list[str] = []
+    observer = law_kind in OBSERVER_KINDS
+    if C is not None:
+        C = _mat(C, "C", (None, n))
+    if observer:
+        if C is None:
+            raise DesignError(f"law {law_kind!r} needs the output matrix C (q x n); got None")
+    elif C is not None and not (C.shape == (n, n) and np.allclose(C, np.eye(n))):
+        raise DesignError(
+            f"law {law_kind!r} is state feedback and needs y = x (C = I_{n}); got C = {C.tolist()}. "
+            "Fix: use an observer law ('observer' or 'observer_adaptive') for output feedback."
+        )
+    if not kappa > 0:
+        raise DesignError(f"kappa = {kappa} must be > 0 (boundary-layer width of eq. (satu))")
+    followers = list(graph.followers); leader_names = list(graph.leaders)
+    phi_d = _per_follower(phi, followers, "phi")
+    tau_d = _per_follower(tau, followers, "tau")
+
+    # --- P, K, Gamma -------------------------------------------------------
+    if P is not None:
+        P = _sym(_mat(P, "P", (n, n)))
+        if np.linalg.eigvalsh(P)[0] <= 0:
+            raise DesignError(f"given P is not positive definite (eigenvalues {np.linalg.eigvalsh(P).tolist()})")
+        m = lmi_margin(A, B, P)
+        if m <= 0:
+            raise InfeasibleLMIError(
+                f"given P violates LMI (7): lambda_max(A P + P A^T - 2 B B^T) = {-m:.4g} >= 0. "
+                "Fix: give P = 'auto' (None) or a solution of (7)."
+            )
+        K_P, _ = gains_from_P(B, P)
+        if K is None:
+            K = K_P
+            notes.append("P given by hand; K = -B^T P^-1")
+        else:
+            K = _mat(K, "K", (p, n))
+            if not np.allclose(K, K_P, rtol=1e-3, atol=1e-6):
+                warnings.warn(
+                    f"given K = {K.tolist()} differs from -B^T P^-1 = {K_P.tolist()} of the given P; "
+                    "using the given K, the bounds use the given P", DesignWarning, stacklevel=2)
+            notes.append("P and K given by hand")
+    elif K is not None:
+        K = _mat(K, "K", (p, n))
+        check_stabilizable(A, B)
+        P = P_from_K(A, B, K)
+        notes.append("K given by hand; P recovered by P_from_K (analytic centre of {X = P^-1: B^T X = -K, X A + A^T X - 2K^TK < 0})")
+    else:
+        P = solve_lmi(A, B, margin=lmi_margin_min)
+        K, _ = gains_from_P(B, P)
+        notes.append("P from solve_lmi: max-margin then analytic centre of {A P + P A^T - 2BB^T <= -t1 I, t1 I <= P <= I}")
+    margin = lmi_margin(A, B, P)
+    alpha = alpha_of(A, B, P)
+    KK = K.T @ K
+    if Gamma is None:
+        Gamma = _sym(KK)  # = P^-1 B B^T P^-1 when K = -B^T P^-1 (Theorem 3)
+    else:
+        Gamma = _mat(Gamma, "Gamma", (n, n))
+        if not np.allclose(Gamma, Gamma.T, atol=1e-9 * max(1.0, np.abs(Gamma).max())):
+            raise DesignError(f"Gamma = {Gamma.tolist()} must be symmetric (Theorem 3: Gamma = P^-1 B B^T P^-1)")
+        Gamma = _sym(Gamma)
+        if np.linalg.eigvalsh(Gamma)[0] < -1e-9 * max(1.0, np.abs(Gamma).max()):
+            raise DesignError(f"Gamma = {Gamma.tolist()} must be positive semidefinite")
+        rel = float(np.abs(Gamma - KK).max() / max(np.abs(KK).max(), 1e-300))
+        if rel > 1e-3:
+            warnings.warn(
+                f"given Gamma differs from K^T K = P^-1 B B^T P^-1 by {rel:.2e} (relative); Theorem 3 assumes "
+                "equality", DesignWarning, stacklevel=2)
+        notes.append(f"Gamma given by hand (relative difference to K^T K: {rel:.2e})")
+
+    # --- observer gain -------------------------------------------------------
+    if observer:
+        if L is not None:
+            L = _mat(L, "L", (n, C.shape[0]))
+            _check_observer(A, C, L)
+            notes.append("L given by hand")
+        else:
+            L = design_observer(A, C, observer_poles)
+            notes.append(f"L from design_observer, poles {np.linalg.eigvals(A + L @ C).tolist()}")
+    elif L is not None:
+        notes.append("L given but unused by a state-feedback law")
+        L = None
+
+    # --- leaders' input bounds (Assumption 2) ------------------------------
+    gammas: dict[str, float] = {}
+    leaders = dict(leaders or {})
+    unknown = [k for k in leaders if k not in leader_names]
+    if unknown:
+        raise DesignError(f"leaders {unknown} are not leaders of the graph {leader_names}")
+    for name in leader_names:
+        if name not in leaders:
+            continue
+        spec = tuple(leaders[name])
+        Kj, sig, x0 = spec[0], spec[1], spec[2]
+        v0 = spec[3] if len(spec) > 3 else None
+        if not isinstance(sig, LeaderSignal):
+            sig = LeaderSignal.from_spec(sig, p=p)
+        Kj = _mat(Kj, f"K_{name}", (p, n))
+        if observer:
+            gammas[name] = leader_input_bound(A, B, Kj, x0, sig, t_end, C=C, L=L, v0=v0)
+        else:
+            gammas[name] = leader_input_bound(A, B, Kj, x0, sig, t_end)
+    have_gamma = len(gammas) == len(leader_names) and len(leader_names) > 0
+    gamma_max = max(gammas.values()) if have_gamma else None
+
+    # --- coupling gains (Theorem 1) ----------------------------------------
+    lam = graph.lambda_min_L1
+    c1_v: float | None = None
+    c2_v: float | None = None
+    if law_kind in FIXED_GAIN_KINDS:
+        if c1_factor < 1.0:
+            raise DesignError(f"c1_factor = {c1_factor} must be >= 1 (Theorem 1: c1 >= 1/lambda_min(L1))")
+        if c1 == "auto":
+            c1_v = c1_factor / lam
+        else:
+            c1_v = float(c1)
+            if c1_v * lam < 1.0 - 1e-12:
+                warnings.warn(f"c1 = {c1_v:.4g} < 1/lambda_min(L1) = {1 / lam:.4g}: Theorem 1's condition fails",
+                              DesignWarning, stacklevel=2)
+        if c2 == "auto":
+            if gamma_max is None:
+                raise DesignError(
+                    "c2 = 'auto' needs every leader's (K_j, signal, x0) to bound its input (Assumption 2); "
+                    f"got leaders {sorted(leaders)} of {leader_names}. Fix: pass `leaders` or a number for c2."
+                )
+            c2_v = gamma_max
+        else:
+            c2_v = float(c2)
+            if gamma_max is not None and c2_v < gamma_max:
+                warnings.warn(f"c2 = {c2_v:.4g} < max_j gamma_j = {gamma_max:.4g}: Theorem 1's condition fails",
+                              DesignWarning, stacklevel=2)
+
+    # --- bounds -------------------------------------------------------------
+    M = graph.M
+    bounds: dict[str, Any] = {
+        "note": "bounds on ||xi|| (xi = x_f + (L1^-1 L2 (x) I) x_l, eq. (change)); the distance of follower i "
+        "to the leaders' convex hull is <= ||xi_i|| <= ||xi||",
+        "lambda_max_P": float(np.linalg.eigvalsh(P)[-1]),
+    }
+    if have_gamma:
+        beta = max(gamma_max, 1.0 / lam)
+        bounds["gamma_max"] = gamma_max
+        bounds["theorem1"] = {"xi_norm": 0.0, "formula": "xi -> 0 asymptotically (Theorem 1, discontinuous law)"}
+        bounds["theorem2_D1"] = theorem2_bound(P, alpha, M, kappa, gamma_max, lam)
+        bounds["theorem3_D2"] = theorem3_bound(P, alpha, kappa, [phi_d[f] for f in followers],
+                                               [tau_d[f] for f in followers], beta, lam)
+        if observer:
+            obs = "eq. (sdc) and the leaders' observers"
+        else:
+            obs = "the observer laws"
+        bounds["theorem4"] = {
+            "xi_norm": None,
+            "reason": "Theorem 4 proves uniform ultimate boundedness only. Derived here: the estimation "
+            "error e = v - x obeys e' = (A + L C) e -> 0, so the estimates follow the Theorem 2 (resp. 3) "
+            "network plus an exponentially vanishing input (I (x) L C) e; with V1 (resp. V2) this gives "
+            "limsup ||xi|| <= the D1 (resp. D2 rigorous) bound, with gamma_j computed for the observer-based "
+            f"leader inputs u_j = K_j v_j + w_j ({obs}).",
+            "asymptotic_xi_norm_static": bounds["theorem2_D1"]["xi_norm"],
+            "asymptotic_xi_norm_adaptive": bounds["theorem3_D2"]["rigorous"]["xi_norm"],
+        }
+    else:
+        bounds["reason"] = "leaders' (K_j, signal, x0) not given: gamma_j unknown, no residual-set numbers"
+    relevant = {
+        "discontinuous": "theorem1", "static": "theorem2_D1", "adaptive": "theorem3_D2",
+        "observer": "theorem4", "observer_adaptive": "theorem4",
+    }[law_kind]
+    bounds["applies"] = relevant
+    d0_d = _per_follower(d0, followers, "d0") if law_kind in ADAPTIVE_KINDS else {}
+    if d0_d:
+        bounds["d0"] = d0_d
+    return Design(
+        law_kind=law_kind, A=A, B=B, C=C, P=P, K=K, Gamma=Gamma, alpha=alpha, lmi_margin=margin, L=L,
+        c1=c1_v, c2=c2_v, gammas=gammas, lambda_min_L1=lam, hull_weights=graph.hull_weights,
+        followers=followers, leaders=leader_names, kappa=float(kappa), phi=phi_d, tau=tau_d,
+        bounds=bounds, notes=notes,
+    )

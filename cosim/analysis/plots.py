@@ -1,0 +1,239 @@
+"""Figures of a run, from its log (matplotlib, no pyplot: ``Figure`` objects rendered with Agg,
+so nothing global is touched and no display is needed).
+
+* :func:`fig_states` -- the paper's Figure 2: state components over time, one subplot per
+  component, leaders solid, followers dash-dotted;
+* :func:`fig_gains` -- Figure 3: the coupling gains ``d_i`` of law (acons);
+* :func:`fig_phase` -- phase plane (first two state components) with the leaders' convex hull
+  (a segment for two leaders, a polygon otherwise) at several instants and the followers' paths;
+* :func:`fig_containment` -- ``||xi||`` and each follower's hull distance on a log scale;
+* :func:`fig_timing` -- histograms of the step compute time and of the real-time lateness.
+
+Long runs are decimated for drawing (at most :data:`MAX_POINTS` points per line).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .containment import Analysis, RunData, analyze, load_run
+
+MAX_POINTS = 4000
+
+__all__ = [
+    "MAX_POINTS",
+    "fig_containment",
+    "fig_gains",
+    "fig_phase",
+    "fig_states",
+    "fig_timing",
+    "make_figures",
+    "render_png",
+    "save_figures",
+]
+
+
+def _stride(T: int) -> int:
+    return max(1, -(-T // MAX_POINTS))
+
+
+def _colors(n: int):
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10" if n <= 10 else "tab20"]
+    return [cmap(i % cmap.N) for i in range(n)]
+
+
+def fig_states(run: RunData) -> Figure:
+    """Figure 2 of the paper: ``x_ij(t)``; leaders solid, followers dash-dot."""
+    n = run.X.shape[2] if run.X.ndim == 3 else 0
+    fig = Figure(figsize=(7.0, 2.4 * max(n, 1) + 0.4), layout="constrained")
+    axes = fig.subplots(max(n, 1), 1, sharex=True, squeeze=False)[:, 0]
+    s = _stride(run.t.size)
+    t = run.t[::s]
+    names = run.followers + run.leaders
+    colors = _colors(len(names))
+    for c, ax in enumerate(axes[:n]):
+        for i, name in enumerate(names):
+            leader = i >= run.M
+            ax.plot(t, run.X[::s, i, c], "-" if leader else "-.", color=colors[i],
+                    lw=1.6 if leader else 1.1, label=f"{'leader' if leader else 'follower'} {name}")
+        ax.set_ylabel(f"$x_{{i{c + 1}}}$")
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"state trajectories ({run.state_signal}); leaders solid, followers dash-dot")
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(fontsize=7, ncol=4, loc="best")
+    return fig
+
+
+def fig_gains(run: RunData) -> Figure:
+    """Figure 3 of the paper: the coupling gains ``d_i``."""
+    fig = Figure(figsize=(7.0, 3.2), layout="constrained")
+    ax = fig.subplots()
+    colors = _colors(run.M)
+    for i, f in enumerate(run.followers):
+        if f in run.d:
+            td, dv = run.d[f]
+            s = _stride(td.size)
+            ax.plot(td[::s] * 1e-9, dv[::s], color=colors[i], label=f"$d_{{{f}}}$")
+    if not run.d:
+        ax.text(0.5, 0.5, "no adaptive gains in this log", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("$d_i$")
+    ax.set_title("coupling gains $d_i$ (law (acons))")
+    ax.grid(alpha=0.3)
+    if run.d:
+        ax.legend(fontsize=8, ncol=3)
+    return fig
+
+
+def _hull_polygon(P: np.ndarray) -> np.ndarray:
+    """Vertices (closed) of the 2-D convex hull of points ``P (m, 2)``."""
+    if P.shape[0] <= 2:
+        return P
+    try:
+        from scipy.spatial import ConvexHull
+
+        h = ConvexHull(P)
+        v = P[h.vertices]
+        return np.vstack([v, v[:1]])
+    except Exception:  # noqa: BLE001 - collinear leaders: draw the extreme segment
+        d = P - P.mean(axis=0)
+        u = np.linalg.svd(d)[2][0]
+        proj = d @ u
+        return P[[np.argmin(proj), np.argmax(proj)]]
+
+
+def fig_phase(run: RunData, instants: int = 5) -> Figure:
+    """Phase plane ``(x_1, x_2)``: followers' paths and the leaders' hull at ``instants`` times."""
+    fig = Figure(figsize=(6.4, 5.6), layout="constrained")
+    ax = fig.subplots()
+    if run.X.ndim != 3 or run.X.shape[2] < 2 or run.t.size == 0:
+        ax.text(0.5, 0.5, "phase plane needs 2 state components", ha="center", va="center", transform=ax.transAxes)
+        return fig
+    s = _stride(run.t.size)
+    T = run.t.size
+    ks = np.unique(np.linspace(0, T - 1, instants).round().astype(int))
+    grey = [str(0.75 - 0.6 * i / max(len(ks) - 1, 1)) for i in range(len(ks))]
+    colors = _colors(run.M + len(run.leaders))
+    for j, name in enumerate(run.leaders):
+        ax.plot(run.Xl[::s, j, 0], run.Xl[::s, j, 1], "-", color=colors[run.M + j], lw=0.8, alpha=0.6,
+                label=f"leader {name}")
+    for c, k in enumerate(ks):
+        poly = _hull_polygon(run.Xl[k, :, :2])
+        ax.plot(poly[:, 0], poly[:, 1], "-", color=grey[c], lw=2.0, zorder=3)
+        if poly.shape[0] > 3:
+            ax.fill(poly[:, 0], poly[:, 1], color=grey[c], alpha=0.15, zorder=2)
+        ax.annotate(f"t={run.t[k]:.3g}", poly[0], fontsize=7, color="k")
+        ax.plot(run.Xf[k, :, 0], run.Xf[k, :, 1], "o", ms=3, color=grey[c], zorder=4)
+    for i, f in enumerate(run.followers):
+        ax.plot(run.Xf[::s, i, 0], run.Xf[::s, i, 1], "-.", color=colors[i], lw=1.0, label=f"follower {f}")
+        ax.plot(run.Xf[0, i, 0], run.Xf[0, i, 1], "x", color=colors[i])
+    ax.set_xlabel("$x_{i1}$")
+    ax.set_ylabel("$x_{i2}$")
+    ax.set_title("phase plane: the leaders' hull (grey, darker = later) and the followers")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    return fig
+
+
+def fig_containment(run: RunData, analysis: Analysis | None = None) -> Figure:
+    """``||xi(t)||`` (eq. (change)) and the followers' hull distances, log scale."""
+    a = analysis or analyze(run)
+    fig = Figure(figsize=(7.0, 3.8), layout="constrained")
+    ax = fig.subplots()
+    t = a.series.get("t", run.t)
+    s = _stride(t.size)
+    inside = 1e-12  # distances below this are "inside the hull" (round-off): not drawn on the log scale
+    colors = _colors(run.M)
+    if "xi_norm" in a.series:
+        ax.semilogy(t[::s], np.where(a.series["xi_norm"][::s] > inside, a.series["xi_norm"][::s], np.nan), "k-",
+                    lw=1.6, label=r"$\|\xi\|$")
+    if "hull_distance" in a.series:
+        for i, f in enumerate(run.followers):
+            dist = a.series["hull_distance"][::s, i]
+            ax.semilogy(t[::s], np.where(dist > inside, dist, np.nan), "-", color=colors[i],
+                        lw=0.9, alpha=0.9, label=f"dist({f}, hull)")
+    tol = a.run.get("tol")
+    if tol:
+        ax.axhline(tol, color="tab:green", ls=":", lw=1, label=f"tol {tol:g}")
+    for b in a.bounds:
+        if b.get("applies") and b.get("bound_xi_norm"):
+            ax.axhline(b["bound_xi_norm"], color="tab:red", ls="--", lw=1, label=f"{b['name']} bound")
+    tr = a.run.get("transient_s")
+    if tr and t.size:
+        ax.axvline(float(t[0]) + tr, color="0.5", ls=":", lw=1, label="end of transient")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("containment error")
+    ax.set_title(r"containment error $\|\xi\|$ and distance to the leaders' hull (gaps: inside)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=3)
+    return fig
+
+
+def fig_timing(run: RunData) -> Figure:
+    """Histograms of the per-step compute time and the real-time lateness."""
+    tm = run.log.timing
+    fig = Figure(figsize=(8.0, 3.2), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    for ax, key, label in ((ax1, "compute", "compute time per step [s]"), (ax2, "lateness", "lateness [s]")):
+        v = tm.get(key, np.zeros(0))
+        v = v[np.isfinite(v)]
+        if v.size and np.ptp(v) > 0:
+            ax.hist(v, bins=60, color="tab:blue", alpha=0.8)
+            ax.set_yscale("log")
+        elif v.size:
+            ax.text(0.5, 0.5, f"all {v.size} values = {v[0]:g}", ha="center", va="center", transform=ax.transAxes)
+        else:
+            ax.text(0.5, 0.5, "no timing records", ha="center", va="center", transform=ax.transAxes)
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    ax1.set_ylabel("count")
+    fig.suptitle("timing (/run/timing)")
+    return fig
+
+
+def make_figures(source, analysis: Analysis | None = None) -> dict[str, Figure]:
+    """All figures of a run (``source``: a log path, RunLog or RunData)."""
+    run = source if isinstance(source, RunData) else load_run(source)
+    a = analysis or analyze(run)
+    figs = {
+        "states": fig_states(run),
+        "containment": fig_containment(run, a),
+        "phase": fig_phase(run),
+    }
+    if run.d:
+        figs["gains"] = fig_gains(run)
+    if run.log.timing["step"].size:
+        figs["timing"] = fig_timing(run)
+    return figs
+
+
+def render_png(figs: dict[str, Figure], dpi: int = 110) -> dict[str, bytes]:
+    """Each figure rendered once as PNG bytes (for files and the HTML report alike)."""
+    import io
+
+    out = {}
+    for name, fig in figs.items():
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi)
+        out[name] = buf.getvalue()
+    return out
+
+
+def save_figures(figs: dict[str, Figure] | dict[str, bytes], directory: str | Path, dpi: int = 110) -> list[Path]:
+    """Write ``directory/<name>.png`` for each figure (or pre-rendered PNG bytes)."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    out = []
+    for name, fig in figs.items():
+        p = d / f"{name}.png"
+        if isinstance(fig, bytes):
+            p.write_bytes(fig)
+        else:
+            fig.savefig(p, dpi=dpi)
+        out.append(p)
+    return out

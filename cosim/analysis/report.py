@@ -1,0 +1,122 @@
+"""One self-contained HTML page per run: the analysis tables and the figures (base64 PNG)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+from matplotlib.figure import Figure
+
+from .containment import Analysis, RunData, analyze, load_run
+
+__all__ = ["render_html", "write_html"]
+
+_CSS = """
+body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;color:#222;padding:0 1em}
+h1{font-size:1.4em} h2{font-size:1.15em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
+table{border-collapse:collapse;margin:.5em 0;font-size:.9em} td,th{border:1px solid #ddd;padding:.25em .6em;text-align:right}
+th{background:#f4f4f4} td.l,th.l{text-align:left} .warn{color:#a40;} .bad{color:#b00;font-weight:bold} .ok{color:#070}
+img{max-width:100%;border:1px solid #eee;margin:.4em 0} code{background:#f6f6f6;padding:0 .2em}
+"""
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "&ndash;"
+    if isinstance(v, bool):
+        return '<span class="ok">yes</span>' if v else '<span class="bad">no</span>'
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (list, dict)):
+        return html.escape(json.dumps(v))
+    return html.escape(str(v))
+
+
+def _table(rows: list[dict[str, Any]], cols: list[str] | None = None, first_left: bool = True) -> str:
+    if not rows:
+        return "<p>&ndash;</p>"
+    cols = cols or list(dict.fromkeys(k for r in rows for k in r))
+    head = "".join(f'<th class="{"l" if (i == 0 and first_left) else ""}">{html.escape(c)}</th>' for i, c in enumerate(cols))
+    body = []
+    for r in rows:
+        cells = "".join(
+            f'<td class="{"l" if (i == 0 and first_left) else ""}">{_fmt(r.get(c))}</td>' for i, c in enumerate(cols)
+        )
+        body.append(f"<tr>{cells}</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _kv(d: dict[str, Any]) -> str:
+    return _table([{"key": k, "value": v} for k, v in d.items() if not isinstance(v, dict)])
+
+
+def _png(fig: Figure | bytes, dpi: int = 110) -> str:
+    if not isinstance(fig, bytes):
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi)
+        fig = buf.getvalue()
+    return base64.b64encode(fig).decode("ascii")
+
+
+def render_html(source, analysis: Analysis | None = None, figures: dict[str, Figure | bytes] | None = None) -> str:
+    """The report page as a string (``source``: log path, RunLog or RunData; ``figures``:
+    matplotlib figures or PNG bytes, default :func:`cosim.analysis.plots.make_figures`)."""
+    from .plots import make_figures
+
+    run = source if isinstance(source, RunData) else load_run(source)
+    a = analysis or analyze(run)
+    figs = figures if figures is not None else make_figures(run, a)
+    d = a.to_dict()
+    parts = [
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>",
+        f"<title>cosim run {html.escape(str(d['run'].get('run_id') or Path(a.path).name))}</title>",
+        f"<style>{_CSS}</style></head><body>",
+        f"<h1>cosim run report: <code>{html.escape(Path(a.path).name)}</code></h1>",
+    ]
+    if not d["run"]["complete"]:
+        parts.append('<p class="bad">The log is incomplete (truncated or damaged); analysed up to its last complete record.</p>')
+    if d["warnings"]:
+        parts.append("<ul>" + "".join(f'<li class="warn">{html.escape(w)}</li>' for w in d["warnings"]) + "</ul>")
+    parts += ["<h2>Run</h2>", _kv(d["run"])]
+    if d["containment"]:
+        parts += ["<h2>Containment</h2>", _kv(d["containment"])]
+        rows = [{"follower": f, **r} for f, r in d["followers"].items()]
+        parts.append(_table(rows))
+    if d["gains"]:
+        parts += ["<h2>Adaptive gains d<sub>i</sub></h2>", _table([{"follower": f, **g} for f, g in d["gains"].items()])]
+    if d["bounds"]:
+        parts += [
+            "<h2>Residual-set bounds (design) vs observed ||&xi;||</h2>",
+            _table(d["bounds"], ["name", "applies", "bound_xi_norm", "observed_post_max", "observed_final", "holds",
+                                 "ratio", "judged_by", "formula"]),
+        ]
+    if d["timing"].get("records"):
+        tm = dict(d["timing"])
+        flat = {k: v for k, v in tm.items() if not isinstance(v, dict)}
+        for k in ("compute_s", "lateness_s"):
+            for s, v in (tm.get(k) or {}).items():
+                flat[f"{k}.{s}"] = v
+        parts += ["<h2>Timing</h2>", _kv(flat)]
+    ev = d["events"]
+    parts += ["<h2>Events</h2>", _kv({**ev["counts"], "stop reason": ev["stop_reason"]})]
+    if ev["faults"]:
+        parts.append(_table(ev["faults"]))
+    if d["summary"]:
+        parts += ["<h2>Run summary (cosim.summary)</h2>", _kv(d["summary"])]
+    parts.append("<h2>Figures</h2>")
+    for name, fig in figs.items():
+        parts.append(f"<h3>{html.escape(name)}</h3><img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def write_html(source, path: str | Path, analysis: Analysis | None = None,
+               figures: dict[str, Figure | bytes] | None = None) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(render_html(source, analysis, figures), encoding="utf-8")
+    return p
