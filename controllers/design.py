@@ -31,7 +31,6 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
-import scipy.linalg as sla
 
 from .errors import (
     DesignError,
@@ -446,6 +445,7 @@ class Design:
     tau: dict[str, float]
     bounds: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    gammas_state: dict[str, float] = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -480,6 +480,7 @@ class Design:
             tau={str(k): float(v) for k, v in d["tau"].items()},
             bounds=dict(d.get("bounds", {})),
             notes=list(d.get("notes", [])),
+            gammas_state={str(k): float(v) for k, v in d.get("gammas_state", {}).items()},
         )
 
 
@@ -641,6 +642,7 @@ def design_containment(
 
     # --- leaders' input bounds (Assumption 2) ------------------------------
     gammas: dict[str, float] = {}
+    gammas_state: dict[str, float] = {}  # state-feedback leader bounds (no observer transient), for the advisor
     leaders = dict(leaders or {})
     unknown = [k for k in leaders if k not in leader_names]
     if unknown:
@@ -654,10 +656,11 @@ def design_containment(
         if not isinstance(sig, LeaderSignal):
             sig = LeaderSignal.from_spec(sig, p=p)
         Kj = _mat(Kj, f"K_{name}", (p, n))
+        gammas_state[name] = leader_input_bound(A, B, Kj, x0, sig, t_end)
         if observer:
             gammas[name] = leader_input_bound(A, B, Kj, x0, sig, t_end, C=C, L=L, v0=v0)
         else:
-            gammas[name] = leader_input_bound(A, B, Kj, x0, sig, t_end)
+            gammas[name] = gammas_state[name]
     have_gamma = len(gammas) == len(leader_names) and len(leader_names) > 0
     gamma_max = max(gammas.values()) if have_gamma else None
 
@@ -730,5 +733,5 @@ def design_containment(
         law_kind=law_kind, A=A, B=B, C=C, P=P, K=K, Gamma=Gamma, alpha=alpha, lmi_margin=margin, L=L,
         c1=c1_v, c2=c2_v, gammas=gammas, lambda_min_L1=lam, hull_weights=graph.hull_weights,
         followers=followers, leaders=leader_names, kappa=float(kappa), phi=phi_d, tau=tau_d,
-        bounds=bounds, notes=notes,
+        bounds=bounds, notes=notes, gammas_state=gammas_state,
     )

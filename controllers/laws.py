@@ -28,6 +28,10 @@ Exact zero-order-hold advance. The lockstep holds ``u_i`` and ``y_i`` constant o
 * adaptive gain ``d' = tau (-phi d + s)`` with ``s_k = e_k^T Gamma e_k + ||K e_k||`` held (computed by the
   step's :meth:`command`): ``d_{k+1} = exp(-tau phi h) d_k + (1 - exp(-tau phi h)) / phi * s_k``.
 
+Note: the observer sees ``y`` held over the step (that is what the co-simulation delivers), so in the
+sampled loop the estimation error ``v - x`` follows ``e' = (A + L C) e`` only up to O(h) (it picks up
+``(Gamma_u - B_d) u`` per step); in continuous time it is exact (tested: the discrepancy is first order in h).
+
 Call order per step (ARCHITECTURE): ``exchanged`` -> ``command`` -> ``advance``; ``advance`` uses the
 ``s_k`` of the preceding ``command``.
 
@@ -41,12 +45,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
 
-from .design import ADAPTIVE_KINDS, FIXED_GAIN_KINDS, LAW_KINDS, OBSERVER_KINDS, Design
+from .design import FIXED_GAIN_KINDS, LAW_KINDS, OBSERVER_KINDS, Design
 from .errors import DesignError
 from .graph import ContainmentGraph
 from .signals import LeaderSignal

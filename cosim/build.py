@@ -94,7 +94,7 @@ def check_macro_step(s: Scenario, design: Design, graph: ContainmentGraph | None
     law = s.spec.law
     if law.step_check == "off":
         return "ok", "macro-step check disabled by law.step_check = 'off'"
-    advice = advise_step(design, graph, law.kind, kappa=law.kappa, phi=law.phi, tau=law.tau, d0=law.d0)
+    advice = advise_step(design, graph, law.kind, kappa=law.kappa, d0=law.d0)
     level, message = check_step(s.spec.run.step, advice)
     if level == "refuse" and law.step_check == "refuse":
         raise StepSizeError(f"{s.path or s.name}: run.step = {s.spec.run.step:g} s: {message} "

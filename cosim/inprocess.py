@@ -128,29 +128,40 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         recorder = SignalRecorder(log, names, plants, laws) if log is not None else None
         bar = _progress(steps, progress)
         adaptive = s.spec.law.kind in ADAPTIVE_LAWS
+        # bound methods hoisted out of the loop: this loop is the in-process speed
+        hot = [(a.index, a.neighbors, a.plant.get_outputs, a.law.exchanged, a.law.command,
+                a.plant.set_inputs, a.plant.step, a.law.advance) for a in agents]
         for k in range(steps + 1):
             t_ns = k * h_ns
             t = t_ns * 1e-9
-            for a in agents:
-                y = a.plant.get_outputs()
-                Y[a.index] = y
-                V[a.index] = a.law.exchanged(y)
+            for i, _, get_outputs, exchanged, _, _, _, _ in hot:
+                y = get_outputs()
+                Y[i] = y
+                V[i] = exchanged(y)
             record = recorder is not None and (k % every == 0 or k == steps)
-            for a in agents:
-                y = Y[a.index]
-                u = a.law.command(t, y, V[a.neighbors])
-                if record or k == steps:
+            if record or k == steps:
+                U = [command(t, Y[i], V[nb]) for i, nb, _, _, command, _, _, _ in hot]
+                for a, u in zip(agents, U):
                     x = a.plant.get_state()
                     d = a.law.internals().get("d") if adaptive else None
-                    _check_finite(a.name, k, t, y, u, x, d)
+                    _check_finite(a.name, k, t, Y[a.index], u, x, d)
                     if record:
-                        recorder.record(t_ns, a.name, y, u, V[a.index], x, d)
-                if k < steps:
-                    a.plant.set_inputs(u)
-                    a.plant.step(t_ns, h_ns)
-                    a.law.advance(h, y, u)
-            if record:
-                log.write_timing(t_ns, k, time.perf_counter() - wall0, 0.0, 0.0)
+                        recorder.record(t_ns, a.name, Y[a.index], u, V[a.index], x, d)
+                if record:
+                    log.write_timing(t_ns, k, time.perf_counter() - wall0, 0.0, 0.0)
+                if k == steps:
+                    break
+                for (i, _, _, _, _, set_inputs, step, advance), u in zip(hot, U):
+                    set_inputs(u)
+                    step(t_ns, h_ns)
+                    advance(h, Y[i], u)
+            else:
+                for i, nb, _, _, command, set_inputs, step, advance in hot:
+                    y = Y[i]
+                    u = command(t, y, V[nb])
+                    set_inputs(u)
+                    step(t_ns, h_ns)
+                    advance(h, y, u)
             if bar is not None and k % 1000 == 0:
                 bar.update(min(1000, steps - bar.n))
                 bar.set_postfix_str(f"t={t:.3f}s", refresh=False)
@@ -183,8 +194,9 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
 
 
 def _check_finite(agent: str, k: int, t: float, y, u, x, d) -> None:
+    # one sum per signal: it is non-finite exactly when an entry is (or the loop overflowed)
     for sig, val in (("y", y), ("u", u), ("x", x)):
-        if val is not None and not np.all(np.isfinite(val)):
+        if val is not None and not math.isfinite(val.sum()):
             raise DivergenceError(f"agent {agent}: {sig} is not finite at step {k} (t = {t:g} s): the loop "
                                   "diverged (macro step too large for the law's gain?)")
     if d is not None and not math.isfinite(d):

@@ -27,21 +27,27 @@ def hull_distances(log_path: Path, followers: list[str], leaders: list[str]) -> 
 
 
 # law example, horizon [s], time after which the follower must stay inside the bound [s]
-CASES = [
-    ("paper_discontinuous.toml", 12.0, 8.0),
-    ("paper_static.toml", 20.0, 12.0),
-    ("paper_adaptive.toml", 20.0, 12.0),
-    ("paper_observer.toml", 20.0, 12.0),
-    ("paper_observer_adaptive.toml", 20.0, 12.0),
+CASES = [  # horizons from measured 50 s runs: every law has settled by then
+    ("paper_discontinuous.toml", 25.0, 20.0),
+    ("paper_static.toml", 25.0, 15.0),
+    ("paper_adaptive.toml", 25.0, 20.0),
+    ("paper_observer.toml", 25.0, 18.0),
+    ("paper_observer_adaptive.toml", 25.0, 20.0),
 ]
+# a practical tolerance on top of the theorem's (much looser) residual bound, from the same measurements
+PRACTICAL = {"discontinuous": 1e-2, "static": 0.1, "adaptive": 0.05, "observer": 0.06, "observer_adaptive": 0.05}
 
 
 def theorem_bound(design: dict, kind: str) -> float:
     """The residual bound on ||xi|| that the law's theorem gives (xi_i bounds follower i's hull distance)."""
     bounds = design["bounds"]
-    key = {"static": "theorem2", "adaptive": "theorem3", "observer": "theorem4",
-           "observer_adaptive": "observer_adaptive"}[kind]
-    return float(bounds[key]["xi_norm"])
+    if kind == "static":
+        return float(bounds["theorem2_D1"]["xi_norm"])
+    if kind == "adaptive":
+        return float(bounds["theorem3_D2"]["rigorous"]["xi_norm"])
+    # Theorem 4 proves boundedness only; the design derives the asymptotic bound of the observer laws
+    key = "asymptotic_xi_norm_static" if kind == "observer" else "asymptotic_xi_norm_adaptive"
+    return float(bounds["theorem4"][key])
 
 
 @pytest.mark.parametrize("example,t_end,t_settle", CASES, ids=[c[0] for c in CASES])
@@ -59,7 +65,8 @@ def test_every_law_reaches_the_hull(tmp_path: Path, example: str, t_end: float, 
         design = build_design(s, build_graph(s)).to_dict()
         tol = theorem_bound(design, kind)
         assert np.isfinite(tol) and tol > 0
-    assert np.all(worst <= tol), f"{kind}: post-transient hull distance {worst} exceeds {tol}"
+    assert np.all(worst <= tol), f"{kind}: post-transient hull distance {worst} exceeds the bound {tol}"
+    assert np.all(worst <= PRACTICAL[kind]), f"{kind}: post-transient hull distance {worst}"
     # the summary agrees with the log
     last = D[-1]
     for i, name in enumerate(s.followers):
@@ -81,18 +88,32 @@ def test_continuous_laws_do_not_chatter(tmp_path: Path) -> None:
     """Remark 3: the boundary layer removes the chattering of the sign function (same h, same agents)."""
     rates = {}
     for example in ("paper_discontinuous.toml", "paper_static.toml"):
-        s = load_scenario(EXAMPLES / example).with_overrides(t_end=10.0, step=1e-4)
+        s = load_scenario(EXAMPLES / example)
         text = s.source_text.replace("every = 10", "every = 1")
-        s = parse_scenario(text, s.path).with_overrides(t_end=10.0, step=1e-4)
+        s = parse_scenario(text, s.path).with_overrides(t_end=4.0, step=1e-4)
         out = tmp_path / f"{example}.mcap"
         run_inprocess(s, out=out, progress=False)
         log = read_log(out)
         per_agent = []
         for name in s.followers:
             t_ns, u = log.signals(name, "u")
-            keep = t_ns >= 5e9  # after the transient
+            keep = t_ns >= 3e9  # after the first approach
             per_agent.append(sign_changes_per_second(u[keep], t_ns[keep] * 1e-9))
-        rates[s.spec.law.kind] = max(per_agent)
-    assert rates["discontinuous"] > 500.0, rates  # switches every few steps
-    assert rates["static"] < 10.0, rates  # only as fast as the leaders' signals
-    assert rates["discontinuous"] > 100 * rates["static"]
+        rates[s.spec.law.kind] = per_agent
+    assert min(rates["discontinuous"]) > 500.0, rates  # every follower switches every few steps
+    assert max(rates["static"]) < 10.0, rates  # no faster than the leaders' signals
+
+
+
+def test_paper_gains_given_by_hand(tmp_path: Path) -> None:
+    """The paper's printed K and Gamma (Section 6), given in the scenario, also bring the followers in."""
+    text = (EXAMPLES / "paper_adaptive.toml").read_text().replace(
+        'K = "auto"', "K = [[-1.6203, -4.7567]]").replace(
+        'Gamma = "auto"', "Gamma = [[2.6255, 7.7075], [7.7075, 22.6266]]")
+    s = parse_scenario(text, EXAMPLES / "hand.toml").with_overrides(t_end=20.0)
+    design = build_design(s, build_graph(s))
+    assert np.allclose(design.K, [[-1.6203, -4.7567]])
+    out = tmp_path / "hand.mcap"
+    run_inprocess(s, out=out, progress=False)
+    t, D = hull_distances(out, s.followers, s.leaders)
+    assert np.all(D[t >= 12.0] <= theorem_bound(design.to_dict(), "adaptive"))

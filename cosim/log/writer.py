@@ -24,6 +24,7 @@ from .schema import (
     file_descriptor_set,
     sample_value_prefix,
 )
+from ._fast_chunk import install as install_fast_chunks
 from .schema import _T_PACK  # noqa: PLC2701 - the hot path packs (tag, t) itself
 
 LOG_FORMAT = "1"
@@ -84,6 +85,9 @@ class RunLogWriter:
         the chunk in progress; :meth:`flush` closes it early.
     compression
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
+    fast_chunks
+        Serialize chunk records with :mod:`cosim.log._fast_chunk` (same bytes, ~2x faster);
+        False uses mcap's stock chunk builder.
     flush_every_s
         If set, :meth:`write_timing` closes the chunk in progress when this much wall-clock time
         passed since the last flush (bounds the loss on a crash in real-time runs).
@@ -105,6 +109,7 @@ class RunLogWriter:
         chunk_size: int = 1024 * 1024,
         compression: str = "zstd",
         flush_every_s: float | None = None,
+        fast_chunks: bool = True,
     ) -> None:
         comp = {
             "zstd": CompressionType.ZSTD,
@@ -125,6 +130,7 @@ class RunLogWriter:
         self._last_flush = time.monotonic()
         try:
             self._w = Writer(self._stream, chunk_size=int(chunk_size), compression=comp)
+            self.fast_chunks = fast_chunks and install_fast_chunks(self._w)
             self._w.start(
                 profile="", library=f"cosim/{_pkg_version('cosim')} mcap-python/{_pkg_version('mcap')}"
             )

@@ -30,7 +30,10 @@ class StateSpacePlant:
         self.x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).reshape(n)
         self.n_states, self.n_inputs, self.n_outputs = n, p, q
         self._has_d = bool(np.any(self.D))
+        # y = x needs no multiply: the common state-feedback case stays cheap in the hot loop
+        self._y_is_x = not self._has_d and self.C.shape == (n, n) and np.array_equal(self.C, np.eye(n))
         self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._h_ns = -1
         self.reset()
 
     def reset(self) -> None:
@@ -38,9 +41,12 @@ class StateSpacePlant:
         self.u = np.zeros(self.n_inputs)
 
     def set_inputs(self, u: np.ndarray) -> None:
-        self.u = np.asarray(u, dtype=float).reshape(self.n_inputs)
+        self.u = u if type(u) is np.ndarray and u.shape == (self.n_inputs,) else \
+            np.asarray(u, dtype=float).reshape(self.n_inputs)
 
     def get_outputs(self) -> np.ndarray:
+        if self._y_is_x:
+            return self.x  # step() rebinds self.x, so the caller's reference stays y(t_k)
         y = self.C @ self.x
         return y + self.D @ self.u if self._has_d else y
 
@@ -48,11 +54,13 @@ class StateSpacePlant:
         return self.x.copy()
 
     def step(self, t_ns: int, h_ns: int) -> None:
-        disc = self._cache.get(h_ns)
-        if disc is None:
-            disc = self._cache[h_ns] = zoh_discretize(self.A, self.B, h_ns * 1e-9)
-        phi, gam = disc
-        self.x = phi @ self.x + gam @ self.u
+        if h_ns != self._h_ns:
+            disc = self._cache.get(h_ns)
+            if disc is None:
+                disc = self._cache[h_ns] = zoh_discretize(self.A, self.B, h_ns * 1e-9)
+            self._phi, self._gam = disc
+            self._h_ns = h_ns
+        self.x = self._phi @ self.x + self._gam @ self.u
 
     def close(self) -> None:
         pass

@@ -225,3 +225,22 @@ def test_size_is_small(tmp_path):
                 w.write_sample(c, k * H_NS, s)
     size = p.stat().st_size
     assert size < 20000 * 30, size  # raw payload+record is 58 bytes/message
+
+
+def test_fast_chunk_builder_writes_the_same_bytes_as_mcap(tmp_path):
+    """cosim.log._fast_chunk only speeds up serialization: the file is byte-identical."""
+    outs = []
+    for fast in (False, True):
+        p = tmp_path / f"f{fast}.mcap"
+        with RunLogWriter(p, run_meta={"run_id": "same"}, chunk_size=3000, fast_chunks=fast) as w:
+            assert w.fast_chunks is fast
+            chs = [w.channel(a, s) for a in "123" for s in ("x", "d")]
+            for k in range(500):
+                for i, c in enumerate(chs):
+                    w.write_sample(c, k * H_NS, np.array([k, i, -k * 0.5])[: 1 + i % 3])
+                w.write_timing(k * H_NS, k, k * 1e-3, 1e-4, 0.0)
+                if k == 250:
+                    w.channel("4", "y")  # a channel registered mid-run lands inside a chunk
+                    w.event(k * H_NS, "fault", "late channel")
+        outs.append(p.read_bytes())
+    assert outs[0] == outs[1]

@@ -1,0 +1,221 @@
+"""Replay one agent's controller offline on the inputs recorded in its log.
+
+The law object is rebuilt exactly as the run built it -- :func:`cosim.build.build_laws` on the
+scenario text and the design (``Design.from_dict``) stored in the log -- and fed, at every recorded
+step ``k``, the agent's own recorded measurement ``y_i(t_k)`` and its in-neighbours' recorded
+exchanged values ``v_j(t_k)`` (in ``law.neighbors`` order), following the lockstep of
+docs/ARCHITECTURE.md (``exchanged`` -> ``command`` -> ``advance``). Its outputs are compared with the
+recorded ``u_i``, ``v_i`` and (adaptive laws) ``d_i``.
+
+Two modes:
+
+* ``free`` -- the law starts from its initial state and runs on its own (``advance`` with its own
+  ``u``) through every step. Exact only when the log recorded every macro step (``log_every = 1``):
+  then a deterministic runner must be reproduced to round-off.
+* ``per-step`` -- at each recorded step the law's internal state (``d_i``, observer ``v_i``) is set
+  from the log, and one ``command`` is compared. Works for any decimation, checks the command map
+  but not the internal dynamics.
+
+``auto`` (default) uses ``free`` when every step was recorded, else ``per-step``, and says so.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.log import RunLog, read_log
+
+DEFAULT_ATOL = 1e-9
+
+__all__ = ["DEFAULT_ATOL", "ReplayError", "ReplayResult", "format_text", "rebuild_laws", "replay"]
+
+
+class ReplayError(ValueError):
+    """The log lacks what a replay needs (scenario, design, channels)."""
+
+
+@dataclass
+class ReplayResult:
+    path: str
+    agent: str
+    role: str
+    law: str
+    mode: str
+    exact: bool  # free re-run over every step
+    steps: int
+    atol: float
+    max_abs: dict[str, float]  # signal -> max |replayed - recorded|
+    first_exceed_t: dict[str, float | None]
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return all(v <= self.atol for v in self.max_abs.values())
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "path": self.path, "agent": self.agent, "role": self.role, "law": self.law, "mode": self.mode,
+            "exact": self.exact, "steps": self.steps, "atol": self.atol, "passed": self.passed,
+            "max_abs": self.max_abs, "first_exceed_t": self.first_exceed_t, "notes": self.notes,
+        }
+
+
+def _scenario(log: RunLog):
+    from cosim.scenario import Scenario, ScenarioError, ScenarioModel, parse_scenario
+
+    if not log.scenario_text:
+        raise ReplayError(f"{log.path}: the log has no scenario.toml attachment; cannot rebuild the laws")
+    try:
+        return parse_scenario(log.scenario_text), []
+    except ScenarioError as exc:
+        # e.g. an FMU plant whose file is not here: the laws do not need the plants
+        try:
+            spec = ScenarioModel.model_validate(tomllib.loads(log.scenario_text))
+        except Exception:  # noqa: BLE001
+            raise ReplayError(f"{log.path}: the stored scenario is not valid: {exc}") from None
+        return Scenario(spec, log.scenario_text, None), [f"scenario validation skipped ({exc.problems[0]})"]
+
+
+def rebuild_laws(log: RunLog):
+    """``(laws, design, scenario, notes)``: the run's law objects rebuilt from the log alone."""
+    from cosim.build import build_design, build_laws
+
+    s, notes = _scenario(log)
+    design = None
+    if log.design:
+        from controllers.design import Design
+
+        try:
+            design = Design.from_dict(log.design)
+        except (KeyError, TypeError, ValueError) as exc:
+            notes.append(f"the stored design is incomplete ({exc!r}); redesigned from the scenario")
+    if design is None:
+        if not log.design:
+            notes.append("no design.json in the log; redesigned from the scenario (may differ from the run's)")
+        design = build_design(s)
+    return build_laws(s, design), design, s, notes
+
+
+def _aligned(log: RunLog, keys: list[tuple[str, str]]) -> tuple[np.ndarray, list[np.ndarray]]:
+    series = [log.signals(a, s) for a, s in keys]
+    t = series[0][0]
+    if all(x[0].shape == t.shape and np.array_equal(x[0], t) for x in series[1:]):
+        return t, [x[1] for x in series]
+    from functools import reduce
+
+    common = reduce(np.intersect1d, [x[0] for x in series])
+    return common, [x[1][np.searchsorted(x[0], common)] for x in series]
+
+
+def replay(
+    source: str | Path | RunLog,
+    agent: str,
+    *,
+    mode: str = "auto",
+    atol: float = DEFAULT_ATOL,
+) -> ReplayResult:
+    """Re-run ``agent``'s law on the recorded inputs; see the module docstring."""
+    if mode not in ("auto", "free", "per-step"):
+        raise ValueError(f"replay mode {mode!r}: use 'auto', 'free' or 'per-step'")
+    log = source if isinstance(source, RunLog) else read_log(source)
+    agent = str(agent)
+    laws, design, s, notes = rebuild_laws(log)
+    if agent not in laws:
+        raise ReplayError(f"{log.path}: no agent {agent!r} in the scenario (agents {list(laws)})")
+    law = laws[agent]
+    notes += list(log.warnings)
+    keys = [(agent, "y"), (agent, "u"), (agent, "v")]
+    internals0 = law.internals()
+    has_d = "d" in internals0 and log.has(agent, "d")
+    if has_d:
+        keys.append((agent, "d"))
+    keys += [(j, "v") for j in law.neighbors]
+    missing = [f"/agent/{a}/{sg}" for a, sg in keys if not log.has(a, sg)]
+    if missing:
+        raise ReplayError(f"{log.path}: replay of agent {agent} needs channels {missing}, not in the log")
+    t_ns, arrays = _aligned(log, keys)
+    Y, U, Vown = arrays[0], arrays[1], arrays[2]
+    D = arrays[3][:, 0] if has_d else None
+    VN = np.stack(arrays[4 if has_d else 3 :], axis=1) if law.neighbors else np.zeros((t_ns.size, 0, Y.shape[1]))
+    h_ns = log.h_ns or s.h_ns
+    h = h_ns * 1e-9
+    every_step = t_ns.size > 0 and t_ns[0] == 0 and bool(np.all(np.diff(t_ns) == h_ns))
+    if mode == "auto":
+        mode = "free" if every_step else "per-step"
+        if not every_step:
+            every = log.log_every
+            notes.append(
+                f"the log did not record every macro step (log_every = {every if every else '?'}): a free re-run "
+                "is impossible; per-step check used (internal state set from the log at each recorded step; "
+                "checks the command, not the internal dynamics)"
+            )
+    elif mode == "free" and not every_step:
+        notes.append("free re-run on a log that skipped steps: NOT exact (the law advances over recorded steps only, "
+                     "with h = the recorded spacing)")
+    exact = mode == "free" and every_step
+
+    T = t_ns.size
+    u_rep = np.empty_like(U)
+    v_rep = np.empty_like(Vown)
+    d_rep = np.empty(T) if has_d else None
+    law.reset()
+    int_keys = list(internals0)
+    for k in range(T):
+        tk = int(t_ns[k])
+        y = Y[k]
+        if mode == "per-step":
+            parts = []
+            for key in int_keys:
+                if key == "v":
+                    parts.append(Vown[k])
+                elif key == "d" and has_d:
+                    parts.append([D[k]])
+            if parts:
+                law.set_state(np.concatenate([np.asarray(p, float).ravel() for p in parts]))
+        v_rep[k] = law.exchanged(y)
+        u = law.command(tk * 1e-9, y, VN[k])
+        u_rep[k] = u
+        if has_d:
+            d_rep[k] = law.internals()["d"]
+        if mode == "free" and k + 1 < T:
+            law.advance((int(t_ns[k + 1]) - tk) * 1e-9 if not every_step else h, y, u)
+
+    max_abs: dict[str, float] = {}
+    first: dict[str, float | None] = {}
+    checks = [("u", u_rep, U), ("v", v_rep, Vown)] + ([("d", d_rep, D)] if has_d else [])
+    if mode == "per-step":
+        set_from_log = [k for k in int_keys if k in ("v", "d")]
+        checks = [c for c in checks if c[0] not in set_from_log]
+        if set_from_log:
+            notes.append(f"per-step: {', '.join(set_from_log)} set from the log at each step, so not compared")
+    for name, rep, rec in checks:
+        with np.errstate(invalid="ignore"):
+            err = np.abs(np.asarray(rep) - np.asarray(rec))
+        err = np.where(np.isnan(err), np.inf, err)
+        per = err.reshape(T, -1).max(axis=1) if T else np.zeros(0)
+        max_abs[name] = float(per.max()) if T else 0.0
+        bad = np.flatnonzero(per > atol)
+        first[name] = float(t_ns[bad[0]] * 1e-9) if bad.size else None
+    return ReplayResult(
+        path=str(log.path), agent=agent, role=law.role, law=type(law).__name__, mode=mode, exact=exact,
+        steps=int(T), atol=atol, max_abs=max_abs, first_exceed_t=first, notes=notes,
+    )
+
+
+def format_text(r: ReplayResult) -> str:
+    lines = [
+        f"replay of agent {r.agent} ({r.role}, {r.law}) from {r.path}",
+        f"  mode {r.mode}{' (exact: every step recorded)' if r.exact else ''}, {r.steps} steps, atol {r.atol:g}",
+    ]
+    for name, v in r.max_abs.items():
+        ft = r.first_exceed_t[name]
+        lines.append(f"  {name}: max |replayed - recorded| = {v:.3e}" + (f"  (first above atol at t = {ft:.6g} s)" if ft is not None else ""))
+    for n in r.notes:
+        lines.append(f"note: {n}")
+    lines.append("MATCH" if r.passed else "DIFFER")
+    return "\n".join(lines)

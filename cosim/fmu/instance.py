@@ -1,0 +1,431 @@
+"""One instance of one FMU (FMI 2.0 / 3.0; Co-Simulation or Model Exchange) -- the FMI choke point.
+
+``FMUInstance`` owns everything FMPy gives us at the lowest level (the loaded shared library and its raw
+ctypes functions) and adds what we need to trust FMUs from other tools:
+
+* **own copy per owner.** Each instance extracts the FMU into its own temporary directory and loads that
+  copy of the shared library. The dynamic loader identifies a library by its file (device, inode), so two
+  agents that use the same ``.fmu`` get two independent libraries: an FMU that keeps global state per
+  loaded library cannot leak state between agents. FMUs that run Python (pythonfmu) share the host
+  interpreter; their model module is re-imported per instance (removed from ``sys.modules`` first), so
+  module globals are per agent too.
+* **one choke point.** Every FMI function is called through ``call(fname, *args)``, which checks the
+  status and raises ``PlantError`` naming the owner (the agent), the FMI function, the status and the
+  FMU's last log messages. ``fmi*Instantiate`` returning NULL is reported the same way.
+* **names, not value references.** Variables are resolved by name through the model description
+  (``cosim.fmu.info.find_variable``); value references are taken from the resolved variable, with its
+  own type, so reused/aliased value references are harmless.
+* **what we cannot do is refused:** FMI 1.0, Scheduled-Execution-only FMUs, a missing binary for this
+  platform, an interface the FMU does not declare.
+
+The instance lifecycle: construct (extract, load, instantiate) -> ``initialize(values)`` (values set
+before initialisation, then enter/exit initialisation, for ME the initial event iteration and continuous
+time mode) -> use -> ``reset()`` (FMI reset, or re-instantiation if the FMU cannot reset) -> ``free()``.
+After an error the instance is broken: only ``free()`` may follow.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import shutil
+import sys
+import tempfile
+from collections import deque
+from ctypes import POINTER, byref, c_bool, c_char_p, c_double, c_int, c_uint, c_void_p
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from cosim.fmu.info import FMUReadError, element_count, find_variable, flatten, kinds, read_md
+from cosim.plants.base import PlantError
+
+log = logging.getLogger("cosim.fmu")
+
+_LABELS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+OK, WARNING, DISCARD, ERROR, FATAL, PENDING = range(6)
+
+Interface = Literal["auto", "cs", "me"]
+
+
+def status_label(st: int) -> str:
+    return _LABELS[st] if 0 <= st < len(_LABELS) else f"illegal status {st}"
+
+
+def choose_kind(md, interface: Interface, owner: str) -> str:
+    """``"CS"`` or ``"ME"`` for the requested interface, or PlantError saying why the FMU cannot be used."""
+    ks = kinds(md)
+    if md.fmiVersion == "1.0":
+        raise PlantError(f"agent {owner!r}: FMI 1.0 FMUs are not supported (need FMI 2.0 or 3.0)")
+    if interface == "cs":
+        if "CS" not in ks:
+            raise PlantError(f"agent {owner!r}: interface = 'cs' but the FMU declares no Co-Simulation "
+                             f"interface (it has: {', '.join(ks) or 'none'})")
+        return "CS"
+    if interface == "me":
+        if "ME" not in ks:
+            raise PlantError(f"agent {owner!r}: interface = 'me' but the FMU declares no Model Exchange "
+                             f"interface (it has: {', '.join(ks) or 'none'})")
+        return "ME"
+    if "CS" in ks:
+        return "CS"
+    if "ME" in ks:
+        return "ME"
+    if "SE" in ks:
+        raise PlantError(f"agent {owner!r}: the FMU supports only Scheduled Execution, which cosim cannot "
+                         "drive (a plant needs Co-Simulation or Model Exchange)")
+    raise PlantError(f"agent {owner!r}: the FMU declares neither Co-Simulation nor Model Exchange")
+
+
+_ONCE_PER_PROCESS: dict[str, str] = {}  # guid -> owner, for canBeInstantiatedOnlyOncePerProcess FMUs
+
+
+class FMUInstance:
+    """One FMU instance with its own extracted copy. See the module docstring."""
+
+    def __init__(self, path: str | Path, owner: str, interface: Interface = "auto",
+                 work_dir: str | Path | None = None, md=None) -> None:
+        self.owner = str(owner)
+        self.path = Path(path)
+        self.c: int | None = None
+        self.broken: str | None = None
+        self.initialized = False
+        self.messages: deque[str] = deque(maxlen=50)
+        self._dir: Path | None = None
+        self._lib = None
+        self._fatal = False
+        self._once_key: str | None = None
+        try:
+            self.md = md if md is not None else read_md(self.path)
+        except FMUReadError as e:
+            raise PlantError(f"agent {self.owner!r}: {e}") from None
+        self.fmi = int(self.md.fmiVersion.split(".")[0])
+        self.kind = choose_kind(self.md, interface, self.owner)
+        self.it = self.md.coSimulation if self.kind == "CS" else self.md.modelExchange
+        if getattr(self.it, "canBeInstantiatedOnlyOncePerProcess", False):
+            key = str(self.md.guid)
+            other = _ONCE_PER_PROCESS.get(key)
+            if other is not None:
+                raise PlantError(f"agent {self.owner!r}: the FMU {self.path.name} can be instantiated only once "
+                                 f"per process and agent {other!r} already uses it; run these agents in separate "
+                                 "processes (distributed runtime) or use another FMU")
+            _ONCE_PER_PROCESS[key] = self.owner
+            self._once_key = key
+        try:
+            self._load(work_dir)
+            self._instantiate()
+        except BaseException:
+            self.free()
+            raise
+
+    # ---- loading ----------------------------------------------------------------------------------------
+
+    def _load(self, work_dir: str | Path | None) -> None:
+        import fmpy
+        from fmpy import fmi2, fmi3
+
+        safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in self.owner)[:40]
+        if work_dir is not None:
+            Path(work_dir).mkdir(parents=True, exist_ok=True)
+        self._dir = Path(tempfile.mkdtemp(prefix=f"cosim_{safe}_", dir=work_dir))
+        try:
+            fmpy.extract(str(self.path), str(self._dir))
+        except Exception as e:
+            raise PlantError(f"agent {self.owner!r}: cannot extract {self.path}: {type(e).__name__}: {e}") from None
+        ident = self.it.modelIdentifier
+        plat = fmpy.platform if self.fmi == 2 else fmpy.platform_tuple
+        lib = self._dir / "binaries" / plat / (ident + fmpy.sharedLibraryExtension)
+        if not lib.is_file():
+            have = sorted(p.name for p in (self._dir / "binaries").glob("*")) if (self._dir / "binaries").is_dir() else []
+            raise PlantError(f"agent {self.owner!r}: the FMU {self.path.name} has no binary for this platform "
+                             f"(binaries/{plat}/{lib.name}); it has: {', '.join(have) or 'no binaries'}")
+        cls = {(2, "CS"): fmi2.FMU2Slave, (2, "ME"): fmi2.FMU2Model,
+               (3, "CS"): fmi3.FMU3Slave, (3, "ME"): fmi3.FMU3Model}[(self.fmi, self.kind)]
+        self._python_fmu = (self._dir / "resources" / "slavemodule.txt").is_file()
+        try:
+            self._lib = cls(guid=self.md.guid, unzipDirectory=str(self._dir), modelIdentifier=ident,
+                            instanceName=self.owner)
+        except AttributeError as e:  # a required FMI function is not exported
+            raise PlantError(f"agent {self.owner!r}: the FMU's binary lacks an FMI {self.fmi} function: {e}") from None
+        except Exception as e:
+            raise PlantError(f"agent {self.owner!r}: cannot load the FMU's binary {lib.name}: {e}") from None
+        self.fn: dict[str, Any] = self._lib._functions
+
+    def _log_message(self, status: int, category: bytes | None, message: bytes | None) -> None:
+        msg = (message or b"").decode("utf-8", "replace")
+        cat = (category or b"").decode("utf-8", "replace")
+        text = f"[{status_label(status)}] {cat + ': ' if cat else ''}{msg}"
+        self.messages.append(text)
+        (log.warning if status >= WARNING else log.debug)("agent %r FMU: %s", self.owner, text)
+
+    def _instantiate(self) -> None:
+        from fmpy import calloc, free
+
+        name = self.owner.encode()
+        guid = str(self.md.guid).encode()
+        if self._python_fmu:
+            # the host interpreter is shared: give this instance a fresh import of the model module
+            modname = (self._dir / "resources" / "slavemodule.txt").read_text().strip()
+            sys.modules.pop(modname, None)
+        if self.fmi == 2:
+            from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                                   fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+            def logger(env, inst, status, category, message):  # noqa: ARG001 - ctypes signature
+                self._log_message(status, category, message)
+
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(logger)
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            try:
+                from fmpy.logging import addLoggerProxy
+
+                addLoggerProxy(byref(cb))
+            except Exception:  # pragma: no cover - the proxy only formats printf-style messages
+                pass
+            self._callbacks = cb
+            uri = (self._dir / "resources").as_uri().encode()
+            kind = 1 if self.kind == "CS" else 0
+            self.c = self._instantiate_call("fmi2Instantiate", name, kind, guid, uri, byref(cb), 0, 0)
+        else:
+            from fmpy.fmi3 import fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
+
+            def log3(env, status, category, message):  # noqa: ARG001
+                self._log_message(status, category, message)
+
+            self._log3 = fmi3LogMessageCallback(log3)
+            res = (str(self._dir / "resources") + "/").encode()
+            if self.kind == "CS":
+                self._iu = fmi3IntermediateUpdateCallback()
+                self._req = (c_uint * 0)()
+                self.c = self._instantiate_call("fmi3InstantiateCoSimulation", name, guid, res, c_bool(False),
+                                                c_bool(False), c_bool(False), c_bool(False), self._req, 0,
+                                                None, self._log3, self._iu)
+            else:
+                self.c = self._instantiate_call("fmi3InstantiateModelExchange", name, guid, res, c_bool(False),
+                                                c_bool(False), None, self._log3)
+
+    def _instantiate_call(self, fname: str, *args) -> int:
+        before = len(self.messages)
+        try:
+            c = self.fn[fname](*args)
+        except Exception as e:
+            raise PlantError(f"agent {self.owner!r}: {fname} raised {type(e).__name__}: {e}") from None
+        if not c:
+            raise PlantError(f"agent {self.owner!r}: {fname} failed (returned NULL){self._fmu_says(before)}")
+        return c
+
+    # ---- the choke point --------------------------------------------------------------------------------
+
+    def _fmu_says(self, before: int) -> str:
+        new = list(self.messages)[before:] if len(self.messages) > before else list(self.messages)[-3:]
+        new = new[-3:]
+        return f"; the FMU says: {' | '.join(new)}" if new else ""
+
+    def call(self, fname: str, *args, allow_discard: bool = False) -> int:
+        """Call FMI function ``fname``; return its status, raise PlantError for Error/Fatal/Pending (and
+        Discard unless ``allow_discard``)."""
+        if self.broken is not None:
+            raise PlantError(f"agent {self.owner!r}: {fname} called on a broken FMU instance ({self.broken})")
+        before = len(self.messages)
+        try:
+            st = self.fn[fname](*args)
+        except KeyError:
+            raise PlantError(f"agent {self.owner!r}: the FMU does not export {fname}") from None
+        except Exception as e:
+            self.broken = f"{fname} raised {type(e).__name__}"
+            raise PlantError(f"agent {self.owner!r}: {fname} raised {type(e).__name__}: {e}") from None
+        if st <= WARNING or (st == DISCARD and allow_discard):
+            return st
+        self.fail(fname, st, before)
+        return st  # pragma: no cover
+
+    def fail(self, fname: str, st: int, before: int | None = None, detail: str = "") -> None:
+        """Mark the instance broken and raise the PlantError for ``fname`` returning ``st``."""
+        if st == FATAL:
+            self._fatal = True
+        self.broken = f"{fname} returned {status_label(st)}"
+        says = self._fmu_says(before if before is not None else len(self.messages))
+        raise PlantError(f"agent {self.owner!r}: {fname} returned {status_label(st)} (status {st})"
+                         f"{': ' + detail if detail else ''}{says}")
+
+    # ---- typed access by name ---------------------------------------------------------------------------
+
+    def var(self, name: str):
+        v = find_variable(self.md, name)
+        if v is None:
+            from cosim.fmu.info import missing_message
+
+            raise PlantError(f"agent {self.owner!r}: {missing_message('variable', name, self.md)}")
+        return v
+
+    def _setter(self, vtype: str) -> tuple[str, Any]:
+        if self.fmi == 2:
+            return {"Real": ("fmi2SetReal", c_double), "Integer": ("fmi2SetInteger", c_int),
+                    "Enumeration": ("fmi2SetInteger", c_int), "Boolean": ("fmi2SetBoolean", c_int),
+                    "String": ("fmi2SetString", c_char_p)}[vtype]
+        t3 = {"Float64": c_double, "Float32": ctypes.c_float, "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8,
+              "Int16": ctypes.c_int16, "UInt16": ctypes.c_uint16, "Int32": ctypes.c_int32,
+              "UInt32": ctypes.c_uint32, "Int64": ctypes.c_int64, "UInt64": ctypes.c_uint64,
+              "Boolean": c_bool, "String": c_char_p, "Enumeration": ctypes.c_int64}
+        return ("fmi3SetInt64" if vtype == "Enumeration" else f"fmi3Set{vtype}"), t3[vtype]
+
+    def set_value(self, name: str, value: Any) -> None:
+        """Set a variable (scalar, or a whole FMI 3 array given flat or nested) by name, with its own type."""
+        v = self.var(name)
+        vals = flatten(value)
+        n = element_count(v)
+        if len(vals) != n:
+            raise PlantError(f"agent {self.owner!r}: {name!r} has {n} element(s), got {len(vals)} value(s)")
+        try:
+            fname, ct = self._setter(v.type)
+        except KeyError:
+            raise PlantError(f"agent {self.owner!r}: cannot set {name!r} of type {v.type}") from None
+        if ct is c_char_p:
+            vals = [str(x).encode() for x in vals]
+        elif ct in (c_double, ctypes.c_float):
+            vals = [float(x) for x in vals]
+        elif ct in (c_bool,):
+            vals = [bool(x) for x in vals]
+        else:
+            vals = [int(x) for x in vals]
+        vr = (c_uint * 1)(int(v.valueReference))
+        arr = (ct * n)(*vals)
+        if self.fmi == 2:
+            if n != 1:  # pragma: no cover - FMI 2 has no arrays
+                raise PlantError(f"agent {self.owner!r}: {name!r} is not scalar")
+            self.call(fname, self.c, vr, 1, arr)
+        else:
+            self.call(fname, self.c, vr, 1, arr, n)
+
+    def get_float(self, names: list[str]) -> list[float]:
+        """Read Real/Float64 variables by name (slow path: for tools, not for stepping)."""
+        vars_ = [self.var(n) for n in names]
+        vr = (c_uint * len(vars_))(*[int(v.valueReference) for v in vars_])
+        count = sum(element_count(v) for v in vars_)
+        buf = (c_double * count)()
+        if self.fmi == 2:
+            self.call("fmi2GetReal", self.c, vr, len(vars_), buf)
+        else:
+            self.call("fmi3GetFloat64", self.c, vr, len(vars_), buf, count)
+        return list(buf)
+
+    # ---- initialisation, reset, free --------------------------------------------------------------------
+
+    def initialize(self, values: Mapping[str, Any] | None = None, tolerance: float | None = None,
+                   start_time: float = 0.0) -> None:
+        """Set ``values`` (parameters, start values) before initialisation, then initialise. For ME, run the
+        initial event iteration and enter continuous-time mode."""
+        values = dict(values or {})
+        tol_def = tolerance is not None
+        tol = float(tolerance) if tol_def else 0.0
+        if self.fmi == 2:
+            self.call("fmi2SetupExperiment", self.c, int(tol_def), tol, float(start_time), 0, 0.0)
+            for k, v in values.items():
+                self.set_value(k, v)
+            self.call("fmi2EnterInitializationMode", self.c)
+            self.call("fmi2ExitInitializationMode", self.c)
+        else:
+            for k, v in values.items():
+                self.set_value(k, v)
+            self.call("fmi3EnterInitializationMode", self.c, c_bool(tol_def), tol, float(start_time),
+                      c_bool(False), 0.0)
+            self.call("fmi3ExitInitializationMode", self.c)
+        self.initialized = True
+        self.next_event_time: float | None = None
+        if self.kind == "ME":
+            terminate, self.next_event_time = self.event_iteration()
+            if terminate:
+                fname = "fmi2NewDiscreteStates" if self.fmi == 2 else "fmi3UpdateDiscreteStates"
+                self.broken = f"{fname} requested termination"
+                raise PlantError(f"agent {self.owner!r}: the FMU requested termination during the initial event "
+                                 f"iteration ({fname} returned terminateSimulation = true){self._fmu_says(0)}")
+            self.call(f"fmi{self.fmi}EnterContinuousTimeMode", self.c)
+
+    def event_iteration(self) -> tuple[bool, float | None]:
+        """ME event mode: iterate discrete states until converged. Returns (terminate, next event time)."""
+        if self.fmi == 2:
+            from fmpy.fmi2 import fmi2EventInfo
+
+            ev = fmi2EventInfo()
+            ev.newDiscreteStatesNeeded = 1
+            while ev.newDiscreteStatesNeeded and not ev.terminateSimulation:
+                self.call("fmi2NewDiscreteStates", self.c, byref(ev))
+            return bool(ev.terminateSimulation), (ev.nextEventTime if ev.nextEventTimeDefined else None)
+        need, term, nom, val, ntd = (c_bool(True), c_bool(False), c_bool(False), c_bool(False), c_bool(False))
+        nt = c_double(0.0)
+        while need.value and not term.value:
+            self.call("fmi3UpdateDiscreteStates", self.c, byref(need), byref(term), byref(nom), byref(val),
+                      byref(ntd), byref(nt))
+        return bool(term.value), (nt.value if ntd.value else None)
+
+    def reset(self) -> None:
+        """Back to the instantiated state (call ``initialize`` next): FMI reset, or re-instantiation."""
+        if self.broken is not None and self._fatal:
+            raise PlantError(f"agent {self.owner!r}: cannot reset after a fatal FMU error ({self.broken})")
+        try:
+            if self.broken is not None:
+                raise PlantError(self.broken)
+            self.call(f"fmi{self.fmi}Reset", self.c)
+        except PlantError:
+            # the FMU cannot reset (or is in error): throw the instance away and make a new one
+            self.broken = None
+            self._free_instance()
+            self._instantiate()
+        self.initialized = False
+
+    def _free_instance(self) -> None:
+        if self.c is None:
+            return
+        c, self.c = self.c, None
+        if self._fatal:
+            return  # FMI: after fmiFatal no function may be called, not even freeInstance
+        try:
+            if self.initialized and self.broken is None:
+                self.fn[f"fmi{self.fmi}Terminate"](c)
+        except Exception:  # pragma: no cover
+            pass
+        try:
+            self.fn[f"fmi{self.fmi}FreeInstance"](c)
+        except Exception:  # pragma: no cover
+            pass
+        self.initialized = False
+
+    def free(self) -> None:
+        """Terminate and free the instance, unload the library, delete the extracted copy. Idempotent."""
+        try:
+            self._free_instance()
+        finally:
+            if self._lib is not None and not self._python_fmu_loaded():
+                try:
+                    self._lib.freeLibrary()
+                except Exception:  # pragma: no cover
+                    pass
+            self._lib = None
+            if self._dir is not None:
+                shutil.rmtree(self._dir, ignore_errors=True)
+                self._dir = None
+            if self._once_key is not None:
+                _ONCE_PER_PROCESS.pop(self._once_key, None)
+                self._once_key = None
+
+    def _python_fmu_loaded(self) -> bool:
+        # a pythonfmu binary embeds the host interpreter; unloading it while Python objects it created may
+        # still be referenced is unsafe, so it stays mapped until the process exits (a few hundred kB)
+        return bool(getattr(self, "_python_fmu", False))
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.free()
+        except Exception:
+            pass
+
+
+def c_array(ct, values) -> Any:
+    """A ctypes array of ``ct`` filled with ``values``."""
+    vals = list(values)
+    return (ct * len(vals))(*vals)
+
+
+__all__ = ["FMUInstance", "choose_kind", "status_label", "c_array", "OK", "WARNING", "DISCARD", "ERROR",
+           "FATAL", "PENDING", "POINTER", "c_void_p"]

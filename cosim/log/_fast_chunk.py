@@ -1,0 +1,106 @@
+"""A drop-in for ``mcap``'s in-memory ``ChunkBuilder`` that serializes a message record with one
+``struct.pack`` instead of seven stream writes (the pure-Python writer's hot spot).
+
+The mcap ``Writer`` still does everything else (chunk compression, chunk and message indexes,
+statistics, summary, footer); the bytes written are the same MCAP records. Installed by
+:func:`install` on a ``Writer`` instance; if the mcap version at hand keeps its chunk builder
+elsewhere, nothing is changed and the stock builder is used.
+"""
+
+from __future__ import annotations
+
+import struct
+from array import array
+
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+
+_MSG = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+_IDX = struct.Struct("<BQHI")
+
+
+class _FastMessageIndex:
+    """Message index of one channel in one chunk: ``(log_time, offset)`` pairs in a flat array."""
+
+    __slots__ = ("channel_id", "entries")
+
+    def __init__(self, channel_id: int) -> None:
+        self.channel_id = channel_id
+        self.entries = array("Q")
+
+    @property
+    def records(self) -> list[tuple[int, int]]:
+        e = self.entries
+        return list(zip(e[0::2], e[1::2]))
+
+    def write(self, stream: RecordBuilder) -> None:
+        n = len(self.entries) * 8
+        stream.write(_IDX.pack(Opcode.MESSAGE_INDEX, 6 + n, self.channel_id, n))
+        stream.write(self.entries.tobytes())
+
+
+class FastChunkBuilder:
+    """Same interface as ``mcap._chunk_builder.ChunkBuilder``."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self.message_indices: dict[int, _FastMessageIndex] = {}
+        self.message_start_time = 0
+        self.message_end_time = 0
+        self.num_messages = 0
+
+    @property
+    def count(self) -> int:
+        return len(self._buf)
+
+    def end(self) -> bytes:
+        data = bytes(self._buf)
+        self._buf.clear()
+        return data
+
+    def _record(self, rec) -> None:
+        rb = RecordBuilder()
+        rec.write(rb)
+        self._buf += rb.end()
+
+    add_channel = _record
+    add_schema = _record
+
+    def add_message(self, message) -> None:
+        t = message.log_time
+        if self.num_messages == 0:
+            self.message_start_time = t
+            self.message_end_time = t
+        elif t < self.message_start_time:
+            self.message_start_time = t
+        elif t > self.message_end_time:
+            self.message_end_time = t
+        cid = message.channel_id
+        idx = self.message_indices.get(cid)
+        if idx is None:
+            idx = self.message_indices[cid] = _FastMessageIndex(cid)
+        buf = self._buf
+        idx.entries.append(t)
+        idx.entries.append(len(buf))
+        data = message.data
+        buf += _MSG.pack(Opcode.MESSAGE, 22 + len(data), cid, message.sequence, t, message.publish_time)
+        buf += data
+        self.num_messages += 1
+
+    def reset(self) -> None:
+        self._buf.clear()
+        self.message_indices = {}
+        self.message_start_time = 0
+        self.message_end_time = 0
+        self.num_messages = 0
+
+
+def install(writer) -> bool:
+    """Swap the writer's chunk builder for :class:`FastChunkBuilder` (before anything is written
+    into a chunk). Returns False (and changes nothing) if the writer has no such attribute."""
+    name = "_Writer__chunk_builder"
+    cb = getattr(writer, name, None)
+    if cb is None or getattr(cb, "num_messages", 1) != 0 or getattr(cb, "count", 1) != 0:
+        return False
+    setattr(writer, name, FastChunkBuilder())
+    return True
