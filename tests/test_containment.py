@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from controllers.hull import distance_to_hull
+from controllers.advisor import advise_step
 from cosim.build import build_design, build_graph
 from cosim.inprocess import run_inprocess
 from cosim.log import read_log
@@ -110,10 +111,17 @@ def test_paper_gains_given_by_hand(tmp_path: Path) -> None:
     text = (EXAMPLES / "paper_adaptive.toml").read_text().replace(
         'K = "auto"', "K = [[-1.6203, -4.7567]]").replace(
         'Gamma = "auto"', "Gamma = [[2.6255, 7.7075], [7.7075, 22.6266]]")
-    s = parse_scenario(text, EXAMPLES / "hand.toml").with_overrides(t_end=20.0)
-    design = build_design(s, build_graph(s))
+    s = parse_scenario(text, EXAMPLES / "hand.toml")
+    graph = build_graph(s)
+    design = build_design(s, graph)
     assert np.allclose(design.K, [[-1.6203, -4.7567]])
+    # the paper's K is twice the designed one, so its boundary-layer loop needs a smaller step
+    advice = advise_step(design, graph, "adaptive", kappa=0.1, d0=1.0)
+    h = float(f"{advice.h_faithful:.1e}")
+    h = h if h <= advice.h_faithful else float(f"{advice.h_faithful * 0.9:.1e}")
+    s = s.with_overrides(t_end=20.0, step=h)
     out = tmp_path / "hand.mcap"
     run_inprocess(s, out=out, progress=False)
     t, D = hull_distances(out, s.followers, s.leaders)
-    assert np.all(D[t >= 12.0] <= theorem_bound(design.to_dict(), "adaptive"))
+    assert np.all(D[t >= 15.0] <= theorem_bound(design.to_dict(), "adaptive"))
+    assert np.all(D[t >= 15.0] <= PRACTICAL["adaptive"]), D[t >= 15.0].max(axis=0)

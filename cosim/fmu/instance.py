@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import ctypes
 import logging
+import os
 import shutil
 import sys
 import tempfile
@@ -141,6 +142,7 @@ class FMUInstance:
         cls = {(2, "CS"): fmi2.FMU2Slave, (2, "ME"): fmi2.FMU2Model,
                (3, "CS"): fmi3.FMU3Slave, (3, "ME"): fmi3.FMU3Model}[(self.fmi, self.kind)]
         self._python_fmu = (self._dir / "resources" / "slavemodule.txt").is_file()
+        cwd = os.getcwd()
         try:
             self._lib = cls(guid=self.md.guid, unzipDirectory=str(self._dir), modelIdentifier=ident,
                             instanceName=self.owner)
@@ -148,6 +150,8 @@ class FMUInstance:
             raise PlantError(f"agent {self.owner!r}: the FMU's binary lacks an FMI {self.fmi} function: {e}") from None
         except Exception as e:
             raise PlantError(f"agent {self.owner!r}: cannot load the FMU's binary {lib.name}: {e}") from None
+        finally:
+            os.chdir(cwd)  # FMPy changes into the binaries folder and does not come back when loading fails
         self.fn: dict[str, Any] = self._lib._functions
 
     def _log_message(self, status: int, category: bytes | None, message: bytes | None) -> None:

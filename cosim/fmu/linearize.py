@@ -271,7 +271,6 @@ def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, pa
     from scipy.linalg import logm
 
     # each state (element) and the start variable (element) that initialises it
-    s_el = _elements(md, [s.split(":")[0] for s in states])
     starts: list[str] = []
     probs = []
     for s in states:
@@ -291,7 +290,7 @@ def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, pa
         starts.append(st)
     if probs:
         raise PlantError(f"{owner}: " + "; ".join(probs))
-    st_el = _elements(md, starts)
+    s_el = _elements(md, [s.split(":")[0] for s in states])
     u_el = _elements(md, inputs)
     y_el = _elements(md, outputs)
     nx, nu, ny = len(s_el), len(u_el), len(y_el)
