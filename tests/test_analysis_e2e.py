@@ -1,0 +1,70 @@
+"""Issue 5 end to end: ``cosim run`` logs of the paper examples, analysed from the log alone."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+
+
+def cosim(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, stdin=subprocess.DEVNULL)
+
+
+@pytest.fixture(scope="module")
+def observer_run(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("obs") / "observer.mcap"
+    r = cosim("run", str(EXAMPLES / "paper_observer.toml"), "--mode", "inprocess", "--t-end", "25",
+              "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    return out, json.loads(r.stdout)
+
+
+def test_report_shows_followers_inside_hull_and_agrees_with_run(observer_run) -> None:
+    out, summary = observer_run
+    r = cosim("analyze", str(out), "--json", "--transient", "18", "--tol", "0.06")
+    assert r.returncode == 0, r.stderr
+    a = json.loads(r.stdout)
+    assert a["run"]["complete"]
+    for name, f in a["followers"].items():
+        assert f["hull_distance_post_max"] <= 0.06, (name, f)
+        assert f["entered_tol_at_s"] is not None and f["entered_tol_at_s"] <= 18.0
+        assert abs(f["hull_distance_final"] - summary["hull_distance_final"][name]) < 1e-9
+    applied = [b for b in a["bounds"] if b["applies"]]
+    assert applied and all(b["holds"] for b in applied)
+
+
+def test_paper_figures_and_html(tmp_path: Path) -> None:
+    out = tmp_path / "adaptive.mcap"
+    r = cosim("run", str(EXAMPLES / "paper_adaptive.toml"), "--mode", "inprocess", "--t-end", "4",
+              "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    plots = tmp_path / "plots"
+    r = cosim("analyze", str(out), "--plots", str(plots), "--html", str(tmp_path / "report.html"))
+    assert r.returncode == 0, r.stderr
+    for name in ("states.png", "gains.png", "phase.png", "containment.png"):
+        assert (plots / name).stat().st_size > 10_000, name  # a real figure, not an empty canvas
+    html = (tmp_path / "report.html").read_text()
+    assert "data:image/png;base64," in html and "adaptive" in html
+
+
+def test_compare_same_and_injected_difference(observer_run, tmp_path: Path) -> None:
+    out, _ = observer_run
+    again = tmp_path / "again.mcap"
+    r = cosim("run", str(EXAMPLES / "paper_observer.toml"), "--mode", "inprocess", "--t-end", "25",
+              "--out", str(again))
+    assert r.returncode == 0, r.stderr
+    assert cosim("compare", str(out), str(again)).returncode == 0
+    changed = tmp_path / "changed.toml"
+    changed.write_text((EXAMPLES / "paper_observer.toml").read_text().replace("kappa = 0.1", "kappa = 0.12"))
+    other = tmp_path / "other.mcap"
+    assert cosim("run", str(changed), "--mode", "inprocess", "--t-end", "25", "--out", str(other)).returncode == 0
+    r = cosim("compare", str(out), str(other), "--json")
+    assert r.returncode == 1, r.stdout + r.stderr
