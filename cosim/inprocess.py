@@ -138,8 +138,9 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                 y = get_outputs()
                 Y[i] = y
                 V[i] = exchanged(y)
-            record = recorder is not None and (k % every == 0 or k == steps)
-            if record or k == steps:
+            sample = k % every == 0 or k == steps  # recorded (with a log) and checked for divergence
+            record = sample and recorder is not None
+            if sample:
                 U = [command(t, Y[i], V[nb]) for i, nb, _, _, command, _, _, _ in hot]
                 for a, u in zip(agents, U):
                     x = a.plant.get_state()

@@ -56,16 +56,18 @@ def test_well_above_the_advice_is_refused(example: str) -> None:
         run_inprocess(s.with_overrides(t_end=1.0, step=h), out=None, progress=False)
 
 
-def test_forcing_a_refused_step_really_breaks_the_adaptive_loop(tmp_path: Path) -> None:
-    """Not a false alarm: at 1 ms the adaptive law's gains run away (PAPER_NOTES)."""
-    s = load_scenario(EXAMPLES / "paper_adaptive.toml")
-    assert check_step(1e-3, advice_for(s))[0] == "refuse"
-    text = s.source_text.replace("d0 = 1.0", "d0 = 1.0\nstep_check = \"warn\"")
-    forced = parse_scenario(text, s.path).with_overrides(t_end=20.0, step=1e-3)
-    try:
-        result = run_inprocess(forced, out=tmp_path / "forced.mcap", progress=False)
-    except DivergenceError:
-        return
-    d_max = max(result.final[n]["d"] for n in s.followers)
-    worst = max(result.hull_distance_final.values())
-    assert d_max > 100 or worst > 1.0, (d_max, worst)
+PAPER_GAINS = ('K = [[-1.6203, -4.7567]]', "Gamma = [[2.6255, 7.7075], [7.7075, 22.6266]]")
+
+
+@pytest.mark.parametrize("paper_gains,h", [(True, 1e-3), (False, 1e-2)], ids=["paper-K-1ms", "designed-K-10ms"])
+def test_forcing_a_refused_step_really_breaks_the_adaptive_loop(paper_gains: bool, h: float) -> None:
+    """Not a false alarm: the refused steps make the adaptive loop diverge (PAPER_NOTES: with the paper's
+    K the adaptive law blows up at 1 ms; the designed K, half as large, at 10 ms)."""
+    text = load_scenario(EXAMPLES / "paper_adaptive.toml").source_text
+    if paper_gains:
+        text = text.replace('K = "auto"', PAPER_GAINS[0]).replace('Gamma = "auto"', PAPER_GAINS[1])
+    s = parse_scenario(text, EXAMPLES / "x.toml")
+    assert check_step(h, advice_for(s))[0] == "refuse"
+    forced = parse_scenario(text.replace("d0 = 1.0", 'd0 = 1.0\nstep_check = "warn"'), EXAMPLES / "x.toml")
+    with pytest.raises(DivergenceError, match="agent .*not finite at step"):
+        run_inprocess(forced.with_overrides(t_end=20.0, step=h), out=None, progress=False)

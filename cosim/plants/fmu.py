@@ -178,6 +178,7 @@ class FMUPlant:
                 self._ev, self._term, self._early = c_bool(False), c_bool(False), c_bool(False)
                 self._last = c_double(0.0)
                 self._refs = (byref(self._ev), byref(self._term), byref(self._early), byref(self._last))
+                self._true = c_bool(True)
         else:
             self._me = _MEStepper(self)
         self._t_ns = 0
@@ -235,7 +236,7 @@ class FMUPlant:
                 if st == DISCARD:
                     self._discarded2(t, h)
             else:
-                inst.call("fmi3DoStep", inst.c, t, h, c_bool(True), *self._refs)
+                inst.call("fmi3DoStep", inst.c, t, h, self._true, *self._refs)
                 if self._term.value or self._early.value:
                     self._early3(t, h)
         else:
