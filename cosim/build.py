@@ -73,13 +73,9 @@ def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = Non
 
 
 def build_plant(s: Scenario, name: str) -> Plant:
+    from cosim.plants.factory import make_plant
+
     a = s.agent(name)
-    try:
-        from cosim.plants.factory import make_plant
-    except ImportError:  # TEMP until the FMU backend lands
-        from cosim.plants.statespace import StateSpacePlant
-        m = s.model_matrices()
-        return StateSpacePlant(name, m["A"], m["B"], m["C"], m["D"], a.x0)
     return make_plant(name, a.plant, s.model_matrices(), np.asarray(a.x0, dtype=float), s.base_dir)
 
 

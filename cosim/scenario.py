@@ -387,10 +387,8 @@ def parse_scenario(text: str, path: Path | None = None) -> Scenario:
 
 def _plant_problems(scenario: Scenario) -> list[str]:
     """FMU plants are checked against their model descriptions (names, causality, types) on load."""
-    try:
-        from cosim.plants.factory import check_plant_spec
-    except ImportError:  # the FMU backend is optional at this layer
-        return []
+    from cosim.plants.factory import check_plant_spec
+
     out: list[str] = []
     model = scenario.model_matrices()
     for i, a in enumerate(scenario.spec.agents):

@@ -226,10 +226,10 @@ class FMUInstance:
         new = new[-3:]
         return f"; the FMU says: {' | '.join(new)}" if new else ""
 
-    def call(self, fname: str, *args, allow_discard: bool = False) -> int:
+    def call(self, fname: str, *args, allow_discard: bool = False, even_if_broken: bool = False) -> int:
         """Call FMI function ``fname``; return its status, raise PlantError for Error/Fatal/Pending (and
-        Discard unless ``allow_discard``)."""
-        if self.broken is not None:
+        Discard unless ``allow_discard``). Functions without a status (fmi*FreeInstance) return 0."""
+        if self.broken is not None and not even_if_broken:
             raise PlantError(f"agent {self.owner!r}: {fname} called on a broken FMU instance ({self.broken})")
         before = len(self.messages)
         try:
@@ -239,8 +239,8 @@ class FMUInstance:
         except Exception as e:
             self.broken = f"{fname} raised {type(e).__name__}"
             raise PlantError(f"agent {self.owner!r}: {fname} raised {type(e).__name__}: {e}") from None
-        if st <= WARNING or (st == DISCARD and allow_discard):
-            return st
+        if st is None or st <= WARNING or (st == DISCARD and allow_discard):
+            return st or 0
         self.fail(fname, st, before)
         return st  # pragma: no cover
 
@@ -386,13 +386,13 @@ class FMUInstance:
             return  # FMI: after fmiFatal no function may be called, not even freeInstance
         try:
             if self.initialized and self.broken is None:
-                self.fn[f"fmi{self.fmi}Terminate"](c)
-        except Exception:  # pragma: no cover
-            pass
+                self.call(f"fmi{self.fmi}Terminate", c)
+        except PlantError as e:  # closing: report, do not raise
+            log.warning("%s", e)
         try:
-            self.fn[f"fmi{self.fmi}FreeInstance"](c)
-        except Exception:  # pragma: no cover
-            pass
+            self.call(f"fmi{self.fmi}FreeInstance", c, even_if_broken=True)
+        except PlantError as e:  # pragma: no cover
+            log.warning("%s", e)
         self.initialized = False
 
     def free(self) -> None:

@@ -150,7 +150,11 @@ class FMUPlant:
         self._h_first: int | None = None
         self._h_ok: int | None = None
         self._t_ns = 0
-        self._initialize()
+        try:
+            self._initialize()
+        except BaseException:
+            self.close()
+            raise
 
     # ---- setup ----------------------------------------------------------------------------------------
 

@@ -13,7 +13,9 @@ Key space (``R`` = the run id, unique per run)::
     cosim/R/analysis/<i>/x              DATA  plant i -> analysis only       (true state, optional)
     cosim/R/ctl/grant                   GRANT scheduler -> nodes
     cosim/R/ctl/stop                    STOP  scheduler -> nodes
-    cosim/R/node/<role>/<agent>         READY | ACK | HEARTBEAT | FAIL   node -> scheduler
+    cosim/R/node/<role>/<agent>         READY | ACK | FAIL               node -> scheduler
+    cosim/R/node/process/<name>         HEARTBEAT | FAIL                 host process -> scheduler
+    cosim/R/alive/process/<name>        liveliness token of a host process
 
 Every message: a 16-byte little-endian header ``<2sBBIq`` = magic ``b"cz"``, version (1), kind,
 count, step; then the payload (``count`` float64 for DATA, ``count`` bytes of UTF-8 for text kinds).
@@ -45,6 +47,7 @@ class Kind(IntEnum):
     ACK = 5
     HEARTBEAT = 6
     FAIL = 7
+    CONFIG = 8
 
 
 class ProtocolError(RuntimeError):
@@ -162,6 +165,15 @@ def encode_heartbeat(step: int, busy_s: float) -> bytes:
     return _pack(MAGIC, VERSION, int(Kind.HEARTBEAT), 1, step) + struct.pack("<d", busy_s)
 
 
+def decode_heartbeat(buf: bytes) -> tuple[int, float]:
+    """``(last completed step, busy seconds)`` of a HEARTBEAT message."""
+    kind, count, step = decode_header(buf)
+    if kind != Kind.HEARTBEAT or count != 1 or len(buf) != HEADER_SIZE + 8:
+        raise ProtocolError("malformed HEARTBEAT message")
+    return step, _F8.unpack_from(buf, HEADER_SIZE)[0]
+
+
+_F8 = struct.Struct("<d")
 _ACK_SUB = struct.Struct("<IIII")
 
 
@@ -274,6 +286,7 @@ __all__ = [
     "decode_ack",
     "decode_data",
     "decode_header",
+    "decode_heartbeat",
     "decode_text",
     "encode_ack",
     "encode_control",

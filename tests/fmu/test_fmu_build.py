@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import zipfile
+from pathlib import Path
 
 import fmpy
 import numpy as np
@@ -84,7 +85,8 @@ def test_nothing_machine_specific_in_the_fmu():
     for fmi in (2, 3):
         with zipfile.ZipFile(build_linear_fmu(2, 1, 1, fmi)) as zf:
             md = zf.read("modelDescription.xml").decode()
-        assert os.path.expanduser("~") not in md and "/work/" not in md
+        repo = str(Path(__file__).resolve().parents[2])
+        assert os.path.expanduser("~") not in md and repo not in md
 
 
 @pytest.mark.parametrize("fmi", [2, 3])

@@ -179,3 +179,47 @@ def test_once_per_process(tmp_path, lin_fmu):
         _linear(lin_fmu, path=once)
     a.close()
     _linear(lin_fmu, path=once).close()  # free again after close
+
+
+def test_reset_falls_back_to_reinstantiation(lin_fmu):
+    """An FMU whose fmi2Reset fails is thrown away and instantiated again (same library copy)."""
+    fp = _linear(lin_fmu, 2)
+    y0 = fp.get_outputs()
+    fp.set_inputs(np.array([1.0]))
+    for k in range(10):
+        fp.step(k * H_NS, H_NS)
+    fp._inst.fn["fmi2Reset"] = lambda c: 3  # noqa: ARG005 - "Error"
+    fp.reset()
+    np.testing.assert_array_equal(fp.get_outputs(), y0)
+    fp.step(0, H_NS)
+    fp.close()
+
+
+def test_fmi3_terminate_and_early_return(lin_fmu):
+    fp = _linear(lin_fmu, 3)
+    real = fp._inst.fn["fmi3DoStep"]
+
+    def terminating(*args):
+        st = real(*args)
+        fp._term.value = True
+        fp._last.value = 0.0005
+        return st
+
+    fp._inst.fn["fmi3DoStep"] = terminating
+    with pytest.raises(PlantError, match=r"agent 'agent7': the FMU requested termination at t = 0.0005 s "
+                                         r"\(fmi3DoStep returned terminateSimulation = true\)"):
+        fp.step(0, H_NS)
+    fp.close()
+    fp = _linear(lin_fmu, 3)
+    real2 = fp._inst.fn["fmi3DoStep"]
+
+    def early(*args):
+        st = real2(*args)
+        fp._early.value = True
+        fp._last.value = 0.0004
+        return st
+
+    fp._inst.fn["fmi3DoStep"] = early
+    with pytest.raises(PlantError, match=r"fmi3DoStep returned early at t = 0.0004 s"):
+        fp.step(0, H_NS)
+    fp.close()

@@ -1,0 +1,217 @@
+"""``cosim node ...`` (one participant of a distributed run) and ``cosim scenario generate``.
+
+    cosim node plant      --agent 3 --run-id ID --connect tcp/HOST:PORT [auth/TLS flags]
+    cosim node controller --agent 3 --run-id ID --connect tcp/HOST:PORT [auth/TLS flags]
+    cosim node worker     --name 0 --plants 1,2 --controllers 1,2 --run-id ID --connect ...
+    cosim node scheduler  SCENARIO --listen tcp/0.0.0.0:7447 [--external] [--run-id ID] [-o LOG]
+    cosim scenario generate --followers N --leaders M --seed S -o FILE
+
+A node fetches everything else (scenario, design, step, window) from the scheduler of its run.
+See ``docs/DISTRIBUTED.md``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+node_app = typer.Typer(help="Run one participant (plant, controller, worker, scheduler) of a distributed run.",
+                       no_args_is_help=True, add_completion=False)
+scenario_app = typer.Typer(help="Scenario tools.", no_args_is_help=True, add_completion=False)
+
+_CONNECT = typer.Option(..., "--connect", help="Zenoh endpoint of the run's scheduler, e.g. tcp/10.0.0.5:7447")
+_RUN_ID = typer.Option(..., "--run-id", help="the run id the scheduler printed")
+
+
+def _opts(connect: list[str], listen: list[str] | None, user: str | None, password_env: str | None,
+          tls_root_ca: str | None, tls_certificate: str | None, tls_private_key: str | None,
+          lease_ms: int | None):
+    from cosim.runtime.transport import network_options_from
+
+    password = None
+    if password_env:
+        password = os.environ.get(password_env)
+        if password is None:
+            typer.echo(f"cosim node: error: --password-env {password_env}: the variable is not set", err=True)
+            raise typer.Exit(2)
+    return network_options_from(mode="client", connect=connect, listen=listen, user=user, password=password,
+                                tls_root_ca=tls_root_ca, tls_certificate=tls_certificate,
+                                tls_private_key=tls_private_key, lease_ms=lease_ms)
+
+
+def _run(name: str, run_id: str, opts, plants: list[str], controllers: list[str], parent_pid: int | None,
+         base_dir: str | None, config_timeout: float) -> None:
+    from cosim.runtime.launch import die_with_parent
+    from cosim.runtime.nodes import run_host
+    from cosim.runtime.transport import TransportError
+
+    die_with_parent(parent_pid)
+    try:
+        code = run_host(name, run_id, opts, plants, controllers, base_dir=base_dir, config_timeout_s=config_timeout)
+    except TransportError as exc:
+        typer.echo(f"cosim node: error: {exc}", err=True)
+        code = 1
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # zenoh's threads may outlive close(); leave at once with the status
+    os._exit(code)
+
+
+
+@node_app.command()
+def plant(
+    agent: str = typer.Option(..., "--agent", help="agent name"),
+    run_id: str = _RUN_ID,
+    connect: List[str] = _CONNECT,
+    listen: Optional[List[str]] = typer.Option(None, "--listen"),
+    user: Optional[str] = typer.Option(None, "--user", help="Zenoh user name (user/password auth)"),
+    password_env: Optional[str] = typer.Option(None, "--password-env", help="environment variable holding the password"),
+    tls_root_ca: Optional[str] = typer.Option(None, "--tls-root-ca"),
+    tls_certificate: Optional[str] = typer.Option(None, "--tls-certificate"),
+    tls_private_key: Optional[str] = typer.Option(None, "--tls-private-key"),
+    lease_ms: Optional[int] = typer.Option(None, "--lease-ms"),
+    base_dir: Optional[str] = typer.Option(None, "--base-dir", help="directory FMU paths are relative to"),
+    parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
+    config_timeout: float = typer.Option(60.0, "--config-timeout", help="seconds to wait for the scheduler"),
+) -> None:
+    """One plant node: owns the agent's plant, publishes only y_i."""
+    _run(f"plant {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
+                                         tls_private_key, lease_ms), [agent], [], parent_pid, base_dir, config_timeout)
+
+
+@node_app.command()
+def controller(
+    agent: str = typer.Option(..., "--agent", help="agent name"),
+    run_id: str = _RUN_ID,
+    connect: List[str] = _CONNECT,
+    listen: Optional[List[str]] = typer.Option(None, "--listen"),
+    user: Optional[str] = typer.Option(None, "--user"),
+    password_env: Optional[str] = typer.Option(None, "--password-env"),
+    tls_root_ca: Optional[str] = typer.Option(None, "--tls-root-ca"),
+    tls_certificate: Optional[str] = typer.Option(None, "--tls-certificate"),
+    tls_private_key: Optional[str] = typer.Option(None, "--tls-private-key"),
+    lease_ms: Optional[int] = typer.Option(None, "--lease-ms"),
+    base_dir: Optional[str] = typer.Option(None, "--base-dir"),
+    parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
+    config_timeout: float = typer.Option(60.0, "--config-timeout"),
+) -> None:
+    """One controller node: owns the agent's law; hears only y_i and its neighbours' v_j."""
+    _run(f"controller {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
+                                              tls_private_key, lease_ms), [], [agent], parent_pid, base_dir,
+         config_timeout)
+
+
+@node_app.command()
+def worker(
+    name: str = typer.Option(..., "--name", help="worker name (unique in the run)"),
+    plants: str = typer.Option("", "--plants", help="comma-separated agents whose plants this worker hosts"),
+    controllers: str = typer.Option("", "--controllers", help="comma-separated agents whose controllers it hosts"),
+    run_id: str = _RUN_ID,
+    connect: List[str] = _CONNECT,
+    listen: Optional[List[str]] = typer.Option(None, "--listen"),
+    user: Optional[str] = typer.Option(None, "--user"),
+    password_env: Optional[str] = typer.Option(None, "--password-env"),
+    tls_root_ca: Optional[str] = typer.Option(None, "--tls-root-ca"),
+    tls_certificate: Optional[str] = typer.Option(None, "--tls-certificate"),
+    tls_private_key: Optional[str] = typer.Option(None, "--tls-private-key"),
+    lease_ms: Optional[int] = typer.Option(None, "--lease-ms"),
+    base_dir: Optional[str] = typer.Option(None, "--base-dir"),
+    parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
+    config_timeout: float = typer.Option(60.0, "--config-timeout"),
+) -> None:
+    """Several plant and controller nodes in one process (same keys and messages)."""
+    ps = [a for a in plants.split(",") if a]
+    cs = [a for a in controllers.split(",") if a]
+    _run(f"worker {name}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
+                                         tls_private_key, lease_ms), ps, cs, parent_pid, base_dir, config_timeout)
+
+
+@node_app.command()
+def scheduler(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="MCAP log (default logs/NAME-TIME.mcap)"),
+    listen: Optional[List[str]] = typer.Option(None, "--listen", help="endpoint(s) to listen on, e.g. tcp/0.0.0.0:7447"),
+    connect: Optional[List[str]] = typer.Option(None, "--connect", help="endpoint(s) to connect to"),
+    external: bool = typer.Option(False, "--external/--launch",
+                                  help="wait for nodes started by hand instead of launching them"),
+    run_id: Optional[str] = typer.Option(None, "--run-id", help="run id (default: NAME-random)"),
+    t_end: Optional[float] = typer.Option(None, "--t-end"),
+    step: Optional[float] = typer.Option(None, "--step"),
+    group_size: Optional[int] = typer.Option(None, "--group-size"),
+    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
+    rt_factor: Optional[float] = typer.Option(None, "--rt-factor"),
+    user: Optional[str] = typer.Option(None, "--user"),
+    password_env: Optional[str] = typer.Option(None, "--password-env"),
+    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout"),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress"),
+) -> None:
+    """The master scheduler (+ recorder) of one run; prints the run id and how to start nodes."""
+    import time as _time
+
+    from cosim.runtime import RunFailure, run_distributed
+    from cosim.runtime.execution import _run_id
+    from cosim.scenario import ScenarioError, load_scenario
+
+    try:
+        s = load_scenario(scenario)
+        if t_end or step:
+            s = s.with_overrides(t_end=t_end, step=step)
+    except ScenarioError as exc:
+        typer.echo(f"cosim: error: {exc}", err=True)
+        raise typer.Exit(2)
+    password = os.environ.get(password_env) if password_env else None
+    rid = run_id or _run_id(s.name)
+    out = out or Path("logs") / f"{s.name}-{_time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    if external:
+        eps = listen or s.spec.network.listen
+        typer.echo(f"run id: {rid}", err=True)
+        typer.echo(f"listening on: {' '.join(eps)}", err=True)
+        typer.echo(f"start nodes with: cosim node plant|controller --agent NAME --run-id {rid} --connect ENDPOINT",
+                   err=True)
+    try:
+        result = run_distributed(s, out=out, listen=listen, connect=connect, external=external, run_id=rid,
+                                 group_size=group_size, pacing=pacing, rt_factor=rt_factor, user=user,
+                                 password=password, startup_timeout=startup_timeout, progress=progress)
+    except RunFailure as exc:
+        typer.echo(f"cosim: error: {exc} (the log written so far is in {out})", err=True)
+        raise typer.Exit(1)
+    except KeyboardInterrupt:
+        typer.echo(f"cosim: error: interrupted; the log written so far is in {out}", err=True)
+        raise typer.Exit(130)
+    typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s, log {result.log_path}")
+
+
+@scenario_app.command("generate")
+def generate(
+    followers: int = typer.Option(..., "--followers", min=1, help="number of followers"),
+    leaders: int = typer.Option(..., "--leaders", min=1, help="number of leaders"),
+    seed: int = typer.Option(0, "--seed", help="random seed"),
+    out: Path = typer.Option(..., "--out", "-o", help="scenario TOML to write"),
+    law: str = typer.Option("observer", "--law", help="law kind (observer, static, adaptive, ...)"),
+    t_end: float = typer.Option(10.0, "--t-end", help="horizon [s]"),
+    step: Optional[float] = typer.Option(None, "--step", help="macro step [s] (default: the law's usual)"),
+    extra_edges: float = typer.Option(1.0, "--extra-edges", help="random extra follower edges per follower"),
+) -> None:
+    """Write a scenario of the paper's agents (A, B of the example) on a random graph satisfying Assumption 1."""
+    from cosim.generate import generate_scenario
+
+    text = generate_scenario(followers, leaders, seed=seed, law=law, t_end=t_end, step=step,
+                             extra_edges=extra_edges)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    typer.echo(f"wrote {out} ({followers} followers, {leaders} leaders, seed {seed})")
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(node_app, name="node")
+    app.add_typer(scenario_app, name="scenario")
+
+
+if __name__ == "__main__":  # python -m cosim.cli.node_cmd node plant ...
+    _app = typer.Typer(add_completion=False)
+    register(_app)
+    _app()

@@ -1,0 +1,174 @@
+"""Starting and stopping the node processes of a run.
+
+Each process is ``cosim node plant|controller|worker ...`` (``python -m cosim node ...``), so its
+command line names its role and agent(s). Children cannot outlive the parent: each one
+
+* is started in its own process group (Ctrl-C in a terminal reaches only the scheduler, which then
+  stops the run cleanly),
+* sets ``PR_SET_PDEATHSIG`` (SIGKILL when the launching process dies) -- see
+  :func:`die_with_parent`, called by ``cosim node`` when given ``--parent-pid``,
+* watches its stdin, a pipe from the parent: EOF (the parent is gone) ends it.
+
+:meth:`Launcher.shutdown` is bounded in time: SIGCONT (a stopped child cannot handle SIGTERM),
+SIGTERM, and SIGKILL after a grace period, then it reaps every child.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int | None) -> None:
+    """In a child: get SIGKILL when the parent dies; exit now if it is already gone; and exit when
+    stdin (a pipe from the parent) reaches EOF."""
+    if parent_pid is None:
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(3)
+
+    def watch_stdin() -> None:
+        try:
+            while True:
+                data = os.read(0, 1024)
+                if not data:
+                    break
+        except OSError:
+            pass
+        os._exit(3)
+
+    if not os.isatty(0):
+        threading.Thread(target=watch_stdin, name="cosim-stdin-watchdog", daemon=True).start()
+
+
+def cosim_command() -> list[str]:
+    """``[python, -m, cosim]``: the interpreter running now, the package of this checkout."""
+    return [sys.executable, "-m", "cosim"]
+
+
+def child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[2])
+    pp = env.get("PYTHONPATH", "")
+    if root not in pp.split(os.pathsep):
+        env["PYTHONPATH"] = root + (os.pathsep + pp if pp else "")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    # one numpy thread per process: 17 processes on 2 cores
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")
+    if extra:
+        env.update(extra)
+    return env
+
+
+@dataclass
+class Child:
+    name: str  # "plant 3", "controller 3", "worker 0"
+    proc: subprocess.Popen
+    argv: list[str]
+
+
+class Launcher:
+    """Spawns node processes and guarantees their end (bounded in count and time)."""
+
+    def __init__(self, log_dir: Path | None = None, env: dict[str, str] | None = None) -> None:
+        self.children: list[Child] = []
+        self.env = child_env(env)
+        self.log_dir = log_dir
+        self._lock = threading.Lock()
+
+    def spawn(self, name: str, args: list[str], prefix: list[str] | None = None) -> Child:
+        argv = (prefix or []) + cosim_command() + ["node"] + args + ["--parent-pid", str(os.getpid())]
+        stderr = subprocess.DEVNULL
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            stderr = open(self.log_dir / f"{name.replace(' ', '-')}.log", "wb")  # noqa: SIM115
+        proc = subprocess.Popen(
+            argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=stderr, env=self.env,
+            start_new_session=True, close_fds=True,
+        )
+        if stderr is not subprocess.DEVNULL:
+            stderr.close()
+        child = Child(name, proc, argv)
+        with self._lock:
+            self.children.append(child)
+        return child
+
+    def pids(self) -> list[int]:
+        return [c.proc.pid for c in self.children]
+
+    def exited(self) -> list[Child]:
+        """Children that have ended (non-blocking)."""
+        return [c for c in self.children if c.proc.poll() is not None]
+
+    def stderr_tail(self, name: str, n: int = 2000) -> str:
+        if self.log_dir is None:
+            return ""
+        p = self.log_dir / f"{name.replace(' ', '-')}.log"
+        try:
+            return p.read_bytes()[-n:].decode(errors="replace")
+        except OSError:
+            return ""
+
+    def wait_all(self, timeout_s: float) -> bool:
+        """Wait (bounded) until every child exited by itself."""
+        deadline = time.monotonic() + timeout_s
+        for c in self.children:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            try:
+                c.proc.wait(left)
+            except subprocess.TimeoutExpired:
+                return False
+        return True
+
+    def shutdown(self, grace_s: float = 1.0) -> None:
+        """End every child: SIGCONT + SIGTERM to its process group, SIGKILL after ``grace_s``."""
+        live = [c for c in self.children if c.proc.poll() is None]
+        for c in live:
+            for sig in (signal.SIGCONT, signal.SIGTERM):
+                try:
+                    os.killpg(c.proc.pid, sig)
+                except (ProcessLookupError, PermissionError):
+                    pass
+        deadline = time.monotonic() + grace_s
+        for c in live:
+            try:
+                c.proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        for c in self.children:
+            if c.proc.poll() is None:
+                try:
+                    os.killpg(c.proc.pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+        for c in self.children:
+            try:
+                c.proc.wait(5.0)
+            except subprocess.TimeoutExpired:  # pragma: no cover - SIGKILL does not fail
+                pass
+            for f in (c.proc.stdin,):
+                try:
+                    if f is not None:
+                        f.close()
+                except OSError:
+                    pass
+
+
+__all__ = ["Child", "Launcher", "child_env", "cosim_command", "die_with_parent"]

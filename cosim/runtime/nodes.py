@@ -1,0 +1,643 @@
+"""The participants of a distributed run: plant nodes, controller nodes, and the host process.
+
+* :class:`PlantNode` owns one :class:`~cosim.plants.base.Plant`; it subscribes to its agent's command
+  ``u_i`` (and the scheduler's control keys) and publishes only ``y_i`` (optionally the true state on
+  the analysis-only key ``cosim/R/analysis/<i>/x``).
+* :class:`ControllerNode` owns one :class:`~controllers.laws.AgentLaw`; it subscribes to its own
+  ``y_i`` and to the exchanged values ``v_j`` of its graph in-neighbours, nothing else, and publishes
+  ``u_i`` and ``v_i``. :attr:`Node.subscriptions` lists the declared key expressions.
+* :class:`Host` is one process: one Zenoh session and one or more nodes (``cosim node plant``,
+  ``cosim node controller``: one node; ``cosim node worker``: several, same keys and messages).
+  Messages between nodes of one host are delivered in-process (a trampoline, no recursion); a
+  message goes over Zenoh when a node outside the host subscribes to it.
+
+A node performs the Jacobi lockstep of ``docs/ARCHITECTURE.md`` with the same calls in the same order
+as :func:`cosim.inprocess.run_inprocess` (per agent: ``exchanged`` -> ``command`` -> record ->
+``set_inputs``/``step``/``advance``), so logs agree to round-off. Steps are data-driven: a plant
+executes step k when ``u_i(t_k)`` arrives, a controller when ``y_i(t_k)`` and every ``v_j(t_k)`` have
+arrived. The scheduler only bounds the lead: a plant publishes ``y_i(t_k)`` only for granted
+``k <= K`` (see ``docs/PROTOCOL.md``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import os
+import sys
+import threading
+import time
+import traceback
+import types
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from cosim.runtime import protocol as P
+from cosim.runtime.transport import NetworkOptions, Transport
+
+HEARTBEAT_S = 0.1  # heartbeat period of a host process
+
+
+# ------------------------------------------------------------------------------------ configuration
+
+
+class _LazyModule(types.ModuleType):
+    """Stands in for a heavy module that a node never uses at run time (cvxpy: the design is solved
+    once by the scheduler and sent to the nodes); imports the real module on first attribute use."""
+
+    def __getattr__(self, name: str) -> Any:
+        real = sys.modules.get(self.__name__)
+        if real is self or real is None:
+            sys.modules.pop(self.__name__, None)
+            real = importlib.import_module(self.__name__)
+        return getattr(real, name)
+
+
+def defer_heavy_imports() -> None:
+    """Cut a node process's start-up (import cvxpy: ~1 s CPU, ~40 MB) when nothing imported it yet."""
+    for name in ("cvxpy",):
+        if name not in sys.modules:
+            sys.modules[name] = _LazyModule(name)
+
+
+@dataclass
+class RunConfig:
+    """What every node learns in the CONFIGURE step (JSON reply of ``cosim/R/config``)."""
+
+    run_id: str
+    spec: dict[str, Any]  # Scenario.spec.model_dump() (after CLI overrides)
+    source_text: str
+    path: str | None
+    design: dict[str, Any]
+    steps: int  # the last step index N: steps 0..N are executed (N records only, no advance)
+    h_ns: int
+    every: int
+    window: int
+    ack_every: int
+    early_exchange: bool
+    publish_state: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        return json.dumps(self.__dict__, separators=(",", ":"))
+
+    @classmethod
+    def from_json(cls, text: str) -> "RunConfig":
+        return cls(**json.loads(text))
+
+    def scenario(self, base_dir: str | None = None):
+        from pathlib import Path
+
+        from cosim.scenario import Scenario, ScenarioModel
+
+        path = Path(base_dir) / "scenario.toml" if base_dir else (Path(self.path) if self.path else None)
+        return Scenario(ScenarioModel.model_validate(self.spec), self.source_text, path)
+
+
+# ------------------------------------------------------------------------------------ nodes
+
+
+class Node:
+    """Common part of plant and controller nodes (one agent, one role)."""
+
+    role = "node"
+
+    def __init__(self, host: "Host", agent: str) -> None:
+        self.host = host
+        self.agent = P.check_name("agent", agent)
+        self.name = P.node_name(self.role, agent)
+        self.keys = host.keys
+        self.life = P.Lifecycle(self.name)
+        self.subscriptions: list[str] = []
+        self.publications: list[str] = []
+        self.k = 0  # next step to execute
+        self.last_acked = -1
+        self.busy_since = 0.0  # wall time the current step's work began (0: waiting for input)
+        self._timing: list[tuple[float, float]] = []
+        self._rec_steps: list[int] = []
+        self._records: list[np.ndarray] = []
+        self.record_layout: list[tuple[str, int]] = []
+        self._node_key = self.keys.node(self.role, agent)
+
+    # subscriptions / publications are declared through the host (so they are visible per node)
+    def subscribe(self, key: str, handler: Callable[[str, bytes], None]) -> None:
+        self.subscriptions.append(key)
+        self.host.subscribe(key, handler)
+
+    def publisher(self, key: str) -> Callable[[bytes], None]:
+        self.publications.append(key)
+        return self.host.publisher(key)
+
+    def ready_info(self) -> dict[str, Any]:
+        return {"role": self.role, "agent": self.agent, "records": self.record_layout,
+                "process": self.host.name, "pid": os.getpid(),
+                "subscriptions": self.subscriptions, "publications": self.publications}
+
+    def finish_step(self, k: int, t_begin: float, rec: np.ndarray | None) -> None:
+        """Book-keeping after step k: timing, record, ACK every ``ack_every`` steps and at the end."""
+        now = time.time()
+        self._timing.append((now, now - t_begin))
+        if rec is not None:
+            self._rec_steps.append(k)
+            self._records.append(rec)
+        self.busy_since = 0.0
+        cfg = self.host.cfg
+        if (k + 1) % cfg.ack_every == 0 or k >= cfg.steps:
+            self.flush_ack(k)
+
+    def flush_ack(self, k: int) -> None:
+        if k <= self.last_acked:
+            return
+        timing = np.array(self._timing, dtype=float).reshape(-1, 2)
+        steps = np.array(self._rec_steps, dtype=np.int64)
+        recs = np.vstack(self._records) if self._records else np.zeros((0, 0))
+        self._timing.clear()
+        self._rec_steps.clear()
+        self._records.clear()
+        self.last_acked = k
+        self.host.send_node(self._node_key, P.encode_ack(k, timing, steps, recs))
+
+    def on_grant(self, granted: int) -> None:  # plants act on grants
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class PlantNode(Node):
+    """Owns one plant; publishes ``y_i(t_k)``; steps when ``u_i(t_k)`` arrives."""
+
+    role = "plant"
+
+    def __init__(self, host: "Host", agent: str, plant: Any) -> None:
+        super().__init__(host, agent)
+        self.plant = plant
+        cfg = host.cfg
+        self.steps, self.h_ns, self.every = cfg.steps, cfg.h_ns, cfg.every
+        self.granted = -1
+        self.y: np.ndarray | None = None
+        self.pending_u: dict[int, np.ndarray] = {}
+        self.record_layout = [("y", int(plant.n_outputs))]
+        if plant.n_states:
+            self.record_layout.append(("x", int(plant.n_states)))
+        self.life.to(P.Phase.CONFIGURED)
+        self.subscribe(self.keys.u(agent), self.on_u)
+        self.pub_y = self.publisher(self.keys.y(agent))
+        self.pub_x = self.publisher(self.keys.x(agent)) if cfg.publish_state and plant.n_states else None
+        plant.reset()
+        self.y = np.asarray(plant.get_outputs(), dtype=float)
+        self.published = -1  # last k whose y was published
+
+    def _record(self, k: int) -> np.ndarray | None:
+        if k % self.every and k != self.steps:
+            return None
+        y = self.y
+        x = self.plant.get_state() if self.plant.n_states else None
+        _check_finite(self.agent, k, k * self.h_ns * 1e-9, y=y, x=x)
+        return np.concatenate((y, x)) if x is not None else y.copy()
+
+    def _publish(self) -> None:
+        k = self.k
+        self.published = k
+        self.pub_y(P.encode_data(k, self.y))
+        if self.pub_x is not None:
+            self.pub_x(P.encode_data(k, np.asarray(self.plant.get_state(), dtype=float)))
+
+    def on_grant(self, granted: int) -> None:
+        if granted <= self.granted:
+            return
+        if self.life.phase == P.Phase.READY:
+            self.life.to(P.Phase.STEPPING)
+        self.granted = granted
+        if self.published < self.k <= granted:
+            self._publish()
+
+    def on_u(self, key: str, buf: bytes) -> None:
+        k, u = P.decode_data(buf)
+        if k != self.k:
+            if k > self.k:  # cannot happen with one ordered link; kept for robustness
+                self.pending_u[k] = u.copy()
+                return
+            raise P.ProtocolError(f"{self.name}: u for step {k} arrived at step {self.k}")
+        while True:
+            t0 = self.busy_since = time.time()
+            rec = self._record(k)
+            if k < self.steps:
+                h_ns = self.h_ns
+                self.plant.set_inputs(u)
+                self.plant.step(k * h_ns, h_ns)
+                self.y = np.asarray(self.plant.get_outputs(), dtype=float)
+            self.k = k + 1
+            if k < self.steps and self.k <= self.granted:
+                self._publish()
+            self.finish_step(k, t0, rec)
+            if k >= self.steps:
+                self.life.to(P.Phase.DONE)
+                return
+            u = self.pending_u.pop(self.k, None)
+            if u is None:
+                return
+            k = self.k
+
+    def close(self) -> None:
+        try:
+            self.plant.close()
+        except Exception:  # noqa: BLE001 - closing
+            pass
+
+
+class ControllerNode(Node):
+    """Owns one law; subscribes to ``y_i`` and the in-neighbours' ``v_j``; publishes ``v_i``, ``u_i``."""
+
+    role = "controller"
+
+    def __init__(self, host: "Host", agent: str, law: Any, adaptive: bool) -> None:
+        super().__init__(host, agent)
+        self.law = law
+        cfg = host.cfg
+        self.steps, self.h_ns, self.every = cfg.steps, cfg.h_ns, cfg.every
+        self.h = self.h_ns * 1e-9
+        self.nbrs = tuple(law.neighbors)
+        self.n_nbrs = len(self.nbrs)
+        self.dim = int(law.exchange_dim)
+        self.adaptive = adaptive and "d" in law.internals()
+        self.early = bool(cfg.early_exchange)
+        # inbox[k] = [y or None, V (n_nbrs, dim), count of v received]
+        self.inbox: dict[int, list] = {}
+        self.v_sent: dict[int, np.ndarray] = {}
+        self.life.to(P.Phase.CONFIGURED)
+        self.subscribe(self.keys.y(agent), self.on_y)
+        self._slot_of = {}
+        for idx, j in enumerate(self.nbrs):
+            key = self.keys.v(j)
+            self._slot_of[key] = idx
+            self.subscribe(key, self.on_v)
+        self.pub_u = self.publisher(self.keys.u(agent))
+        self.pub_v = self.publisher(self.keys.v(agent))
+        p = None
+        self.record_layout = [("u", -1), ("v", self.dim)]  # u's dim is known after the first command
+        if self.adaptive:
+            self.record_layout.append(("d", 1))
+        self._p = p
+
+    def set_input_dim(self, p: int) -> None:
+        self.record_layout[0] = ("u", int(p))
+
+    def on_grant(self, granted: int) -> None:
+        if self.life.phase == P.Phase.READY:
+            self.life.to(P.Phase.STEPPING)
+            if self.early and self.k == 0 and 0 not in self.v_sent:
+                self._send_v(0, self.law.exchanged(None))
+
+    def _slot(self, k: int) -> list:
+        s = self.inbox.get(k)
+        if s is None:
+            s = self.inbox[k] = [None, np.empty((self.n_nbrs, self.dim)), 0]
+        return s
+
+    def _send_v(self, k: int, v: np.ndarray) -> None:
+        self.v_sent[k] = v
+        self.pub_v(P.encode_data(k, np.asarray(v, dtype=float)))
+
+    def on_y(self, key: str, buf: bytes) -> None:
+        k, y = P.decode_data(buf)
+        s = self._slot(k)
+        s[0] = y
+        if k == self.k:
+            self._try()
+
+    def on_v(self, key: str, buf: bytes) -> None:
+        k, v = P.decode_data(buf)
+        s = self._slot(k)
+        s[1][self._slot_of[key]] = v
+        s[2] += 1
+        if s[2] > self.n_nbrs:
+            raise P.ProtocolError(f"{self.name}: more than {self.n_nbrs} neighbour values for step {k} "
+                                  f"(duplicate on {key})")
+        if k == self.k and s[0] is not None:
+            self._try()
+
+    def _try(self) -> None:
+        law = self.law
+        while True:
+            k = self.k
+            s = self.inbox.get(k)
+            if s is None or s[0] is None:
+                return
+            y = s[0]
+            if k not in self.v_sent:
+                t0 = self.busy_since = time.time()
+                self._send_v(k, law.exchanged(y))
+            if s[2] < self.n_nbrs:
+                return
+            t0 = self.busy_since = time.time()
+            del self.inbox[k]
+            v = self.v_sent.pop(k)
+            if self.early:
+                v_now = law.exchanged(y)
+                if v_now is not v and not np.array_equal(v_now, v):
+                    raise P.ProtocolError(
+                        f"{self.name}: law {type(law).__name__}'s exchanged value depends on y(t_k); "
+                        "run without early exchange")
+            t = k * self.h_ns * 1e-9
+            u = law.command(t, y, s[1])
+            self.pub_u(P.encode_data(k, np.asarray(u, dtype=float)))
+            rec = None
+            if k % self.every == 0 or k == self.steps:
+                if self.record_layout[0][1] < 0:
+                    self.set_input_dim(np.asarray(u).size)
+                d = law.internals().get("d") if self.adaptive else None
+                _check_finite(self.agent, k, t, u=np.asarray(u, dtype=float), d=d)
+                parts = [np.asarray(u, dtype=float).ravel(), np.asarray(v, dtype=float).ravel()]
+                if self.adaptive:
+                    parts.append(np.array([float(d)]))
+                rec = np.concatenate(parts)
+            if k < self.steps:
+                law.advance(self.h, y, u)
+            self.k = k + 1
+            if self.early and k < self.steps:
+                self._send_v(k + 1, law.exchanged(y))
+            self.finish_step(k, t0, rec)
+            if k >= self.steps:
+                self.life.to(P.Phase.DONE)
+                return
+
+
+def _check_finite(agent: str, k: int, t: float, **sig: Any) -> None:
+    for name, val in sig.items():
+        if val is None:
+            continue
+        if not math.isfinite(float(np.sum(val))):
+            what = "adaptive gain d" if name == "d" else name
+            raise FloatingPointError(f"agent {agent}: {what} is not finite at step {k} (t = {t:g} s): the loop "
+                                     "diverged (macro step too large for the law's gain?)")
+
+
+# ------------------------------------------------------------------------------------ host process
+
+
+class NodeFailure(RuntimeError):
+    """A node of this host failed; the message names the node and the step."""
+
+
+class Host:
+    """One process: a Zenoh session and the nodes it hosts (see the module docstring).
+
+    Lifecycle (``docs/PROTOCOL.md``): LAUNCHED (session open) -> CONFIGURED (``get`` the run
+    configuration, build plants / laws, declare subscriptions) -> ALIVE (liveliness tokens) -> READY
+    (READY per node) -> STEPPING (first GRANT) -> DONE (last ACK) -> STOPPED (STOP received), or
+    FAILED at any point (FAIL sent with the node and step, then exit status 1).
+    """
+
+    def __init__(self, name: str, run_id: str, opts: NetworkOptions, base_dir: str | None = None) -> None:
+        self.name = name
+        self.keys = P.Keys(run_id)
+        self.base_dir = base_dir
+        self.nodes: list[Node] = []
+        self.stop_event = threading.Event()
+        self.stop_reason = ""
+        self.error: BaseException | None = None
+        self._lock = threading.Lock()
+        self._queue: deque = deque()
+        self._running = False
+        self._local: dict[str, list[Callable[[str, bytes], None]]] = {}
+        self._remote_subscribed: set[str] = set()
+        self._pubs: dict[str, Any] = {}
+        self._remote_keys: set[str] | None = None  # keys with a subscriber outside this host
+        self.cfg: RunConfig | None = None
+        self.transport = Transport(name, opts, on_error=self._fail)
+        self._node_pub: dict[str, Any] = {}
+
+    # ---------------------------------------------------------------- messaging
+    def subscribe(self, key: str, handler: Callable[[str, bytes], None]) -> None:
+        self._local.setdefault(key, []).append(handler)
+        if key not in self._remote_subscribed:
+            self._remote_subscribed.add(key)
+            self.transport.subscribe(key, self._deliver)
+
+    def publisher(self, key: str) -> Callable[[bytes], None]:
+        """``put(payload)`` for ``key``: in-process to local subscribers, over Zenoh when the key has
+        subscribers outside this host (all keys, unless the host knows the whole key graph)."""
+        pub = self.transport.publisher(key)
+        self._pubs[key] = pub
+        local = self._local
+        queue = self._queue
+        remote = self._remote_keys
+        zput = pub.put
+        if remote is not None and key not in remote:
+            zput = None
+
+        def put(payload: bytes) -> None:
+            if key in local:
+                queue.append((key, payload))
+            if zput is not None:
+                zput(payload)
+
+        return put
+
+    def send_node(self, key: str, payload: bytes) -> None:
+        pub = self._node_pub.get(key)
+        if pub is None:
+            pub = self._node_pub[key] = self.transport.publisher(key)
+        pub.put(payload)
+
+    def _deliver(self, key: str, payload: bytes) -> None:
+        """Zenoh callback: run every handler of ``key``, then everything they published locally."""
+        if self.stop_event.is_set():
+            return
+        with self._lock:
+            queue = self._queue
+            queue.append((key, payload))
+            if self._running:  # pragma: no cover - a handler's own put never re-enters
+                return
+            self._running = True
+            try:
+                local = self._local
+                while queue:
+                    k, p = queue.popleft()
+                    for h in local.get(k, ()):
+                        h(k, p)
+            except BaseException as exc:  # noqa: BLE001
+                queue.clear()
+                self._fail(exc)
+            finally:
+                self._running = False
+
+    def _on_ctl(self, key: str, buf: bytes) -> None:
+        kind, step, text = P.decode_text(buf)
+        if kind == P.Kind.GRANT:
+            for n in self.nodes:
+                n.on_grant(step)
+        elif kind == P.Kind.STOP:
+            self.stop_reason = text or "stop"
+            self.stop_event.set()
+
+    def _fail(self, exc: BaseException) -> None:
+        if self.error is not None:
+            return
+        self.error = exc
+        node = self._current_node(exc)
+        step = node.k if node is not None else -1
+        who = node.name if node is not None else self.name
+        msg = f"{who} failed at step {step}: {type(exc).__name__}: {exc}"
+        try:
+            key = node._node_key if node is not None else self.keys.node("worker", self.name.split()[-1])
+            self.transport.put(key, P.encode_control(P.Kind.FAIL, step, msg))
+        except Exception:  # noqa: BLE001 - the scheduler also sees the token vanish
+            pass
+        sys.stderr.write(f"cosim node: {msg}\n{''.join(traceback.format_exception(exc))[-3000:]}")
+        self.stop_event.set()
+
+    def _current_node(self, exc: BaseException) -> Node | None:
+        tb = exc.__traceback__
+        found = None
+        while tb is not None:
+            obj = tb.tb_frame.f_locals.get("self")
+            if isinstance(obj, Node):
+                found = obj
+            tb = tb.tb_next
+        if found is None and len(self.nodes) == 1:
+            found = self.nodes[0]
+        return found
+
+    # ---------------------------------------------------------------- lifecycle
+    def configure(self, timeout_s: float = 60.0) -> RunConfig:
+        """CONFIGURE: fetch the run configuration from the scheduler (retried, bounded)."""
+        deadline = time.monotonic() + timeout_s
+        text = None
+        while text is None:
+            text = self.transport.get(self.keys.config, timeout_s=min(2.0, max(0.1, deadline - time.monotonic())))
+            if text is None:
+                if time.monotonic() >= deadline:
+                    raise NodeFailure(f"{self.name}: no run configuration on {self.keys.config} within "
+                                      f"{timeout_s:g} s (is the scheduler of run {self.keys.run_id} up?)")
+                time.sleep(0.05)
+        kind, _, body = P.decode_text(text)
+        if kind != P.Kind.CONFIG:
+            raise P.ProtocolError(f"{self.name}: bad configuration message kind {kind}")
+        self.cfg = RunConfig.from_json(body)
+        return self.cfg
+
+    def build(self, plants: list[str], controllers: list[str]) -> None:
+        """Build the hosted nodes (plants and laws exactly as :mod:`cosim.build` builds them)."""
+        from controllers.design import Design
+        from cosim.build import build_graph, build_laws, build_plant
+        from cosim.scenario import ADAPTIVE_LAWS
+
+        cfg = self.cfg
+        s = cfg.scenario(self.base_dir)
+        hosted_p, hosted_c = set(plants), set(controllers)
+        if controllers:
+            graph = build_graph(s)
+            laws = build_laws(s, Design.from_dict(cfg.design), graph)
+        # keys with subscribers outside this host: y_i -> controller i, u_i -> plant i, v_i -> out-nbrs
+        if cfg.extra.get("know_key_graph", True) and (plants and controllers):
+            remote: set[str] = set()
+            out_nbrs: dict[str, set[str]] = {}
+            graph = build_graph(s)
+            for i in s.agent_names:
+                for j, _w in graph.in_neighbors(i):
+                    out_nbrs.setdefault(j, set()).add(i)
+            for i in plants:
+                if i not in hosted_c:
+                    remote.add(self.keys.y(i))
+                remote.add(self.keys.x(i))
+            for i in controllers:
+                if i not in hosted_p:
+                    remote.add(self.keys.u(i))
+                if out_nbrs.get(i, set()) - hosted_c:
+                    remote.add(self.keys.v(i))
+            self._remote_keys = remote
+        adaptive = s.spec.law.kind in ADAPTIVE_LAWS
+        # controllers first: their subscriptions exist before any local plant can publish
+        for i in controllers:
+            self.nodes.append(ControllerNode(self, i, laws[i], adaptive))
+        for i in plants:
+            self.nodes.append(PlantNode(self, i, build_plant(s, i)))
+        # the controller's u dimension: from its plant when hosted, else from the model's B
+        p = int(np.asarray(s.model_matrices()["B"]).shape[1])
+        for n in self.nodes:
+            if isinstance(n, ControllerNode):
+                n.set_input_dim(p)
+        self.transport.subscribe(self.keys.ctl, self._on_ctl_locked)
+
+    def _on_ctl_locked(self, key: str, buf: bytes) -> None:
+        with self._lock:
+            try:
+                self._on_ctl(key, buf)
+                self._drain()
+            except BaseException as exc:  # noqa: BLE001
+                self._fail(exc)
+
+    def _drain(self) -> None:
+        queue = self._queue
+        local = self._local
+        self._running = True
+        try:
+            while queue:
+                k, p = queue.popleft()
+                for h in local.get(k, ()):
+                    h(k, p)
+        finally:
+            self._running = False
+
+    def announce(self) -> None:
+        """ALIVE then READY for every hosted node."""
+        for n in self.nodes:
+            self.transport.token(self.keys.alive(n.role, n.agent))
+            n.life.to(P.Phase.ALIVE)
+        self.transport.token(self.keys.alive("process", self.name.replace(" ", "-")))
+        for n in self.nodes:
+            self.send_node(n._node_key, P.encode_json(P.Kind.READY, -1, n.ready_info()))
+            n.life.to(P.Phase.READY)
+
+    def serve(self, max_s: float = 1e9) -> int:
+        """Heartbeat until STOP (or failure). Returns the process exit status."""
+        key = self.keys.node("process", self.name.replace(" ", "-"))
+        t_end = time.monotonic() + max_s
+        while not self.stop_event.wait(HEARTBEAT_S):
+            now = time.time()
+            busy = max((now - n.busy_since for n in self.nodes if n.busy_since), default=0.0)
+            step = min((n.k for n in self.nodes), default=0)
+            try:
+                self.send_node(key, P.encode_heartbeat(step, busy))
+            except Exception as exc:  # noqa: BLE001
+                self._fail(exc)
+            if time.monotonic() > t_end:
+                self._fail(TimeoutError(f"{self.name}: no STOP within {max_s:g} s"))
+        return 1 if self.error is not None else 0
+
+    def close(self) -> None:
+        self.stop_event.set()
+        for n in self.nodes:
+            n.life.to(P.Phase.FAILED if self.error is not None else P.Phase.STOPPED)
+        with self._lock:
+            for n in self.nodes:
+                n.close()
+        self.transport.close()
+
+
+def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
+             base_dir: str | None = None, config_timeout_s: float = 60.0) -> int:
+    """The body of ``cosim node plant|controller|worker``: configure, announce, step, stop."""
+    defer_heavy_imports()
+    host = Host(name, run_id, opts, base_dir)
+    try:
+        try:
+            host.configure(config_timeout_s)
+            host.build(plants, controllers)
+            host.announce()
+        except BaseException as exc:  # noqa: BLE001
+            host._fail(exc)
+            return 1
+        return host.serve()
+    finally:
+        host.close()
+
+
+__all__ = ["ControllerNode", "Host", "Node", "NodeFailure", "PlantNode", "RunConfig", "defer_heavy_imports",
+           "run_host"]
