@@ -112,6 +112,10 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                        design=design.to_dict()) if out is not None else None
     wall0 = time.perf_counter()
     k = 0
+    # a diverging loop is reported by _check_finite with the agent and step; numpy's overflow warnings
+    # on the way there would only be noise
+    errstate = np.errstate(over="ignore", invalid="ignore")
+    errstate.__enter__()
     try:
         if log is not None:
             log.__enter__()
@@ -188,6 +192,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
             log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc)})
         raise
     finally:
+        errstate.__exit__(None, None, None)
         if log is not None:
             log.__exit__(None, None, None)
         for p in plants.values():

@@ -320,6 +320,11 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
                 p.append(f"{where}.K: only leaders take a gain K_j (followers use the designed K)")
             if a.input:
                 p.append(f"{where}.input: only leaders take an input signal")
+        nom = a.plant.nominal
+        if nom is not None and (_shape(nom.A) != _shape(A) or not np.allclose(nom.A, A)
+                                or _shape(nom.B) != _shape(B) or not np.allclose(nom.B, B)):
+            p.append(f"{where}.plant.nominal: differs from [model]; the paper's laws are designed for identical "
+                     "agents, so one design (from [model]) serves all: make [model] the nominal model")
         for key in ("A", "B", "C", "D"):
             if getattr(a.plant, key) is not None and a.plant.type != "statespace":
                 p.append(f"{where}.plant.{key}: only a statespace plant takes matrices (use plant.nominal for an FMU)")

@@ -87,3 +87,11 @@ def test_missing_file() -> None:
 def test_overrides() -> None:
     s = parse_scenario(PAPER).with_overrides(t_end=1.0, step=1e-3)
     assert s.steps == 1000 and s.h_ns == 1_000_000
+
+
+def test_default_log_decimation_bounds_a_long_run() -> None:
+    """Without a [log] table a 500,000-step run records at most max_records steps (a ~10 MB log)."""
+    s = parse_scenario(PAPER.replace("[log]\nevery = 10", "[log]"))
+    assert s.steps == 500_000
+    assert s.log_every() == 25 and s.steps // s.log_every() <= 20_000
+    assert parse_scenario(PAPER.replace("every = 10", "interval = 0.005")).log_every() == 50

@@ -195,12 +195,14 @@ def generate(
     t_end: float = typer.Option(10.0, "--t-end", help="horizon [s]"),
     step: Optional[float] = typer.Option(None, "--step", help="macro step [s] (default: the law's usual)"),
     extra_edges: float = typer.Option(1.0, "--extra-edges", help="random extra follower edges per follower"),
+    kappa: float = typer.Option(0.1, "--kappa", help="boundary-layer width of the law"),
+    step_check: str = typer.Option("warn", "--step-check", help="law.step_check: refuse | warn | off"),
 ) -> None:
     """Write a scenario of the paper's agents (A, B of the example) on a random graph satisfying Assumption 1."""
     from cosim.generate import generate_scenario
 
     text = generate_scenario(followers, leaders, seed=seed, law=law, t_end=t_end, step=step,
-                             extra_edges=extra_edges)
+                             extra_edges=extra_edges, kappa=kappa, step_check=step_check)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     typer.echo(f"wrote {out} ({followers} followers, {leaders} leaders, seed {seed})")

@@ -422,7 +422,7 @@ class Host:
     def publisher(self, key: str) -> Callable[[bytes], None]:
         """``put(payload)`` for ``key``: in-process to local subscribers, over Zenoh when the key has
         subscribers outside this host (all keys, unless the host knows the whole key graph)."""
-        pub = self.transport.publisher(key)
+        pub = self.transport.publisher(key, remote_only=True)
         self._pubs[key] = pub
         local = self._local
         queue = self._queue

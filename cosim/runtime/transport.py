@@ -63,7 +63,7 @@ class NetworkOptions:
     tls_verify_name: bool = False
     lease_ms: int = DEFAULT_LEASE_MS
     connect_timeout_ms: int = 10_000
-    lowlatency: bool = os.environ.get("COSIM_LL", "1") == "1"
+    lowlatency: bool = True
     extra: dict[str, Any] = field(default_factory=dict)  # raw "a/b/c": value config insertions
 
     def with_(self, **kw: Any) -> "NetworkOptions":
@@ -180,14 +180,18 @@ class Transport:
             raise TransportError(node, "open", None, f"{exc} (endpoints: {eps})") from exc
 
     # ------------------------------------------------------------------ entities
-    def publisher(self, key: str) -> "Publisher":
+    def publisher(self, key: str, remote_only: bool = False) -> "Publisher":
+        """A reliable BLOCK publisher. ``remote_only``: Zenoh does not deliver to this session's
+        own subscribers (a host delivers in-process messages itself)."""
         z = self._z
+        kw = {"allowed_destination": z.Locality.REMOTE} if remote_only else {}
         try:
             pub = self.session.declare_publisher(
                 key,
                 congestion_control=z.CongestionControl.BLOCK,
                 reliability=z.Reliability.RELIABLE,
                 express=False,
+                **kw,
             )
         except Exception as exc:  # noqa: BLE001
             raise TransportError(self.node, "declare_publisher", key, exc) from exc

@@ -1,0 +1,219 @@
+"""End-to-end runs of the distributed runtime: real processes over Zenoh on 127.0.0.1.
+
+Every run is short (``t_end`` well below the examples' 50 s) and every wait is bounded; each test
+checks that no process of its run is left behind.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from runtime_helpers import EXAMPLES, ROOT, assert_no_leftovers, cmdline, procs_with
+
+pytestmark = pytest.mark.distributed
+
+
+def _inprocess_log(s, path):
+    from cosim.inprocess import run_inprocess
+
+    run_inprocess(s, out=path, progress=False)
+    return path
+
+
+def _assert_same(a, b):
+    from cosim.analysis.compare import compare_logs
+
+    c = compare_logs(a, b, atol=1e-9, rtol=1e-9)
+    assert c.passed, (c.missing_in_a, c.missing_in_b, [(f.agent, f.signal, f.max_abs, f.note) for f in c.failures])
+    return c
+
+
+def test_cli_run_matches_inprocess_one_process_per_node(tmp_path, paper_observer):
+    """`cosim run examples/paper_observer.toml`: 1 + 8 plant + 8 controller processes, exit 0, the
+    log equals the in-process log to 1e-9."""
+    out = tmp_path / "dist.mcap"
+    seen: dict[str, list[str]] = {}
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cosim", "run", str(EXAMPLES / "paper_observer.toml"), "--t-end", "0.6",
+         "--out", str(out), "--no-progress"],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    t_end = time.monotonic() + 180
+    while proc.poll() is None and time.monotonic() < t_end:  # the node processes' command lines
+        for pid in procs_with(f"--parent-pid {proc.pid}"):
+            seen[str(pid)] = cmdline(pid).split()
+        time.sleep(0.1)
+    so, se = proc.communicate(timeout=60)
+    assert proc.returncode == 0, se[-3000:]
+    ref = _inprocess_log(paper_observer.with_overrides(t_end=0.6), tmp_path / "ref.mcap")
+    _assert_same(out, ref)
+    roles = sorted(" ".join(c[c.index("node") + 1:c.index("node") + 4]) for c in seen.values())
+    expected = sorted([f"plant --agent {i}" for i in range(1, 9)] + [f"controller --agent {i}" for i in range(1, 9)])
+    assert roles == expected, roles
+    from cosim.log import read_log
+
+    log = read_log(out)
+    assert log.complete and log.meta["mode"] == "distributed" and log.summary["status"] == "completed"
+    assert len(log.timing["step"]) == paper_observer.with_overrides(t_end=0.6).steps + 1  # per-step timing
+    for rid in {c[c.index("--run-id") + 1] for c in seen.values()}:
+        assert_no_leftovers(rid)
+
+
+def test_information_discipline_and_grouped_mode(tmp_path, paper_observer):
+    """Each controller declares subscriptions to its own y_i and its in-neighbours' v_j only; each plant
+    to its u_i only (plus the scheduler's control keys). Same in grouped mode, whose log matches too."""
+    from cosim.build import build_graph
+    from cosim.runtime import run_distributed
+
+    s = paper_observer.with_overrides(t_end=0.3)
+    graph = build_graph(s)
+    info = {}
+    res = run_distributed(s, out=tmp_path / "g.mcap", group_size=4, progress=False,
+                          on_started=lambda i: info.update(i))
+    keys = info["keys"]
+    assert info["processes"] == ["worker 0", "worker 1", "worker 2", "worker 3"]
+    ready = info["ready"]
+    for a in s.agent_names:
+        nbrs = [j for j, _ in graph.in_neighbors(a)]
+        c = ready[("controller", a)]
+        assert set(c["subscriptions"]) == {keys.y(a)} | {keys.v(j) for j in nbrs}, (a, c["subscriptions"])
+        assert set(c["publications"]) == {keys.u(a), keys.v(a)}
+        p = ready[("plant", a)]
+        assert p["subscriptions"] == [keys.u(a)] and p["publications"] == [keys.y(a), keys.x(a)][:1]
+        # nothing of another agent's output or any plant state reaches a controller
+        assert not any(k.endswith("/y") and k != keys.y(a) for k in c["subscriptions"])
+        assert not any("/analysis/" in k or k.endswith("/u") for k in c["subscriptions"])
+    _assert_same(tmp_path / "g.mcap", _inprocess_log(s, tmp_path / "ref.mcap"))
+    assert_no_leftovers(res.run_id)
+
+
+def _run_with_fault(tmp_path, s, victim: str, sig: int, at_step: int = 300):
+    """Run ``s`` and send ``sig`` to the process of ``victim`` (e.g. "controller 3") at ``at_step``."""
+    from cosim.runtime import RunFailure, run_distributed
+
+    info: dict = {}
+    fired: dict = {}
+
+    def on_tick(m):
+        if m >= at_step and not fired:
+            role, agent = victim.split()
+            for pid in info["pids"]:
+                cmd = cmdline(pid)
+                if f"node {role} --agent {agent} " in cmd:
+                    fired["t"] = time.monotonic()
+                    fired["step"] = m
+                    os.kill(pid, sig)
+                    return
+            raise AssertionError(f"no process for {victim}")
+
+    out = tmp_path / "fault.mcap"
+    with pytest.raises(RunFailure) as ei:
+        run_distributed(s, out=out, progress=False, on_started=lambda i: info.update(i), on_tick=on_tick)
+    t_end = time.monotonic()
+    assert fired, "the fault was never injected"
+    return ei.value, t_end - fired["t"], fired["step"], out, info["run_id"]
+
+
+@pytest.mark.parametrize("victim,sig", [("controller 3", signal.SIGKILL), ("plant 5", signal.SIGKILL),
+                                        ("plant 2", signal.SIGSTOP)])
+def test_node_failure_is_detected_and_everything_shut_down(tmp_path, paper_observer, victim, sig):
+    from cosim.log import read_log
+
+    s = paper_observer.with_overrides(t_end=50.0)
+    err, took, step, out, rid = _run_with_fault(tmp_path, s, victim, sig)
+    assert took < 2.0, f"the run took {took:.2f} s to end after the fault"
+    assert victim in str(err) and "step" in str(err), str(err)
+    assert err.step is not None and err.step >= step - 64 - 16
+    assert_no_leftovers(rid)
+    log = read_log(out)
+    assert log.complete
+    assert log.summary["status"] == "failed" and victim in log.summary["error"]
+    t_ns, y = log.signals("1", "y")
+    last = int(log.summary["last_complete_step"])
+    every = s.log_every()
+    assert last >= 0 and len(t_ns) == last // every + 1  # every recorded step up to the failure
+    assert np.array_equal(t_ns, np.arange(0, last + 1, every) * s.h_ns)
+    assert any(e["kind"] == "fault" and victim in e["message"] for e in log.events)
+    # the prefix equals the in-process run
+    from cosim.analysis.compare import compare_logs
+
+    from cosim.inprocess import run_inprocess
+
+    class _Enough(Exception):
+        pass
+
+    def on_step(k):  # the same horizon (the design depends on it), stopped after the failure step
+        if k > last + every:
+            raise _Enough
+
+    ref = tmp_path / "ref.mcap"
+    with pytest.raises(_Enough):
+        run_inprocess(s, out=ref, progress=False, on_step=on_step)
+    c = compare_logs(out, ref, common_times=True)
+    assert c.passed, [(f.agent, f.signal, f.max_abs) for f in c.failures]
+
+
+def test_two_runs_at_once_do_not_interfere(tmp_path, paper_observer):
+    """Two `cosim run` at the same time on one machine (one of them the FMU variant)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    files = [EXAMPLES / "paper_observer.toml", EXAMPLES / "paper_observer_fmu.toml"]
+    procs = []
+    for i, f in enumerate(files):
+        procs.append(subprocess.Popen(
+            [sys.executable, "-m", "cosim", "run", str(f), "--t-end", "0.4", "--out", str(tmp_path / f"r{i}.mcap"),
+             "--no-progress", "--json"], cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            text=True))
+    outs = [p.communicate(timeout=240) for p in procs]
+    for p, (so, se) in zip(procs, outs):
+        assert p.returncode == 0, se[-3000:]
+    from cosim.scenario import load_scenario
+    import json
+
+    ids = [json.loads(so.strip().splitlines()[-1])["run_id"] for so, _ in outs]
+    assert ids[0] != ids[1]
+    for i, f in enumerate(files):
+        s = load_scenario(f).with_overrides(t_end=0.4)
+        _assert_same(tmp_path / f"r{i}.mcap", _inprocess_log(s, tmp_path / f"ref{i}.mcap"))
+        assert_no_leftovers(ids[i])
+
+
+def test_ctrl_c_stops_cleanly(tmp_path):
+    out = tmp_path / "int.mcap"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen([sys.executable, "-m", "cosim", "run", str(EXAMPLES / "paper_observer.toml"),
+                          "--out", str(out), "--no-progress"], cwd=tmp_path, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 90
+    rid = None
+    while time.monotonic() < deadline and rid is None:
+        for pid in procs_with("--run-id paper_observer-"):
+            cmd = cmdline(pid).split()
+            if str(p.pid) in cmd:  # --parent-pid of our run
+                rid = cmd[cmd.index("--run-id") + 1]
+        time.sleep(0.1)
+    assert rid, "the node processes never appeared"
+    from cosim.log import read_log
+
+    while time.monotonic() < deadline:  # let it run a little
+        time.sleep(0.3)
+        try:
+            if out.exists() and out.stat().st_size > 20000:
+                break
+        except OSError:
+            pass
+    p.send_signal(signal.SIGINT)
+    so, se = p.communicate(timeout=30)
+    assert p.returncode == 130, se[-2000:]
+    assert "interrupted" in se
+    assert_no_leftovers(rid)
+    log = read_log(out)
+    assert log.complete and log.summary["status"] == "interrupted"
