@@ -29,7 +29,7 @@ _RUN_ID = typer.Option(..., "--run-id", help="the run id the scheduler printed")
 
 def _opts(connect: list[str], listen: list[str] | None, user: str | None, password_env: str | None,
           tls_root_ca: str | None, tls_certificate: str | None, tls_private_key: str | None,
-          lease_ms: int | None):
+          lease_ms: int | None, peer: bool = False):
     from cosim.runtime.transport import network_options_from
 
     password = None
@@ -38,7 +38,7 @@ def _opts(connect: list[str], listen: list[str] | None, user: str | None, passwo
         if password is None:
             typer.echo(f"cosim node: error: --password-env {password_env}: the variable is not set", err=True)
             raise typer.Exit(2)
-    return network_options_from(mode="client", connect=connect, listen=listen, user=user, password=password,
+    return network_options_from(mode="peer" if peer else "client", connect=connect, listen=listen, user=user, password=password,
                                 tls_root_ca=tls_root_ca, tls_certificate=tls_certificate,
                                 tls_private_key=tls_private_key, lease_ms=lease_ms)
 
@@ -74,13 +74,15 @@ def plant(
     tls_certificate: Optional[str] = typer.Option(None, "--tls-certificate"),
     tls_private_key: Optional[str] = typer.Option(None, "--tls-private-key"),
     lease_ms: Optional[int] = typer.Option(None, "--lease-ms"),
+    peer: bool = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh "
+                              "topology, started by the launcher) instead of a client of the hub"),
     base_dir: Optional[str] = typer.Option(None, "--base-dir", help="directory FMU paths are relative to"),
     parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
     config_timeout: float = typer.Option(60.0, "--config-timeout", help="seconds to wait for the scheduler"),
 ) -> None:
     """One plant node: owns the agent's plant, publishes only y_i."""
     _run(f"plant {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms), [agent], [], parent_pid, base_dir, config_timeout)
+                                         tls_private_key, lease_ms, peer), [agent], [], parent_pid, base_dir, config_timeout)
 
 
 @node_app.command()
@@ -95,13 +97,15 @@ def controller(
     tls_certificate: Optional[str] = typer.Option(None, "--tls-certificate"),
     tls_private_key: Optional[str] = typer.Option(None, "--tls-private-key"),
     lease_ms: Optional[int] = typer.Option(None, "--lease-ms"),
+    peer: bool = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh "
+                              "topology, started by the launcher) instead of a client of the hub"),
     base_dir: Optional[str] = typer.Option(None, "--base-dir"),
     parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
     config_timeout: float = typer.Option(60.0, "--config-timeout"),
 ) -> None:
     """One controller node: owns the agent's law; hears only y_i and its neighbours' v_j."""
     _run(f"controller {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                              tls_private_key, lease_ms), [], [agent], parent_pid, base_dir,
+                                              tls_private_key, lease_ms, peer), [], [agent], parent_pid, base_dir,
          config_timeout)
 
 
@@ -119,6 +123,8 @@ def worker(
     tls_certificate: Optional[str] = typer.Option(None, "--tls-certificate"),
     tls_private_key: Optional[str] = typer.Option(None, "--tls-private-key"),
     lease_ms: Optional[int] = typer.Option(None, "--lease-ms"),
+    peer: bool = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh "
+                              "topology, started by the launcher) instead of a client of the hub"),
     base_dir: Optional[str] = typer.Option(None, "--base-dir"),
     parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
     config_timeout: float = typer.Option(60.0, "--config-timeout"),
@@ -127,7 +133,7 @@ def worker(
     ps = [a for a in plants.split(",") if a]
     cs = [a for a in controllers.split(",") if a]
     _run(f"worker {name}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms), ps, cs, parent_pid, base_dir, config_timeout)
+                                         tls_private_key, lease_ms, peer), ps, cs, parent_pid, base_dir, config_timeout)
 
 
 @node_app.command()

@@ -102,6 +102,32 @@ def plan_processes(agents: list[str], group_size: int) -> list[tuple[str, list[s
     return out
 
 
+def mesh_partners(procs: list[tuple[str, list[str], list[str]]], graph) -> dict[str, set[str]]:
+    """Process name -> the other processes it exchanges data with (plant i <-> controller i,
+    controller i <-> controller j for every graph edge between i and j)."""
+    where: dict[tuple[str, str], str] = {}
+    for name, plants, ctrls in procs:
+        for a in plants:
+            where[("plant", a)] = name
+        for a in ctrls:
+            where[("controller", a)] = name
+    out: dict[str, set[str]] = {name: set() for name, _, _ in procs}
+
+    def link(n1, n2):
+        p1, p2 = where.get(n1), where.get(n2)
+        if p1 and p2 and p1 != p2:
+            out[p1].add(p2)
+            out[p2].add(p1)
+
+    for name, plants, ctrls in procs:
+        for a in plants:
+            link(("plant", a), ("controller", a))
+        for a in ctrls:
+            for j, _w in graph.in_neighbors(a):
+                link(("controller", a), ("controller", j))
+    return out
+
+
 def node_args(proc: str, plants: list[str], controllers: list[str], run_id: str, opts: NetworkOptions,
               base_dir: str | None = None) -> list[str]:
     """The ``cosim node ...`` arguments (after ``node``) of one process."""
@@ -138,12 +164,18 @@ def run_distributed(
     startup_timeout: float | None = None,
     node_log_dir: str | Path | None = None,
     publish_state: bool = False,
+    topology: str | None = None,
     on_started: Callable[[dict[str, Any]], None] | None = None,
     on_tick: Callable[[int], None] | None = None,
 ):
     """Run ``scenario`` with every plant and controller in its own process (or ``group_size`` nodes
     per worker process) over Zenoh; write the MCAP log to ``out``. Returns a
     :class:`~cosim.result.RunResult` (with ``.stats``: :class:`DistributedStats`).
+
+    ``topology``: ``"mesh"`` (default for launched runs without authentication or TLS): every node
+    process is a Zenoh peer listening on its own loopback port and linked directly to the processes
+    it exchanges data with, so data never passes through the hub; ``"hub"``: nodes are clients of the
+    scheduler's session, which routes everything (always used for external nodes, auth and TLS).
 
     ``external=True`` launches nothing: the scheduler waits (``startup_timeout``, default 600 s) for
     nodes started by hand (``cosim node plant|controller --run-id ID --connect ...``).
@@ -196,6 +228,13 @@ def run_distributed(
                               user=user, password=password, auth_dictionary=auth_dict, **tls)
     node_opts = NetworkOptions(mode="client", connect=tuple(connect_eps), user=user, password=password,
                                tls_root_ca=net.tls_root_ca)
+    secured = bool(user or password or net.tls_root_ca or net.tls_cert or any(e.startswith("tls/") for e in listen_eps))
+    if topology is None:
+        topology = "hub" if (external or secured) else "mesh"
+    if topology not in ("hub", "mesh"):
+        raise ValueError(f"topology {topology!r}: use 'hub' or 'mesh'")
+    if topology == "mesh" and (external or secured):
+        raise ValueError("the mesh topology is for launched runs without authentication or TLS; use 'hub'")
 
     cfg = RunConfig(run_id=run_id, spec=s.spec.model_dump(mode="json"), source_text=s.source_text,
                     path=str(s.path.resolve()) if s.path is not None else None, design=design.to_dict(),
@@ -210,7 +249,8 @@ def run_distributed(
     if out is not None:
         meta = run_meta(s, "distributed", run_id, every)
         meta.update({"window": str(window), "ack_every": str(ack_every), "group_size": str(group_size),
-                     "pacing": pacing_kind, "processes": str(0 if external else len(procs))})
+                     "pacing": pacing_kind, "processes": str(0 if external else len(procs)),
+                     "topology": topology})
         log = RunLogWriter(out, run_meta=meta, scenario_text=s.source_text, design=design.to_dict(),
                            flush_every_s=1.0)
     recorder = Recorder(log, names, steps, h_ns, every)
@@ -242,8 +282,17 @@ def run_distributed(
                           child_check=None if external else child_check)
         base_dir = None
         if not external:
+            per_proc = {name: node_opts for name, _, _ in procs}
+            if topology == "mesh":
+                partners = mesh_partners(procs, graph)
+                own = {name: f"tcp/127.0.0.1:{free_tcp_port()}" for name, _, _ in procs}
+                order = {name: i for i, (name, _, _) in enumerate(procs)}
+                for name, _, _ in procs:  # each pair linked once: the later process connects
+                    earlier = sorted((p for p in partners[name] if order[p] < order[name]), key=order.get)
+                    per_proc[name] = NetworkOptions(mode="peer", listen=(own[name],),
+                                                    connect=tuple(connect_eps) + tuple(own[p] for p in earlier))
             for name, plants, ctrls in procs:
-                launcher.spawn(name, node_args(name, plants, ctrls, run_id, node_opts, base_dir))
+                launcher.spawn(name, node_args(name, plants, ctrls, run_id, per_proc[name], base_dir))
         t_start = time.perf_counter()
         timeout = startup_timeout or (600.0 if external else 60.0 + 0.5 * len(procs))
         sched.wait_ready(timeout)

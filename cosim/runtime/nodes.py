@@ -124,11 +124,11 @@ class Node:
         self._node_key = self.keys.node(self.role, agent)
 
     # subscriptions / publications are declared through the host (so they are visible per node)
-    def subscribe(self, key: str, handler: Callable[[str, bytes], None]) -> None:
+    def subscribe(self, key: str, handler: Callable[[str, int, np.ndarray], None]) -> None:
         self.subscriptions.append(key)
         self.host.subscribe(key, handler)
 
-    def publisher(self, key: str) -> Callable[[bytes], None]:
+    def publisher(self, key: str) -> Callable[[int, np.ndarray], None]:
         self.publications.append(key)
         return self.host.publisher(key)
 
@@ -189,7 +189,7 @@ class PlantNode(Node):
         self.pub_y = self.publisher(self.keys.y(agent))
         self.pub_x = self.publisher(self.keys.x(agent)) if cfg.publish_state and plant.n_states else None
         plant.reset()
-        self.y = np.asarray(plant.get_outputs(), dtype=float)
+        self.y = np.array(plant.get_outputs(), dtype=float)  # a fresh array (sent as is in-process)
         self.published = -1  # last k whose y was published
 
     def _record(self, k: int) -> np.ndarray | None:
@@ -203,9 +203,9 @@ class PlantNode(Node):
     def _publish(self) -> None:
         k = self.k
         self.published = k
-        self.pub_y(P.encode_data(k, self.y))
+        self.pub_y(k, self.y)
         if self.pub_x is not None:
-            self.pub_x(P.encode_data(k, np.asarray(self.plant.get_state(), dtype=float)))
+            self.pub_x(k, np.asarray(self.plant.get_state(), dtype=float))
 
     def on_grant(self, granted: int) -> None:
         if granted <= self.granted:
@@ -216,8 +216,7 @@ class PlantNode(Node):
         if self.published < self.k <= granted:
             self._publish()
 
-    def on_u(self, key: str, buf: bytes) -> None:
-        k, u = P.decode_data(buf)
+    def on_u(self, key: str, k: int, u: np.ndarray) -> None:
         if k != self.k:
             if k > self.k:  # cannot happen with one ordered link; kept for robustness
                 self.pending_u[k] = u.copy()
@@ -230,7 +229,7 @@ class PlantNode(Node):
                 h_ns = self.h_ns
                 self.plant.set_inputs(u)
                 self.plant.step(k * h_ns, h_ns)
-                self.y = np.asarray(self.plant.get_outputs(), dtype=float)
+                self.y = np.array(self.plant.get_outputs(), dtype=float)
             self.k = k + 1
             if k < self.steps and self.k <= self.granted:
                 self._publish()
@@ -301,17 +300,15 @@ class ControllerNode(Node):
 
     def _send_v(self, k: int, v: np.ndarray) -> None:
         self.v_sent[k] = v
-        self.pub_v(P.encode_data(k, np.asarray(v, dtype=float)))
+        self.pub_v(k, v)
 
-    def on_y(self, key: str, buf: bytes) -> None:
-        k, y = P.decode_data(buf)
+    def on_y(self, key: str, k: int, y: np.ndarray) -> None:
         s = self._slot(k)
         s[0] = y
         if k == self.k:
             self._try()
 
-    def on_v(self, key: str, buf: bytes) -> None:
-        k, v = P.decode_data(buf)
+    def on_v(self, key: str, k: int, v: np.ndarray) -> None:
         s = self._slot(k)
         s[1][self._slot_of[key]] = v
         s[2] += 1
@@ -345,7 +342,7 @@ class ControllerNode(Node):
                         "run without early exchange")
             t = k * self.h_ns * 1e-9
             u = law.command(t, y, s[1])
-            self.pub_u(P.encode_data(k, np.asarray(u, dtype=float)))
+            self.pub_u(k, u)
             rec = None
             if k % self.every == 0 or k == self.steps:
                 if self.record_layout[0][1] < 0:
@@ -385,6 +382,8 @@ class NodeFailure(RuntimeError):
 
 
 class Host:
+    profiler = None  # a cProfile.Profile when COSIM_NODE_PROFILE is set (developer aid)
+
     """One process: a Zenoh session and the nodes it hosts (see the module docstring).
 
     Lifecycle (``docs/PROTOCOL.md``): LAUNCHED (session open) -> CONFIGURED (``get`` the run
@@ -403,25 +402,34 @@ class Host:
         self.error: BaseException | None = None
         self._lock = threading.Lock()
         self._queue: deque = deque()
-        self._running = False
         self._local: dict[str, list[Callable[[str, bytes], None]]] = {}
         self._remote_subscribed: set[str] = set()
         self._pubs: dict[str, Any] = {}
         self._remote_keys: set[str] | None = None  # keys with a subscriber outside this host
         self.cfg: RunConfig | None = None
+        self.partners: set[tuple[str, str]] = set()
         self.transport = Transport(name, opts, on_error=self._fail)
         self._node_pub: dict[str, Any] = {}
 
     # ---------------------------------------------------------------- messaging
-    def subscribe(self, key: str, handler: Callable[[str, bytes], None]) -> None:
+    def subscribe(self, key: str, handler: Callable[[str, int, np.ndarray], None]) -> None:
+        """``handler(key, step, values)`` for every DATA message on ``key`` (local or remote)."""
         self._local.setdefault(key, []).append(handler)
         if key not in self._remote_subscribed:
             self._remote_subscribed.add(key)
-            self.transport.subscribe(key, self._deliver)
+            deliver = self._deliver
+            decode = P.decode_data
 
-    def publisher(self, key: str) -> Callable[[bytes], None]:
-        """``put(payload)`` for ``key``: in-process to local subscribers, over Zenoh when the key has
-        subscribers outside this host (all keys, unless the host knows the whole key graph)."""
+            def on_sample(k: str, buf: bytes) -> None:
+                step, values = decode(buf)
+                deliver(k, step, values)
+
+            self.transport.subscribe(key, on_sample)
+
+    def publisher(self, key: str) -> Callable[[int, np.ndarray], None]:
+        """``put(step, values)`` for ``key``: in-process to local subscribers (the array itself, no
+        encoding), over Zenoh (a DATA message) when the key has subscribers outside this host (all
+        keys, unless the host knows the whole key graph)."""
         pub = self.transport.publisher(key, remote_only=True)
         self._pubs[key] = pub
         local = self._local
@@ -431,11 +439,15 @@ class Host:
         if remote is not None and key not in remote:
             zput = None
 
-        def put(payload: bytes) -> None:
+        encode = P.encode_data
+
+        def put(step: int, values: np.ndarray) -> None:
+            if values.dtype != np.float64 or values.ndim != 1:
+                values = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
             if key in local:
-                queue.append((key, payload))
+                queue.append((key, step, values))
             if zput is not None:
-                zput(payload)
+                zput(encode(step, values))
 
         return put
 
@@ -445,29 +457,36 @@ class Host:
             pub = self._node_pub[key] = self.transport.publisher(key)
         pub.put(payload)
 
-    def _deliver(self, key: str, payload: bytes) -> None:
-        """Zenoh callback: run every handler of ``key``, then everything they published locally."""
+    def _deliver(self, key: str, step: int, data: Any) -> None:
+        """Zenoh callback: queue the message, then run the queue unless another thread already does.
+
+        Never blocks on the host lock: a Zenoh thread waiting for it could starve the thread
+        that must transmit the lock holder's puts (a deadlock with small thread pools). Whoever
+        holds the lock drains the queue, then re-checks it after releasing (so nothing is stranded).
+        Messages that handlers publish to local subscribers join the same queue (no recursion).
+        """
         if self.stop_event.is_set():
             return
-        with self._lock:
-            queue = self._queue
-            queue.append((key, payload))
-            if self._running:  # pragma: no cover - a handler's own put never re-enters
+        queue = self._queue
+        queue.append((key, step, data))
+        lock = self._lock
+        while queue:
+            if not lock.acquire(blocking=False):
                 return
-            self._running = True
+            prof = self.profiler
             try:
-                local = self._local
-                while queue:
-                    k, p = queue.popleft()
-                    for h in local.get(k, ()):
-                        h(k, p)
+                if prof is not None:
+                    prof.enable()
+                self._drain()
             except BaseException as exc:  # noqa: BLE001
                 queue.clear()
                 self._fail(exc)
             finally:
-                self._running = False
+                if prof is not None:
+                    prof.disable()
+                lock.release()
 
-    def _on_ctl(self, key: str, buf: bytes) -> None:
+    def _on_ctl(self, key: str, _step: int, buf: bytes) -> None:
         kind, step, text = P.decode_text(buf)
         if kind == P.Kind.GRANT:
             for n in self.nodes:
@@ -534,14 +553,24 @@ class Host:
         if controllers:
             graph = build_graph(s)
             laws = build_laws(s, Design.from_dict(cfg.design), graph)
+        graph = build_graph(s)
+        out_nbrs: dict[str, set[str]] = {}
+        for i in s.agent_names:
+            for j, _w in graph.in_neighbors(i):
+                out_nbrs.setdefault(j, set()).add(i)
+        # the nodes outside this host it exchanges data with (their tokens gate READY)
+        partners: set[tuple[str, str]] = set()
+        for i in plants:
+            partners.add(("controller", i))
+        for i in controllers:
+            partners.add(("plant", i))
+            partners.update(("controller", j) for j, _w in graph.in_neighbors(i))
+            partners.update(("controller", j) for j in out_nbrs.get(i, ()))
+        self.partners = {n for n in partners if n not in {("plant", a) for a in plants}
+                         and n not in {("controller", a) for a in controllers}}
         # keys with subscribers outside this host: y_i -> controller i, u_i -> plant i, v_i -> out-nbrs
         if cfg.extra.get("know_key_graph", True) and (plants and controllers):
             remote: set[str] = set()
-            out_nbrs: dict[str, set[str]] = {}
-            graph = build_graph(s)
-            for i in s.agent_names:
-                for j, _w in graph.in_neighbors(i):
-                    out_nbrs.setdefault(j, set()).add(i)
             for i in plants:
                 if i not in hosted_c:
                     remote.add(self.keys.y(i))
@@ -563,37 +592,57 @@ class Host:
         for n in self.nodes:
             if isinstance(n, ControllerNode):
                 n.set_input_dim(p)
-        self.transport.subscribe(self.keys.ctl, self._on_ctl_locked)
-
-    def _on_ctl_locked(self, key: str, buf: bytes) -> None:
-        with self._lock:
-            try:
-                self._on_ctl(key, buf)
-                self._drain()
-            except BaseException as exc:  # noqa: BLE001
-                self._fail(exc)
+        self._local.setdefault(self.keys.ctl, []).append(self._on_ctl)
+        ctl = self.keys.ctl
+        self.transport.subscribe(ctl, lambda _key, buf: self._deliver(ctl, -1, buf))
 
     def _drain(self) -> None:
         queue = self._queue
         local = self._local
-        self._running = True
-        try:
-            while queue:
-                k, p = queue.popleft()
-                for h in local.get(k, ()):
-                    h(k, p)
-        finally:
-            self._running = False
+        while queue:
+            k, st, d = queue.popleft()
+            for h in local.get(k, ()):
+                h(k, st, d)
 
-    def announce(self) -> None:
-        """ALIVE then READY for every hosted node."""
+    def announce(self, timeout_s: float = 60.0) -> None:
+        """ALIVE, then (once every partner node is reachable) READY for every hosted node."""
         for n in self.nodes:
             self.transport.token(self.keys.alive(n.role, n.agent))
             n.life.to(P.Phase.ALIVE)
         self.transport.token(self.keys.alive("process", self.name.replace(" ", "-")))
+        self.wait_partners(timeout_s)
         for n in self.nodes:
             self.send_node(n._node_key, P.encode_json(P.Kind.READY, -1, n.ready_info()))
             n.life.to(P.Phase.READY)
+
+    def wait_partners(self, timeout_s: float) -> None:
+        """Until the liveliness token of every partner node is seen. A token arrives after the
+        subscriptions declared before it on the same link, and Zenoh peers do not forward other
+        peers' declarations: seeing it means data sent to that node now reaches it (hub: through
+        the hub; mesh: over the direct link)."""
+        want = {self.keys.alive(r, a) for r, a in self.partners}
+        if not want:
+            return
+        seen: set[str] = set()
+        ev = threading.Event()
+
+        def on_token(key: str, alive: bool) -> None:
+            if alive:
+                seen.add(key)
+                if want <= seen:
+                    ev.set()
+
+        sub = self.transport.watch_liveliness(self.keys.root + "/alive/*/*", on_token)
+        try:
+            if not ev.wait(timeout_s):
+                missing = sorted(want - seen)
+                raise NodeFailure(f"{self.name}: partner node(s) not reachable after {timeout_s:g} s: "
+                                  + ", ".join(k.split("/alive/")[1].replace("/", " ") for k in missing[:6]))
+        finally:
+            try:
+                sub.undeclare()
+            except Exception:  # noqa: BLE001
+                pass
 
     def serve(self, max_s: float = 1e9) -> int:
         """Heartbeat until STOP (or failure). Returns the process exit status."""
@@ -625,12 +674,26 @@ def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], co
              base_dir: str | None = None, config_timeout_s: float = 60.0) -> int:
     """The body of ``cosim node plant|controller|worker``: configure, announce, step, stop."""
     defer_heavy_imports()
+    prof_dir = os.environ.get("COSIM_NODE_PROFILE")  # developer aid: cProfile each host process
+    if prof_dir:
+        import cProfile
+
+        prof = Host.profiler = cProfile.Profile()
+        try:
+            return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s)
+        finally:
+            prof.dump_stats(os.path.join(prof_dir, name.replace(" ", "-") + ".prof"))
+    return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s)
+
+
+def _run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
+              base_dir: str | None, config_timeout_s: float) -> int:
     host = Host(name, run_id, opts, base_dir)
     try:
         try:
             host.configure(config_timeout_s)
             host.build(plants, controllers)
-            host.announce()
+            host.announce(config_timeout_s)
         except BaseException as exc:  # noqa: BLE001
             host._fail(exc)
             return 1

@@ -24,7 +24,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 #: Small thread pools per process: the defaults start 8+ threads per session; a 2-core machine
 #: running 17 sessions does better with few (``ZENOH_NOTES``: 8 -> 4 threads). Must not be empty.
-DEFAULT_ZENOH_RUNTIME = "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), rx: (worker_threads: 1), net: (worker_threads: 1))"
+DEFAULT_ZENOH_RUNTIME = "(app: (worker_threads: 2), acc: (handover: app), tx: (handover: app), rx: (handover: app), net: (handover: app))"
 
 #: lease [ms] announced by every session: a frozen (SIGSTOPped) peer's link is closed after it.
 DEFAULT_LEASE_MS = 1000
@@ -63,15 +63,15 @@ class NetworkOptions:
     tls_verify_name: bool = False
     lease_ms: int = DEFAULT_LEASE_MS
     connect_timeout_ms: int = 10_000
-    lowlatency: bool = True
+    lowlatency: bool = os.environ.get("COSIM_ZENOH_LOWLATENCY", "1") != "0"
     extra: dict[str, Any] = field(default_factory=dict)  # raw "a/b/c": value config insertions
 
     def with_(self, **kw: Any) -> "NetworkOptions":
         return replace(self, **kw)
 
     def to_args(self) -> list[str]:
-        """Command-line flags of ``cosim node ...`` that reproduce these options (not the mode)."""
-        args: list[str] = []
+        """Command-line flags of ``cosim node ...`` that reproduce these options."""
+        args: list[str] = ["--peer"] if self.mode == "peer" else []
         for ep in self.connect:
             args += ["--connect", ep]
         for ep in self.listen:
@@ -89,9 +89,33 @@ class NetworkOptions:
         return args
 
 
+def _ephemeral_range() -> tuple[int, int]:
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            lo, hi = (int(x) for x in f.read().split())
+            return lo, hi
+    except (OSError, ValueError):
+        return 32768, 60999
+
+
 def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that is free now on ``host`` (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    """A TCP port that is free now on ``host``, chosen *below* the ephemeral range: a port the OS
+    hands out for ``bind(0)`` may be taken by an outgoing connection before Zenoh listens on it
+    (seen with 128 processes starting at once)."""
+    import random
+
+    lo, _hi = _ephemeral_range()
+    top = max(2000, min(lo, 65536)) - 1
+    rng = random.SystemRandom()
+    for _ in range(200):
+        port = rng.randint(max(1024, top - 12000), top)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # fall back to the OS's choice
         s.bind((host, 0))
         return int(s.getsockname()[1])
 
@@ -110,12 +134,19 @@ def session_config(opts: NetworkOptions) -> dict[str, Any]:
         "transport/unicast/qos/enabled": not opts.lowlatency,
         "timestamping/enabled": False,
     }
+    retry = {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5}
     if opts.mode == "client":
         cfg["connect/timeout_ms"] = int(opts.connect_timeout_ms)
         cfg["connect/exit_on_failure"] = True
-        cfg["connect/retry"] = {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5}
+        cfg["connect/retry"] = retry
     else:
+        # a peer keeps trying its connect endpoints in the background (a mesh partner may not be
+        # listening yet); readiness is decided by liveliness tokens, not by open()
         cfg["scouting/gossip/enabled"] = False
+        if opts.connect:
+            cfg["connect/timeout_ms"] = {"peer": -1, "router": -1}
+            cfg["connect/exit_on_failure"] = {"peer": False, "router": False}
+            cfg["connect/retry"] = retry
     if opts.user is not None or opts.password is not None or opts.auth_dictionary is not None:
         usr: dict[str, Any] = {}
         if opts.user is not None:
@@ -137,6 +168,24 @@ def session_config(opts: NetworkOptions) -> dict[str, Any]:
         cfg["transport/link/tls"] = tls
     cfg.update(opts.extra)
     return cfg
+
+
+_pinned: set[int] = set()
+
+
+def _pin_thread_state() -> None:
+    """Keep a Python thread state for the calling (Zenoh) thread for good.
+
+    A callback on a thread Python did not create gets a fresh thread state per call (create,
+    mmap its frame stack, destroy: ~25% of a message's CPU, measured). One extra
+    ``PyGILState_Ensure`` that is never released keeps it alive, so later calls reuse it.
+    """
+    tid = threading.get_ident()
+    if tid not in _pinned:
+        import ctypes
+
+        ctypes.pythonapi.PyGILState_Ensure()
+        _pinned.add(tid)
 
 
 def _zenoh():
@@ -202,10 +251,14 @@ class Transport:
     def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> Any:
         on_error = self.on_error
         node = self.node
+        pin = _pin_thread_state
+
+        fixed = None if ("*" in key or "$" in key) else key  # a plain key: no per-sample key string
 
         def _cb(sample: Any) -> None:
+            pin()
             try:
-                callback(str(sample.key_expr), sample.payload.to_bytes())
+                callback(fixed or str(sample.key_expr), sample.payload.to_bytes())
             except BaseException as exc:  # noqa: BLE001 - never unwind into zenoh's thread
                 if on_error is not None:
                     on_error(exc)
@@ -215,7 +268,13 @@ class Transport:
                     traceback.print_exc()
 
         try:
-            sub = self.session.declare_subscriber(key, _cb)
+            # indirect=False: run on Zenoh's receive thread. The default (a hand-off to a separate
+            # Python thread per sample) costs ~2.5x the CPU and ~2x the round trip (measured).
+            handler = self._z.handlers.Callback(_cb, indirect=False)
+        except (AttributeError, TypeError):  # pragma: no cover - older zenoh-python
+            handler = _cb
+        try:
+            sub = self.session.declare_subscriber(key, handler)
         except Exception as exc:  # noqa: BLE001
             raise TransportError(node, "declare_subscriber", key, exc) from exc
         self._entities.append(sub)

@@ -1,0 +1,131 @@
+"""Benchmark of the distributed runtime against the in-process runner, measured in one go.
+
+    python bench/bench_distributed.py                   # paper run + scaling 8..64 + 256 grouped
+    python bench/bench_distributed.py --quick           # shorter horizons
+    python bench/bench_distributed.py --sizes 8,16 --grouped 0 --t-end 3
+
+Prints, per configuration: macro steps/s, per-step latency (median and p99 of the interval between
+consecutive step completions), start-up time (processes launched until every node is ready), the
+number of processes and their resident memory (VmRSS from /proc, mean and max), and the in-process
+figure of the same scenario. Targets on a 2-core machine (issue 4): >= 1,000 steps/s for the 8-agent
+observer example with one process per node; >= 200 steps/s for 256 agents in grouped mode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def rss_mb(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def run_one(s, out: Path, *, group_size: int = 1, topology: str | None = None) -> dict:
+    from cosim.runtime import run_distributed
+
+    info: dict = {}
+    mem: list[float] = []
+    sampled = {"done": False}
+    sample_at = max(10, s.steps // 3)
+
+    def on_tick(m: int) -> None:
+        if not sampled["done"] and m >= sample_at:
+            sampled["done"] = True
+            mem.extend(x for x in (rss_mb(p) for p in info.get("pids", [])) if x is not None)
+
+    t0 = time.perf_counter()
+    r = run_distributed(s, out=out, progress=False, group_size=group_size, topology=topology,
+                        on_started=lambda i: info.update(i), on_tick=on_tick)
+    total = time.perf_counter() - t0
+    st = r.stats
+    return {"steps_per_s": st.steps_per_s, "lat_median_ms": st.step_latency_ms.get("median", float("nan")),
+            "lat_p99_ms": st.step_latency_ms.get("p99", float("nan")), "startup_s": st.startup_s,
+            "procs": st.processes, "rss_mean": sum(mem) / len(mem) if mem else float("nan"),
+            "rss_max": max(mem) if mem else float("nan"), "total_s": total}
+
+
+def run_inproc(s, out: Path) -> dict:
+    from cosim.inprocess import run_inprocess
+
+    t0 = time.perf_counter()
+    r = run_inprocess(s, out=out, progress=False)
+    wall = time.perf_counter() - t0
+    return {"steps_per_s": (s.steps + 1) / r.wall_s, "lat_ms": 1e3 * r.wall_s / (s.steps + 1), "total_s": wall}
+
+
+def generated(n_agents: int, t_end: float, seed: int = 1):
+    from cosim.generate import generate_scenario
+    from cosim.scenario import parse_scenario
+
+    leaders = max(2, n_agents // 8)
+    text = generate_scenario(n_agents - leaders, leaders, seed=seed, t_end=t_end, step_check="off")
+    return parse_scenario(text)
+
+
+def fmt_row(name: str, d: dict, inproc: dict | None) -> str:
+    ip = f"{inproc['steps_per_s']:>10,.0f}" if inproc else f"{'-':>10}"
+    return (f"{name:<34} {d['steps_per_s']:>9,.0f} {d['lat_median_ms']:>8.2f} {d['lat_p99_ms']:>8.2f} "
+            f"{d['startup_s']:>7.1f} {d['procs']:>5} {d['rss_mean']:>7.0f} {d['rss_max']:>7.0f} {ip}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--t-end", type=float, default=10.0, help="horizon of the paper run [s] (h = 1 ms)")
+    ap.add_argument("--sizes", default="8,16,32,64", help="agent counts of the scaling runs (one process per node)")
+    ap.add_argument("--scale-t-end", type=float, default=2.0, help="horizon of the scaling runs [s]")
+    ap.add_argument("--grouped", type=int, default=256, help="agents of the grouped run (0: skip)")
+    ap.add_argument("--group-size", type=int, default=128, help="nodes per worker process in the grouped run")
+    ap.add_argument("--grouped-t-end", type=float, default=1.0)
+    ap.add_argument("--topology", default=None, help="mesh (default) or hub")
+    ap.add_argument("--quick", action="store_true", help="short horizons (smoke test of the benchmark)")
+    a = ap.parse_args()
+    if a.quick:
+        a.t_end, a.scale_t_end, a.grouped_t_end = 2.0, 0.5, 0.3
+    from cosim.scenario import load_scenario
+
+    tmp = Path(tempfile.mkdtemp(prefix="cosim-bench-"))
+    print(f"cosim distributed benchmark: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}", flush=True)
+    head = (f"{'configuration':<34} {'steps/s':>9} {'med ms':>8} {'p99 ms':>8} {'start s':>7} {'procs':>5} "
+            f"{'RSS MB':>7} {'max MB':>7} {'inproc/s':>10}")
+    print(head)
+    print("-" * len(head), flush=True)
+    s = load_scenario(ROOT / "examples" / "paper_observer.toml").with_overrides(t_end=a.t_end)
+    ip = run_inproc(s, tmp / "paper_inproc.mcap")
+    d = run_one(s, tmp / "paper_dist.mcap", topology=a.topology)
+    print(fmt_row(f"paper_observer 8 agents ({s.steps} st)", d, ip), flush=True)
+    from cosim.analysis.compare import compare_logs
+
+    c = compare_logs(tmp / "paper_dist.mcap", tmp / "paper_inproc.mcap")
+    print(f"  log equal to in-process: {c.passed} (max |diff| {c.max_abs()})  "
+          f"50 s at h = 1 ms would take {50_001 / d['steps_per_s']:.1f} s distributed, "
+          f"{50_001 / ip['steps_per_s']:.1f} s in-process", flush=True)
+    for n in [int(x) for x in a.sizes.split(",") if x.strip()]:
+        g = generated(n, a.scale_t_end)
+        ipg = run_inproc(g, tmp / f"g{n}_inproc.mcap")
+        dg = run_one(g, tmp / f"g{n}_dist.mcap", topology=a.topology)
+        print(fmt_row(f"generated {n} agents ({g.steps} st)", dg, ipg), flush=True)
+    if a.grouped:
+        g = generated(a.grouped, a.grouped_t_end)
+        ipg = run_inproc(g, tmp / "grouped_inproc.mcap")
+        dg = run_one(g, tmp / "grouped_dist.mcap", group_size=a.group_size, topology=a.topology)
+        print(fmt_row(f"generated {a.grouped} grouped by {a.group_size}", dg, ipg), flush=True)
+    print(f"(logs in {tmp})")
+
+
+if __name__ == "__main__":
+    main()
