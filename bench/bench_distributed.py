@@ -114,6 +114,8 @@ def main() -> None:
     print(f"  log equal to in-process: {c.passed} (max |diff| {c.max_abs()})  "
           f"50 s at h = 1 ms would take {50_001 / d['steps_per_s']:.1f} s distributed, "
           f"{50_001 / ip['steps_per_s']:.1f} s in-process", flush=True)
+    d2 = run_one(s, tmp / "paper_dist_g2.mcap", group_size=2, topology=a.topology)
+    print(fmt_row("paper_observer, plant+controller/proc", d2, ip), flush=True)
     for n in [int(x) for x in a.sizes.split(",") if x.strip()]:
         g = generated(n, a.scale_t_end)
         ipg = run_inproc(g, tmp / f"g{n}_inproc.mcap")

@@ -44,12 +44,14 @@ def _opts(connect: list[str], listen: list[str] | None, user: str | None, passwo
 
 
 def _run(name: str, run_id: str, opts, plants: list[str], controllers: list[str], parent_pid: int | None,
-         base_dir: str | None, config_timeout: float) -> None:
+         base_dir: str | None, config_timeout: float, nice: int = 0) -> None:
     from cosim.runtime.launch import die_with_parent
     from cosim.runtime.nodes import run_host
     from cosim.runtime.transport import TransportError
 
     die_with_parent(parent_pid)
+    if nice:
+        os.nice(nice)
     try:
         code = run_host(name, run_id, opts, plants, controllers, base_dir=base_dir, config_timeout_s=config_timeout)
     except TransportError as exc:
@@ -78,11 +80,12 @@ def plant(
                               "topology, started by the launcher) instead of a client of the hub"),
     base_dir: Optional[str] = typer.Option(None, "--base-dir", help="directory FMU paths are relative to"),
     parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
+    nice: int = typer.Option(0, "--nice", hidden=True),
     config_timeout: float = typer.Option(60.0, "--config-timeout", help="seconds to wait for the scheduler"),
 ) -> None:
     """One plant node: owns the agent's plant, publishes only y_i."""
     _run(f"plant {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms, peer), [agent], [], parent_pid, base_dir, config_timeout)
+                                         tls_private_key, lease_ms, peer), [agent], [], parent_pid, base_dir, config_timeout, nice)
 
 
 @node_app.command()
@@ -101,12 +104,13 @@ def controller(
                               "topology, started by the launcher) instead of a client of the hub"),
     base_dir: Optional[str] = typer.Option(None, "--base-dir"),
     parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
+    nice: int = typer.Option(0, "--nice", hidden=True),
     config_timeout: float = typer.Option(60.0, "--config-timeout"),
 ) -> None:
     """One controller node: owns the agent's law; hears only y_i and its neighbours' v_j."""
     _run(f"controller {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
                                               tls_private_key, lease_ms, peer), [], [agent], parent_pid, base_dir,
-         config_timeout)
+         config_timeout, nice)
 
 
 @node_app.command()
@@ -127,13 +131,14 @@ def worker(
                               "topology, started by the launcher) instead of a client of the hub"),
     base_dir: Optional[str] = typer.Option(None, "--base-dir"),
     parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
+    nice: int = typer.Option(0, "--nice", hidden=True),
     config_timeout: float = typer.Option(60.0, "--config-timeout"),
 ) -> None:
     """Several plant and controller nodes in one process (same keys and messages)."""
     ps = [a for a in plants.split(",") if a]
     cs = [a for a in controllers.split(",") if a]
     _run(f"worker {name}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms, peer), ps, cs, parent_pid, base_dir, config_timeout)
+                                         tls_private_key, lease_ms, peer), ps, cs, parent_pid, base_dir, config_timeout, nice)
 
 
 @node_app.command()

@@ -26,7 +26,7 @@ from cosim.runtime.launch import Launcher
 from cosim.runtime.nodes import RunConfig
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.scheduler import RunFailure, Scheduler, make_pacing
-from cosim.runtime.transport import NetworkOptions, Transport, free_tcp_port
+from cosim.runtime.transport import DEFAULT_LEASE_MS, NetworkOptions, Transport, free_tcp_port
 
 DEFAULT_WINDOW = 64
 DEFAULT_ACK_EVERY = 16
@@ -43,7 +43,6 @@ class DistributedStats:
     processes: int = 0
     max_lateness_s: float = 0.0
     overruns: int = 0
-    detect_s: float | None = None
 
 
 def _run_id(name: str) -> str:
@@ -160,7 +159,7 @@ def run_distributed(
     user: str | None = None,
     password: str | None = None,
     step_timeout: float | None = None,
-    heartbeat_timeout: float = 0.8,
+    heartbeat_timeout: float | None = None,
     startup_timeout: float | None = None,
     node_log_dir: str | Path | None = None,
     publish_state: bool = False,
@@ -199,17 +198,26 @@ def run_distributed(
     names = s.agent_names
     every = s.log_every()
     steps, h_ns = s.steps, s.h_ns
-    window = int(window or DEFAULT_WINDOW)
-    ack_every = int(ack_every or min(DEFAULT_ACK_EVERY, max(1, window // 4)))
+    group_size = int(group_size or net.group_size or 1)
+    # grouped workers host many nodes: acknowledge less often (one ACK per node per ack_every steps)
+    window = int(window or (DEFAULT_WINDOW if group_size <= 1 else 2 * DEFAULT_WINDOW))
+    ack_every = int(ack_every or min(DEFAULT_ACK_EVERY if group_size <= 1 else 2 * DEFAULT_ACK_EVERY,
+                                     max(1, window // 4)))
     if ack_every > window:
         raise ValueError(f"ack_every {ack_every} must not exceed the window {window}")
     if early_exchange is None:
         early_exchange = s.spec.law.kind in OBSERVER_LAWS
-    group_size = int(group_size or net.group_size or 1)
     pacing_kind = pacing or s.spec.run.pacing
     factor = float(rt_factor or s.spec.run.realtime_factor)
     pace = make_pacing(pacing_kind, h_ns * 1e-9, factor)
     step_timeout = float(step_timeout or net.step_timeout)
+    # 0.8 s without heartbeat (a frozen node is found well within 2 s) and a 1 s Zenoh lease; longer
+    # when many processes share few CPUs (128 processes importing at once on 2 cores starve Zenoh's
+    # keep-alives past a 1 s lease). A killed process is noticed at once either way (socket closed).
+    load = len(plan_processes(s.agent_names, group_size)) / max(1, os.cpu_count() or 1)
+    if heartbeat_timeout is None:
+        heartbeat_timeout = max(0.8, 0.1 * load)
+    lease_ms = int(max(DEFAULT_LEASE_MS, 100 * load))
     user = user if user is not None else net.username
     password = password if password is not None else net.password
     _prebuild_fmus(s)
@@ -225,9 +233,9 @@ def run_distributed(
             f.write(f"{user}:{password}\n")
     tls = dict(tls_root_ca=net.tls_root_ca, tls_certificate=net.tls_cert, tls_private_key=net.tls_key)
     hub_opts = NetworkOptions(mode="peer", listen=tuple(listen_eps), connect=tuple(connect or net.connect),
-                              user=user, password=password, auth_dictionary=auth_dict, **tls)
+                              user=user, password=password, auth_dictionary=auth_dict, lease_ms=lease_ms, **tls)
     node_opts = NetworkOptions(mode="client", connect=tuple(connect_eps), user=user, password=password,
-                               tls_root_ca=net.tls_root_ca)
+                               tls_root_ca=net.tls_root_ca, lease_ms=lease_ms)
     secured = bool(user or password or net.tls_root_ca or net.tls_cert or any(e.startswith("tls/") for e in listen_eps))
     if topology is None:
         topology = "hub" if (external or secured) else "mesh"
@@ -289,10 +297,13 @@ def run_distributed(
                 order = {name: i for i, (name, _, _) in enumerate(procs)}
                 for name, _, _ in procs:  # each pair linked once: the later process connects
                     earlier = sorted((p for p in partners[name] if order[p] < order[name]), key=order.get)
-                    per_proc[name] = NetworkOptions(mode="peer", listen=(own[name],),
+                    per_proc[name] = NetworkOptions(mode="peer", listen=(own[name],), lease_ms=lease_ms,
                                                     connect=tuple(connect_eps) + tuple(own[p] for p in earlier))
+            # many processes per CPU: lower the nodes' priority a little so that the scheduler (one
+            # process among hundreds) still gets the CPU it needs to grant windows and record
+            nice = ["--nice", "5"] if load > 8 else []
             for name, plants, ctrls in procs:
-                launcher.spawn(name, node_args(name, plants, ctrls, run_id, per_proc[name], base_dir))
+                launcher.spawn(name, node_args(name, plants, ctrls, run_id, per_proc[name], base_dir) + nice)
         t_start = time.perf_counter()
         timeout = startup_timeout or (600.0 if external else 60.0 + 0.5 * len(procs))
         sched.wait_ready(timeout)
@@ -318,8 +329,6 @@ def run_distributed(
         if not external:
             launcher.wait_all(0.5 if status == "completed" else 0.1)
             launcher.shutdown(grace_s=0.5)
-        if sched is not None and sched.t_detect is not None:
-            stats.detect_s = None  # filled by callers that know when the fault was injected
         try:
             if sched is not None:
                 try:

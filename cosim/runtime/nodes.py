@@ -303,13 +303,17 @@ class ControllerNode(Node):
         self.pub_v(k, v)
 
     def on_y(self, key: str, k: int, y: np.ndarray) -> None:
-        s = self._slot(k)
+        s = self.inbox.get(k)
+        if s is None:
+            s = self._slot(k)
         s[0] = y
         if k == self.k:
             self._try()
 
     def on_v(self, key: str, k: int, v: np.ndarray) -> None:
-        s = self._slot(k)
+        s = self.inbox.get(k)
+        if s is None:
+            s = self._slot(k)
         s[1][self._slot_of[key]] = v
         s[2] += 1
         if s[2] > self.n_nbrs:
@@ -504,7 +508,7 @@ class Host:
         who = node.name if node is not None else self.name
         msg = f"{who} failed at step {step}: {type(exc).__name__}: {exc}"
         try:
-            key = node._node_key if node is not None else self.keys.node("worker", self.name.split()[-1])
+            key = node._node_key if node is not None else self.keys.node("process", self.name.replace(" ", "-"))
             self.transport.put(key, P.encode_control(P.Kind.FAIL, step, msg))
         except Exception:  # noqa: BLE001 - the scheduler also sees the token vanish
             pass
@@ -610,10 +614,16 @@ class Host:
             self.transport.token(self.keys.alive(n.role, n.agent))
             n.life.to(P.Phase.ALIVE)
         self.transport.token(self.keys.alive("process", self.name.replace(" ", "-")))
+        self.transport.watch_liveliness(self.keys.alive("scheduler", "0"), self._on_scheduler)
         self.wait_partners(timeout_s)
         for n in self.nodes:
             self.send_node(n._node_key, P.encode_json(P.Kind.READY, -1, n.ready_info()))
             n.life.to(P.Phase.READY)
+
+    def _on_scheduler(self, _key: str, alive: bool) -> None:
+        """A node never outlives its scheduler (hand-started nodes have no parent process)."""
+        if not alive and not self.stop_event.is_set():
+            self._fail(NodeFailure(f"{self.name}: the scheduler of run {self.keys.run_id} is gone"))
 
     def wait_partners(self, timeout_s: float) -> None:
         """Until the liveliness token of every partner node is seen. A token arrives after the

@@ -217,3 +217,24 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     assert_no_leftovers(rid)
     log = read_log(out)
     assert log.complete and log.summary["status"] == "interrupted"
+
+
+def test_realtime_pacing_reports_lateness(tmp_path, paper_observer):
+    """`realtime` pacing: the run takes at least t_end / rtf of wall clock; lateness is logged."""
+    from cosim.log import read_log
+    from cosim.runtime import run_distributed
+
+    s = paper_observer.with_overrides(t_end=0.6)
+    t0 = time.perf_counter()
+    res = run_distributed(s, out=tmp_path / "rt.mcap", progress=False, pacing="realtime", rt_factor=2.0,
+                          group_size=16)
+    run_wall = (s.steps + 1) / res.stats.steps_per_s
+    assert run_wall >= 0.6 / 2.0 * 0.95, run_wall
+    assert time.perf_counter() - t0 < 60
+    log = read_log(tmp_path / "rt.mcap")
+    assert log.meta["pacing"] == "realtime" and log.summary["status"] == "completed"
+    late = log.timing["lateness"]
+    assert late.shape[0] == s.steps + 1 and np.isfinite(late).all()
+    assert "max_lateness_s" in log.summary and "overruns" in log.summary
+    _assert_same(tmp_path / "rt.mcap", _inprocess_log(s, tmp_path / "ref.mcap"))
+    assert_no_leftovers(res.run_id)

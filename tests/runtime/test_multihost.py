@@ -139,3 +139,38 @@ def test_nodes_on_two_hosts_with_auth(tmp_path, paper_observer):
     run_inprocess(s, out=tmp_path / "ref.mcap", progress=False)
     c = compare_logs(out, tmp_path / "ref.mcap")
     assert c.passed, [(f.agent, f.signal, f.max_abs) for f in c.failures]
+
+
+def test_tls_endpoint(tmp_path):
+    """A `tls/` hub endpoint with a certificate: a client trusting the CA gets in; plain TCP does not."""
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed (needed to make a test certificate)")
+    from cosim.runtime.transport import NetworkOptions, Transport, TransportError, free_tcp_port
+
+    d = tmp_path
+    cmds = [
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem",
+         "-days", "2", "-subj", "/CN=cosim-test-ca"],
+        ["openssl", "req", "-newkey", "rsa:2048", "-nodes", "-keyout", "srv.key", "-out", "srv.csr",
+         "-subj", "/CN=localhost"],
+        ["openssl", "x509", "-req", "-in", "srv.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+         "-out", "srv.pem", "-days", "2", "-extfile", "ext.cnf"],
+    ]
+    (d / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    for c in cmds:
+        subprocess.run(c, cwd=d, check=True, capture_output=True, timeout=60)
+    port = free_tcp_port()
+    hub = Transport("scheduler", NetworkOptions(mode="peer", listen=(f"tls/localhost:{port}",),
+                                                tls_root_ca=str(d / "ca.pem"), tls_certificate=str(d / "srv.pem"),
+                                                tls_private_key=str(d / "srv.key")))
+    try:
+        hub.queryable("cosim/tlstest/config", lambda _k: b"ok")
+        c = Transport("plant 1", NetworkOptions(mode="client", connect=(f"tls/localhost:{port}",),
+                                                tls_root_ca=str(d / "ca.pem"), connect_timeout_ms=3000))
+        assert c.get("cosim/tlstest/config", 2.0) == b"ok"
+        c.close()
+        with pytest.raises(TransportError):
+            Transport("plant 2", NetworkOptions(mode="client", connect=(f"tcp/127.0.0.1:{port}",),
+                                                connect_timeout_ms=800))
+    finally:
+        hub.close()
