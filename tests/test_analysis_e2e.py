@@ -68,3 +68,14 @@ def test_compare_same_and_injected_difference(observer_run, tmp_path: Path) -> N
     assert cosim("run", str(changed), "--mode", "inprocess", "--t-end", "25", "--out", str(other)).returncode == 0
     r = cosim("compare", str(out), str(other), "--json")
     assert r.returncode == 1, r.stdout + r.stderr
+
+
+def test_library_load_gives_dataframes_indexed_by_time(observer_run) -> None:
+    from cosim.analysis import load
+
+    out, summary = observer_run
+    frames = load(out)
+    x = frames["x"]
+    assert x.index.name == "t" and x.index[0] == 0.0 and abs(x.index[-1] - 25.0) < 1e-9
+    assert abs(x["3.x[0]"].iloc[-1] - summary["final"]["3"]["x"][0]) < 1e-12
+    assert set(frames) >= {"y", "u", "v", "x", "timing"}
