@@ -26,10 +26,10 @@ from cosim.runtime.launch import Launcher
 from cosim.runtime.nodes import RunConfig
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.scheduler import RunFailure, Scheduler, make_pacing
-from cosim.runtime.transport import DEFAULT_LEASE_MS, NetworkOptions, Transport, free_tcp_port
+from cosim.runtime.transport import DEFAULT_LEASE_MS, NetworkOptions, Transport, free_tcp_port, free_tcp_ports
 
-DEFAULT_WINDOW = 64
-DEFAULT_ACK_EVERY = 16
+DEFAULT_WINDOW = 128
+DEFAULT_ACK_EVERY = 32
 PASSWORD_ENV = "COSIM_ZENOH_PASSWORD"
 
 
@@ -211,13 +211,13 @@ def run_distributed(
     factor = float(rt_factor or s.spec.run.realtime_factor)
     pace = make_pacing(pacing_kind, h_ns * 1e-9, factor)
     step_timeout = float(step_timeout or net.step_timeout)
-    # 0.8 s without heartbeat (a frozen node is found well within 2 s) and a 1 s Zenoh lease; longer
+    # 1.2 s without heartbeat (a frozen node is found within 2 s) and a 2 s Zenoh lease; longer
     # when many processes share few CPUs (128 processes importing at once on 2 cores starve Zenoh's
-    # keep-alives past a 1 s lease). A killed process is noticed at once either way (socket closed).
+    # keep-alives past a short lease). A killed process is noticed at once either way (socket closed).
     load = len(plan_processes(s.agent_names, group_size)) / max(1, os.cpu_count() or 1)
     if heartbeat_timeout is None:
-        heartbeat_timeout = max(0.8, 0.1 * load)
-    lease_ms = int(max(DEFAULT_LEASE_MS, 100 * load))
+        heartbeat_timeout = max(1.2, 0.15 * load)
+    lease_ms = int(max(DEFAULT_LEASE_MS, 200 * load))
     user = user if user is not None else net.username
     password = password if password is not None else net.password
     _prebuild_fmus(s)
@@ -262,7 +262,9 @@ def run_distributed(
         log = RunLogWriter(out, run_meta=meta, scenario_text=s.source_text, design=design.to_dict(),
                            flush_every_s=1.0)
     recorder = Recorder(log, names, steps, h_ns, every)
-    launcher = Launcher(Path(node_log_dir) if node_log_dir else None,
+    # node stderr goes to files (in the run's temporary directory unless node_log_dir is given), so
+    # that a node that fails at start-up is reported with its own last words
+    launcher = Launcher(Path(node_log_dir) if node_log_dir else Path(tmpdir.name) / "nodes",
                         env={PASSWORD_ENV: password} if password else None)
     hub = None
     sched = None
@@ -293,7 +295,8 @@ def run_distributed(
             per_proc = {name: node_opts for name, _, _ in procs}
             if topology == "mesh":
                 partners = mesh_partners(procs, graph)
-                own = {name: f"tcp/127.0.0.1:{free_tcp_port()}" for name, _, _ in procs}
+                ports = free_tcp_ports(len(procs))
+                own = {name: f"tcp/127.0.0.1:{port}" for (name, _, _), port in zip(procs, ports)}
                 order = {name: i for i, (name, _, _) in enumerate(procs)}
                 for name, _, _ in procs:  # each pair linked once: the later process connects
                     earlier = sorted((p for p in partners[name] if order[p] < order[name]), key=order.get)

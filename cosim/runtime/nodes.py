@@ -277,11 +277,9 @@ class ControllerNode(Node):
             self.subscribe(key, self.on_v)
         self.pub_u = self.publisher(self.keys.u(agent))
         self.pub_v = self.publisher(self.keys.v(agent))
-        p = None
-        self.record_layout = [("u", -1), ("v", self.dim)]  # u's dim is known after the first command
+        self.record_layout = [("u", -1), ("v", self.dim)]  # u's dim: set by the host (set_input_dim)
         if self.adaptive:
             self.record_layout.append(("d", 1))
-        self._p = p
 
     def set_input_dim(self, p: int) -> None:
         self.record_layout[0] = ("u", int(p))
@@ -386,8 +384,6 @@ class NodeFailure(RuntimeError):
 
 
 class Host:
-    profiler = None  # a cProfile.Profile when COSIM_NODE_PROFILE is set (developer aid)
-
     """One process: a Zenoh session and the nodes it hosts (see the module docstring).
 
     Lifecycle (``docs/PROTOCOL.md``): LAUNCHED (session open) -> CONFIGURED (``get`` the run
@@ -395,6 +391,8 @@ class Host:
     (READY per node) -> STEPPING (first GRANT) -> DONE (last ACK) -> STOPPED (STOP received), or
     FAILED at any point (FAIL sent with the node and step, then exit status 1).
     """
+
+    profiler = None  # a cProfile.Profile when COSIM_NODE_PROFILE is set (developer aid)
 
     def __init__(self, name: str, run_id: str, opts: NetworkOptions, base_dir: str | None = None) -> None:
         self.name = name

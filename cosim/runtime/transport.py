@@ -5,12 +5,11 @@ Every ``zenoh`` call of the distributed runtime goes through this module, so tha
 * every session is configured the same way (see :class:`NetworkOptions` and :func:`session_config`):
   explicit listen/connect endpoints, multicast scouting off, BLOCK congestion control, the
   low-latency unicast transport with QoS off (it only takes effect when *both* ends set it, so
-  every cosim session sets it), a short lease (a frozen peer is dropped after ~1 s), small
+  every cosim session sets it), a 2 s lease (a frozen peer's link is dropped after it), small
   ``ZENOH_RUNTIME`` thread pools, optional user/password authentication and TLS;
 * every failure raises :class:`TransportError` naming the node, the key expression and the call.
 
-Measured facts behind these choices: ``/work/shared/ZENOH_NOTES.md`` (not part of the repository;
-the relevant figures are repeated in ``docs/DISTRIBUTED.md``).
+The measurements behind these choices are in ``docs/DISTRIBUTED.md`` (section Performance).
 """
 
 from __future__ import annotations
@@ -20,14 +19,18 @@ import os
 import socket
 import threading
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable
 
 #: Small thread pools per process: the defaults start 8+ threads per session; a 2-core machine
-#: running 17 sessions does better with few (``ZENOH_NOTES``: 8 -> 4 threads). Must not be empty.
+#: running 17 sessions does better with few. Every Zenoh runtime is handed over to one 2-thread pool:
+#: a message then crosses no thread boundary inside a process (round trip 150 -> 75 us measured).
+#: Two threads, not one: a put can wait for the transmit task, which must find a free thread.
+#: An empty value makes zenoh panic.
 DEFAULT_ZENOH_RUNTIME = "(app: (worker_threads: 2), acc: (handover: app), tx: (handover: app), rx: (handover: app), net: (handover: app))"
 
-#: lease [ms] announced by every session: a frozen (SIGSTOPped) peer's link is closed after it.
-DEFAULT_LEASE_MS = 1000
+#: lease [ms] announced by every session: a frozen (SIGSTOPped) peer's link is closed after it
+#: (the application heartbeat, 1.2 s, notices a frozen node first; a killed one is seen at once).
+DEFAULT_LEASE_MS = 2000
 
 
 class TransportError(RuntimeError):
@@ -45,7 +48,7 @@ class NetworkOptions:
 
     ``mode`` is ``"peer"`` for the hub (the scheduler listens) and ``"client"`` for the nodes,
     which connect to the hub's endpoint(s): the hub routes between its clients (peers do not relay
-    for other peers, ``ZENOH_NOTES``). ``listen``/``connect`` are Zenoh endpoints such as
+    for other peers). ``listen``/``connect`` are Zenoh endpoints such as
     ``tcp/127.0.0.1:7447`` or ``tls/host:7447``. ``user``/``password``: Zenoh user/password
     authentication (a hub with ``auth_dictionary`` accepts only the users listed there).
     ``tls_*``: certificate files for ``tls/`` endpoints.
@@ -98,26 +101,39 @@ def _ephemeral_range() -> tuple[int, int]:
         return 32768, 60999
 
 
-def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that is free now on ``host``, chosen *below* the ephemeral range: a port the OS
-    hands out for ``bind(0)`` may be taken by an outgoing connection before Zenoh listens on it
-    (seen with 128 processes starting at once)."""
+def free_tcp_ports(n: int, host: str = "127.0.0.1") -> list[int]:
+    """``n`` distinct TCP ports that are free now on ``host``: consecutive bindable ports from a
+    random start *below* the ephemeral range. (A port the OS hands out for ``bind(0)`` may be taken
+    by an outgoing connection before Zenoh listens on it, and independent random picks collide:
+    17 random ports out of 12,000 share one in ~1 % of runs.)"""
     import random
 
     lo, _hi = _ephemeral_range()
     top = max(2000, min(lo, 65536)) - 1
+    bottom = max(1024, top - 22000)
     rng = random.SystemRandom()
-    for _ in range(200):
-        port = rng.randint(max(1024, top - 12000), top)
+    out: list[int] = []
+    port = rng.randint(bottom, max(bottom, top - 2 * n - 50))
+    while len(out) < n and port <= top:
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
             try:
                 s.bind((host, port))
+                out.append(port)
             except OSError:
-                continue
-            return port
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # fall back to the OS's choice
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+                pass
+        port += 1
+    while len(out) < n:  # range exhausted: fall back to the OS's choice
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind((host, 0))
+            p = int(s.getsockname()[1])
+            if p not in out:
+                out.append(p)
+    return out
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """One free TCP port (see :func:`free_tcp_ports`)."""
+    return free_tcp_ports(1, host)[0]
 
 
 def session_config(opts: NetworkOptions) -> dict[str, Any]:
@@ -446,6 +462,7 @@ __all__ = [
     "Transport",
     "TransportError",
     "free_tcp_port",
+    "free_tcp_ports",
     "network_options_from",
     "session_config",
 ]
