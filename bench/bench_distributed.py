@@ -89,7 +89,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="8,16,32,64", help="agent counts of the scaling runs (one process per node)")
     ap.add_argument("--scale-t-end", type=float, default=2.0, help="horizon of the scaling runs [s]")
     ap.add_argument("--grouped", type=int, default=256, help="agents of the grouped run (0: skip)")
-    ap.add_argument("--group-size", type=int, default=128, help="nodes per worker process in the grouped run")
+    ap.add_argument("--group-size", type=int, default=256, help="nodes per worker process in the grouped run")
     ap.add_argument("--grouped-t-end", type=float, default=1.0)
     ap.add_argument("--topology", default=None, help="mesh (default) or hub")
     ap.add_argument("--quick", action="store_true", help="short horizons (smoke test of the benchmark)")

@@ -122,6 +122,7 @@ class Node:
         self._records: list[np.ndarray] = []
         self.record_layout: list[tuple[str, int]] = []
         self._node_key = self.keys.node(self.role, agent)
+        self.fault_step, self.fault_kind = _fault_for(self.name)
 
     # subscriptions / publications are declared through the host (so they are visible per node)
     def subscribe(self, key: str, handler: Callable[[str, int, np.ndarray], None]) -> None:
@@ -224,6 +225,8 @@ class PlantNode(Node):
             raise P.ProtocolError(f"{self.name}: u for step {k} arrived at step {self.k}")
         while True:
             t0 = self.busy_since = time.time()
+            if self.fault_step == k:
+                _inject_fault(self)
             rec = self._record(k)
             if k < self.steps:
                 h_ns = self.h_ns
@@ -334,6 +337,8 @@ class ControllerNode(Node):
             if s[2] < self.n_nbrs:
                 return
             t0 = self.busy_since = time.time()
+            if self.fault_step == k:
+                _inject_fault(self)
             del self.inbox[k]
             v = self.v_sent.pop(k)
             if self.early:
@@ -364,6 +369,32 @@ class ControllerNode(Node):
             if k >= self.steps:
                 self.life.to(P.Phase.DONE)
                 return
+
+
+FAULT_ENV = "COSIM_FAULT"
+
+
+def _fault_for(name: str) -> tuple[int | None, str]:
+    """Fault injection for tests of the failure detection (a *manipulator*, libcosim's word):
+    ``COSIM_FAULT="hang:controller 3:200"`` makes controller 3 compute step 200 forever (a busy
+    Python loop: its process stays alive and keeps its heartbeat); ``raise:plant 2:50`` makes plant 2
+    raise at step 50. Unset in normal runs."""
+    spec = os.environ.get(FAULT_ENV, "")
+    if not spec:
+        return None, ""
+    try:
+        kind, who, step = spec.split(":")
+    except ValueError:
+        return None, ""
+    return (int(step), kind) if who == name else (None, "")
+
+
+def _inject_fault(node: "Node") -> None:
+    if node.fault_kind == "hang":
+        t_end = time.monotonic() + 600.0  # bounded, like every loop
+        while time.monotonic() < t_end:
+            pass
+    raise RuntimeError(f"injected fault ({FAULT_ENV}) in {node.name} at step {node.k}")
 
 
 def _check_finite(agent: str, k: int, t: float, **sig: Any) -> None:

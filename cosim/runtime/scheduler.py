@@ -133,6 +133,7 @@ class Scheduler:
         self.process_of: dict[tuple[str, str], str] = {}
         self.last_hb: dict[str, float] = {}
         self.busy: dict[str, float] = {}
+        self.hb_step: dict[str, int] = {}  # the step each process was in at its last heartbeat
         self.t0 = 0.0
         self.t_detect: float | None = None
         self._config = config_payload
@@ -164,7 +165,8 @@ class Scheduler:
             self.alive.discard(node)
             done = self.acked.get(node, -1) >= self.steps
         if was and node in self.node_set and not done:
-            k = self.acked.get(node, -1) + 1
+            with self._lock:
+                k = self._step_of(node, self.process_of.get(node), self.acked.get(node, -1))
             self._fail(f"{P.node_name(*node)} died at step {k} (its liveliness token disappeared: the process "
                        f"was killed or lost its connection)", node, k)
 
@@ -193,10 +195,11 @@ class Scheduler:
             if self.min_acked >= self.steps:
                 self._wake.set()
         elif kind == P.Kind.HEARTBEAT:
-            _, busy = P.decode_heartbeat(buf)
+            hb_step, busy = P.decode_heartbeat(buf)
             with self._lock:
                 self.last_hb[agent] = time.monotonic()
                 self.busy[agent] = busy
+                self.hb_step[agent] = hb_step
         elif kind == P.Kind.READY:
             _, _, text = P.decode_text(buf)
             info = json.loads(text)
@@ -309,7 +312,7 @@ class Scheduler:
         for proc, t_hb in procs.items():
             if now - t_hb > self.heartbeat_timeout:
                 node = self._node_of_process(proc)
-                k = self.acked.get(node, m) + 1 if node else m + 1
+                k = self._step_of(node, proc, m)
                 who = P.node_name(*node) if node else proc
                 extra = f" (process {proc})" if node and proc != who.replace(" ", "-") else ""
                 self._fail(f"{who}{extra} is not responding at step {k}: no heartbeat for "
@@ -318,7 +321,7 @@ class Scheduler:
             b = busy.get(proc, 0.0)
             if b > self.step_timeout:
                 node = self._node_of_process(proc)
-                k = self.acked.get(node, m) + 1 if node else m + 1
+                k = self._step_of(node, proc, m)
                 who = P.node_name(*node) if node else proc
                 self._fail(f"{who} hung at step {k}: computing one step for {b:.1f} s (step timeout "
                            f"{self.step_timeout:g} s)", node, k)
@@ -332,6 +335,13 @@ class Scheduler:
             msg = self.child_check()
             if msg:
                 self._fail(msg)
+
+    def _step_of(self, node: tuple[str, str] | None, proc: str | None, m: int) -> int:
+        """The step a failed node was in: its last heartbeat's, at least its last ACK + 1."""
+        k = (self.acked.get(node, m) if node else m) + 1
+        if proc is not None and proc in self.hb_step:
+            k = max(k, self.hb_step[proc])
+        return k
 
     def _node_of_process(self, proc: str) -> tuple[str, str] | None:
         nodes = [n for n, p in self.process_of.items() if p == proc]

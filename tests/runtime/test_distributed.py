@@ -237,3 +237,32 @@ def test_realtime_pacing_reports_lateness(tmp_path, paper_observer):
     assert "max_lateness_s" in log.summary and "overruns" in log.summary
     _assert_same(tmp_path / "rt.mcap", _inprocess_log(s, tmp_path / "ref.mcap"))
     assert_no_leftovers(res.run_id)
+
+
+@pytest.mark.parametrize("fault,expect", [("hang:controller 3:400", "controller 3 hung at step 400"),
+                                          ("raise:plant 2:300", "plant 2 failed at step 300")])
+def test_hung_or_failing_node_is_reported(tmp_path, paper_observer, monkeypatch, fault, expect):
+    """A node stuck computing one step (alive, heartbeating) and a node whose plant raises."""
+    from cosim.log import read_log
+    from cosim.runtime import RunFailure, run_distributed
+
+    monkeypatch.setenv("COSIM_FAULT", fault)
+    s = paper_observer.with_overrides(t_end=50.0)
+    info: dict = {}
+    t_seen: dict = {}
+
+    fault_step = int(fault.split(":")[-1])
+
+    def on_tick(m):  # the last moment the run was seen progressing before the fault
+        if m >= fault_step - 64 and "t" not in t_seen:
+            t_seen["t"] = time.monotonic()
+
+    with pytest.raises(RunFailure, match=expect) as ei:
+        run_distributed(s, out=tmp_path / "f.mcap", progress=False, step_timeout=1.0,
+                        on_started=lambda i: info.update(i), on_tick=on_tick)
+    if "t" in t_seen:  # hang: 1 s step timeout + detection + shutdown
+        assert time.monotonic() - t_seen["t"] < 1.0 + 2.0, "detection took too long"
+    assert_no_leftovers(info["run_id"])
+    log = read_log(tmp_path / "f.mcap")
+    assert log.complete and log.summary["status"] == "failed" and expect.split(" at")[0] in log.summary["error"]
+    assert int(log.summary["last_complete_step"]) < fault_step and ei.value.step == fault_step
