@@ -32,7 +32,9 @@ import numpy as np
 
 from cosim.log import RunLog, read_log
 
-DEFAULT_TOL = 1e-2
+# the boundary-layer laws leave a residual (Theorems 2-4): with the paper's kappa = 0.1 it is ~0.01-0.03,
+# so a band of 0.05 says 'inside the hull up to the layer'; pass --tol for a stricter question
+DEFAULT_TOL = 5e-2
 DEFAULT_TRANSIENT_FRACTION = 0.2
 
 __all__ = [

@@ -12,6 +12,8 @@ from typing import Optional
 
 import typer
 
+from cosim.analysis.containment import DEFAULT_TOL
+
 
 def _fail(message: str, code: int = 2) -> None:
     typer.echo(f"cosim: error: {message}", err=True)
@@ -39,7 +41,7 @@ def analyze_cmd(
     as_json: bool = typer.Option(False, "--json", help="print the analysis as JSON"),
     plots: Optional[Path] = typer.Option(None, "--plots", help="write the figures (PNG) into this directory"),
     html: Optional[Path] = typer.Option(None, "--html", help="write a self-contained HTML report"),
-    tol: float = typer.Option(1e-2, "--tol", help="tolerance band for the hull distance / ||xi||"),
+    tol: float = typer.Option(DEFAULT_TOL, "--tol", help="tolerance band for the hull distance / ||xi||"),
     transient: Optional[float] = typer.Option(
         None, "--transient", help="seconds excluded from post-transient maxima (default 20% of the horizon)"
     ),
