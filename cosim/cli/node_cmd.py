@@ -23,8 +23,23 @@ node_app = typer.Typer(help="Run one participant (plant, controller, worker, sch
                        no_args_is_help=True, add_completion=False)
 scenario_app = typer.Typer(help="Scenario tools.", no_args_is_help=True, add_completion=False)
 
-_CONNECT = typer.Option(..., "--connect", help="Zenoh endpoint of the run's scheduler, e.g. tcp/10.0.0.5:7447")
+_CONNECT = typer.Option(..., "--connect", help="Zenoh endpoint of the run's scheduler, e.g. tcp/HOST:7447")
 _RUN_ID = typer.Option(..., "--run-id", help="the run id the scheduler printed")
+
+# options shared by every node command (one definition each)
+_LISTEN = typer.Option(None, "--listen")
+_USER = typer.Option(None, "--user")
+_PASSWORD_ENV = typer.Option(None, "--password-env")
+_TLS_ROOT_CA = typer.Option(None, "--tls-root-ca")
+_TLS_CERT = typer.Option(None, "--tls-certificate")
+_TLS_KEY = typer.Option(None, "--tls-private-key")
+_LEASE_MS = typer.Option(None, "--lease-ms")
+_PEER = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh topology, started by "
+                     "the launcher) instead of a client of the hub")
+_BASE_DIR = typer.Option(None, "--base-dir")
+_PARENT_PID = typer.Option(None, "--parent-pid", hidden=True)
+_NICE = typer.Option(0, "--nice", hidden=True)
+_CONFIG_TIMEOUT = typer.Option(60.0, "--config-timeout")
 
 
 def _opts(connect: list[str], listen: list[str] | None, user: str | None, password_env: str | None,
@@ -69,18 +84,17 @@ def plant(
     agent: str = typer.Option(..., "--agent", help="agent name"),
     run_id: str = _RUN_ID,
     connect: List[str] = _CONNECT,
-    listen: Optional[List[str]] = typer.Option(None, "--listen"),
+    listen: Optional[List[str]] = _LISTEN,
     user: Optional[str] = typer.Option(None, "--user", help="Zenoh user name (user/password auth)"),
     password_env: Optional[str] = typer.Option(None, "--password-env", help="environment variable holding the password"),
-    tls_root_ca: Optional[str] = typer.Option(None, "--tls-root-ca"),
-    tls_certificate: Optional[str] = typer.Option(None, "--tls-certificate"),
-    tls_private_key: Optional[str] = typer.Option(None, "--tls-private-key"),
-    lease_ms: Optional[int] = typer.Option(None, "--lease-ms"),
-    peer: bool = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh "
-                              "topology, started by the launcher) instead of a client of the hub"),
+    tls_root_ca: Optional[str] = _TLS_ROOT_CA,
+    tls_certificate: Optional[str] = _TLS_CERT,
+    tls_private_key: Optional[str] = _TLS_KEY,
+    lease_ms: Optional[int] = _LEASE_MS,
+    peer: bool = _PEER,
     base_dir: Optional[str] = typer.Option(None, "--base-dir", help="directory FMU paths are relative to"),
-    parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
-    nice: int = typer.Option(0, "--nice", hidden=True),
+    parent_pid: Optional[int] = _PARENT_PID,
+    nice: int = _NICE,
     config_timeout: float = typer.Option(60.0, "--config-timeout", help="seconds to wait for the scheduler"),
 ) -> None:
     """One plant node: owns the agent's plant, publishes only y_i."""
@@ -93,19 +107,18 @@ def controller(
     agent: str = typer.Option(..., "--agent", help="agent name"),
     run_id: str = _RUN_ID,
     connect: List[str] = _CONNECT,
-    listen: Optional[List[str]] = typer.Option(None, "--listen"),
-    user: Optional[str] = typer.Option(None, "--user"),
-    password_env: Optional[str] = typer.Option(None, "--password-env"),
-    tls_root_ca: Optional[str] = typer.Option(None, "--tls-root-ca"),
-    tls_certificate: Optional[str] = typer.Option(None, "--tls-certificate"),
-    tls_private_key: Optional[str] = typer.Option(None, "--tls-private-key"),
-    lease_ms: Optional[int] = typer.Option(None, "--lease-ms"),
-    peer: bool = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh "
-                              "topology, started by the launcher) instead of a client of the hub"),
-    base_dir: Optional[str] = typer.Option(None, "--base-dir"),
-    parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
-    nice: int = typer.Option(0, "--nice", hidden=True),
-    config_timeout: float = typer.Option(60.0, "--config-timeout"),
+    listen: Optional[List[str]] = _LISTEN,
+    user: Optional[str] = _USER,
+    password_env: Optional[str] = _PASSWORD_ENV,
+    tls_root_ca: Optional[str] = _TLS_ROOT_CA,
+    tls_certificate: Optional[str] = _TLS_CERT,
+    tls_private_key: Optional[str] = _TLS_KEY,
+    lease_ms: Optional[int] = _LEASE_MS,
+    peer: bool = _PEER,
+    base_dir: Optional[str] = _BASE_DIR,
+    parent_pid: Optional[int] = _PARENT_PID,
+    nice: int = _NICE,
+    config_timeout: float = _CONFIG_TIMEOUT,
 ) -> None:
     """One controller node: owns the agent's law; hears only y_i and its neighbours' v_j."""
     _run(f"controller {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
@@ -120,19 +133,18 @@ def worker(
     controllers: str = typer.Option("", "--controllers", help="comma-separated agents whose controllers it hosts"),
     run_id: str = _RUN_ID,
     connect: List[str] = _CONNECT,
-    listen: Optional[List[str]] = typer.Option(None, "--listen"),
-    user: Optional[str] = typer.Option(None, "--user"),
-    password_env: Optional[str] = typer.Option(None, "--password-env"),
-    tls_root_ca: Optional[str] = typer.Option(None, "--tls-root-ca"),
-    tls_certificate: Optional[str] = typer.Option(None, "--tls-certificate"),
-    tls_private_key: Optional[str] = typer.Option(None, "--tls-private-key"),
-    lease_ms: Optional[int] = typer.Option(None, "--lease-ms"),
-    peer: bool = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh "
-                              "topology, started by the launcher) instead of a client of the hub"),
-    base_dir: Optional[str] = typer.Option(None, "--base-dir"),
-    parent_pid: Optional[int] = typer.Option(None, "--parent-pid", hidden=True),
-    nice: int = typer.Option(0, "--nice", hidden=True),
-    config_timeout: float = typer.Option(60.0, "--config-timeout"),
+    listen: Optional[List[str]] = _LISTEN,
+    user: Optional[str] = _USER,
+    password_env: Optional[str] = _PASSWORD_ENV,
+    tls_root_ca: Optional[str] = _TLS_ROOT_CA,
+    tls_certificate: Optional[str] = _TLS_CERT,
+    tls_private_key: Optional[str] = _TLS_KEY,
+    lease_ms: Optional[int] = _LEASE_MS,
+    peer: bool = _PEER,
+    base_dir: Optional[str] = _BASE_DIR,
+    parent_pid: Optional[int] = _PARENT_PID,
+    nice: int = _NICE,
+    config_timeout: float = _CONFIG_TIMEOUT,
 ) -> None:
     """Several plant and controller nodes in one process (same keys and messages)."""
     ps = [a for a in plants.split(",") if a]
@@ -155,8 +167,8 @@ def scheduler(
     group_size: Optional[int] = typer.Option(None, "--group-size"),
     pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
     rt_factor: Optional[float] = typer.Option(None, "--rt-factor"),
-    user: Optional[str] = typer.Option(None, "--user"),
-    password_env: Optional[str] = typer.Option(None, "--password-env"),
+    user: Optional[str] = _USER,
+    password_env: Optional[str] = _PASSWORD_ENV,
     startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout"),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress"),
 ) -> None:
