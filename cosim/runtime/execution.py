@@ -23,6 +23,7 @@ import numpy as np
 
 from cosim.runtime import protocol as P
 from cosim.runtime.launch import Launcher
+from cosim.runtime.nodeconfig import node_section
 from cosim.runtime.nodes import RunConfig
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.scheduler import RunFailure, Scheduler, make_pacing
@@ -247,7 +248,9 @@ def run_distributed(
     cfg = RunConfig(run_id=run_id, spec=s.spec.model_dump(mode="json"), source_text=s.source_text,
                     path=str(s.path.resolve()) if s.path is not None else None, design=design.to_dict(),
                     steps=steps, h_ns=h_ns, every=every, window=window, ack_every=ack_every,
-                    early_exchange=bool(early_exchange), publish_state=publish_state)
+                    early_exchange=bool(early_exchange), publish_state=publish_state,
+                    node=node_section(s, graph, steps=steps, h_ns=h_ns, every=every, window=window,
+                                      ack_every=ack_every, early_exchange=bool(early_exchange)))
     config_payload = P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
 
     nodes = [(role, a) for a in names for role in ("plant", "controller")]

@@ -81,6 +81,8 @@ class RunConfig:
     early_exchange: bool
     publish_state: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
+    # what a node in any language needs (cosim.runtime.nodeconfig; docs/PROTOCOL.md, CONFIG)
+    node: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__, separators=(",", ":"))
@@ -135,7 +137,7 @@ class Node:
 
     def ready_info(self) -> dict[str, Any]:
         return {"role": self.role, "agent": self.agent, "records": self.record_layout,
-                "process": self.host.name, "pid": os.getpid(),
+                "process": self.host.name.replace(" ", "-"), "pid": os.getpid(),
                 "subscriptions": self.subscriptions, "publications": self.publications}
 
     def finish_step(self, k: int, t_begin: float, rec: np.ndarray | None) -> None:
