@@ -280,6 +280,7 @@ class Session:
         self.tok_seen: dict[str, float] = {}
         self.tok_gone: dict[str, float] = {}
         self.ready_info: dict[str, Any] | None = None
+        self.unreadable_ready = False
         self.t_ready: float | None = None
         self.granted = -1
         self.t_stop: float | None = None
@@ -351,9 +352,11 @@ class Session:
         self._open()
         try:
             self._start_node()
-            if not self._pump(lambda: self.ready_info is not None and self.node_token in self.tok_seen,
-                              self.opts.startup_timeout_s):
+            if not self._pump(lambda: (self.ready_info is not None and self.node_token in self.tok_seen)
+                              or self.unreadable_ready, self.opts.startup_timeout_s) or self.unreadable_ready:
                 what = "fetch CONFIG" if not self.config_queries else "send READY and declare its token"
+                if self.unreadable_ready:
+                    what = "send a READY the checker can read (see rule header)"
                 rule = "connect" if not self.config_queries else "ready"
                 rep.fail(rule, f"{L}the node did not {what} within {self.opts.startup_timeout_s:g} s"
                          + self._stderr_tail())
@@ -535,7 +538,12 @@ class Session:
             if self.keys.alive("process", proc) not in self.tok_seen:
                 self.report.fail("tokens", f"{self.label}no token {self.keys.alive('process', proc)} (READY's process)")
             elif self.node_token in self.tok_seen:
-                self.report.ok("tokens")
+                # a token and a message travel apart (liveliness vs data), so allow them a second
+                lag = self.tok_seen[self.node_token] - (self.t_ready or 0.0)
+                if lag > 1.0:
+                    self.report.fail("tokens", f"{self.label}READY {lag:.1f} s before the token {self.node_token}")
+                else:
+                    self.report.ok("tokens")
         if self.err:
             worst = ", ".join(f"{sig} {e:.1e}" for sig, e in self.err.items())
             self.report.ok("values", f"{self.label}largest differences from the reference: {worst}")
@@ -568,6 +576,8 @@ class Session:
             kind, count, step = P.decode_header(buf)
         except P.ProtocolError as exc:
             rep.fail("header", f"{L}{key}: {exc}")
+            if key == self.node_key and self.ready_info is None:
+                self.unreadable_ready = True  # the run cannot start: end the session now
             return
         if kind not in set(P.Kind):
             rep.fail("header", f"{L}{key}: unknown kind {kind}")
@@ -685,8 +695,6 @@ class Session:
             return
         self.ready_info = info if isinstance(info, dict) else {}
         self.t_ready = t
-        if self.node_token not in self.tok_seen:
-            rep.fail("tokens", f"{L}READY before the token {self.node_token}")
         if step != -1:
             rep.fail("ready", f"{L}READY with header step {step} (expected -1)")
         if info.get("role") != self.role or str(info.get("agent")) != self.agent:

@@ -1,0 +1,22 @@
+"""The example plant node (examples/nodes/plant.py) with one deliberate protocol fault, for the
+checker's tests: ``python broken_plant.py FAULT --agent ...``. Each fault is a one-place change of
+the example's source; the replaced text must occur exactly once (so the fault is really made)."""
+
+import sys
+from pathlib import Path
+
+FAULTS = {
+    # every message with protocol version 2
+    "version": ('HDR.pack(b"cz", 1, kind, count, step)', 'HDR.pack(b"cz", 2, kind, count, step)'),
+    # never acknowledges a step
+    "no-ack": ("if (k + 1) % ACK_EVERY == 0 or k == N:", "if False:"),
+    # heartbeat every 1.5 s instead of 0.1 s
+    "late-heartbeat": ("while not done.wait(0.1):", "while not done.wait(1.5):"),
+}
+
+fault = sys.argv.pop(1)
+old, new = FAULTS[fault]
+path = Path(__file__).resolve().parents[2] / "examples" / "nodes" / "plant.py"
+src = path.read_text()
+assert src.count(old) == 1, f"{path}: the text of fault {fault!r} is not there once: {old!r}"
+exec(compile(src.replace(old, new), str(path), "exec"), {"__name__": "__main__"})

@@ -1,0 +1,72 @@
+"""The example plant node (examples/nodes/plant.py, written from docs/PROTOCOL.md without cosim)
+replaces plant 3 in a run with hand-started nodes; the log equals the in-process log."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+
+import pytest
+from protocol_helpers import EXAMPLES, ROOT
+
+pytestmark = pytest.mark.distributed
+
+
+def _wait_accepting(port: int, proc, timeout_s: float = 120.0) -> None:
+    """Until 127.0.0.1:port accepts a connection (a hang guard bounds it; the scheduler must live)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=1.0):
+                return
+        except OSError:
+            assert proc.poll() is None, proc.stderr.read()[-2000:]
+            assert time.monotonic() < deadline, "the scheduler never listened"
+            time.sleep(0.05)
+
+
+def test_example_plant_replaces_plant_3(tmp_path, short_observer):
+    from cosim.analysis.compare import compare_logs
+    from cosim.inprocess import run_inprocess
+    from cosim.runtime.transport import free_tcp_port
+
+    run_id = f"example-{uuid.uuid4().hex[:8]}"
+    hub = f"tcp/127.0.0.1:{free_tcp_port()}"
+    out = tmp_path / "dist.mcap"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    others = [a for a in short_observer.agent_names if a != "3"]
+    cmds = {
+        "scheduler": [sys.executable, "-m", "cosim", "node", "scheduler", str(EXAMPLES / "paper_observer.toml"),
+                      "--external", "--listen", hub, "--run-id", run_id, "--t-end", "0.03", "--out", str(out),
+                      "--startup-timeout", "120", "--no-progress"],
+        # every other node in one worker process (same keys and messages as one process per node)
+        "worker": [sys.executable, "-m", "cosim", "node", "worker", "--name", "rest", "--plants", ",".join(others),
+                   "--controllers", ",".join(short_observer.agent_names), "--run-id", run_id, "--connect", hub],
+        "example plant 3": [sys.executable, str(EXAMPLES / "nodes" / "plant.py"), "--agent", "3", "--run-id", run_id,
+                            "--connect", hub],
+    }
+    procs = {}
+    try:
+        for name, cmd in cmds.items():
+            procs[name] = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdin=subprocess.DEVNULL,
+                                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                           start_new_session=True)
+            if name == "scheduler":  # nodes are started once the hub accepts (docs/PROTOCOL.md, Connecting)
+                _wait_accepting(int(hub.rsplit(":", 1)[1]), procs[name])
+        so, se = procs["scheduler"].communicate(timeout=300)  # a hang guard only
+        assert procs["scheduler"].returncode == 0, se[-3000:]
+        for name in ("worker", "example plant 3"):
+            assert procs[name].wait(60) == 0, (name, procs[name].stderr.read()[-2000:])
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(10)
+    run_inprocess(short_observer, out=tmp_path / "ref.mcap", progress=False)
+    c = compare_logs(out, tmp_path / "ref.mcap", atol=0.0, rtol=0.0)  # bit for bit
+    assert c.passed, (c.missing_in_a, c.missing_in_b, [(f.agent, f.signal, f.max_abs) for f in c.failures])
