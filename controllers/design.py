@@ -27,10 +27,12 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import cvxpy as cp
 import numpy as np
+
+if TYPE_CHECKING:  # cvxpy is imported where an LMI is solved: node processes never need it
+    import cvxpy as cp
 
 from .errors import (
     DesignError,
@@ -185,6 +187,8 @@ def check_detectable(C: np.ndarray, A: np.ndarray) -> None:
 
 def _solve(prob: cp.Problem, what: str) -> str:
     """Solve with Clarabel, falling back to SCS; return the status (never raises on solver failure)."""
+    import cvxpy as cp
+
     last = "not solved"
     for s in _SOLVERS:
         if s not in cp.installed_solvers():
@@ -214,6 +218,8 @@ def solve_lmi(A: np.ndarray, B: np.ndarray, margin: float = 1e-6) -> np.ndarray:
     InfeasibleLMIError
         The solver finds no P with the margin (message carries the solver status).
     """
+    import cvxpy as cp
+
     A = _mat(A, "A"); n = A.shape[0]
     if A.shape != (n, n):
         raise DesignError(f"A has shape {A.shape}; it must be square")
@@ -262,6 +268,8 @@ def P_from_K(A: np.ndarray, B: np.ndarray, K: np.ndarray, margin: float = 1e-9) 
     the set when it is unbounded). Raises :class:`InfeasibleLMIError` if no such X exists, i.e. the
     given K is not a Theorem 1 gain.
     """
+    import cvxpy as cp
+
     A = _mat(A, "A"); n = A.shape[0]; B = _mat(B, "B", (n, None)); p = B.shape[1]
     K = _mat(K, "K", (p, n))
     I = np.eye(n)

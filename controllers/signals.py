@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .errors import DesignError
 
@@ -169,6 +168,8 @@ def leader_input_bound(
 
     def rhs(t: float, z: np.ndarray) -> np.ndarray:
         return Acl @ z + Bw @ signal(t)
+
+    from scipy.integrate import solve_ivp  # here, not at module level: node processes never integrate
 
     sol = solve_ivp(rhs, (0.0, t_end), z0, method="DOP853", t_eval=ts, rtol=1e-10, atol=1e-12)
     if not sol.success:

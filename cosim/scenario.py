@@ -159,7 +159,17 @@ class NetworkSpec(_Strict):
     tls_cert: str | None = None
     tls_key: str | None = None
     group_size: int = Field(1, ge=1, description="nodes hosted per worker process")
-    step_timeout: float = Field(2.0, gt=0, description="seconds without progress before a node is hung")
+    step_timeout: float = Field(2.0, gt=0, description="seconds one step may compute, while its process keeps "
+                                "responding, before the node is called hung")
+    # failure detector knobs (docs/PROTOCOL.md, Failure semantics); None: the default
+    heartbeat_timeout: float | None = Field(None, gt=0, description="seconds a process's heartbeats may lag "
+                                            "behind the other processes' before it is not responding (default 10)")
+    lease: float | None = Field(None, gt=0, description="Zenoh link lease [s]: a link silent this long is "
+                                "closed (default 10)")
+    startup_timeout: float | None = Field(None, gt=0, description="seconds for every node to be alive and ready "
+                                          "(default 120 + 2 per process; 600 for nodes started by hand)")
+    stall_timeout: float | None = Field(None, gt=0, description="seconds with no node progressing and none "
+                                        "computing before the run is stalled (default 30)")
 
 
 class ScenarioModel(_Strict):

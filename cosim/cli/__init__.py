@@ -49,6 +49,13 @@ def _jsonable(obj):
     raise TypeError(type(obj).__name__)
 
 
+def _node_help(knob: str) -> str:
+    """The failure-detector options share their help texts with ``cosim node scheduler``."""
+    from cosim.cli import node_cmd
+
+    return getattr(node_cmd, f"HELP_{knob}")
+
+
 @app.command()
 def run(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
@@ -65,6 +72,13 @@ def run(
     group_size: Optional[int] = typer.Option(None, "--group-size", help="nodes hosted per worker process"),
     pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
     rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="real-time factor for --pacing realtime"),
+    heartbeat_timeout: Optional[float] = typer.Option(None, "--heartbeat-timeout", help=_node_help("HEARTBEAT")),
+    lease: Optional[float] = typer.Option(None, "--lease", help=_node_help("LEASE")),
+    step_timeout: Optional[float] = typer.Option(None, "--step-timeout", help=_node_help("STEP")),
+    stall_timeout: Optional[float] = typer.Option(None, "--stall-timeout", help=_node_help("STALL")),
+    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="seconds for every node to be "
+                                                    "alive and ready (default: the scenario's network.startup_timeout, else "
+                                                    "120 + 2 per process)"),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.build import StepSizeError
@@ -82,7 +96,9 @@ def run(
             from cosim.runtime import run_distributed
 
             result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
-                                     group_size=group_size, pacing=pacing, rt_factor=rt_factor)
+                                     group_size=group_size, pacing=pacing, rt_factor=rt_factor,
+                                     heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
+                                     stall_timeout=stall_timeout, startup_timeout=startup_timeout)
     except StepSizeError as exc:
         fail(str(exc))
     except KeyboardInterrupt:
@@ -133,10 +149,13 @@ def design(
 
 
 def _register_groups() -> None:
-    """Command groups live in their own modules; each adds itself to ``app``."""
+    """Command groups live in their own modules; each adds itself to ``app``. A node process
+    (``cosim node plant|controller|worker``, started 16 times per run) loads only the node group:
+    the others import pandas and the analysis (~1 s of CPU per process on start-up)."""
     import importlib
 
-    for module in ("fmu_cmd", "analysis_cmd", "node_cmd"):
+    node_process = sys.argv[1:2] == ["node"] and sys.argv[2:3] in (["plant"], ["controller"], ["worker"])
+    for module in ("node_cmd",) if node_process else ("fmu_cmd", "analysis_cmd", "node_cmd"):
         try:
             mod = importlib.import_module(f"cosim.cli.{module}")
         except ModuleNotFoundError as exc:

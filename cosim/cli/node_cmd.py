@@ -23,6 +23,15 @@ node_app = typer.Typer(help="Run one participant (plant, controller, worker, sch
                        no_args_is_help=True, add_completion=False)
 scenario_app = typer.Typer(help="Scenario tools.", no_args_is_help=True, add_completion=False)
 
+# the failure detector's knobs (docs/PROTOCOL.md, Failure semantics); shared with `cosim run`
+HELP_HEARTBEAT = ("seconds a process's heartbeats may lag behind the other processes' before it is called not "
+                  "responding (default: the scenario's network.heartbeat_timeout, else 10)")
+HELP_LEASE = "Zenoh link lease in seconds: a link silent this long is closed (default: the scenario's network.lease, else 10)"
+HELP_STEP = ("seconds one step may compute while its process keeps responding before the node is called hung "
+             "(default: the scenario's network.step_timeout, else 2)")
+HELP_STALL = ("seconds with no node progressing and none computing before the run is called stalled "
+              "(default: the scenario's network.stall_timeout, else 30)")
+
 _CONNECT = typer.Option(..., "--connect", help="Zenoh endpoint of the run's scheduler, e.g. tcp/HOST:7447")
 _RUN_ID = typer.Option(..., "--run-id", help="the run id the scheduler printed")
 
@@ -39,12 +48,16 @@ _PEER = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --
 _BASE_DIR = typer.Option(None, "--base-dir")
 _PARENT_PID = typer.Option(None, "--parent-pid", hidden=True)
 _NICE = typer.Option(0, "--nice", hidden=True)
-_CONFIG_TIMEOUT = typer.Option(60.0, "--config-timeout")
+_CONFIG_TIMEOUT = typer.Option(None, "--config-timeout", hidden=True)  # old name of --startup-timeout
+_NODE_STARTUP_TIMEOUT = typer.Option(
+    None, "--startup-timeout", help="seconds to keep trying to reach the scheduler, get the run configuration "
+    "and see the partner nodes (default 600; launched nodes get the scheduler's start-up time-out)")
+DEFAULT_NODE_STARTUP_S = 600.0
 
 
 def _opts(connect: list[str], listen: list[str] | None, user: str | None, password_env: str | None,
           tls_root_ca: str | None, tls_certificate: str | None, tls_private_key: str | None,
-          lease_ms: int | None, peer: bool = False):
+          lease_ms: int | None, peer: bool = False, connect_timeout_s: float | None = None):
     from cosim.runtime.transport import network_options_from
 
     password = None
@@ -55,11 +68,12 @@ def _opts(connect: list[str], listen: list[str] | None, user: str | None, passwo
             raise typer.Exit(2)
     return network_options_from(mode="peer" if peer else "client", connect=connect, listen=listen, user=user, password=password,
                                 tls_root_ca=tls_root_ca, tls_certificate=tls_certificate,
-                                tls_private_key=tls_private_key, lease_ms=lease_ms)
+                                tls_private_key=tls_private_key, lease_ms=lease_ms,
+                                connect_timeout_s=connect_timeout_s or DEFAULT_NODE_STARTUP_S)
 
 
 def _run(name: str, run_id: str, opts, plants: list[str], controllers: list[str], parent_pid: int | None,
-         base_dir: str | None, config_timeout: float, nice: int = 0) -> None:
+         base_dir: str | None, config_timeout: float | None, nice: int = 0) -> None:
     from cosim.runtime.launch import die_with_parent
     from cosim.runtime.nodes import run_host
     from cosim.runtime.transport import TransportError
@@ -68,7 +82,8 @@ def _run(name: str, run_id: str, opts, plants: list[str], controllers: list[str]
     if nice:
         os.nice(nice)
     try:
-        code = run_host(name, run_id, opts, plants, controllers, base_dir=base_dir, config_timeout_s=config_timeout)
+        code = run_host(name, run_id, opts, plants, controllers, base_dir=base_dir,
+                        config_timeout_s=config_timeout or DEFAULT_NODE_STARTUP_S, launched=parent_pid is not None)
     except TransportError as exc:
         typer.echo(f"cosim node: error: {exc}", err=True)
         code = 1
@@ -95,11 +110,13 @@ def plant(
     base_dir: Optional[str] = typer.Option(None, "--base-dir", help="directory FMU paths are relative to"),
     parent_pid: Optional[int] = _PARENT_PID,
     nice: int = _NICE,
-    config_timeout: float = typer.Option(60.0, "--config-timeout", help="seconds to wait for the scheduler"),
+    config_timeout: Optional[float] = _CONFIG_TIMEOUT,
+    startup_timeout: Optional[float] = _NODE_STARTUP_TIMEOUT,
 ) -> None:
     """One plant node: owns the agent's plant, publishes only y_i."""
+    tmo = startup_timeout or config_timeout
     _run(f"plant {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms, peer), [agent], [], parent_pid, base_dir, config_timeout, nice)
+                                         tls_private_key, lease_ms, peer, tmo), [agent], [], parent_pid, base_dir, tmo, nice)
 
 
 @node_app.command()
@@ -118,12 +135,14 @@ def controller(
     base_dir: Optional[str] = _BASE_DIR,
     parent_pid: Optional[int] = _PARENT_PID,
     nice: int = _NICE,
-    config_timeout: float = _CONFIG_TIMEOUT,
+    config_timeout: Optional[float] = _CONFIG_TIMEOUT,
+    startup_timeout: Optional[float] = _NODE_STARTUP_TIMEOUT,
 ) -> None:
     """One controller node: owns the agent's law; hears only y_i and its neighbours' v_j."""
+    tmo = startup_timeout or config_timeout
     _run(f"controller {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                              tls_private_key, lease_ms, peer), [], [agent], parent_pid, base_dir,
-         config_timeout, nice)
+                                              tls_private_key, lease_ms, peer, tmo), [], [agent], parent_pid, base_dir,
+         tmo, nice)
 
 
 @node_app.command()
@@ -144,13 +163,15 @@ def worker(
     base_dir: Optional[str] = _BASE_DIR,
     parent_pid: Optional[int] = _PARENT_PID,
     nice: int = _NICE,
-    config_timeout: float = _CONFIG_TIMEOUT,
+    config_timeout: Optional[float] = _CONFIG_TIMEOUT,
+    startup_timeout: Optional[float] = _NODE_STARTUP_TIMEOUT,
 ) -> None:
     """Several plant and controller nodes in one process (same keys and messages)."""
     ps = [a for a in plants.split(",") if a]
     cs = [a for a in controllers.split(",") if a]
+    tmo = startup_timeout or config_timeout
     _run(f"worker {name}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms, peer), ps, cs, parent_pid, base_dir, config_timeout, nice)
+                                         tls_private_key, lease_ms, peer, tmo), ps, cs, parent_pid, base_dir, tmo, nice)
 
 
 @node_app.command()
@@ -169,7 +190,13 @@ def scheduler(
     rt_factor: Optional[float] = typer.Option(None, "--rt-factor"),
     user: Optional[str] = _USER,
     password_env: Optional[str] = _PASSWORD_ENV,
-    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout"),
+    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="seconds for every node to "
+                                                    "be alive and ready (default: the scenario's network.startup_timeout, else 600 "
+                                                    "with --external)"),
+    heartbeat_timeout: Optional[float] = typer.Option(None, "--heartbeat-timeout", help=HELP_HEARTBEAT),
+    lease: Optional[float] = typer.Option(None, "--lease", help=HELP_LEASE),
+    step_timeout: Optional[float] = typer.Option(None, "--step-timeout", help=HELP_STEP),
+    stall_timeout: Optional[float] = typer.Option(None, "--stall-timeout", help=HELP_STALL),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress"),
 ) -> None:
     """The master scheduler (+ recorder) of one run; prints the run id and how to start nodes."""
@@ -189,17 +216,20 @@ def scheduler(
     password = os.environ.get(password_env) if password_env else None
     rid = run_id or _run_id(s.name)
     out = out or Path("logs") / f"{s.name}-{_time.strftime('%Y%m%d-%H%M%S')}.mcap"
-    if external:
-        eps = listen or s.spec.network.listen
-        typer.echo(f"run id: {rid}", err=True)
-        typer.echo(f"listening on: {' '.join(eps)}", err=True)
-        typer.echo(f"start nodes with: cosim node plant|controller --agent NAME --run-id {rid} --connect ENDPOINT",
-                   err=True)
+    def on_listening(eps: list[str]) -> None:  # called once the hub accepts connections
+        if external:
+            typer.echo(f"run id: {rid}", err=True)
+            typer.echo(f"listening on: {' '.join(eps)}", err=True)
+            typer.echo(f"start nodes with: cosim node plant|controller --agent NAME --run-id {rid} --connect ENDPOINT",
+                       err=True)
+
     try:
         result = run_distributed(s, out=out, listen=listen, connect=connect, external=external, run_id=rid,
                                  group_size=group_size, pacing=pacing, rt_factor=rt_factor, user=user,
-                                 password=password, startup_timeout=startup_timeout, progress=progress)
-    except RunFailure as exc:
+                                 password=password, startup_timeout=startup_timeout, progress=progress,
+                                 heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
+                                 stall_timeout=stall_timeout, on_listening=on_listening)
+    except (RunFailure, ValueError) as exc:
         typer.echo(f"cosim: error: {exc} (the log written so far is in {out})", err=True)
         raise typer.Exit(1)
     except KeyboardInterrupt:

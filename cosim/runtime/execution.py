@@ -21,12 +21,13 @@ from typing import Any, Callable
 
 import numpy as np
 
+from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
 from cosim.runtime.launch import Launcher
 from cosim.runtime.nodes import RunConfig
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.scheduler import RunFailure, Scheduler, make_pacing
-from cosim.runtime.transport import DEFAULT_LEASE_MS, NetworkOptions, Transport, free_tcp_port, free_tcp_ports
+from cosim.runtime.transport import NetworkOptions, Transport, free_tcp_port, free_tcp_ports, wait_accepting
 
 DEFAULT_WINDOW = 128
 DEFAULT_ACK_EVERY = 32
@@ -43,6 +44,7 @@ class DistributedStats:
     processes: int = 0
     max_lateness_s: float = 0.0
     overruns: int = 0
+    scheduler_delay_max_s: float = 0.0  # the scheduler loop's worst scheduling delay
 
 
 def _run_id(name: str) -> str:
@@ -128,7 +130,7 @@ def mesh_partners(procs: list[tuple[str, list[str], list[str]]], graph) -> dict[
 
 
 def node_args(proc: str, plants: list[str], controllers: list[str], run_id: str, opts: NetworkOptions,
-              base_dir: str | None = None) -> list[str]:
+              base_dir: str | None = None, startup_timeout: float | None = None) -> list[str]:
     """The ``cosim node ...`` arguments (after ``node``) of one process."""
     role, _, ident = proc.partition(" ")
     if role == "worker":
@@ -138,6 +140,8 @@ def node_args(proc: str, plants: list[str], controllers: list[str], run_id: str,
     args += ["--run-id", run_id] + opts.to_args()
     if base_dir:
         args += ["--base-dir", base_dir]
+    if startup_timeout:
+        args += ["--startup-timeout", f"{startup_timeout:g}"]
     return args
 
 
@@ -161,6 +165,9 @@ def run_distributed(
     step_timeout: float | None = None,
     heartbeat_timeout: float | None = None,
     startup_timeout: float | None = None,
+    lease: float | None = None,
+    stall_timeout: float | None = None,
+    on_listening: Callable[[list[str]], None] | None = None,
     node_log_dir: str | Path | None = None,
     publish_state: bool = False,
     topology: str | None = None,
@@ -178,7 +185,12 @@ def run_distributed(
 
     ``external=True`` launches nothing: the scheduler waits (``startup_timeout``, default 600 s) for
     nodes started by hand (``cosim node plant|controller --run-id ID --connect ...``).
-    ``on_started(info)`` is called once every node is ready (info: run id, pids, endpoints).
+    ``on_started(info)`` is called once every node is ready (info: run id, pids, endpoints);
+    ``on_listening(endpoints)`` once the hub accepts connections on its listen endpoints.
+
+    Failure detector knobs (seconds; ``None``: the scenario's ``[network]`` value, else the
+    default of :mod:`cosim.runtime.liveness`): ``heartbeat_timeout``, ``lease`` (Zenoh link lease),
+    ``step_timeout``, ``stall_timeout``, ``startup_timeout``. See ``docs/PROTOCOL.md``.
     Raises :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails.
     """
     from cosim.build import build_design, build_graph, check_macro_step
@@ -210,14 +222,19 @@ def run_distributed(
     pacing_kind = pacing or s.spec.run.pacing
     factor = float(rt_factor or s.spec.run.realtime_factor)
     pace = make_pacing(pacing_kind, h_ns * 1e-9, factor)
-    step_timeout = float(step_timeout or net.step_timeout)
-    # 1.2 s without heartbeat (a frozen node is found within 2 s) and a 2 s Zenoh lease; longer
-    # when many processes share few CPUs (128 processes importing at once on 2 cores starve Zenoh's
-    # keep-alives past a short lease). A killed process is noticed at once either way (socket closed).
-    load = len(plan_processes(s.agent_names, group_size)) / max(1, os.cpu_count() or 1)
-    if heartbeat_timeout is None:
-        heartbeat_timeout = max(1.2, 0.15 * load)
-    lease_ms = int(max(DEFAULT_LEASE_MS, 200 * load))
+    # the detector needs no short time-out to be quick: death is the OS's word (waitpid), a stopped
+    # process is /proc's; the heartbeat time-out is relative to the other processes and the lease
+    # only guards links to other hosts. So the defaults are long and hold on a busy machine.
+    n_procs = len(plan_processes(s.agent_names, group_size))
+    load = n_procs / max(1, os.cpu_count() or 1)
+    default_startup = L.STARTUP_EXTERNAL_S if external else L.STARTUP_BASE_S + L.STARTUP_PER_PROCESS_S * n_procs
+    tmo = L.Timeouts(
+        heartbeat=float(heartbeat_timeout or net.heartbeat_timeout or L.DEFAULT_HEARTBEAT_TIMEOUT_S),
+        lease=float(lease or net.lease or L.DEFAULT_LEASE_S),
+        step=float(step_timeout or net.step_timeout or L.DEFAULT_STEP_TIMEOUT_S),
+        stall=float(stall_timeout or net.stall_timeout or L.DEFAULT_STALL_TIMEOUT_S),
+        startup=float(startup_timeout or net.startup_timeout or default_startup))
+    lease_ms = max(1, int(round(tmo.lease * 1000)))
     user = user if user is not None else net.username
     password = password if password is not None else net.password
     _prebuild_fmus(s)
@@ -247,7 +264,10 @@ def run_distributed(
     cfg = RunConfig(run_id=run_id, spec=s.spec.model_dump(mode="json"), source_text=s.source_text,
                     path=str(s.path.resolve()) if s.path is not None else None, design=design.to_dict(),
                     steps=steps, h_ns=h_ns, every=every, window=window, ack_every=ack_every,
-                    early_exchange=bool(early_exchange), publish_state=publish_state)
+                    early_exchange=bool(early_exchange), publish_state=publish_state,
+                    liveness={"heartbeat_period_s": 0.1, "heartbeat_timeout_s": tmo.heartbeat,
+                              "lease_ms": lease_ms, "step_timeout_s": tmo.step, "stall_timeout_s": tmo.stall,
+                              "startup_timeout_s": tmo.startup})
     config_payload = P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
 
     nodes = [(role, a) for a in names for role in ("plant", "controller")]
@@ -278,18 +298,30 @@ def run_distributed(
                 log.event(0, "warning", w)
         hub = Transport("scheduler", hub_opts)
         hub.token(keys.alive("scheduler", "0"))
+        # say "listening" only once a connection is accepted (zenoh may bind after open() returns)
+        wait_accepting(listen_eps, timeout_s=min(30.0, tmo.startup))
+        if on_listening is not None:
+            on_listening(list(listen_eps))
 
-        def child_check() -> str | None:
+        def on_event(kind: str, message: str, node: str | None) -> None:
+            if log is not None:
+                log.event(max(recorder.written, 0) * h_ns, kind, message, node=node)
+
+        def child_check() -> tuple[str, tuple[str, str] | None] | None:
             for c in launcher.exited():
                 tail = launcher.stderr_tail(c.name).strip().splitlines()
                 why = f": {tail[-1]}" if tail else ""
-                return f"{c.name} exited with status {c.proc.returncode}{why}"
+                role, _, agent = c.name.partition(" ")
+                node = (role, agent) if role in ("plant", "controller") else None
+                return f"{c.name} died {{at}}({L.exit_detail(c.proc.returncode)}){why}", node
             return None
 
         sched = Scheduler(hub, keys, nodes, steps=steps, window=window, ack_every=ack_every,
                           config_payload=config_payload, recorder=recorder, pacing=pace,
-                          step_timeout=step_timeout, heartbeat_timeout=heartbeat_timeout,
-                          child_check=None if external else child_check)
+                          step_timeout=tmo.step, heartbeat_timeout=tmo.heartbeat, stall_timeout=tmo.stall,
+                          child_check=None if external else child_check,
+                          probe=None if external else (lambda proc: launcher.state(proc.replace("-", " ", 1))),
+                          on_event=on_event)
         base_dir = None
         if not external:
             per_proc = {name: node_opts for name, _, _ in procs}
@@ -306,10 +338,10 @@ def run_distributed(
             # process among hundreds) still gets the CPU it needs to grant windows and record
             nice = ["--nice", "5"] if load > 8 else []
             for name, plants, ctrls in procs:
-                launcher.spawn(name, node_args(name, plants, ctrls, run_id, per_proc[name], base_dir) + nice)
+                launcher.spawn(name, node_args(name, plants, ctrls, run_id, per_proc[name], base_dir,
+                                               startup_timeout=tmo.startup) + nice)
         t_start = time.perf_counter()
-        timeout = startup_timeout or (600.0 if external else 60.0 + 0.5 * len(procs))
-        sched.wait_ready(timeout)
+        sched.wait_ready(tmo.startup)
         stats.startup_s = time.perf_counter() - t_start
         recorder.register()
         if on_started is not None:
@@ -320,6 +352,7 @@ def run_distributed(
         status = "completed"
         sched.stop("completed")
         stats.steps_per_s = (steps + 1) / max(wall, 1e-9)
+        stats.scheduler_delay_max_s = sched.own_delay_max
     except KeyboardInterrupt as exc:
         failure = exc
         if sched is not None:

@@ -111,6 +111,22 @@ class Launcher:
     def pids(self) -> list[int]:
         return [c.proc.pid for c in self.children]
 
+    def child(self, name: str) -> Child | None:
+        for c in self.children:
+            if c.name == name:
+                return c
+        return None
+
+    def state(self, name: str):
+        """What the OS says about child ``name`` (``waitpid`` via ``poll``, then ``/proc/PID/stat``):
+        a :class:`~cosim.runtime.liveness.ProcState`."""
+        from cosim.runtime.liveness import UNKNOWN, proc_state
+
+        c = self.child(name)
+        if c is None:
+            return UNKNOWN
+        return proc_state(c.proc.pid, c.proc.poll())
+
     def exited(self) -> list[Child]:
         """Children that have ended (non-blocking)."""
         return [c for c in self.children if c.proc.poll() is not None]

@@ -21,7 +21,6 @@ arrived. The scheduler only bounds the lead: a plant publishes ``y_i(t_k)`` only
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import os
@@ -29,7 +28,6 @@ import sys
 import threading
 import time
 import traceback
-import types
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -43,25 +41,6 @@ HEARTBEAT_S = 0.1  # heartbeat period of a host process
 
 
 # ------------------------------------------------------------------------------------ configuration
-
-
-class _LazyModule(types.ModuleType):
-    """Stands in for a heavy module that a node never uses at run time (cvxpy: the design is solved
-    once by the scheduler and sent to the nodes); imports the real module on first attribute use."""
-
-    def __getattr__(self, name: str) -> Any:
-        real = sys.modules.get(self.__name__)
-        if real is self or real is None:
-            sys.modules.pop(self.__name__, None)
-            real = importlib.import_module(self.__name__)
-        return getattr(real, name)
-
-
-def defer_heavy_imports() -> None:
-    """Cut a node process's start-up (import cvxpy: ~1 s CPU, ~40 MB) when nothing imported it yet."""
-    for name in ("cvxpy",):
-        if name not in sys.modules:
-            sys.modules[name] = _LazyModule(name)
 
 
 @dataclass
@@ -81,6 +60,8 @@ class RunConfig:
     early_exchange: bool
     publish_state: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
+    # the failure detector's figures of this run (docs/PROTOCOL.md, Failure semantics)
+    liveness: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__, separators=(",", ":"))
@@ -425,8 +406,10 @@ class Host:
 
     profiler = None  # a cProfile.Profile when COSIM_NODE_PROFILE is set (developer aid)
 
-    def __init__(self, name: str, run_id: str, opts: NetworkOptions, base_dir: str | None = None) -> None:
+    def __init__(self, name: str, run_id: str, opts: NetworkOptions, base_dir: str | None = None,
+                 launched: bool = False) -> None:
         self.name = name
+        self.launched = launched  # started by the scheduler's launcher (it ends us if the scheduler dies)
         self.keys = P.Keys(run_id)
         self.base_dir = base_dir
         self.nodes: list[Node] = []
@@ -650,8 +633,10 @@ class Host:
             n.life.to(P.Phase.READY)
 
     def _on_scheduler(self, _key: str, alive: bool) -> None:
-        """A node never outlives its scheduler (hand-started nodes have no parent process)."""
-        if not alive and not self.stop_event.is_set():
+        """A hand-started node leaves as soon as its scheduler's token is gone. A launched node
+        waits: its parent's death ends it (PR_SET_PDEATHSIG, stdin EOF), and a token lost while the
+        scheduler lives is a lapsed lease on a busy machine, not the end of the run."""
+        if not alive and not self.stop_event.is_set() and not self.launched:
             self._fail(NodeFailure(f"{self.name}: the scheduler of run {self.keys.run_id} is gone"))
 
     def wait_partners(self, timeout_s: float) -> None:
@@ -673,10 +658,15 @@ class Host:
 
         sub = self.transport.watch_liveliness(self.keys.root + "/alive/*/*", on_token)
         try:
-            if not ev.wait(timeout_s):
-                missing = sorted(want - seen)
-                raise NodeFailure(f"{self.name}: partner node(s) not reachable after {timeout_s:g} s: "
-                                  + ", ".join(k.split("/alive/")[1].replace("/", " ") for k in missing[:6]))
+            deadline = time.monotonic() + timeout_s
+            while not ev.wait(0.1):  # bounded, and ended early by STOP or a vanished scheduler
+                if self.stop_event.is_set():
+                    raise NodeFailure(str(self.error or f"{self.name}: stopped while waiting for its partners"))
+                if time.monotonic() > deadline:
+                    missing = sorted(want - seen)
+                    raise NodeFailure(f"{self.name}: partner node(s) not reachable after {timeout_s:g} s: "
+                                      + ", ".join(k.split("/alive/")[1].replace("/", " ") for k in missing[:6])
+                                      + " (raise --startup-timeout if they start later)")
         finally:
             try:
                 sub.undeclare()
@@ -710,24 +700,31 @@ class Host:
 
 
 def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
-             base_dir: str | None = None, config_timeout_s: float = 60.0) -> int:
-    """The body of ``cosim node plant|controller|worker``: configure, announce, step, stop."""
-    defer_heavy_imports()
+             base_dir: str | None = None, config_timeout_s: float = 60.0, launched: bool = False) -> int:
+    """The body of ``cosim node plant|controller|worker``: connect, configure, announce, step, stop.
+    ``config_timeout_s`` bounds each wait of the start-up (hub, configuration, partners)."""
     prof_dir = os.environ.get("COSIM_NODE_PROFILE")  # developer aid: cProfile each host process
     if prof_dir:
         import cProfile
 
         prof = Host.profiler = cProfile.Profile()
         try:
-            return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s)
+            return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched)
         finally:
             prof.dump_stats(os.path.join(prof_dir, name.replace(" ", "-") + ".prof"))
-    return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s)
+    return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched)
 
 
 def _run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
-              base_dir: str | None, config_timeout_s: float) -> int:
-    host = Host(name, run_id, opts, base_dir)
+              base_dir: str | None, config_timeout_s: float, launched: bool = False) -> int:
+    if not launched and opts.mode == "client":
+        sys.stderr.write(f"cosim node: {name}: connecting to the scheduler of run {run_id} at "
+                         f"{', '.join(opts.connect)} (retrying with back-off for up to "
+                         f"{opts.connect_timeout_ms / 1000:g} s)\n")
+        sys.stderr.flush()
+    host = Host(name, run_id, opts, base_dir, launched=launched)
+    if not launched:
+        sys.stderr.write(f"cosim node: {name}: connected; waiting for the run configuration\n")
     try:
         try:
             host.configure(config_timeout_s)
@@ -741,5 +738,4 @@ def _run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], c
         host.close()
 
 
-__all__ = ["ControllerNode", "Host", "Node", "NodeFailure", "PlantNode", "RunConfig", "defer_heavy_imports",
-           "run_host"]
+__all__ = ["ControllerNode", "Host", "Node", "NodeFailure", "PlantNode", "RunConfig", "run_host"]

@@ -11,15 +11,16 @@ Pacing is a small strategy object (SimPy's real-time environment idea): :class:`
 fast as the nodes go, :class:`RealtimePacing` grants step k only once ``k h / rtf`` wall-clock seconds
 have passed and reports lateness and overruns.
 
-Failure detection (every ``POLL_S`` in the main thread, and at once in the Zenoh callbacks):
+Failure detection (every ``POLL_S`` in the main thread, and at once in the Zenoh callbacks), by the
+rules of :mod:`cosim.runtime.liveness` (``docs/PROTOCOL.md``, Failure semantics): a node is *dead*
+when the operating system says its process ended (a vanished liveliness token only triggers the
+question; a token lost while the process lives is a stall to wait out), *stopped* when
+``/proc/PID/stat`` says ``T``, *not responding* when its heartbeats are late by ``heartbeat_timeout``
+relative to the other processes and the scheduler's own scheduling delay, *hung* when one step
+runs past ``step_timeout`` while its process keeps responding, and the run is *stalled* when no node
+progressed for ``stall_timeout`` while none is computing. A node reports its own errors (FAIL).
 
-* a node's liveliness token disappears (process killed: a few ms; frozen: after the 1 s lease),
-* a node reports FAIL (an exception in a plant or law),
-* a host process sends no heartbeat for ``heartbeat_timeout`` (frozen, e.g. SIGSTOP),
-* a node has been computing one step for more than ``step_timeout`` (hung in a plant or law),
-* a launched process exited.
-
-Each stops the run with :class:`RunFailure` naming the node and the step.
+Each stops the run with :class:`RunFailure` naming the node, the step and the knob to turn.
 """
 
 from __future__ import annotations
@@ -28,8 +29,10 @@ import json
 import math
 import threading
 import time
+from collections import deque
 from typing import Any, Callable
 
+from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.transport import Transport
@@ -104,12 +107,22 @@ def make_pacing(kind: str, h_s: float, factor: float = 1.0):
 
 
 class Scheduler:
-    """Runs the handshake and the granted-window lockstep for the ``nodes`` (role, agent) pairs."""
+    """Runs the handshake and the granted-window lockstep for the ``nodes`` (role, agent) pairs.
+
+    ``probe(process_name)`` asks the operating system about a launched process
+    (:class:`~cosim.runtime.liveness.ProcState`); ``None`` (nodes started by hand) leaves the
+    detector to tokens and heartbeats. ``on_event(kind, message, node)`` records what the detector
+    waited out (a lease that lapsed while the process lived) in the log.
+    """
 
     def __init__(self, transport: Transport, keys: P.Keys, nodes: list[tuple[str, str]], *, steps: int,
                  window: int, ack_every: int, config_payload: bytes, recorder: Recorder, pacing,
-                 step_timeout: float = 2.0, heartbeat_timeout: float = 0.8,
-                 child_check: Callable[[], str | None] | None = None) -> None:
+                 step_timeout: float = L.DEFAULT_STEP_TIMEOUT_S,
+                 heartbeat_timeout: float = L.DEFAULT_HEARTBEAT_TIMEOUT_S,
+                 stall_timeout: float = L.DEFAULT_STALL_TIMEOUT_S,
+                 child_check: Callable[[], tuple[str, tuple[str, str] | None] | None] | None = None,
+                 probe: Callable[[str], L.ProcState] | None = None,
+                 on_event: Callable[[str, str, str | None], None] | None = None) -> None:
         self.t = transport
         self.keys = keys
         self.nodes = list(nodes)
@@ -118,8 +131,11 @@ class Scheduler:
         self.window, self.ack_every = int(window), int(ack_every)
         self.recorder = recorder
         self.pacing = pacing
-        self.step_timeout, self.heartbeat_timeout = step_timeout, heartbeat_timeout
+        self.step_timeout, self.heartbeat_timeout = float(step_timeout), float(heartbeat_timeout)
+        self.stall_timeout = float(stall_timeout)
         self.child_check = child_check
+        self.probe = probe
+        self.on_event = on_event
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self.alive: set[tuple[str, str]] = set()
@@ -132,10 +148,17 @@ class Scheduler:
         self.failure: RunFailure | None = None
         self.process_of: dict[tuple[str, str], str] = {}
         self.last_hb: dict[str, float] = {}
+        self.hb_count: dict[str, int] = {}
         self.busy: dict[str, float] = {}
         self.hb_step: dict[str, int] = {}  # the step each process was in at its last heartbeat
+        self.last_progress: dict[str, float] = {}  # process -> when its step or ACK last advanced
+        self._busy_over: dict[str, tuple[int, int]] = {}  # process -> (hb count, step) when busy > step_timeout
+        self.token_lost: dict[tuple[str, str], float] = {}  # node -> when its token vanished
+        self._lapse_told: set[tuple[str, str]] = set()
         self.t0 = 0.0
         self.t_detect: float | None = None
+        self.own_delay_max = 0.0  # the scheduler's worst scheduling delay in this run [s]
+        self._delays: deque = deque()  # (time, delay) of the main loop's late wake-ups
         self._config = config_payload
         self._grant_pub = transport.publisher(keys.grant)
         transport.queryable(keys.config, lambda _k: self._config)
@@ -155,33 +178,34 @@ class Scheduler:
         node = (role, agent)
         if role == "process":
             return
-        if alive:
-            with self._lock:
-                self.alive.add(node)
-            self._wake.set()
-            return
         with self._lock:
-            was = node in self.alive
-            self.alive.discard(node)
-            done = self.acked.get(node, -1) >= self.steps
-        if was and node in self.node_set and not done:
-            with self._lock:
-                k = self._step_of(node, self.process_of.get(node), self.acked.get(node, -1))
-            self._fail(f"{P.node_name(*node)} died at step {k} (its liveliness token disappeared: the process "
-                       f"was killed or lost its connection)", node, k)
+            if alive:
+                self.alive.add(node)
+                self.token_lost.pop(node, None)
+            else:
+                was = node in self.alive
+                self.alive.discard(node)
+                if was and node in self.node_set and self.acked.get(node, -1) < self.steps:
+                    # only a hint: the main thread asks the OS whether the process is gone
+                    self.token_lost.setdefault(node, time.monotonic())
+        self._wake.set()
 
     def _on_node(self, key: str, buf: bytes) -> None:
         role, agent = self.keys.parse_node(key)
         kind, count, step = P.decode_header(buf)
         if kind == P.Kind.ACK:
             node = (role, agent)
-            last = self.recorder.on_ack(role, agent, buf)
             grant = None
             with self._lock:
                 old = self.acked.get(node)
-                if old is None or last <= old:
+                if old is None or step <= old:
                     return
+            last = self.recorder.on_ack(role, agent, buf)
+            with self._lock:
                 self.acked[node] = last
+                proc = self.process_of.get(node)
+                if proc is not None:
+                    self.last_progress[proc] = time.monotonic()
                 c = self._counts
                 c[last] = c.get(last, 0) + 1
                 c[old] -= 1
@@ -196,9 +220,13 @@ class Scheduler:
                 self._wake.set()
         elif kind == P.Kind.HEARTBEAT:
             hb_step, busy = P.decode_heartbeat(buf)
+            now = time.monotonic()
             with self._lock:
-                self.last_hb[agent] = time.monotonic()
+                self.last_hb[agent] = now
+                self.hb_count[agent] = self.hb_count.get(agent, 0) + 1
                 self.busy[agent] = busy
+                if hb_step != self.hb_step.get(agent):
+                    self.last_progress[agent] = now
                 self.hb_step[agent] = hb_step
         elif kind == P.Kind.READY:
             _, _, text = P.decode_text(buf)
@@ -243,12 +271,17 @@ class Scheduler:
             if not missing:
                 return
             if self.child_check is not None:
-                msg = self.child_check()
-                if msg:
-                    raise RunFailure(f"start-up failed: {msg}")
+                exited = self.child_check()
+                if exited:
+                    msg, node = exited
+                    raise RunFailure(f"start-up failed: {msg.replace('{at}', '')}", P.node_name(*node) if node else None, 0)
+            self._check_tokens(time.monotonic(), -1)
+            if self.failure is not None:
+                raise self.failure
             if time.monotonic() > deadline:
                 names = ", ".join(P.node_name(*n) for n in missing[:8]) + (" ..." if len(missing) > 8 else "")
-                raise RunFailure(f"start-up: {len(missing)} node(s) not alive and ready after {timeout_s:g} s: {names}")
+                raise RunFailure(f"start-up: {len(missing)} node(s) not alive and ready after {timeout_s:g} s: "
+                                 f"{names} (on a busy machine raise {L.knob_hint('startup', timeout_s)})")
             self._wake.wait(0.05)
             self._wake.clear()
 
@@ -266,17 +299,21 @@ class Scheduler:
             self.started = True
             now = time.monotonic()
             for n in self.nodes:
-                self.last_hb[self.process_of.get(n, "")] = now
+                proc = self.process_of.get(n, "")
+                self.last_hb[proc] = now
+                self.last_progress[proc] = now
             first = self._grant_target_locked(now)
             if first is None and self.granted < 0:
                 first = self.granted = min(self.window, self.steps) if self.pacing.limit(now) is None else 0
         if first is not None:
             self._grant_pub.put(P.encode_control(P.Kind.GRANT, first))
-        last_progress = (-1, time.monotonic())
+        self._run_progress = (-1, time.monotonic())
         shown = 0
+        wake_at = time.monotonic()
         try:
             while True:
                 now = time.monotonic()
+                self._note_delay(now, now - wake_at)
                 with self._lock:
                     fail = self.failure
                     m = self.min_acked
@@ -289,52 +326,143 @@ class Scheduler:
                     raise fail
                 if m >= self.steps:
                     return time.time() - self.t0
-                self._watch(now, m, last_progress)
-                if m > last_progress[0]:
-                    last_progress = (m, now)
+                if m > self._run_progress[0]:
+                    self._run_progress = (m, now)
+                self._watch(now, m)
                 if bar is not None and m + 1 > shown:
                     bar.update(m + 1 - shown)
                     shown = m + 1
                     bar.set_postfix_str(f"t={max(m, 0) * h_s:.3f}s", refresh=False)
                 if on_tick is not None:
                     on_tick(m)
-                self._wake.wait(self.pacing.sleep_hint(now, self.granted + 1))
+                sleep = self.pacing.sleep_hint(now, self.granted + 1)
+                wake_at = time.monotonic() + sleep
+                if self._wake.wait(sleep):
+                    wake_at = time.monotonic()  # woken early: no delay to measure
                 self._wake.clear()
         finally:
             if bar is not None:
                 bar.close()
 
-    def _watch(self, now: float, m: int, last_progress: tuple[int, float]) -> None:
-        """Hang detection (heartbeats, busy steps, stalled progress) and exited children."""
+    def _note_delay(self, now: float, delay: float) -> None:
+        """The scheduler's own scheduling delay (how late its wake-up came): heartbeats that this
+        process had no CPU to receive are not missing."""
+        d = self._delays
+        if delay > 0.002:
+            d.append((now, delay))
+            self.own_delay_max = max(self.own_delay_max, delay)
+        while d and d[0][0] < now - 2 * self.heartbeat_timeout:
+            d.popleft()
+
+    def own_delay(self) -> float:
+        """The largest scheduling delay of the scheduler's loop in the last ``2 heartbeat_timeout``."""
+        return max((x for _, x in self._delays), default=0.0)
+
+    def _who(self, node: tuple[str, str] | None, proc: str) -> str:
+        who = P.node_name(*node) if node else proc
+        if node and proc != who.replace(" ", "-"):
+            who += f" (process {proc})"
+        return who
+
+    def _check_tokens(self, now: float, m: int) -> None:
+        """Nodes whose token vanished: ask the OS. Dead or stopped ends the run; alive is a lapsed
+        lease (a starved machine) to wait out; a node the OS cannot see (started by hand) is lost
+        once its token stays away for ``heartbeat_timeout``."""
+        with self._lock:
+            lost = dict(self.token_lost)
+        for node, t_lost in lost.items():
+            proc = self.process_of.get(node, P.node_name(*node).replace(" ", "-"))
+            k = self._step_of(node, proc, m)
+            name = P.node_name(*node)
+            st = self.probe(proc) if self.probe is not None else L.UNKNOWN
+            if st.kind == "exited":
+                self._fail(f"{name} died at step {k} ({st.detail}; its liveliness token disappeared)", node, k)
+                return
+            if st.kind == "stopped":
+                self._fail(f"{name} is stopped at step {k} ({st.detail}, e.g. SIGSTOP)", node, k)
+                return
+            if st.kind == "running":
+                if node not in self._lapse_told:
+                    self._lapse_told.add(node)
+                    if self.on_event is not None:
+                        self.on_event("warning", f"{name}: liveliness token lost at step {k} while its process "
+                                      f"lives ({st.detail}): a lapsed Zenoh lease on a busy machine; waiting "
+                                      f"(the lease is {L.KNOBS['lease'][0]})", name)
+                continue
+            if now - t_lost > self.heartbeat_timeout:
+                self._fail(f"{name} lost at step {k}: its liveliness token has been gone for {now - t_lost:.1f} s "
+                           f"(the process was killed, or a network fault cut it off; on a slow network raise "
+                           f"{L.knob_hint('heartbeat', self.heartbeat_timeout)})", node, k)
+                return
+
+    def _watch(self, now: float, m: int) -> None:
+        """The failure rules of :mod:`cosim.runtime.liveness`, once per loop."""
+        self._check_tokens(now, m)
+        if self.failure is not None:
+            return
+        if self.child_check is not None:
+            exited = self.child_check()
+            if exited:
+                msg, node = exited
+                k = self._step_of(node, self.process_of.get(node) if node else None, m)
+                self._fail(msg.replace('{at}', f'at step {k} '), node, k)
+                return
         with self._lock:
             procs = dict(self.last_hb)
             busy = dict(self.busy)
-        for proc, t_hb in procs.items():
-            if now - t_hb > self.heartbeat_timeout:
-                node = self._node_of_process(proc)
-                k = self._step_of(node, proc, m)
-                who = P.node_name(*node) if node else proc
-                extra = f" (process {proc})" if node and proc != who.replace(" ", "-") else ""
-                self._fail(f"{who}{extra} is not responding at step {k}: no heartbeat for "
-                           f"{now - t_hb:.1f} s (frozen, e.g. SIGSTOP, or overloaded)", node, k)
+            counts = dict(self.hb_count)
+            steps = dict(self.hb_step)
+            progress = dict(self.last_progress)
+        silence = {p: now - t for p, t in procs.items()}
+        own = self.own_delay()
+        for proc, sil in silence.items():
+            node = self._node_of_process(proc)
+            k = self._step_of(node, proc, m)
+            # stopped or gone: the OS knows (launched processes only)
+            if sil > L.STOP_PROBE_S and self.probe is not None:
+                st = self.probe(proc)
+                if st.kind == "exited":
+                    self._fail(f"{self._who(node, proc)} died at step {k} ({st.detail})", node, k)
+                    return
+                if st.kind == "stopped":
+                    self._fail(f"{self._who(node, proc)} is stopped at step {k} ({st.detail}, e.g. SIGSTOP; "
+                               f"no heartbeat for {sil:.1f} s)", node, k)
+                    return
+            # late relative to the rest, and not progressing
+            others = [v for p, v in silence.items() if p != proc]
+            excess = L.silence_excess(sil, others, own)
+            if excess > self.heartbeat_timeout and now - progress.get(proc, 0.0) > self.heartbeat_timeout:
+                st = self.probe(proc) if self.probe is not None else L.UNKNOWN
+                state = f"; {st.detail}" if st.detail else ""
+                self._fail(f"{self._who(node, proc)} is not responding at step {k}: no heartbeat for {sil:.1f} s "
+                           f"while the other processes' came {L.median(others):.1f} s ago{state} (frozen or "
+                           f"hung outside Python; if the machine is this slow, raise "
+                           f"{L.knob_hint('heartbeat', self.heartbeat_timeout)})", node, k)
                 return
+            # one step far too long while the process keeps responding
             b = busy.get(proc, 0.0)
-            if b > self.step_timeout:
-                node = self._node_of_process(proc)
-                k = self._step_of(node, proc, m)
-                who = P.node_name(*node) if node else proc
-                self._fail(f"{who} hung at step {k}: computing one step for {b:.1f} s (step timeout "
-                           f"{self.step_timeout:g} s)", node, k)
-                return
-        if m == last_progress[0] and now - last_progress[1] > max(4 * self.step_timeout, 5.0):
-            slow = min(self.acked, key=lambda n: self.acked[n])
-            self._fail(f"run stalled at step {m + 1}: no progress for {now - last_progress[1]:.1f} s; "
-                       f"slowest node {P.node_name(*slow)}", slow, m + 1)
-            return
-        if self.child_check is not None:
-            msg = self.child_check()
-            if msg:
-                self._fail(msg)
+            if b > self.step_timeout and sil < L.STOP_PROBE_S:
+                first = self._busy_over.setdefault(proc, (counts.get(proc, 0), steps.get(proc, -1)))
+                if first[1] != steps.get(proc, -1):
+                    self._busy_over[proc] = (counts.get(proc, 0), steps.get(proc, -1))
+                elif counts.get(proc, 0) - first[0] >= L.HUNG_HEARTBEATS:
+                    self._fail(f"{self._who(node, proc).split(' (process')[0]} hung at step {k}: computing one "
+                               f"step for {b:.1f} s while its process keeps responding (step timeout: "
+                               f"{L.knob_hint('step', self.step_timeout)})", node, k)
+                    return
+            else:
+                self._busy_over.pop(proc, None)
+        # stalled: nobody progressed for stall_timeout and nobody is computing
+        last_any = max(list(progress.values()) + [self._run_progress[1]], default=now)
+        if now - last_any > self.stall_timeout:
+            computing = [p for p, b in busy.items() if b > 0 and silence.get(p, 1e9) < self.heartbeat_timeout]
+            if not computing:
+                slow = min(self.acked, key=lambda n: self.acked[n])
+                responding = sum(1 for v in silence.values() if v < self.heartbeat_timeout)
+                self._fail(f"run stalled at step {m + 1}: no node made progress for {now - last_any:.1f} s "
+                           f"({responding} of {len(silence)} processes responding, none computing; slowest "
+                           f"node {P.node_name(*slow)}; for nodes this slow raise "
+                           f"{L.knob_hint('stall', self.stall_timeout)})", slow, m + 1)
 
     def _step_of(self, node: tuple[str, str] | None, proc: str | None, m: int) -> int:
         """The step a failed node was in: its last heartbeat's, at least its last ACK + 1."""

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import threading
+import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterable
 
@@ -28,9 +30,13 @@ from typing import Any, Callable, Iterable
 #: An empty value makes zenoh panic.
 DEFAULT_ZENOH_RUNTIME = "(app: (worker_threads: 2), acc: (handover: app), tx: (handover: app), rx: (handover: app), net: (handover: app))"
 
-#: lease [ms] announced by every session: a frozen (SIGSTOPped) peer's link is closed after it
-#: (the application heartbeat, 1.2 s, notices a frozen node first; a killed one is seen at once).
-DEFAULT_LEASE_MS = 2000
+#: lease [ms] announced by every session: a link silent this long is closed. Long (Zenoh's own
+#: default), because nothing needs it short: a killed process closes its sockets (seen at once) and
+#: a stopped one is found by the scheduler through the OS (``docs/PROTOCOL.md``, Failure semantics);
+#: a short lease only turns a starved machine into false deaths.
+DEFAULT_LEASE_MS = 10_000
+#: how long a client keeps retrying to reach its hub (``open``), unless told otherwise [ms]
+DEFAULT_CONNECT_TIMEOUT_MS = 60_000
 
 
 class TransportError(RuntimeError):
@@ -65,7 +71,7 @@ class NetworkOptions:
     tls_private_key: str | None = None
     tls_verify_name: bool = False
     lease_ms: int = DEFAULT_LEASE_MS
-    connect_timeout_ms: int = 10_000
+    connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS
     lowlatency: bool = os.environ.get("COSIM_ZENOH_LOWLATENCY", "1") != "0"
     extra: dict[str, Any] = field(default_factory=dict)  # raw "a/b/c": value config insertions
 
@@ -136,6 +142,36 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
     return free_tcp_ports(1, host)[0]
 
 
+def _tcp_targets(endpoints: Iterable[str]) -> list[tuple[str, int]]:
+    out = []
+    for ep in endpoints:
+        m = re.match(r"^(?:tcp|tls)/(\[[^\]]+\]|[^:/]+):(\d+)", ep)
+        if m:
+            host = m.group(1).strip("[]")
+            host = "127.0.0.1" if host in ("0.0.0.0", "localhost") else ("::1" if host == "::" else host)
+            out.append((host, int(m.group(2))))
+    return out
+
+
+def wait_accepting(endpoints: Iterable[str], timeout_s: float = 30.0) -> None:
+    """Return once every TCP/TLS endpoint in ``endpoints`` accepts a connection (bounded: raises
+    :class:`TransportError` after ``timeout_s``). Zenoh may bind a listener after ``open()``
+    returns; a hub says "listening" only after this."""
+    deadline = time.monotonic() + timeout_s
+    for host, port in _tcp_targets(endpoints):
+        delay = 0.01
+        while True:
+            try:
+                with socket.create_connection((host, port), timeout=1.0):
+                    break
+            except OSError as exc:
+                if time.monotonic() > deadline:
+                    raise TransportError("scheduler", "listen", None,
+                                         f"{host}:{port} accepts no connection after {timeout_s:g} s: {exc}") from exc
+                time.sleep(delay)
+                delay = min(0.2, 2 * delay)
+
+
 def session_config(opts: NetworkOptions) -> dict[str, Any]:
     """The Zenoh configuration (as ``{"a/b": value}`` insertions) for ``opts``."""
     cfg: dict[str, Any] = {
@@ -150,7 +186,8 @@ def session_config(opts: NetworkOptions) -> dict[str, Any]:
         "transport/unicast/qos/enabled": not opts.lowlatency,
         "timestamping/enabled": False,
     }
-    retry = {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5}
+    # back-off 50 ms doubling to 1 s between attempts, up to connect_timeout_ms in all
+    retry = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2.0}
     if opts.mode == "client":
         cfg["connect/timeout_ms"] = int(opts.connect_timeout_ms)
         cfg["connect/exit_on_failure"] = True
@@ -439,6 +476,7 @@ def network_options_from(
     tls_certificate: str | None = None,
     tls_private_key: str | None = None,
     lease_ms: int | None = None,
+    connect_timeout_s: float | None = None,
 ) -> NetworkOptions:
     return NetworkOptions(
         mode=mode,
@@ -451,10 +489,12 @@ def network_options_from(
         tls_certificate=tls_certificate,
         tls_private_key=tls_private_key,
         lease_ms=int(lease_ms) if lease_ms else DEFAULT_LEASE_MS,
+        connect_timeout_ms=int(connect_timeout_s * 1000) if connect_timeout_s else DEFAULT_CONNECT_TIMEOUT_MS,
     )
 
 
 __all__ = [
+    "DEFAULT_CONNECT_TIMEOUT_MS",
     "DEFAULT_LEASE_MS",
     "DEFAULT_ZENOH_RUNTIME",
     "NetworkOptions",
@@ -465,4 +505,5 @@ __all__ = [
     "free_tcp_ports",
     "network_options_from",
     "session_config",
+    "wait_accepting",
 ]

@@ -63,12 +63,11 @@ def test_broadcast_several_followers_one_hull_per_sample():
     np.testing.assert_allclose(d[:, 4], hull_distance(X[:, 4], V))
 
 
-def test_many_samples_fast():
-    import time
-
+def test_many_samples_vectorized():
+    """50,000 samples in one call (its speed is bench/bench_analysis.py's figure, not a test's)."""
     rng = np.random.default_rng(0)
     V = rng.normal(size=(50_000, 1, 2, 2))
     X = rng.normal(size=(50_000, 6, 2))
-    t0 = time.perf_counter()
-    hull_distance(X, V)
-    assert time.perf_counter() - t0 < 1.0
+    d = hull_distance(X, V)
+    assert d.shape == (50_000, 6) and np.isfinite(d).all() and (d >= 0).all()
+    np.testing.assert_allclose(d[:7], hull_distance(X[:7], V[:7]))
