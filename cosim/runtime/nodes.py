@@ -38,6 +38,9 @@ from cosim.runtime import protocol as P
 from cosim.runtime.transport import NetworkOptions, Transport
 
 HEARTBEAT_S = 0.1  # heartbeat period of a host process
+#: a host whose nodes made no progress this long re-sends what it retained (docs/PROTOCOL.md,
+#: Recovery): messages lost with a link whose lease lapsed on a busy machine are delivered again
+RESEND_AFTER_S = 1.0
 
 
 # ------------------------------------------------------------------------------------ configuration
@@ -97,6 +100,9 @@ class Node:
         self.publications: list[str] = []
         self.k = 0  # next step to execute
         self.last_acked = -1
+        # the ACKs the scheduler may not have yet (a flow-control window's worth), for re-sending
+        cfg = host.cfg
+        self.sent_acks: deque = deque(maxlen=(cfg.window // max(1, cfg.ack_every) + 3) if cfg else 8)
         self.busy_since = 0.0  # wall time the current step's work began (0: waiting for input)
         self._timing: list[tuple[float, float]] = []
         self._rec_steps: list[int] = []
@@ -141,7 +147,9 @@ class Node:
         self._rec_steps.clear()
         self._records.clear()
         self.last_acked = k
-        self.host.send_node(self._node_key, P.encode_ack(k, timing, steps, recs))
+        msg = P.encode_ack(k, timing, steps, recs)
+        self.sent_acks.append(msg)
+        self.host.send_node(self._node_key, msg)
 
     def on_grant(self, granted: int) -> None:  # plants act on grants
         pass
@@ -202,8 +210,8 @@ class PlantNode(Node):
         if k != self.k:
             if k > self.k:  # cannot happen with one ordered link; kept for robustness
                 self.pending_u[k] = u.copy()
-                return
-            raise P.ProtocolError(f"{self.name}: u for step {k} arrived at step {self.k}")
+            # k < self.k: a re-sent message already used (deterministic: the same values)
+            return
         while True:
             t0 = self.busy_since = time.time()
             if self.fault_step == k:
@@ -277,7 +285,7 @@ class ControllerNode(Node):
     def _slot(self, k: int) -> list:
         s = self.inbox.get(k)
         if s is None:
-            s = self.inbox[k] = [None, np.empty((self.n_nbrs, self.dim)), 0]
+            s = self.inbox[k] = [None, np.empty((self.n_nbrs, self.dim)), 0, 0]  # y, V, count, slot bits
         return s
 
     def _send_v(self, k: int, v: np.ndarray) -> None:
@@ -285,6 +293,8 @@ class ControllerNode(Node):
         self.pub_v(k, v)
 
     def on_y(self, key: str, k: int, y: np.ndarray) -> None:
+        if k < self.k:  # re-sent, already used
+            return
         s = self.inbox.get(k)
         if s is None:
             s = self._slot(k)
@@ -293,14 +303,18 @@ class ControllerNode(Node):
             self._try()
 
     def on_v(self, key: str, k: int, v: np.ndarray) -> None:
+        if k < self.k:  # re-sent, already used
+            return
         s = self.inbox.get(k)
         if s is None:
             s = self._slot(k)
-        s[1][self._slot_of[key]] = v
+        idx = self._slot_of[key]
+        bit = 1 << idx
+        if s[3] & bit:  # a re-sent duplicate (the same values: lockstep is deterministic)
+            return
+        s[3] |= bit
+        s[1][idx] = v
         s[2] += 1
-        if s[2] > self.n_nbrs:
-            raise P.ProtocolError(f"{self.name}: more than {self.n_nbrs} neighbour values for step {k} "
-                                  f"(duplicate on {key})")
         if k == self.k and s[0] is not None:
             self._try()
 
@@ -426,6 +440,7 @@ class Host:
         self.partners: set[tuple[str, str]] = set()
         self.transport = Transport(name, opts, on_error=self._fail)
         self._node_pub: dict[str, Any] = {}
+        self._retained: list[tuple[Any, deque]] = []  # (zenoh put, last encoded DATA messages) per key
 
     # ---------------------------------------------------------------- messaging
     def subscribe(self, key: str, handler: Callable[[str, int, np.ndarray], None]) -> None:
@@ -456,6 +471,12 @@ class Host:
             zput = None
 
         encode = P.encode_data
+        # a window's worth of sent messages (no node is further behind), re-sent by resend()
+        cfg = self.cfg
+        kept: deque = deque(maxlen=(cfg.window + 2 * cfg.ack_every + 4) if cfg else 256)
+        keep = kept.append
+        if zput is not None:
+            self._retained.append((zput, kept))
 
         def put(step: int, values: np.ndarray) -> None:
             if values.dtype != np.float64 or values.ndim != 1:
@@ -463,7 +484,9 @@ class Host:
             if key in local:
                 queue.append((key, step, values))
             if zput is not None:
-                zput(encode(step, values))
+                msg = encode(step, values)
+                keep(msg)
+                zput(msg)
 
         return put
 
@@ -542,9 +565,13 @@ class Host:
     # ---------------------------------------------------------------- lifecycle
     def configure(self, timeout_s: float = 60.0) -> RunConfig:
         """CONFIGURE: fetch the run configuration from the scheduler (retried, bounded)."""
+        # from now on a vanished scheduler ends a hand-started node (see _on_scheduler)
+        self.transport.watch_liveliness(self.keys.alive("scheduler", "0"), self._on_scheduler)
         deadline = time.monotonic() + timeout_s
         text = None
         while text is None:
+            if self.stop_event.is_set():
+                raise NodeFailure(str(self.error or f"{self.name}: stopped while waiting for the configuration"))
             text = self.transport.get(self.keys.config, timeout_s=min(2.0, max(0.1, deadline - time.monotonic())))
             if text is None:
                 if time.monotonic() >= deadline:
@@ -626,7 +653,6 @@ class Host:
             self.transport.token(self.keys.alive(n.role, n.agent))
             n.life.to(P.Phase.ALIVE)
         self.transport.token(self.keys.alive("process", self.name.replace(" ", "-")))
-        self.transport.watch_liveliness(self.keys.alive("scheduler", "0"), self._on_scheduler)
         self.wait_partners(timeout_s)
         for n in self.nodes:
             self.send_node(n._node_key, P.encode_json(P.Kind.READY, -1, n.ready_info()))
@@ -673,16 +699,47 @@ class Host:
             except Exception:  # noqa: BLE001
                 pass
 
+    def resend(self) -> int:
+        """Send again what a lapsed link may have lost: the retained DATA messages of every key and
+        the ACKs the scheduler may lack (receivers drop what they already have). Returns the count."""
+        n = 0
+        for zput, kept in self._retained:
+            for msg in list(kept):  # a copy: the receive thread may append meanwhile
+                zput(msg)
+                n += 1
+        for node in self.nodes:
+            for msg in list(node.sent_acks):
+                self.send_node(node._node_key, msg)
+                n += 1
+        return n
+
     def serve(self, max_s: float = 1e9) -> int:
-        """Heartbeat until STOP (or failure). Returns the process exit status."""
+        """Heartbeat until STOP (or failure); re-send READY until the first GRANT and the retained
+        messages while no hosted node progresses. Returns the process exit status."""
         key = self.keys.node("process", self.name.replace(" ", "-"))
         t_end = time.monotonic() + max_s
+        last_k, t_moved, t_resent = None, time.monotonic(), 0.0
         while not self.stop_event.wait(HEARTBEAT_S):
             now = time.time()
             busy = max((now - n.busy_since for n in self.nodes if n.busy_since), default=0.0)
             step = min((n.k for n in self.nodes), default=0)
             try:
                 self.send_node(key, P.encode_heartbeat(step, busy))
+                mono = time.monotonic()
+                ks = tuple(n.k for n in self.nodes)
+                if ks != last_k:
+                    last_k, t_moved = ks, mono
+                elif mono - t_moved > RESEND_AFTER_S and mono - t_resent > RESEND_AFTER_S and not busy:
+                    t_resent = mono
+                    phases = {n.life.phase for n in self.nodes}
+                    if P.Phase.READY in phases:  # no GRANT yet: READY may have been lost
+                        for n in self.nodes:
+                            if n.life.phase == P.Phase.READY:
+                                self.send_node(n._node_key, P.encode_json(P.Kind.READY, -1, n.ready_info()))
+                    elif phases - {P.Phase.DONE}:
+                        # without the host lock (a receive thread never waits for it); the copies
+                        # are taken under the GIL, and receivers accept messages in any order
+                        self.resend()
             except Exception as exc:  # noqa: BLE001
                 self._fail(exc)
             if time.monotonic() > t_end:

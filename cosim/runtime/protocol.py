@@ -197,6 +197,14 @@ def encode_ack(last_step: int, timing: np.ndarray, rec_steps: np.ndarray, record
     return _pack(MAGIC, VERSION, int(Kind.ACK), len(body), last_step) + body
 
 
+def ack_timing_count(buf: bytes) -> int:
+    """n_timing of an ACK (the number of steps it covers: ``step - n_timing + 1 .. step``)."""
+    kind, count, step = decode_header(buf)
+    if kind != Kind.ACK or len(buf) < HEADER_SIZE + _ACK_SUB.size:
+        raise ProtocolError("malformed ACK message")
+    return _ACK_SUB.unpack_from(buf, HEADER_SIZE)[0]
+
+
 def decode_ack(buf: bytes) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """``(last_step, timing (nt, 2), rec_steps (nr,), records (nr, rec_len))``."""
     kind, count, step = decode_header(buf)
@@ -282,6 +290,7 @@ __all__ = [
     "ProtocolError",
     "ROLES",
     "VERSION",
+    "ack_timing_count",
     "check_name",
     "decode_ack",
     "decode_data",

@@ -38,6 +38,8 @@ from cosim.runtime.recorder import Recorder
 from cosim.runtime.transport import Transport
 
 POLL_S = 0.02
+#: no progress this long: the scheduler sends its last GRANT again (docs/PROTOCOL.md, Recovery)
+RESEND_AFTER_S = 1.0
 
 
 class RunFailure(RuntimeError):
@@ -196,9 +198,11 @@ class Scheduler:
         if kind == P.Kind.ACK:
             node = (role, agent)
             grant = None
+            first = step - P.ack_timing_count(buf) + 1  # an ACK covers the steps since the node's last
             with self._lock:
                 old = self.acked.get(node)
-                if old is None or step <= old:
+                # a re-sent ACK already taken, or one after a lost one (taken when that is re-sent)
+                if old is None or first != old + 1:
                     return
             last = self.recorder.on_ack(role, agent, buf)
             with self._lock:
@@ -308,6 +312,7 @@ class Scheduler:
         if first is not None:
             self._grant_pub.put(P.encode_control(P.Kind.GRANT, first))
         self._run_progress = (-1, time.monotonic())
+        t_regrant = time.monotonic()
         shown = 0
         wake_at = time.monotonic()
         try:
@@ -328,6 +333,10 @@ class Scheduler:
                     return time.time() - self.t0
                 if m > self._run_progress[0]:
                     self._run_progress = (m, now)
+                elif now - self._run_progress[1] > RESEND_AFTER_S and now - t_regrant > RESEND_AFTER_S:
+                    # no progress: the last GRANT may have gone with a lapsed link; nodes drop repeats
+                    t_regrant = now
+                    self._grant_pub.put(P.encode_control(P.Kind.GRANT, self.granted))
                 self._watch(now, m)
                 if bar is not None and m + 1 > shown:
                     bar.update(m + 1 - shown)
