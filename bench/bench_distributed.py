@@ -4,7 +4,10 @@
     python bench/bench_distributed.py --quick           # shorter horizons
     python bench/bench_distributed.py --sizes 8,16 --grouped 0 --t-end 3
 
-Prints, per configuration: macro steps/s, per-step latency (median and p99 of the interval between
+First the paper run against its floor: the same messaging pattern over bare Zenoh with trivial nodes
+on the same graph and endpoints (``bench/zenoh_floor.py``), with steps/s, their ratio, start-up
+(``cosim run`` to the first step, 17 processes) and CPU per node-step of both. Then, per
+configuration: macro steps/s, per-step latency (median and p99 of the interval between
 consecutive step completions), start-up time (processes launched until every node is ready), the
 number of processes and their resident memory (VmRSS from /proc, mean and max), and the in-process
 figure of the same scenario. Targets on a 2-core machine (issue 4): >= 1,000 steps/s for the 8-agent
@@ -35,6 +38,16 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
+def cpu_s(pid: int) -> float:
+    """utime + stime of a process [s] (/proc/PID/stat)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
 def run_one(s, out: Path, *, group_size: int = 1, topology: str | None = None) -> dict:
     from cosim.runtime import run_distributed
 
@@ -42,8 +55,13 @@ def run_one(s, out: Path, *, group_size: int = 1, topology: str | None = None) -
     mem: list[float] = []
     sampled = {"done": False}
     sample_at = max(10, s.steps // 3)
+    cpu: dict = {}
 
     def on_tick(m: int) -> None:
+        if "m0" not in cpu and m >= 0:
+            cpu["m0"], cpu["c0"] = m, sum(cpu_s(p) for p in info.get("pids", []))
+        if m < s.steps - 2 * 256:  # the last sample before the nodes finish
+            cpu["m1"], cpu["c1"] = m, sum(cpu_s(p) for p in info.get("pids", []))
         if not sampled["done"] and m >= sample_at:
             sampled["done"] = True
             mem.extend(x for x in (rss_mb(p) for p in info.get("pids", [])) if x is not None)
@@ -53,7 +71,12 @@ def run_one(s, out: Path, *, group_size: int = 1, topology: str | None = None) -
                         on_started=lambda i: info.update(i), on_tick=on_tick)
     total = time.perf_counter() - t0
     st = r.stats
-    return {"steps_per_s": st.steps_per_s, "lat_median_ms": st.step_latency_ms.get("median", float("nan")),
+    n_nodes = 2 * len(s.agent_names)
+    dm = cpu.get("m1", 0) - cpu.get("m0", 0)
+    cpu_us = 1e6 * (cpu["c1"] - cpu["c0"]) / (n_nodes * dm) if dm > 0 else float("nan")
+    return {"steps_per_s": st.steps_per_s, "cpu_per_node_step_us": cpu_us, "first_step_s": st.first_step_s,
+            "sched_delay_max_s": st.scheduler_delay_max_s,
+            "lat_median_ms": st.step_latency_ms.get("median", float("nan")),
             "lat_p99_ms": st.step_latency_ms.get("p99", float("nan")), "startup_s": st.startup_s,
             "procs": st.processes, "rss_mean": sum(mem) / len(mem) if mem else float("nan"),
             "rss_max": max(mem) if mem else float("nan"), "total_s": total}
@@ -83,6 +106,19 @@ def fmt_row(name: str, d: dict, inproc: dict | None) -> str:
             f"{d['startup_s']:>7.1f} {d['procs']:>5} {d['rss_mean']:>7.0f} {d['rss_max']:>7.0f} {ip}")
 
 
+def cli_to_first_step(path: Path, tmp: Path) -> float:
+    """Wall time of ``cosim run PATH --t-end 0.002`` (3 steps): interpreter start, design, 16 node
+    processes started and ready, the first steps, shutdown -- an upper bound of ``cosim run`` to
+    first step."""
+    import subprocess
+
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "cosim", "run", str(path), "--t-end", "0.002", "--out",
+                    str(tmp / "first.mcap"), "--no-progress"], check=True, capture_output=True,
+                   env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=900)
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--t-end", type=float, default=10.0, help="horizon of the paper run [s] (h = 1 ms)")
@@ -93,6 +129,8 @@ def main() -> None:
     ap.add_argument("--grouped-t-end", type=float, default=1.0)
     ap.add_argument("--topology", default=None, help="mesh (default) or hub")
     ap.add_argument("--quick", action="store_true", help="short horizons (smoke test of the benchmark)")
+    ap.add_argument("--hogs", type=int, default=0, help="also run the paper example with this many CPU hogs "
+                    "beside it and print the slowdown (e.g. 4)")
     a = ap.parse_args()
     if a.quick:
         a.t_end, a.scale_t_end, a.grouped_t_end = 2.0, 0.5, 0.3
@@ -105,8 +143,13 @@ def main() -> None:
     print(head)
     print("-" * len(head), flush=True)
     s = load_scenario(ROOT / "examples" / "paper_observer.toml").with_overrides(t_end=a.t_end)
+    sys.path.insert(0, str(ROOT / "bench"))
+    from zenoh_floor import run_floor
+
     ip = run_inproc(s, tmp / "paper_inproc.mcap")
     d = run_one(s, tmp / "paper_dist.mcap", topology=a.topology)
+    fl = run_floor(s, s.steps)
+    first_cli = cli_to_first_step(ROOT / "examples" / "paper_observer.toml", tmp)
     print(fmt_row(f"paper_observer 8 agents ({s.steps} st)", d, ip), flush=True)
     from cosim.analysis.compare import compare_logs
 
@@ -114,8 +157,33 @@ def main() -> None:
     print(f"  log equal to in-process: {c.passed} (max |diff| {c.max_abs()})  "
           f"50 s at h = 1 ms would take {50_001 / d['steps_per_s']:.1f} s distributed, "
           f"{50_001 / ip['steps_per_s']:.1f} s in-process", flush=True)
-    d2 = run_one(s, tmp / "paper_dist_g2.mcap", group_size=2, topology=a.topology)
-    print(fmt_row("paper_observer, plant+controller/proc", d2, ip), flush=True)
+    print(f"  floor (bare Zenoh, trivial nodes, same graph and endpoints): {fl['steps_per_s']:,.0f} steps/s; "
+          f"cosim / floor = {d['steps_per_s'] / fl['steps_per_s']:.2f}; target 1,000 steps/s: "
+          f"{'met' if d['steps_per_s'] >= 1000 else 'not met'}", flush=True)
+    print(f"  CPU per node-step: cosim {d['cpu_per_node_step_us']:.0f} us, floor {fl['cpu_per_node_step_us']:.0f} us",
+          flush=True)
+    print(f"  start-up, 17 processes: run_distributed to first step {d['first_step_s']:.1f} s (nodes ready "
+          f"{d['startup_s']:.1f} s), `cosim run --t-end 0.002` in all {first_cli:.1f} s; floor ready "
+          f"{fl['startup_s']:.1f} s; scheduler's worst scheduling delay {d['sched_delay_max_s'] * 1e3:.0f} ms",
+          flush=True)
+    if a.hogs:
+        import subprocess
+
+        hogs = [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(a.hogs)]
+        try:
+            dh = run_one(s, tmp / "paper_dist_hogs.mcap", topology=a.topology)
+        finally:
+            for p in hogs:
+                p.kill()
+                p.wait()
+        ch = compare_logs(tmp / "paper_dist_hogs.mcap", tmp / "paper_inproc.mcap")
+        print(fmt_row(f"  with {a.hogs} CPU hogs beside it", dh, ip), flush=True)
+        print(f"  slowdown with {a.hogs} hogs: x{d['steps_per_s'] / dh['steps_per_s']:.1f}; log equal: {ch.passed}",
+              flush=True)
+    for g in (2, 16):
+        dg = run_one(s, tmp / f"paper_dist_g{g}.mcap", group_size=g, topology=a.topology)
+        label = "plant+controller/proc" if g == 2 else "all 16 nodes in one proc"
+        print(fmt_row(f"paper_observer, {label}", dg, ip), flush=True)
     for n in [int(x) for x in a.sizes.split(",") if x.strip()]:
         g = generated(n, a.scale_t_end)
         ipg = run_inproc(g, tmp / f"g{n}_inproc.mcap")

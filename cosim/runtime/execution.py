@@ -45,6 +45,7 @@ class DistributedStats:
     max_lateness_s: float = 0.0
     overruns: int = 0
     scheduler_delay_max_s: float = 0.0  # the scheduler loop's worst scheduling delay
+    first_step_s: float = 0.0  # from the call of run_distributed to the first GRANT
 
 
 def _run_id(name: str) -> str:
@@ -199,6 +200,7 @@ def run_distributed(
     from cosim.result import RunResult
     from cosim.scenario import OBSERVER_LAWS
 
+    t_call = time.perf_counter()
     s = scenario
     net = s.spec.network
     run_id = run_id or _run_id(s.name)
@@ -348,6 +350,7 @@ def run_distributed(
             on_started({"run_id": run_id, "pids": launcher.pids(), "connect": connect_eps,
                         "listen": listen_eps, "keys": keys, "processes": [p[0] for p in procs],
                         "ready": dict(sched.ready)})
+        stats.first_step_s = time.perf_counter() - t_call
         wall = sched.run(progress, on_tick)
         status = "completed"
         sched.stop("completed")
