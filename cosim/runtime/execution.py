@@ -169,6 +169,7 @@ def run_distributed(
     lease: float | None = None,
     stall_timeout: float | None = None,
     on_listening: Callable[[list[str]], None] | None = None,
+    mesh_link: str = "tcp",
     node_log_dir: str | Path | None = None,
     publish_state: bool = False,
     topology: str | None = None,
@@ -181,7 +182,8 @@ def run_distributed(
 
     ``topology``: ``"mesh"`` (default for launched runs without authentication or TLS): every node
     process is a Zenoh peer listening on its own loopback port and linked directly to the processes
-    it exchanges data with, so data never passes through the hub; ``"hub"``: nodes are clients of the
+    it exchanges data with, so data never passes through the hub (``mesh_link="unixsock"``: Zenoh
+    Unix-socket links between the node processes instead of loopback TCP); ``"hub"``: nodes are clients of the
     scheduler's session, which routes everything (always used for external nodes, auth and TLS).
 
     ``external=True`` launches nothing: the scheduler waits (``startup_timeout``, default 600 s) for
@@ -330,7 +332,12 @@ def run_distributed(
             if topology == "mesh":
                 partners = mesh_partners(procs, graph)
                 ports = free_tcp_ports(len(procs))
-                own = {name: f"tcp/127.0.0.1:{port}" for (name, _, _), port in zip(procs, ports)}
+                if mesh_link == "unixsock":  # Zenoh Unix-socket links (one host): no TCP/IP stack
+                    own = {name: f"unixsock-stream/{tmpdir.name}/n{i}.sock" for i, (name, _, _) in enumerate(procs)}
+                elif mesh_link == "tcp":
+                    own = {name: f"tcp/127.0.0.1:{port}" for (name, _, _), port in zip(procs, ports)}
+                else:
+                    raise ValueError(f"mesh_link {mesh_link!r}: use 'tcp' or 'unixsock'")
                 order = {name: i for i, (name, _, _) in enumerate(procs)}
                 for name, _, _ in procs:  # each pair linked once: the later process connects
                     earlier = sorted((p for p in partners[name] if order[p] < order[name]), key=order.get)
