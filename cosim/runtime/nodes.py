@@ -21,7 +21,6 @@ arrived. The scheduler only bounds the lead: a plant publishes ``y_i(t_k)`` only
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import os
@@ -29,7 +28,6 @@ import sys
 import threading
 import time
 import traceback
-import types
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -40,28 +38,12 @@ from cosim.runtime import protocol as P
 from cosim.runtime.transport import NetworkOptions, Transport
 
 HEARTBEAT_S = 0.1  # heartbeat period of a host process
+#: a host whose nodes made no progress this long re-sends what it retained (docs/PROTOCOL.md,
+#: Recovery): messages lost with a link whose lease lapsed on a busy machine are delivered again
+RESEND_AFTER_S = 1.0
 
 
 # ------------------------------------------------------------------------------------ configuration
-
-
-class _LazyModule(types.ModuleType):
-    """Stands in for a heavy module that a node never uses at run time (cvxpy: the design is solved
-    once by the scheduler and sent to the nodes); imports the real module on first attribute use."""
-
-    def __getattr__(self, name: str) -> Any:
-        real = sys.modules.get(self.__name__)
-        if real is self or real is None:
-            sys.modules.pop(self.__name__, None)
-            real = importlib.import_module(self.__name__)
-        return getattr(real, name)
-
-
-def defer_heavy_imports() -> None:
-    """Cut a node process's start-up (import cvxpy: ~1 s CPU, ~40 MB) when nothing imported it yet."""
-    for name in ("cvxpy",):
-        if name not in sys.modules:
-            sys.modules[name] = _LazyModule(name)
 
 
 @dataclass
@@ -81,6 +63,8 @@ class RunConfig:
     early_exchange: bool
     publish_state: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
+    # the failure detector's figures of this run (docs/PROTOCOL.md, Failure semantics)
+    liveness: dict[str, Any] = field(default_factory=dict)
     # what a node in any language needs (cosim.runtime.nodeconfig; docs/PROTOCOL.md, CONFIG)
     node: dict[str, Any] = field(default_factory=dict)
 
@@ -118,6 +102,9 @@ class Node:
         self.publications: list[str] = []
         self.k = 0  # next step to execute
         self.last_acked = -1
+        # the ACKs the scheduler may not have yet (a flow-control window's worth), for re-sending
+        cfg = host.cfg
+        self.sent_acks: deque = deque(maxlen=(cfg.window // max(1, cfg.ack_every) + 3) if cfg else 8)
         self.busy_since = 0.0  # wall time the current step's work began (0: waiting for input)
         self._timing: list[tuple[float, float]] = []
         self._rec_steps: list[int] = []
@@ -162,7 +149,9 @@ class Node:
         self._rec_steps.clear()
         self._records.clear()
         self.last_acked = k
-        self.host.send_node(self._node_key, P.encode_ack(k, timing, steps, recs))
+        msg = P.encode_ack(k, timing, steps, recs)
+        self.sent_acks.append(msg)
+        self.host.send_node(self._node_key, msg)
 
     def on_grant(self, granted: int) -> None:  # plants act on grants
         pass
@@ -223,8 +212,8 @@ class PlantNode(Node):
         if k != self.k:
             if k > self.k:  # cannot happen with one ordered link; kept for robustness
                 self.pending_u[k] = u.copy()
-                return
-            raise P.ProtocolError(f"{self.name}: u for step {k} arrived at step {self.k}")
+            # k < self.k: a re-sent message already used (deterministic: the same values)
+            return
         while True:
             t0 = self.busy_since = time.time()
             if self.fault_step == k:
@@ -298,7 +287,7 @@ class ControllerNode(Node):
     def _slot(self, k: int) -> list:
         s = self.inbox.get(k)
         if s is None:
-            s = self.inbox[k] = [None, np.empty((self.n_nbrs, self.dim)), 0]
+            s = self.inbox[k] = [None, np.empty((self.n_nbrs, self.dim)), 0, 0]  # y, V, count, slot bits
         return s
 
     def _send_v(self, k: int, v: np.ndarray) -> None:
@@ -306,6 +295,8 @@ class ControllerNode(Node):
         self.pub_v(k, v)
 
     def on_y(self, key: str, k: int, y: np.ndarray) -> None:
+        if k < self.k:  # re-sent, already used
+            return
         s = self.inbox.get(k)
         if s is None:
             s = self._slot(k)
@@ -314,14 +305,18 @@ class ControllerNode(Node):
             self._try()
 
     def on_v(self, key: str, k: int, v: np.ndarray) -> None:
+        if k < self.k:  # re-sent, already used
+            return
         s = self.inbox.get(k)
         if s is None:
             s = self._slot(k)
-        s[1][self._slot_of[key]] = v
+        idx = self._slot_of[key]
+        bit = 1 << idx
+        if s[3] & bit:  # a re-sent duplicate (the same values: lockstep is deterministic)
+            return
+        s[3] |= bit
+        s[1][idx] = v
         s[2] += 1
-        if s[2] > self.n_nbrs:
-            raise P.ProtocolError(f"{self.name}: more than {self.n_nbrs} neighbour values for step {k} "
-                                  f"(duplicate on {key})")
         if k == self.k and s[0] is not None:
             self._try()
 
@@ -427,8 +422,10 @@ class Host:
 
     profiler = None  # a cProfile.Profile when COSIM_NODE_PROFILE is set (developer aid)
 
-    def __init__(self, name: str, run_id: str, opts: NetworkOptions, base_dir: str | None = None) -> None:
+    def __init__(self, name: str, run_id: str, opts: NetworkOptions, base_dir: str | None = None,
+                 launched: bool = False) -> None:
         self.name = name
+        self.launched = launched  # started by the scheduler's launcher (it ends us if the scheduler dies)
         self.keys = P.Keys(run_id)
         self.base_dir = base_dir
         self.nodes: list[Node] = []
@@ -445,6 +442,7 @@ class Host:
         self.partners: set[tuple[str, str]] = set()
         self.transport = Transport(name, opts, on_error=self._fail)
         self._node_pub: dict[str, Any] = {}
+        self._retained: list[tuple[Any, deque]] = []  # (zenoh put, last encoded DATA messages) per key
 
     # ---------------------------------------------------------------- messaging
     def subscribe(self, key: str, handler: Callable[[str, int, np.ndarray], None]) -> None:
@@ -475,6 +473,12 @@ class Host:
             zput = None
 
         encode = P.encode_data
+        # a window's worth of sent messages (no node is further behind), re-sent by resend()
+        cfg = self.cfg
+        kept: deque = deque(maxlen=(cfg.window + 2 * cfg.ack_every + 4) if cfg else 256)
+        keep = kept.append
+        if zput is not None:
+            self._retained.append((zput, kept))
 
         def put(step: int, values: np.ndarray) -> None:
             if values.dtype != np.float64 or values.ndim != 1:
@@ -482,7 +486,9 @@ class Host:
             if key in local:
                 queue.append((key, step, values))
             if zput is not None:
-                zput(encode(step, values))
+                msg = encode(step, values)
+                keep(msg)
+                zput(msg)
 
         return put
 
@@ -561,9 +567,13 @@ class Host:
     # ---------------------------------------------------------------- lifecycle
     def configure(self, timeout_s: float = 60.0) -> RunConfig:
         """CONFIGURE: fetch the run configuration from the scheduler (retried, bounded)."""
+        # from now on a vanished scheduler ends a hand-started node (see _on_scheduler)
+        self.transport.watch_liveliness(self.keys.alive("scheduler", "0"), self._on_scheduler)
         deadline = time.monotonic() + timeout_s
         text = None
         while text is None:
+            if self.stop_event.is_set():
+                raise NodeFailure(str(self.error or f"{self.name}: stopped while waiting for the configuration"))
             text = self.transport.get(self.keys.config, timeout_s=min(2.0, max(0.1, deadline - time.monotonic())))
             if text is None:
                 if time.monotonic() >= deadline:
@@ -645,15 +655,16 @@ class Host:
             self.transport.token(self.keys.alive(n.role, n.agent))
             n.life.to(P.Phase.ALIVE)
         self.transport.token(self.keys.alive("process", self.name.replace(" ", "-")))
-        self.transport.watch_liveliness(self.keys.alive("scheduler", "0"), self._on_scheduler)
         self.wait_partners(timeout_s)
         for n in self.nodes:
             self.send_node(n._node_key, P.encode_json(P.Kind.READY, -1, n.ready_info()))
             n.life.to(P.Phase.READY)
 
     def _on_scheduler(self, _key: str, alive: bool) -> None:
-        """A node never outlives its scheduler (hand-started nodes have no parent process)."""
-        if not alive and not self.stop_event.is_set():
+        """A hand-started node leaves as soon as its scheduler's token is gone. A launched node
+        waits: its parent's death ends it (PR_SET_PDEATHSIG, stdin EOF), and a token lost while the
+        scheduler lives is a lapsed lease on a busy machine, not the end of the run."""
+        if not alive and not self.stop_event.is_set() and not self.launched:
             self._fail(NodeFailure(f"{self.name}: the scheduler of run {self.keys.run_id} is gone"))
 
     def wait_partners(self, timeout_s: float) -> None:
@@ -675,26 +686,62 @@ class Host:
 
         sub = self.transport.watch_liveliness(self.keys.root + "/alive/*/*", on_token)
         try:
-            if not ev.wait(timeout_s):
-                missing = sorted(want - seen)
-                raise NodeFailure(f"{self.name}: partner node(s) not reachable after {timeout_s:g} s: "
-                                  + ", ".join(k.split("/alive/")[1].replace("/", " ") for k in missing[:6]))
+            deadline = time.monotonic() + timeout_s
+            while not ev.wait(0.1):  # bounded, and ended early by STOP or a vanished scheduler
+                if self.stop_event.is_set():
+                    raise NodeFailure(str(self.error or f"{self.name}: stopped while waiting for its partners"))
+                if time.monotonic() > deadline:
+                    missing = sorted(want - seen)
+                    raise NodeFailure(f"{self.name}: partner node(s) not reachable after {timeout_s:g} s: "
+                                      + ", ".join(k.split("/alive/")[1].replace("/", " ") for k in missing[:6])
+                                      + " (raise --startup-timeout if they start later)")
         finally:
             try:
                 sub.undeclare()
             except Exception:  # noqa: BLE001
                 pass
 
+    def resend(self) -> int:
+        """Send again what a lapsed link may have lost: the retained DATA messages of every key and
+        the ACKs the scheduler may lack (receivers drop what they already have). Returns the count."""
+        n = 0
+        for zput, kept in self._retained:
+            for msg in list(kept):  # a copy: the receive thread may append meanwhile
+                zput(msg)
+                n += 1
+        for node in self.nodes:
+            for msg in list(node.sent_acks):
+                self.send_node(node._node_key, msg)
+                n += 1
+        return n
+
     def serve(self, max_s: float = 1e9) -> int:
-        """Heartbeat until STOP (or failure). Returns the process exit status."""
+        """Heartbeat until STOP (or failure); re-send READY until the first GRANT and the retained
+        messages while no hosted node progresses. Returns the process exit status."""
         key = self.keys.node("process", self.name.replace(" ", "-"))
         t_end = time.monotonic() + max_s
+        last_k, t_moved, t_resent = None, time.monotonic(), 0.0
         while not self.stop_event.wait(HEARTBEAT_S):
             now = time.time()
             busy = max((now - n.busy_since for n in self.nodes if n.busy_since), default=0.0)
             step = min((n.k for n in self.nodes), default=0)
             try:
                 self.send_node(key, P.encode_heartbeat(step, busy))
+                mono = time.monotonic()
+                ks = tuple(n.k for n in self.nodes)
+                if ks != last_k:
+                    last_k, t_moved = ks, mono
+                elif mono - t_moved > RESEND_AFTER_S and mono - t_resent > RESEND_AFTER_S and not busy:
+                    t_resent = mono
+                    phases = {n.life.phase for n in self.nodes}
+                    if P.Phase.READY in phases:  # no GRANT yet: READY may have been lost
+                        for n in self.nodes:
+                            if n.life.phase == P.Phase.READY:
+                                self.send_node(n._node_key, P.encode_json(P.Kind.READY, -1, n.ready_info()))
+                    elif phases - {P.Phase.DONE}:
+                        # without the host lock (a receive thread never waits for it); the copies
+                        # are taken under the GIL, and receivers accept messages in any order
+                        self.resend()
             except Exception as exc:  # noqa: BLE001
                 self._fail(exc)
             if time.monotonic() > t_end:
@@ -712,24 +759,31 @@ class Host:
 
 
 def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
-             base_dir: str | None = None, config_timeout_s: float = 60.0) -> int:
-    """The body of ``cosim node plant|controller|worker``: configure, announce, step, stop."""
-    defer_heavy_imports()
+             base_dir: str | None = None, config_timeout_s: float = 60.0, launched: bool = False) -> int:
+    """The body of ``cosim node plant|controller|worker``: connect, configure, announce, step, stop.
+    ``config_timeout_s`` bounds each wait of the start-up (hub, configuration, partners)."""
     prof_dir = os.environ.get("COSIM_NODE_PROFILE")  # developer aid: cProfile each host process
     if prof_dir:
         import cProfile
 
         prof = Host.profiler = cProfile.Profile()
         try:
-            return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s)
+            return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched)
         finally:
             prof.dump_stats(os.path.join(prof_dir, name.replace(" ", "-") + ".prof"))
-    return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s)
+    return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched)
 
 
 def _run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
-              base_dir: str | None, config_timeout_s: float) -> int:
-    host = Host(name, run_id, opts, base_dir)
+              base_dir: str | None, config_timeout_s: float, launched: bool = False) -> int:
+    if not launched and opts.mode == "client":
+        sys.stderr.write(f"cosim node: {name}: connecting to the scheduler of run {run_id} at "
+                         f"{', '.join(opts.connect)} (retrying with back-off for up to "
+                         f"{opts.connect_timeout_ms / 1000:g} s)\n")
+        sys.stderr.flush()
+    host = Host(name, run_id, opts, base_dir, launched=launched)
+    if not launched:
+        sys.stderr.write(f"cosim node: {name}: connected; waiting for the run configuration\n")
     try:
         try:
             host.configure(config_timeout_s)
@@ -743,5 +797,4 @@ def _run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], c
         host.close()
 
 
-__all__ = ["ControllerNode", "Host", "Node", "NodeFailure", "PlantNode", "RunConfig", "defer_heavy_imports",
-           "run_host"]
+__all__ = ["ControllerNode", "Host", "Node", "NodeFailure", "PlantNode", "RunConfig", "run_host"]
