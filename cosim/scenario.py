@@ -13,15 +13,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
-from cosim.plants.spec import PlantSpec
-
-Matrix = list[list[float]]
+from cosim.plants.spec import Matrix, PlantSpec, reject_booleans
 LawKind = Literal["discontinuous", "static", "adaptive", "observer", "observer_adaptive"]
 OBSERVER_LAWS = ("observer", "observer_adaptive")
 ADAPTIVE_LAWS = ("adaptive", "observer_adaptive")
 NS_PER_S = 1_000_000_000
+MAX_STATE = 1e150  # largest |x0| entry: its square (in x^T P x) still fits a float64
 
 
 class ScenarioError(ValueError):
@@ -33,7 +32,14 @@ class ScenarioError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # NaN and infinities are refused wherever a number is read (x0, gains, kappa, c1, c2, matrices)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_booleans(cls, v: Any, info: ValidationInfo) -> Any:
+        """``true`` is not the number 1 (pydantic would take it as one)."""
+        return reject_booleans(v, cls.model_fields[info.field_name].annotation)
 
 
 class RunSpec(_Strict):
@@ -145,7 +151,15 @@ class AgentSpec(_Strict):
     @field_validator("name", mode="before")
     @classmethod
     def _str_name(cls, v: Any) -> Any:
-        return str(v) if isinstance(v, int) else v
+        return str(v) if isinstance(v, int) and not isinstance(v, bool) else v
+
+    @field_validator("x0", "v0")
+    @classmethod
+    def _simulable(cls, v: list[float] | None) -> list[float] | None:
+        # finite is not enough: a state of 1e308 overflows the first product of the loop
+        if v is not None and any(abs(x) > MAX_STATE for x in v):
+            raise ValueError(f"entries must be below {MAX_STATE:g} in magnitude (larger ones overflow float64)")
+        return v
 
 
 class NetworkSpec(_Strict):
@@ -406,7 +420,13 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file (see ``parse_scenario``)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise ScenarioError([f"{path}: cannot read the scenario file: {exc.strerror}"]) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ScenarioError([f"{path}: line {line}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset "
+                             f"{exc.start}); TOML files are UTF-8"]) from None
     return parse_scenario(text, path)

@@ -2,11 +2,45 @@
 
 from __future__ import annotations
 
-from typing import Literal
+import typing
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-Matrix = list[list[float]]
+
+def _rectangular(rows: list[list[float]]) -> list[list[float]]:
+    """A matrix is a list of rows of one length (a ragged one is a named error, not numpy's)."""
+    lengths = sorted({len(r) for r in rows})
+    if len(lengths) > 1:
+        raise ValueError(f"ragged matrix: rows of different lengths {lengths}")
+    return rows
+
+
+Matrix = Annotated[list[list[float]], AfterValidator(_rectangular)]
+
+
+def _admits_bool(annotation: Any) -> bool:
+    """True if a boolean may appear in a value of ``annotation`` (or a sub-model checks it itself)."""
+    if annotation is bool or (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+        return True
+    return any(_admits_bool(a) for a in typing.get_args(annotation))
+
+
+def reject_booleans(value: Any, annotation: Any) -> Any:
+    """``value`` unchanged, unless it holds a boolean where ``annotation`` admits none (pydantic
+    would read ``true`` as the number 1)."""
+    if _admits_bool(annotation):
+        return value
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, bool):
+            raise ValueError(f"{str(v).lower()} is a boolean, not a number")
+        if isinstance(v, list):
+            stack.extend(v)
+        elif isinstance(v, dict):
+            stack.extend(v.values())
+    return value
 # a start/parameter value: scalar, or an FMI 3 array (flat or nested list)
 Value = bool | int | float | str | list[float] | list[list[float]]
 
@@ -14,10 +48,15 @@ Value = bool | int | float | str | list[float] | list[list[float]]
 class NominalModel(BaseModel):
     """The (A, B, C) used for control design when the simulated plant is something else (an FMU)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     A: Matrix
     B: Matrix
     C: Matrix | None = None
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_booleans(cls, v: Any, info: ValidationInfo) -> Any:
+        return reject_booleans(v, cls.model_fields[info.field_name].annotation)
 
 
 class PlantSpec(BaseModel):
@@ -36,7 +75,7 @@ class PlantSpec(BaseModel):
     ``tolerance`` (relative, CVode), ``me_step`` (Euler step; must divide the macro step).
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["statespace", "fmu"] = "statespace"
     A: Matrix | None = None
     B: Matrix | None = None
@@ -57,3 +96,8 @@ class PlantSpec(BaseModel):
     solver: Literal["cvode", "euler"] = "cvode"
     tolerance: float | None = Field(default=None, gt=0)
     me_step: float | None = Field(default=None, gt=0)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_booleans(cls, v: Any, info: ValidationInfo) -> Any:
+        return reject_booleans(v, cls.model_fields[info.field_name].annotation)
