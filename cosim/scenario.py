@@ -275,6 +275,22 @@ def _loc(loc: tuple, data: dict) -> str:
     return ".".join(parts)
 
 
+def _keys_only(loc: tuple) -> tuple:
+    """The key path of a pydantic error without its union branch tags (``float``, ``literal['auto']``,
+    ``function-after[...]``), which name no key of the file."""
+    return tuple(x for x in loc if isinstance(x, int) or not (x in _TYPE_TAGS or "[" in x))
+
+
+_TYPE_TAGS = {"float", "int", "str", "bool", "list", "dict", "tuple"}
+
+
+def _drop_alternatives(problems: list[str]) -> list[str]:
+    """``key: Input should be 'auto'`` says nothing when the same key has a more specific problem."""
+    out = list(dict.fromkeys(problems))
+    specific = {p.rsplit(": ", 1)[0] for p in out if "Input should be '" not in p}
+    return [p for p in out if "Input should be '" not in p or p.rsplit(": ", 1)[0] not in specific]
+
+
 def _shape(x: Any) -> tuple[int, ...]:
     return np.asarray(x, dtype=float).shape
 
@@ -392,8 +408,8 @@ def parse_scenario(text: str, path: Path | None = None) -> Scenario:
                 msg = "unknown key (misspelled?)"
             elif err["type"] == "missing":
                 msg = "required key is missing"
-            problems.append(f"{where}: {_loc(err['loc'], data)}: {msg}")
-        raise ScenarioError(problems) from None
+            problems.append(f"{where}: {_loc(_keys_only(err['loc']), data)}: {msg}")
+        raise ScenarioError(_drop_alternatives(problems)) from None
     problems = [f"{where}: {msg}" for msg in _semantic_problems(spec)]
     if problems:
         raise ScenarioError(problems)
