@@ -19,6 +19,7 @@ import numpy as np
 
 from controllers.laws import AgentLaw
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
+from cosim import runstop
 from cosim.log.writer import RunLogWriter
 from cosim.plants.base import Plant
 from cosim.result import RunResult, final_summary
@@ -27,6 +28,15 @@ from cosim.scenario import ADAPTIVE_LAWS, Scenario
 
 class DivergenceError(RuntimeError):
     """A signal became non-finite: names the agent, the signal and the step."""
+
+
+def redacted_source(s: Scenario) -> str:
+    """The scenario text as stored in logs: passwords redacted (issue 9)."""
+    from cosim.runtime.integrity import REDACTED, redact_toml
+
+    text = redact_toml(s.source_text)
+    pw = s.spec.network.password
+    return text.replace(pw, REDACTED) if pw and len(pw) >= 4 else text
 
 
 def run_meta(s: Scenario, mode: str, run_id: str, every: int) -> dict[str, str]:
@@ -108,10 +118,11 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
     steps, h_ns = s.steps, s.h_ns
     h = h_ns * 1e-9
     plants = build_plants(s)
-    log = RunLogWriter(out, run_meta=run_meta(s, "inprocess", run_id, every), scenario_text=s.source_text,
+    log = RunLogWriter(out, run_meta=run_meta(s, "inprocess", run_id, every), scenario_text=redacted_source(s),
                        design=design.to_dict()) if out is not None else None
     wall0 = time.perf_counter()
     k = 0
+    finished = False
     # a diverging loop is reported by _check_finite with the agent and step; numpy's overflow warnings
     # on the way there would only be noise
     errstate = np.errstate(over="ignore", invalid="ignore")
@@ -184,19 +195,32 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         if log is not None:
             log.set_summary({"steps": str(steps), "wall_s": repr(wall), "status": "completed",
                              "hull_distance_final": repr(distance)})
+        finished = True
         return result
     except BaseException as exc:
-        if log is not None:
+        exc = runstop.as_write_error(exc, out)  # issue 9: a full disk is named, not a traceback
+        if log is not None and not isinstance(exc, runstop.LogWriteError):
             t_fail = k * h_ns
-            log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}")
-            log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc)})
+            try:
+                if isinstance(exc, KeyboardInterrupt):  # Ctrl-C and SIGTERM
+                    why = runstop.interrupt_reason(exc)
+                    log.event(t_fail, "stop", f"run stopped at step {k}: {why}", step=k)
+                    log.set_summary({"status": "interrupted", "failed_step": str(k), "error": why})
+                else:
+                    log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}")
+                    log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc)})
+            except OSError as write_exc:
+                exc = runstop.as_write_error(write_exc, out)
+        if isinstance(exc, runstop.LogWriteError):
+            raise exc from None
         raise
     finally:
         errstate.__exit__(None, None, None)
-        if log is not None:
-            log.__exit__(None, None, None)
         for p in plants.values():
             p.close()
+        write_error = runstop.close_log(log)  # issue 9: after the plants, whatever happens
+        if write_error is not None and finished:
+            raise write_error
 
 
 def _check_finite(agent: str, k: int, t: float, y, u, x, d) -> None:

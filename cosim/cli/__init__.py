@@ -87,6 +87,9 @@ def run(
     s = load_or_exit(scenario, t_end, step)
     out = out or default_log_path(s.name)
     out.parent.mkdir(parents=True, exist_ok=True)
+    from cosim import runstop
+
+    runstop.handle_sigterm()  # issue 9: SIGTERM ends the run like Ctrl-C (exit 143)
     try:
         if mode is Mode.inprocess:
             from cosim.inprocess import run_inprocess
@@ -101,6 +104,10 @@ def run(
                                      stall_timeout=stall_timeout, startup_timeout=startup_timeout)
     except StepSizeError as exc:
         fail(str(exc))
+    except runstop.Terminated:
+        fail(f"terminated (SIGTERM); the log written so far is in {out}", 143)
+    except runstop.LogWriteError as exc:
+        fail(str(exc), 1)
     except KeyboardInterrupt:
         fail(f"interrupted; the log written so far is in {out}", 130)
     except (PlantError, RuntimeError, ValueError) as exc:

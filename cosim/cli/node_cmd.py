@@ -53,6 +53,29 @@ _NODE_STARTUP_TIMEOUT = typer.Option(
     None, "--startup-timeout", help="seconds to keep trying to reach the scheduler, get the run configuration "
     "and see the partner nodes (default 600; launched nodes get the scheduler's start-up time-out)")
 DEFAULT_NODE_STARTUP_S = 600.0
+# issue 9: the run secret (message integrity, docs/DISTRIBUTED.md); never on the command line itself
+_SECRET_FILE = typer.Option(None, "--secret-file", help="file holding the run secret (64 hex digits, mode 0600) "
+                            "that the scheduler wrote")
+_SECRET_ENV = typer.Option(None, "--secret-env", help="environment variable holding the run secret "
+                           "(default: COSIM_RUN_SECRET, which the launcher sets)")
+
+
+def _secret(secret_file: str | None, secret_env: str | None) -> bytes:
+    """The run secret of a node (issue 9), or exit 2 naming what is missing."""
+    from cosim.runtime.integrity import SECRET_ENV, IntegrityError, read_secret_file, secret_from_env
+
+    try:
+        if secret_file:
+            return read_secret_file(secret_file)
+        secret = secret_from_env(secret_env or SECRET_ENV)
+    except IntegrityError as exc:
+        typer.echo(f"cosim node: error: {exc}", err=True)
+        raise typer.Exit(2)
+    if secret is None:
+        typer.echo(f"cosim node: error: no run secret: give --secret-file FILE (the file the scheduler wrote) or "
+                   f"--secret-env VAR (environment variable {secret_env or SECRET_ENV} is not set)", err=True)
+        raise typer.Exit(2)
+    return secret
 
 
 def _opts(connect: list[str], listen: list[str] | None, user: str | None, password_env: str | None,
@@ -73,7 +96,7 @@ def _opts(connect: list[str], listen: list[str] | None, user: str | None, passwo
 
 
 def _run(name: str, run_id: str, opts, plants: list[str], controllers: list[str], parent_pid: int | None,
-         base_dir: str | None, config_timeout: float | None, nice: int = 0) -> None:
+         base_dir: str | None, config_timeout: float | None, nice: int = 0, secret: bytes | None = None) -> None:
     from cosim.runtime.launch import die_with_parent
     from cosim.runtime.nodes import run_host
     from cosim.runtime.transport import TransportError
@@ -83,7 +106,8 @@ def _run(name: str, run_id: str, opts, plants: list[str], controllers: list[str]
         os.nice(nice)
     try:
         code = run_host(name, run_id, opts, plants, controllers, base_dir=base_dir,
-                        config_timeout_s=config_timeout or DEFAULT_NODE_STARTUP_S, launched=parent_pid is not None)
+                        config_timeout_s=config_timeout or DEFAULT_NODE_STARTUP_S, launched=parent_pid is not None,
+                        secret=secret)
     except TransportError as exc:
         typer.echo(f"cosim node: error: {exc}", err=True)
         code = 1
@@ -110,13 +134,16 @@ def plant(
     base_dir: Optional[str] = typer.Option(None, "--base-dir", help="directory FMU paths are relative to"),
     parent_pid: Optional[int] = _PARENT_PID,
     nice: int = _NICE,
+    secret_file: Optional[str] = _SECRET_FILE,
+    secret_env: Optional[str] = _SECRET_ENV,
     config_timeout: Optional[float] = _CONFIG_TIMEOUT,
     startup_timeout: Optional[float] = _NODE_STARTUP_TIMEOUT,
 ) -> None:
     """One plant node: owns the agent's plant, publishes only y_i."""
     tmo = startup_timeout or config_timeout
     _run(f"plant {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms, peer, tmo), [agent], [], parent_pid, base_dir, tmo, nice)
+                                         tls_private_key, lease_ms, peer, tmo), [agent], [], parent_pid, base_dir, tmo, nice,
+         _secret(secret_file, secret_env))
 
 
 @node_app.command()
@@ -135,6 +162,8 @@ def controller(
     base_dir: Optional[str] = _BASE_DIR,
     parent_pid: Optional[int] = _PARENT_PID,
     nice: int = _NICE,
+    secret_file: Optional[str] = _SECRET_FILE,
+    secret_env: Optional[str] = _SECRET_ENV,
     config_timeout: Optional[float] = _CONFIG_TIMEOUT,
     startup_timeout: Optional[float] = _NODE_STARTUP_TIMEOUT,
 ) -> None:
@@ -142,7 +171,7 @@ def controller(
     tmo = startup_timeout or config_timeout
     _run(f"controller {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
                                               tls_private_key, lease_ms, peer, tmo), [], [agent], parent_pid, base_dir,
-         tmo, nice)
+         tmo, nice, _secret(secret_file, secret_env))
 
 
 @node_app.command()
@@ -163,6 +192,8 @@ def worker(
     base_dir: Optional[str] = _BASE_DIR,
     parent_pid: Optional[int] = _PARENT_PID,
     nice: int = _NICE,
+    secret_file: Optional[str] = _SECRET_FILE,
+    secret_env: Optional[str] = _SECRET_ENV,
     config_timeout: Optional[float] = _CONFIG_TIMEOUT,
     startup_timeout: Optional[float] = _NODE_STARTUP_TIMEOUT,
 ) -> None:
@@ -171,7 +202,8 @@ def worker(
     cs = [a for a in controllers.split(",") if a]
     tmo = startup_timeout or config_timeout
     _run(f"worker {name}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms, peer, tmo), ps, cs, parent_pid, base_dir, tmo, nice)
+                                         tls_private_key, lease_ms, peer, tmo), ps, cs, parent_pid, base_dir, tmo, nice,
+         _secret(secret_file, secret_env))
 
 
 @node_app.command()
@@ -198,6 +230,9 @@ def scheduler(
     step_timeout: Optional[float] = typer.Option(None, "--step-timeout", help=HELP_STEP),
     stall_timeout: Optional[float] = typer.Option(None, "--stall-timeout", help=HELP_STALL),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress"),
+    secret_file: Optional[Path] = typer.Option(None, "--secret-file", help="the run secret for hand-started nodes: "
+                                               "read if the file exists, else written there (mode 0600; default "
+                                               "RUN_ID.secret here, removed at the end)"),
 ) -> None:
     """The master scheduler (+ recorder) of one run; prints the run id and how to start nodes."""
     import time as _time
@@ -216,22 +251,32 @@ def scheduler(
     password = os.environ.get(password_env) if password_env else None
     rid = run_id or _run_id(s.name)
     out = out or Path("logs") / f"{s.name}-{_time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    if external and secret_file is None:
+        secret_file = Path(f"{rid}.secret")
+
     def on_listening(eps: list[str]) -> None:  # called once the hub accepts connections
         if external:
             typer.echo(f"run id: {rid}", err=True)
             typer.echo(f"listening on: {' '.join(eps)}", err=True)
-            typer.echo(f"start nodes with: cosim node plant|controller --agent NAME --run-id {rid} --connect ENDPOINT",
-                       err=True)
+            typer.echo(f"run secret in: {secret_file} (copy it, mode 0600, to every node's host)", err=True)
+            typer.echo(f"start nodes with: cosim node plant|controller --agent NAME --run-id {rid} --connect ENDPOINT "
+                       f"--secret-file {secret_file}", err=True)
 
+    from cosim.runstop import Terminated, handle_sigterm
+
+    handle_sigterm()
     try:
         result = run_distributed(s, out=out, listen=listen, connect=connect, external=external, run_id=rid,
                                  group_size=group_size, pacing=pacing, rt_factor=rt_factor, user=user,
                                  password=password, startup_timeout=startup_timeout, progress=progress,
                                  heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
-                                 stall_timeout=stall_timeout, on_listening=on_listening)
-    except (RunFailure, ValueError) as exc:
+                                 stall_timeout=stall_timeout, on_listening=on_listening, secret_file=secret_file)
+    except (RunFailure, ValueError, OSError) as exc:
         typer.echo(f"cosim: error: {exc} (the log written so far is in {out})", err=True)
         raise typer.Exit(1)
+    except Terminated:  # issue 9: SIGTERM like Ctrl-C
+        typer.echo(f"cosim: error: terminated (SIGTERM); the log written so far is in {out}", err=True)
+        raise typer.Exit(143)
     except KeyboardInterrupt:
         typer.echo(f"cosim: error: interrupted; the log written so far is in {out}", err=True)
         raise typer.Exit(130)

@@ -21,10 +21,13 @@ from typing import Any, Callable
 
 import numpy as np
 
+from cosim import runstop
+from cosim.runtime import integrity as I
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
 from cosim.runtime.launch import Launcher
 from cosim.runtime.nodes import RunConfig
+from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.scheduler import RunFailure, Scheduler, make_pacing
 from cosim.runtime.transport import NetworkOptions, Transport, free_tcp_port, free_tcp_ports, wait_accepting
@@ -173,6 +176,7 @@ def run_distributed(
     topology: str | None = None,
     on_started: Callable[[dict[str, Any]], None] | None = None,
     on_tick: Callable[[int], None] | None = None,
+    secret_file: str | Path | None = None,
 ):
     """Run ``scenario`` with every plant and controller in its own process (or ``group_size`` nodes
     per worker process) over Zenoh; write the MCAP log to ``out``. Returns a
@@ -194,7 +198,7 @@ def run_distributed(
     Raises :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails.
     """
     from cosim.build import build_design, build_graph, check_macro_step
-    from cosim.inprocess import run_meta
+    from cosim.inprocess import redacted_source, run_meta
     from cosim.log.writer import RunLogWriter
     from cosim.result import RunResult
     from cosim.scenario import OBSERVER_LAWS
@@ -244,6 +248,7 @@ def run_distributed(
     auth_dict = None
     if user is not None or password is not None:
         if not (user and password):
+            tmpdir.cleanup()  # issue 9: temporary folders go on every exit path
             raise ValueError("Zenoh user/password authentication needs both a user name and a password")
         auth_dict = os.path.join(tmpdir.name, "users.txt")
         with open(os.open(auth_dict, os.O_WRONLY | os.O_CREAT, 0o600), "w") as f:
@@ -256,12 +261,23 @@ def run_distributed(
     secured = bool(user or password or net.tls_root_ca or net.tls_cert or any(e.startswith("tls/") for e in listen_eps))
     if topology is None:
         topology = "hub" if (external or secured) else "mesh"
+    if topology not in ("hub", "mesh") or (topology == "mesh" and (external or secured)):
+        tmpdir.cleanup()
     if topology not in ("hub", "mesh"):
         raise ValueError(f"topology {topology!r}: use 'hub' or 'mesh'")
     if topology == "mesh" and (external or secured):
         raise ValueError("the mesh topology is for launched runs without authentication or TLS; use 'hub'")
 
-    cfg = RunConfig(run_id=run_id, spec=s.spec.model_dump(mode="json"), source_text=s.source_text,
+    # issue 9: the run secret (fresh per run; a file for hand-started nodes) and no password in CONFIG
+    try:
+        secret, secret_path, made_secret = _run_secret(external, secret_file, run_id)
+    except BaseException:
+        tmpdir.cleanup()
+        raise
+    spec = s.spec.model_dump(mode="json")
+    if spec["network"].get("password") is not None:
+        spec["network"]["password"] = I.REDACTED
+    cfg = RunConfig(run_id=run_id, spec=spec, source_text=redacted_source(s),
                     path=str(s.path.resolve()) if s.path is not None else None, design=design.to_dict(),
                     steps=steps, h_ns=h_ns, every=every, window=window, ack_every=ack_every,
                     early_exchange=bool(early_exchange), publish_state=publish_state,
@@ -278,14 +294,23 @@ def run_distributed(
         meta = run_meta(s, "distributed", run_id, every)
         meta.update({"window": str(window), "ack_every": str(ack_every), "group_size": str(group_size),
                      "pacing": pacing_kind, "processes": str(0 if external else len(procs)),
-                     "topology": topology})
-        log = RunLogWriter(out, run_meta=meta, scenario_text=s.source_text, design=design.to_dict(),
-                           flush_every_s=1.0)
+                     "topology": topology,
+                     # issue 9: what protected the run (never the secrets themselves)
+                     "integrity": "blake2b-mac16 per-sender keys", "zenoh_auth": "usrpwd" if user else "none",
+                     "tls": "on" if any(e.startswith("tls/") for e in listen_eps) else "off"})
+        try:
+            log = RunLogWriter(out, run_meta=meta, scenario_text=redacted_source(s), design=design.to_dict(),
+                               flush_every_s=1.0)
+        except BaseException as exc:
+            tmpdir.cleanup()
+            _forget_secret(secret_path, made_secret)
+            raise runstop.as_write_error(exc, out) from None
     recorder = Recorder(log, names, steps, h_ns, every)
     # node stderr goes to files (in the run's temporary directory unless node_log_dir is given), so
     # that a node that fails at start-up is reported with its own last words
     launcher = Launcher(Path(node_log_dir) if node_log_dir else Path(tmpdir.name) / "nodes",
-                        env={PASSWORD_ENV: password} if password else None)
+                        env={PASSWORD_ENV: password, I.SECRET_ENV: I.encode_secret(secret)} if password
+                        else {I.SECRET_ENV: I.encode_secret(secret)})
     hub = None
     sched = None
     stats = DistributedStats(processes=0 if external else len(procs))
@@ -296,7 +321,7 @@ def run_distributed(
         if log is not None:
             for w in warnings:
                 log.event(0, "warning", w)
-        hub = Transport("scheduler", hub_opts)
+        hub = Transport("scheduler", hub_opts, integrity=I.Integrity(secret, keys.root))
         hub.token(keys.alive("scheduler", "0"))
         # say "listening" only once a connection is accepted (zenoh may bind after open() returns)
         wait_accepting(listen_eps, timeout_s=min(30.0, tmo.startup))
@@ -353,14 +378,14 @@ def run_distributed(
         sched.stop("completed")
         stats.steps_per_s = (steps + 1) / max(wall, 1e-9)
         stats.scheduler_delay_max_s = sched.own_delay_max
-    except KeyboardInterrupt as exc:
+    except KeyboardInterrupt as exc:  # Ctrl-C and SIGTERM (cosim.runstop)
         failure = exc
         if sched is not None:
             sched.stop("interrupted")
     except BaseException as exc:  # noqa: BLE001 - always shut down and finish the log
-        failure = exc
+        failure = runstop.as_write_error(exc, out)
         if sched is not None:
-            sched.stop(f"failed: {exc}")
+            sched.stop(f"failed: {failure}")
     finally:
         if not external:
             launcher.wait_all(0.5 if status == "completed" else 0.1)
@@ -371,8 +396,8 @@ def run_distributed(
                     recorder.drain(sched.min_acked)
                 except Exception as exc:  # noqa: BLE001
                     if failure is None:
-                        failure = exc
-            if log is not None:
+                        failure = runstop.as_write_error(exc, out)
+            if log is not None and not runstop.is_write_error(failure):
                 k_done = recorder.written
                 wall_total = time.perf_counter() - wall0
                 if failure is None:
@@ -392,18 +417,26 @@ def run_distributed(
                     k_fail = getattr(failure, "step", None)
                     k_fail = k_done + 1 if k_fail is None else k_fail
                     kind = "stop" if isinstance(failure, KeyboardInterrupt) else "fault"
-                    msg = "interrupted (Ctrl-C)" if isinstance(failure, KeyboardInterrupt) else str(failure)
+                    msg = runstop.interrupt_reason(failure) if isinstance(failure, KeyboardInterrupt) else str(failure)
                     log.event(max(k_done, 0) * h_ns, kind, f"run stopped at step {k_fail}: {msg}",
                               node=getattr(failure, "node", None), step=k_fail, last_complete_step=k_done)
                     log.set_summary({"status": "interrupted" if kind == "stop" else "failed",
                                      "failed_step": str(k_fail), "error": msg,
                                      "last_complete_step": str(k_done)})
+                _log_rejections(log, hub, sched, h_ns, recorder, warnings)  # issue 9
+        except OSError as exc:  # issue 9: a full disk while finishing the log
+            if not runstop.is_write_error(exc):
+                raise
+            failure = runstop.as_write_error(exc, out)
         finally:
-            if log is not None:
-                log.close()
+            # issue 9: each step on its own, so a failing one (a full disk) skips none of the others
+            write_error = runstop.close_log(log)
+            if write_error is not None and not runstop.is_write_error(failure):
+                failure = write_error
             if hub is not None:
                 hub.close()
             tmpdir.cleanup()
+            _forget_secret(secret_path, made_secret)
     if failure is not None:
         raise failure
     final, distance = _final(recorder.last, s)
@@ -412,6 +445,50 @@ def run_distributed(
                        mode="distributed", run_id=run_id, warnings=warnings)
     result.stats = stats  # type: ignore[attr-defined]
     return result
+
+
+def _run_secret(external: bool, secret_file: str | Path | None, run_id: str) -> tuple[bytes, Path | None, bool]:
+    """The run secret (issue 9): ``(secret, file, whether this run wrote the file)``. Launched runs
+    hand a fresh secret to their nodes in the environment. With hand-started nodes it is in a file
+    (mode 0600): ``secret_file`` if it exists (made by the user), else written there (default
+    ``<run id>.secret`` in the current directory) for the user to give to each node."""
+    if secret_file is not None and Path(secret_file).exists():
+        return I.read_secret_file(secret_file), Path(secret_file), False
+    secret = I.new_secret()
+    if not external and secret_file is None:
+        return secret, None, False
+    path = Path(secret_file) if secret_file is not None else Path(f"{run_id}.secret")
+    I.write_secret_file(path, secret)
+    return secret, path, True
+
+
+def _forget_secret(path: Path | None, made: bool) -> None:
+    """Remove the secret file this run wrote (the secret is worthless after the run)."""
+    if path is not None and made:
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            pass
+
+
+def _log_rejections(log, hub, sched, h_ns: int, recorder: Recorder, warnings: list[str]) -> None:
+    """One event per (receiver, key, reason) of dropped messages, with its count (issue 9)."""
+    rows: list[dict[str, Any]] = []
+    if hub is not None and hub.integrity is not None:
+        rows += [dict(r, at="scheduler") for r in S.rejection_report(hub.integrity.rejected.items())]
+    if sched is not None:
+        rows += list(sched.node_rejections.values())
+    total = 0
+    for r in sorted(rows, key=lambda r: (r["at"], r["key"], r["reason"])):
+        total += int(r["count"])
+        log.event(max(recorder.written, 0) * h_ns, "rejected",
+                  f"{r['at']} dropped {r['count']} message(s) on {r['key']}: {r['reason']}",
+                  key=r["key"], sender=r.get("sender"), reason=r["reason"], count=int(r["count"]), at=r["at"])
+    if log._summary is not None:
+        log._summary["rejected_messages"] = str(total)
+    if total:
+        warnings.append(f"{total} message(s) failed the integrity check and were dropped (events 'rejected' "
+                        "in the log)")
 
 
 def _final(last: dict[str, Any], s):

@@ -35,6 +35,8 @@ from typing import Any, Callable
 import numpy as np
 
 from cosim.runtime import protocol as P
+from cosim.runtime import integrity as I
+from cosim.runtime import senders as S
 from cosim.runtime.transport import NetworkOptions, Transport
 
 HEARTBEAT_S = 0.1  # heartbeat period of a host process
@@ -200,10 +202,15 @@ class PlantNode(Node):
 
     def on_u(self, key: str, k: int, u: np.ndarray) -> None:
         if k != self.k:
+            # issue 9: u_i(t_k) only for a step whose y_i(t_k) this plant published, once
+            S.check_step(key, f"controller {self.agent}", k, self.k, self.published)
+            if k in self.pending_u:
+                raise S.duplicate(key, f"controller {self.agent}", k)
             if k > self.k:  # cannot happen with one ordered link; kept for robustness
                 self.pending_u[k] = u.copy()
                 return
-            raise P.ProtocolError(f"{self.name}: u for step {k} arrived at step {self.k}")
+        elif k > self.published:  # issue 9: before its y was published (beyond the granted window)
+            S.check_step(key, f"controller {self.agent}", k, self.k, self.published)
         while True:
             t0 = self.busy_since = time.time()
             if self.fault_step == k:
@@ -249,7 +256,8 @@ class ControllerNode(Node):
         self.dim = int(law.exchange_dim)
         self.adaptive = adaptive and "d" in law.internals()
         self.early = bool(cfg.early_exchange)
-        # inbox[k] = [y or None, V (n_nbrs, dim), count of v received]
+        self.window = int(cfg.window)  # issue 9: no input beyond k + window is legitimate
+        # inbox[k] = [y or None, V (n_nbrs, dim), count of v received, seen flags]
         self.inbox: dict[int, list] = {}
         self.v_sent: dict[int, np.ndarray] = {}
         self.life.to(P.Phase.CONFIGURED)
@@ -274,10 +282,16 @@ class ControllerNode(Node):
             if self.early and self.k == 0 and 0 not in self.v_sent:
                 self._send_v(0, self.law.exchanged(None))
 
+    def _slot_for(self, key: str, k: int, sender: str) -> list:
+        """A new inbox slot for step k (issue 9: only within the window; a past step is a second value)."""
+        S.check_step(key, sender, k, self.k, self.k + self.window)
+        return self._slot(k)
+
     def _slot(self, k: int) -> list:
         s = self.inbox.get(k)
         if s is None:
-            s = self.inbox[k] = [None, np.empty((self.n_nbrs, self.dim)), 0]
+            # s[3]: which neighbours' values are in (issue 9: one value per key and step)
+            s = self.inbox[k] = [None, np.empty((self.n_nbrs, self.dim)), 0, bytearray(self.n_nbrs)]
         return s
 
     def _send_v(self, k: int, v: np.ndarray) -> None:
@@ -287,16 +301,22 @@ class ControllerNode(Node):
     def on_y(self, key: str, k: int, y: np.ndarray) -> None:
         s = self.inbox.get(k)
         if s is None:
-            s = self._slot(k)
+            s = self._slot_for(key, k, f"plant {self.agent}")
+        elif s[0] is not None:  # issue 9: never a silent overwrite
+            raise S.duplicate(key, f"plant {self.agent}", k)
         s[0] = y
         if k == self.k:
             self._try()
 
     def on_v(self, key: str, k: int, v: np.ndarray) -> None:
         s = self.inbox.get(k)
+        idx = self._slot_of[key]
         if s is None:
-            s = self._slot(k)
-        s[1][self._slot_of[key]] = v
+            s = self._slot_for(key, k, f"controller {self.nbrs[idx]}")
+        elif s[3][idx]:  # issue 9: never a silent overwrite
+            raise S.duplicate(key, f"controller {self.nbrs[idx]}", k)
+        s[3][idx] = 1
+        s[1][idx] = v
         s[2] += 1
         if s[2] > self.n_nbrs:
             raise P.ProtocolError(f"{self.name}: more than {self.n_nbrs} neighbour values for step {k} "
@@ -407,7 +427,7 @@ class Host:
     profiler = None  # a cProfile.Profile when COSIM_NODE_PROFILE is set (developer aid)
 
     def __init__(self, name: str, run_id: str, opts: NetworkOptions, base_dir: str | None = None,
-                 launched: bool = False) -> None:
+                 launched: bool = False, secret: bytes | None = None) -> None:
         self.name = name
         self.launched = launched  # started by the scheduler's launcher (it ends us if the scheduler dies)
         self.keys = P.Keys(run_id)
@@ -424,7 +444,11 @@ class Host:
         self._remote_keys: set[str] | None = None  # keys with a subscriber outside this host
         self.cfg: RunConfig | None = None
         self.partners: set[tuple[str, str]] = set()
-        self.transport = Transport(name, opts, on_error=self._fail)
+        # issue 9: every message sealed and checked with the run secret's keys; rejections reported
+        self.integrity = I.Integrity(secret, self.keys.root) if secret is not None else None
+        self._rejects_told: dict[tuple[str, str], int] = {}
+        self.transport = Transport(name, opts, on_error=self._fail, integrity=self.integrity,
+                                   on_reject=self._on_reject)
         self._node_pub: dict[str, Any] = {}
 
     # ---------------------------------------------------------------- messaging
@@ -501,6 +525,23 @@ class Host:
                 if prof is not None:
                     prof.disable()
                 lock.release()
+
+    def _on_reject(self, key: str) -> None:
+        """A message failed the integrity check (issue 9); reported by :meth:`report_rejections`."""
+
+    def report_rejections(self) -> None:
+        """Tell the scheduler (REJECT) and stderr about messages dropped since the last report."""
+        if self.integrity is None:
+            return
+        new = [r for r in self.integrity.rejected.items() if self._rejects_told.get((r.key, r.reason)) != r.count]
+        if not new:
+            return
+        for r in new:
+            if (r.key, r.reason) not in self._rejects_told:
+                sys.stderr.write(f"cosim node: {self.name}: dropped a message on {r.key}: {r.reason}\n")
+            self._rejects_told[(r.key, r.reason)] = r.count
+        key = self.keys.node("process", self.name.replace(" ", "-"))
+        self.send_node(key, P.encode_json(P.Kind.REJECT, -1, S.rejection_report(new)))
 
     def _on_ctl(self, key: str, _step: int, buf: bytes) -> None:
         kind, step, text = P.decode_text(buf)
@@ -683,6 +724,7 @@ class Host:
             step = min((n.k for n in self.nodes), default=0)
             try:
                 self.send_node(key, P.encode_heartbeat(step, busy))
+                self.report_rejections()  # issue 9
             except Exception as exc:  # noqa: BLE001
                 self._fail(exc)
             if time.monotonic() > t_end:
@@ -700,7 +742,8 @@ class Host:
 
 
 def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
-             base_dir: str | None = None, config_timeout_s: float = 60.0, launched: bool = False) -> int:
+             base_dir: str | None = None, config_timeout_s: float = 60.0, launched: bool = False,
+             secret: bytes | None = None) -> int:
     """The body of ``cosim node plant|controller|worker``: connect, configure, announce, step, stop.
     ``config_timeout_s`` bounds each wait of the start-up (hub, configuration, partners)."""
     prof_dir = os.environ.get("COSIM_NODE_PROFILE")  # developer aid: cProfile each host process
@@ -709,20 +752,21 @@ def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], co
 
         prof = Host.profiler = cProfile.Profile()
         try:
-            return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched)
+            return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched, secret)
         finally:
             prof.dump_stats(os.path.join(prof_dir, name.replace(" ", "-") + ".prof"))
-    return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched)
+    return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched, secret)
 
 
 def _run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
-              base_dir: str | None, config_timeout_s: float, launched: bool = False) -> int:
+              base_dir: str | None, config_timeout_s: float, launched: bool = False,
+              secret: bytes | None = None) -> int:
     if not launched and opts.mode == "client":
         sys.stderr.write(f"cosim node: {name}: connecting to the scheduler of run {run_id} at "
                          f"{', '.join(opts.connect)} (retrying with back-off for up to "
                          f"{opts.connect_timeout_ms / 1000:g} s)\n")
         sys.stderr.flush()
-    host = Host(name, run_id, opts, base_dir, launched=launched)
+    host = Host(name, run_id, opts, base_dir, launched=launched, secret=secret)
     if not launched:
         sys.stderr.write(f"cosim node: {name}: connected; waiting for the run configuration\n")
     try:

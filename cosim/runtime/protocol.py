@@ -48,6 +48,7 @@ class Kind(IntEnum):
     HEARTBEAT = 6
     FAIL = 7
     CONFIG = 8
+    REJECT = 9  # issue 9: messages a node dropped (integrity check), JSON [{key, sender, reason, count}]
 
 
 class ProtocolError(RuntimeError):

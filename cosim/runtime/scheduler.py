@@ -34,6 +34,7 @@ from typing import Any, Callable
 
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
+from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.transport import Transport
 
@@ -163,9 +164,22 @@ class Scheduler:
         self._grant_pub = transport.publisher(keys.grant)
         transport.queryable(keys.config, lambda _k: self._config)
         transport.watch_liveliness(keys.alive_all, self._on_alive)
-        transport.subscribe(keys.node_all, self._on_node)
+        # issue 9: input from the network never raises into Zenoh (no traceback); nodes' REJECT reports
+        self.node_rejections: dict[tuple[str, str, str], dict[str, Any]] = {}
+        transport.subscribe(keys.node_all, S.guard(self._on_node, self._bad_input))
 
     # ---------------------------------------------------------------- zenoh callbacks
+    def _bad_input(self, key: str, exc: BaseException) -> None:
+        """A message that passed the integrity check but breaks the protocol: its sender is a run
+        participant, so the run fails naming it (issue 9)."""
+        try:
+            node: tuple[str, str] | None = self.keys.parse_node(key)
+        except P.ProtocolError:
+            node = None
+        who = P.node_name(*node) if node else key
+        self._fail(f"refused a message from {who} on {key}: {S.describe(exc)}",
+                   node if node in self.node_set else None, getattr(exc, "step", None))
+
     def _fail(self, message: str, node: tuple[str, str] | None = None, step: int | None = None) -> None:
         with self._lock:
             if self.failure is None:
@@ -196,6 +210,9 @@ class Scheduler:
         if kind == P.Kind.ACK:
             node = (role, agent)
             grant = None
+            if step > self.granted:  # issue 9: rejected where it arrives
+                raise S.SenderError(key, P.node_name(role, agent), step,
+                                    f"an ACK beyond the granted window (granted up to step {self.granted})")
             with self._lock:
                 old = self.acked.get(node)
                 if old is None or step <= old:
@@ -239,6 +256,11 @@ class Scheduler:
                 self.process_of[node] = proc
                 self.last_hb.setdefault(proc, time.monotonic())
             self._wake.set()
+        elif kind == P.Kind.REJECT:  # issue 9: messages a node dropped
+            _, _, text = P.decode_text(buf)
+            for r in json.loads(text):
+                with self._lock:
+                    self.node_rejections[(agent, str(r["key"]), str(r["reason"]))] = dict(r, at=agent)
         elif kind == P.Kind.FAIL:
             _, step, text = P.decode_text(buf)
             node = (role, agent) if role != "process" else None

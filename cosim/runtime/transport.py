@@ -258,10 +258,15 @@ class Transport:
     thread; exceptions inside are caught and handed to ``on_error`` (the process must then fail).
     """
 
-    def __init__(self, node: str, opts: NetworkOptions, on_error: Callable[[BaseException], None] | None = None) -> None:
+    def __init__(self, node: str, opts: NetworkOptions, on_error: Callable[[BaseException], None] | None = None,
+                 integrity: Any = None, on_reject: Callable[[str], None] | None = None) -> None:
         self.node = node
         self.opts = opts
         self.on_error = on_error
+        # issue 9: every message sealed / checked with the run's keys (cosim.runtime.integrity);
+        # on_reject(key) is called on the first dropped message of each key and reason
+        self.integrity = integrity
+        self.on_reject = on_reject
         self._z = _zenoh()
         self._closed = False
         self._lock = threading.Lock()
@@ -307,11 +312,19 @@ class Transport:
         pin = _pin_thread_state
 
         fixed = None if ("*" in key or "$" in key) else key  # a plain key: no per-sample key string
+        integ, rejected = self.integrity, self._rejected
 
         def _cb(sample: Any) -> None:
             pin()
             try:
-                callback(fixed or str(sample.key_expr), sample.payload.to_bytes())
+                k = fixed or str(sample.key_expr)
+                payload = sample.payload.to_bytes()
+                if integ is not None:  # issue 9: drop what the key's one sender did not seal
+                    payload = integ.open(k, payload)
+                    if payload is None:
+                        rejected(k)
+                        return
+                callback(k, payload)
             except BaseException as exc:  # noqa: BLE001 - never unwind into zenoh's thread
                 if on_error is not None:
                     on_error(exc)
@@ -334,8 +347,17 @@ class Transport:
         self.subscriptions.append(key)
         return sub
 
+    def _rejected(self, key: str) -> None:
+        """A message on ``key`` failed the integrity check (already counted): tell the owner once per
+        key and reason (the counts keep growing in ``integrity.rejected``)."""
+        cb = self.on_reject
+        if cb is not None:
+            cb(key)
+
     def put(self, key: str, payload: bytes) -> None:
         z = self._z
+        if self.integrity is not None:  # issue 9
+            payload = self.integrity.seal(key, payload)
         try:
             self.session.put(key, payload, congestion_control=z.CongestionControl.BLOCK)
         except Exception as exc:  # noqa: BLE001
@@ -386,9 +408,12 @@ class Transport:
         """Answer ``get(key)`` with ``reply(selector_key)`` (the configure step)."""
         on_error = self.on_error
 
+        integ = self.integrity
+
         def _cb(query: Any) -> None:
             try:
-                query.reply(key, reply(str(query.key_expr)))
+                payload = reply(str(query.key_expr))
+                query.reply(key, integ.seal(key, payload) if integ is not None else payload)  # issue 9
             except BaseException as exc:  # noqa: BLE001
                 if on_error is not None:
                     on_error(exc)
@@ -405,7 +430,13 @@ class Transport:
         try:
             for r in self.session.get(key, timeout=timeout_s):
                 if r.ok is not None:
-                    return r.ok.payload.to_bytes()
+                    payload = r.ok.payload.to_bytes()
+                    if self.integrity is not None:  # issue 9: a stranger's reply is skipped
+                        payload = self.integrity.open(key, payload)
+                        if payload is None:
+                            self._rejected(key)
+                            continue
+                    return payload
             return None
         except Exception as exc:  # noqa: BLE001
             raise TransportError(self.node, "get", key, exc) from exc
@@ -448,8 +479,12 @@ class Publisher:
         self.key = key
         self._pub = pub
         raw = pub.put
+        integ = transport.integrity
+        tag = integ.tag if integ is not None else None
 
         def put(payload: bytes, _raw=raw) -> None:
+            if tag is not None:  # issue 9: sealed with the key's sender's key
+                payload += tag(key, payload)
             try:
                 _raw(payload)
             except Exception as exc:  # noqa: BLE001
