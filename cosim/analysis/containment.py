@@ -503,6 +503,8 @@ def analyze(
         "t_first_s": t0 if T else None,
         "t_last_s": float(t[-1]) if T else None,
         "complete": log.complete,
+        # issue 9: how the distributed run was protected (the secrets are never in the log)
+        "security": {k: log.meta[k] for k in ("integrity", "zenoh_auth", "tls") if k in log.meta} or None,
         "followers": run.followers,
         "leaders": run.leaders,
         "state_signal": run.state_signal,
@@ -598,6 +600,10 @@ def format_text(a: Analysis) -> str:
         f"  {r['samples']} samples, t = {_f(r.get('t_first_s'), 'g')} .. {_f(r.get('t_last_s'), 'g')} s; "
         f"transient {r['transient_s']:g} s; tol {r['tol']:g}; state signal {r['state_signal']}",
     ]
+    if r.get("security"):  # issue 9
+        sec = r["security"]
+        lines.append(f"  authentication: messages {sec.get('integrity', '-')}; zenoh user/password "
+                     f"{'on' if sec.get('zenoh_auth', 'none') != 'none' else 'off'}; tls {sec.get('tls', '-')}")
     c = a.containment
     if c:
         lines.append("containment")
