@@ -100,12 +100,17 @@ def test_nodes_on_two_hosts_with_auth(tmp_path, paper_observer):
             _sh("ip", "netns", "exec", ns, "ip", "link", "set", dev, "up")
             _sh("ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up")
         hub = f"tcp/{ip_a}:{port}"
+        # the run secret (issue 9): made before, so every hand-started node can read it at once
+        from cosim.runtime.integrity import new_secret, write_secret_file
+
+        secret = str(write_secret_file(tmp_path / "run.secret", new_secret()))
         sched = start(ns_a, "node", "scheduler", str(EXAMPLES / "paper_observer.toml"), "--external",
+                      "--secret-file", secret,
                       "--listen", hub, "--run-id", run_id, "--t-end", "0.3", "--out", str(out),
                       "--user", "alice", "--password-env", "COSIM_TEST_PW", "--startup-timeout", "120",
                       "--no-progress")
         time.sleep(0.5)
-        auth = ["--run-id", run_id, "--connect", hub, "--user", "alice"]
+        auth = ["--run-id", run_id, "--connect", hub, "--user", "alice", "--secret-file", secret]
         # a stranger on host B with a wrong password never gets in
         stranger = start(ns_b, "node", "controller", "--agent", "1", *auth, "--password-env", "COSIM_TEST_BAD",
                          "--config-timeout", "5")
