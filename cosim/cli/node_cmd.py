@@ -60,10 +60,12 @@ _SECRET_ENV = typer.Option(None, "--secret-env", help="environment variable hold
                            "(default: COSIM_RUN_SECRET, which the launcher sets)")
 
 
-def _secret(secret_file: str | None, secret_env: str | None) -> bytes:
+def _secret(secret_file: str | None, secret_env: str | None) -> bytes | None:
     """The run secret of a node (issue 9), or exit 2 naming what is missing."""
-    from cosim.runtime.integrity import SECRET_ENV, IntegrityError, read_secret_file, secret_from_env
+    from cosim.runtime.integrity import SECRET_ENV, IntegrityError, enabled, read_secret_file, secret_from_env
 
+    if not enabled():  # COSIM_INTEGRITY=off: measurements only
+        return None
     try:
         if secret_file:
             return read_secret_file(secret_file)

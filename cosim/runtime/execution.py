@@ -296,7 +296,7 @@ def run_distributed(
                      "pacing": pacing_kind, "processes": str(0 if external else len(procs)),
                      "topology": topology,
                      # issue 9: what protected the run (never the secrets themselves)
-                     "integrity": "blake2b-mac16 per-sender keys", "zenoh_auth": "usrpwd" if user else "none",
+                     "integrity": "blake2b-mac16 per-sender keys" if I.enabled() else "off", "zenoh_auth": "usrpwd" if user else "none",
                      "tls": "on" if any(e.startswith("tls/") for e in listen_eps) else "off"})
         try:
             log = RunLogWriter(out, run_meta=meta, scenario_text=redacted_source(s), design=design.to_dict(),
@@ -321,7 +321,7 @@ def run_distributed(
         if log is not None:
             for w in warnings:
                 log.event(0, "warning", w)
-        hub = Transport("scheduler", hub_opts, integrity=I.Integrity(secret, keys.root))
+        hub = Transport("scheduler", hub_opts, integrity=I.Integrity(secret, keys.root) if I.enabled() else None)
         hub.token(keys.alive("scheduler", "0"))
         # say "listening" only once a connection is accepted (zenoh may bind after open() returns)
         wait_accepting(listen_eps, timeout_s=min(30.0, tmo.startup))

@@ -39,6 +39,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 SECRET_ENV = "COSIM_RUN_SECRET"
+#: ``COSIM_INTEGRITY=off`` (measurements only: ``bench/bench_integrity.py``) runs without tags; the
+#: log's ``integrity`` metadata then says ``off``
+SWITCH_ENV = "COSIM_INTEGRITY"
 SECRET_BYTES = 32
 TAG_BYTES = 16
 PERSON = b"cosim-node-key1"
@@ -50,6 +53,11 @@ REDACTED = "<redacted>"
 
 class IntegrityError(ValueError):
     """A run secret that cannot be read or used (names the file or variable and why)."""
+
+
+def enabled() -> bool:
+    """False only when ``COSIM_INTEGRITY=off`` (benchmark comparison); on by default in every mode."""
+    return os.environ.get(SWITCH_ENV, "on").strip().lower() != "off"
 
 
 def new_secret() -> bytes:
@@ -193,6 +201,37 @@ class Integrity:
         h = h.copy()
         h.update(message)
         return h.digest()
+
+    def tagger(self, key: str):
+        """``tag(message)`` for one key expression (the hot path of a publisher: no look-up)."""
+        h0 = self._state(key)
+        if h0 is None:
+            raise IntegrityError(f"no cosim node publishes on {key!r}")
+        copy = h0.copy
+
+        def tag(message: bytes) -> bytes:
+            h = copy()
+            h.update(message)
+            return h.digest()
+
+        return tag
+
+    def opener(self, key: str):
+        """``open(sealed)`` for one key expression (the hot path of a subscriber)."""
+        h0 = self._state(key)
+        if h0 is None:
+            return lambda sealed: self.open(key, sealed)
+        copy, eq, n = h0.copy, hmac.compare_digest, TAG_BYTES
+
+        def open_(sealed: bytes) -> bytes | None:
+            msg = sealed[:-n]
+            h = copy()
+            h.update(msg)
+            if len(sealed) >= n and eq(h.digest(), sealed[-n:]):
+                return msg
+            return self.open(key, sealed)  # counts it with its reason
+
+        return open_
 
     def seal(self, key: str, message: bytes) -> bytes:
         """``message`` followed by its 16-byte tag for ``key``."""

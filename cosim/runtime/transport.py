@@ -313,6 +313,7 @@ class Transport:
 
         fixed = None if ("*" in key or "$" in key) else key  # a plain key: no per-sample key string
         integ, rejected = self.integrity, self._rejected
+        open_fixed = integ.opener(fixed) if (integ is not None and fixed) else None
 
         def _cb(sample: Any) -> None:
             pin()
@@ -320,7 +321,7 @@ class Transport:
                 k = fixed or str(sample.key_expr)
                 payload = sample.payload.to_bytes()
                 if integ is not None:  # issue 9: drop what the key's one sender did not seal
-                    payload = integ.open(k, payload)
+                    payload = open_fixed(payload) if open_fixed is not None else integ.open(k, payload)
                     if payload is None:
                         rejected(k)
                         return
@@ -480,11 +481,11 @@ class Publisher:
         self._pub = pub
         raw = pub.put
         integ = transport.integrity
-        tag = integ.tag if integ is not None else None
+        tag = integ.tagger(key) if integ is not None else None
 
         def put(payload: bytes, _raw=raw) -> None:
             if tag is not None:  # issue 9: sealed with the key's sender's key
-                payload += tag(key, payload)
+                payload += tag(payload)
             try:
                 _raw(payload)
             except Exception as exc:  # noqa: BLE001

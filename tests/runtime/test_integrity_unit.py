@@ -38,8 +38,12 @@ def test_tag_is_the_documented_blake2b():
     k = hashlib.blake2b(b"plant 1", key=secret, digest_size=32, person=b"cosim-node-key1").digest()
     want = hashlib.blake2b(key.encode() + b"\x00" + msg, key=k, digest_size=16).digest()
     assert node_key(secret, "plant 1") == k
-    sealed = Integrity(secret, ROOT).seal(key, msg)
+    integ = Integrity(secret, ROOT)
+    sealed = integ.seal(key, msg)
     assert sealed == msg + want and len(want) == TAG_BYTES
+    # the hot-path closures compute the same
+    assert integ.tagger(key)(msg) == want and integ.opener(key)(sealed) == msg
+    assert integ.opener(key)(msg + bytes(16)) is None and integ.rejected.total == 1
 
 
 def test_open_accepts_own_and_rejects_forged_replayed_and_foreign():
