@@ -19,6 +19,8 @@ Key space (``R`` = the run id, unique per run)::
 
 Every message: a 16-byte little-endian header ``<2sBBIq`` = magic ``b"cz"``, version (1), kind,
 count, step; then the payload (``count`` float64 for DATA, ``count`` bytes of UTF-8 for text kinds).
+On the wire every message is followed by its 16-byte integrity tag (:mod:`cosim.runtime.integrity`,
+added and checked by the transport).
 """
 
 from __future__ import annotations

@@ -69,6 +69,16 @@ def test_open_accepts_own_and_rejects_forged_replayed_and_foreign():
     assert rej["bad MAC: not from plant 1"] >= 3 and "shorter than a tag" in rej
 
 
+def test_documented_test_vector():
+    """docs/PROTOCOL.md, section Integrity."""
+    secret = bytes(range(32))
+    msg = P.encode_data(5, np.array([1.0, 2.0]))
+    assert msg.hex() == "637a0101020000000500000000000000000000000000f03f0000000000000040"
+    assert node_key(secret, "plant 1").hex() == "28f31aa0ba3653eebca407cd0d64d542fd030dcc1cb1c7e30917ee9e853aaef2"
+    tag = Integrity(secret, "cosim/demo1").tag("cosim/demo1/agent/1/y", msg)
+    assert tag.hex() == "67fb6a1f7880cbfc36ad111e93ea9ea9"
+
+
 def test_per_sender_keys_differ():
     s = new_secret()
     names = ["plant 1", "controller 1", "plant 2", "scheduler", "process worker-0"]
