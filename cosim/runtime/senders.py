@@ -4,6 +4,7 @@ The integrity check (:mod:`cosim.runtime.integrity`) proves that a message on a 
 key's one sender. These checks hold that sender to the protocol: one value per key and step, and no
 step beyond what the flow control allows. A violation is a :class:`SenderError` naming the key, the
 sender and the step; the receiving node fails (FAIL names it), never overwrites a value silently.
+(Identical copies are re-sends after a lapsed link, ``docs/PROTOCOL.md`` section 7: dropped.)
 
 Bounds (``docs/PROTOCOL.md``, Flow control): a plant receives ``u_i(t_k)`` only for a step whose
 ``y_i(t_k)`` it published; a controller receives ``y_i(t_k)`` and ``v_j(t_k)`` only for
