@@ -35,6 +35,8 @@ from typing import Any, Callable
 import numpy as np
 
 from cosim.runtime import protocol as P
+from cosim.runtime import integrity as I
+from cosim.runtime import senders as S
 from cosim.runtime.transport import NetworkOptions, Transport
 
 HEARTBEAT_S = 0.1  # heartbeat period of a host process
@@ -211,9 +213,17 @@ class PlantNode(Node):
     def on_u(self, key: str, k: int, u: np.ndarray) -> None:
         if k != self.k:
             if k > self.k:  # cannot happen with one ordered link; kept for robustness
+                # issue 9: u_i(t_k) only for a step whose y_i(t_k) this plant published; a re-sent
+                # copy must be the same value
+                S.check_step(key, f"controller {self.agent}", k, self.k, self.published)
+                old = self.pending_u.get(k)
+                if old is not None and not np.array_equal(old, u):
+                    raise S.duplicate(key, f"controller {self.agent}", k)
                 self.pending_u[k] = u.copy()
             # k < self.k: a re-sent message already used (deterministic: the same values)
             return
+        if k > self.published:  # issue 9: before its y was published (beyond the granted window)
+            S.check_step(key, f"controller {self.agent}", k, self.k, self.published)
         while True:
             t0 = self.busy_since = time.time()
             if self.fault_step == k:
@@ -259,7 +269,8 @@ class ControllerNode(Node):
         self.dim = int(law.exchange_dim)
         self.adaptive = adaptive and "d" in law.internals()
         self.early = bool(cfg.early_exchange)
-        # inbox[k] = [y or None, V (n_nbrs, dim), count of v received]
+        self.window = int(cfg.window)  # issue 9: no input beyond k + window is legitimate
+        # inbox[k] = [y or None, V (n_nbrs, dim), count of v received, seen flags]
         self.inbox: dict[int, list] = {}
         self.v_sent: dict[int, np.ndarray] = {}
         self.life.to(P.Phase.CONFIGURED)
@@ -284,6 +295,11 @@ class ControllerNode(Node):
             if self.early and self.k == 0 and 0 not in self.v_sent:
                 self._send_v(0, self.law.exchanged(None))
 
+    def _slot_for(self, key: str, k: int, sender: str) -> list:
+        """A new inbox slot for step k (issue 9: only within the window; a past step is a second value)."""
+        S.check_step(key, sender, k, self.k, self.k + self.window)
+        return self._slot(k)
+
     def _slot(self, k: int) -> list:
         s = self.inbox.get(k)
         if s is None:
@@ -299,7 +315,11 @@ class ControllerNode(Node):
             return
         s = self.inbox.get(k)
         if s is None:
-            s = self._slot(k)
+            s = self._slot_for(key, k, f"plant {self.agent}")
+        elif s[0] is not None:  # a re-sent copy; issue 9: a different value is an error, never an overwrite
+            if not np.array_equal(s[0], y):
+                raise S.duplicate(key, f"plant {self.agent}", k)
+            return
         s[0] = y
         if k == self.k:
             self._try()
@@ -308,11 +328,13 @@ class ControllerNode(Node):
         if k < self.k:  # re-sent, already used
             return
         s = self.inbox.get(k)
-        if s is None:
-            s = self._slot(k)
         idx = self._slot_of[key]
+        if s is None:
+            s = self._slot_for(key, k, f"controller {self.nbrs[idx]}")
         bit = 1 << idx
         if s[3] & bit:  # a re-sent duplicate (the same values: lockstep is deterministic)
+            if not np.array_equal(s[1][idx], v):  # issue 9: a different value is an error
+                raise S.duplicate(key, f"controller {self.nbrs[idx]}", k)
             return
         s[3] |= bit
         s[1][idx] = v
@@ -423,7 +445,7 @@ class Host:
     profiler = None  # a cProfile.Profile when COSIM_NODE_PROFILE is set (developer aid)
 
     def __init__(self, name: str, run_id: str, opts: NetworkOptions, base_dir: str | None = None,
-                 launched: bool = False) -> None:
+                 launched: bool = False, secret: bytes | None = None) -> None:
         self.name = name
         self.launched = launched  # started by the scheduler's launcher (it ends us if the scheduler dies)
         self.keys = P.Keys(run_id)
@@ -440,7 +462,11 @@ class Host:
         self._remote_keys: set[str] | None = None  # keys with a subscriber outside this host
         self.cfg: RunConfig | None = None
         self.partners: set[tuple[str, str]] = set()
-        self.transport = Transport(name, opts, on_error=self._fail)
+        # issue 9: every message sealed and checked with the run secret's keys; rejections reported
+        self.integrity = I.Integrity(secret, self.keys.root) if secret is not None else None
+        self._rejects_told: dict[tuple[str, str], int] = {}
+        self.transport = Transport(name, opts, on_error=self._fail, integrity=self.integrity,
+                                   on_reject=self._on_reject)
         self._node_pub: dict[str, Any] = {}
         self._retained: list[tuple[Any, deque]] = []  # (zenoh put, last encoded DATA messages) per key
 
@@ -526,6 +552,23 @@ class Host:
                 if prof is not None:
                     prof.disable()
                 lock.release()
+
+    def _on_reject(self, key: str) -> None:
+        """A message failed the integrity check (issue 9); reported by :meth:`report_rejections`."""
+
+    def report_rejections(self) -> None:
+        """Tell the scheduler (REJECT) and stderr about messages dropped since the last report."""
+        if self.integrity is None:
+            return
+        new = [r for r in self.integrity.rejected.items() if self._rejects_told.get((r.key, r.reason)) != r.count]
+        if not new:
+            return
+        for r in new:
+            if (r.key, r.reason) not in self._rejects_told:
+                sys.stderr.write(f"cosim node: {self.name}: dropped a message on {r.key}: {r.reason}\n")
+            self._rejects_told[(r.key, r.reason)] = r.count
+        key = self.keys.node("process", self.name.replace(" ", "-"))
+        self.send_node(key, P.encode_json(P.Kind.REJECT, -1, S.rejection_report(new)))
 
     def _on_ctl(self, key: str, _step: int, buf: bytes) -> None:
         kind, step, text = P.decode_text(buf)
@@ -727,6 +770,7 @@ class Host:
             step = min((n.k for n in self.nodes), default=0)
             try:
                 self.send_node(key, P.encode_heartbeat(step, busy))
+                self.report_rejections()  # issue 9
                 mono = time.monotonic()
                 ks = tuple(n.k for n in self.nodes)
                 if ks != last_k:
@@ -759,7 +803,8 @@ class Host:
 
 
 def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
-             base_dir: str | None = None, config_timeout_s: float = 60.0, launched: bool = False) -> int:
+             base_dir: str | None = None, config_timeout_s: float = 60.0, launched: bool = False,
+             secret: bytes | None = None) -> int:
     """The body of ``cosim node plant|controller|worker``: connect, configure, announce, step, stop.
     ``config_timeout_s`` bounds each wait of the start-up (hub, configuration, partners)."""
     prof_dir = os.environ.get("COSIM_NODE_PROFILE")  # developer aid: cProfile each host process
@@ -768,20 +813,21 @@ def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], co
 
         prof = Host.profiler = cProfile.Profile()
         try:
-            return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched)
+            return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched, secret)
         finally:
             prof.dump_stats(os.path.join(prof_dir, name.replace(" ", "-") + ".prof"))
-    return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched)
+    return _run_host(name, run_id, opts, plants, controllers, base_dir, config_timeout_s, launched, secret)
 
 
 def _run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],
-              base_dir: str | None, config_timeout_s: float, launched: bool = False) -> int:
+              base_dir: str | None, config_timeout_s: float, launched: bool = False,
+              secret: bytes | None = None) -> int:
     if not launched and opts.mode == "client":
         sys.stderr.write(f"cosim node: {name}: connecting to the scheduler of run {run_id} at "
                          f"{', '.join(opts.connect)} (retrying with back-off for up to "
                          f"{opts.connect_timeout_ms / 1000:g} s)\n")
         sys.stderr.flush()
-    host = Host(name, run_id, opts, base_dir, launched=launched)
+    host = Host(name, run_id, opts, base_dir, launched=launched, secret=secret)
     if not launched:
         sys.stderr.write(f"cosim node: {name}: connected; waiting for the run configuration\n")
     try:
