@@ -210,6 +210,8 @@ def _integrity_for(root: str):
         from cosim.runtime import integrity as I
     except ImportError:
         return None, None
+    if not I.enabled():
+        return None, None
     secret = I.new_secret()
     return secret, I.Integrity(secret, root)
 
@@ -286,6 +288,8 @@ class Session:
         self.t_stop: float | None = None
         self.t_vanish: float | None = None
         self.last_step: dict[str, int] = {}
+        self.sent_values: dict[str, dict[int, np.ndarray]] = {}
+        self.resent: dict[str, int] = {}
         self.acked = -1
         self.acks: list[tuple[float, int]] = []
         self.heartbeats: dict[str, list[tuple[float, int]]] = {}
@@ -333,12 +337,24 @@ class Session:
         from cosim.runtime.nodes import RunConfig
 
         s = self.s
+        extra: dict[str, Any] = {}
+        try:  # the failure detector's figures, where the runtime has them (docs/PROTOCOL.md, CONFIG)
+            from cosim.runtime import liveness as LV
+            from cosim.runtime.transport import DEFAULT_LEASE_MS
+
+            tmo = LV.Timeouts()
+            extra["liveness"] = {"heartbeat_period_s": HEARTBEAT_PERIOD_S, "heartbeat_timeout_s": tmo.heartbeat,
+                                 "lease_ms": DEFAULT_LEASE_MS, "step_timeout_s": tmo.step,
+                                 "stall_timeout_s": tmo.stall, "startup_timeout_s": self.opts.startup_timeout_s}
+        except ImportError:
+            pass
         cfg = RunConfig(run_id=self.run_id, spec=s.spec.model_dump(mode="json"), source_text=s.source_text,
                         path=str(s.path.resolve()) if s.path is not None else None, design=self.ref.design.to_dict(),
                         steps=self.N, h_ns=self.h_ns, every=self.every, window=self.W, ack_every=self.A,
                         early_exchange=self.early, publish_state=False,
                         node=node_section(s, self.ref.graph, steps=self.N, h_ns=self.h_ns, every=self.every,
-                                          window=self.W, ack_every=self.A, early_exchange=self.early))
+                                          window=self.W, ack_every=self.A, early_exchange=self.early),
+                        **extra)
         return P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
 
     def _on_query(self, _key: str) -> bytes:
@@ -544,6 +560,9 @@ class Session:
                     self.report.fail("tokens", f"{self.label}READY {lag:.1f} s before the token {self.node_token}")
                 else:
                     self.report.ok("tokens")
+        if self.resent:
+            self.report.ok("data", f"{self.label}identical values re-sent (allowed): "
+                           + ", ".join(f"{n} x {sig}" for sig, n in self.resent.items()))
         if self.err:
             worst = ", ".join(f"{sig} {e:.1e}" for sig, e in self.err.items())
             self.report.ok("values", f"{self.label}largest differences from the reference: {worst}")
@@ -632,10 +651,18 @@ class Session:
         elif step > limit:
             rep.fail("grant", f"{L}{sig}(t_{step}) beyond the granted step {self.granted}")
         last = self.last_step.get(key, -1)
+        first = self.sent_values.setdefault(key, {})
+        if step in first:  # re-sent after a pause (recovery from lapsed links): must be the same value
+            if np.array_equal(first[step], values):
+                self.resent[sig] = self.resent.get(sig, 0) + 1
+            else:
+                rep.fail("data", f"{L}a second, different {sig}(t_{step}) on {key}")
+            return
         if step != last + 1:
             rep.fail("data", f"{L}{sig}(t_{step}) on {key} after {sig}(t_{last}) (one value per step, in order)")
         else:
             rep.ok("data")
+        first[step] = values.copy()
         self.last_step[key] = max(last, step)
         if not 0 <= step <= self.N:
             rep.fail("data", f"{L}{sig}(t_{step}): the run has steps 0..{self.N}")
@@ -683,10 +710,15 @@ class Session:
 
     def _on_ready(self, t: float, step: int, buf: bytes) -> None:
         rep, L = self.report, self.label
-        if self.ready_info is not None:
-            rep.fail("ready", f"{L}a second READY")
-            return
         _, _, text = P.decode_text(buf)
+        if self.ready_info is not None:
+            if text == self.ready_text and self.granted < 0:  # re-sent until the first GRANT
+                rep.ok("ready", f"{L}READY re-sent (identical) before the first GRANT")
+            else:
+                rep.fail("ready", f"{L}a second READY" + (" after the first GRANT" if self.granted >= 0
+                                                           else " that differs from the first"))
+            return
+        self.ready_text = text
         try:
             info = json.loads(text)
         except json.JSONDecodeError as exc:
@@ -754,6 +786,8 @@ class Session:
             rep.fail("ack", f"{L}malformed ACK: {exc}")
             return
         prev = self.acked
+        if last <= prev:  # a repeat (re-sent after a pause): the scheduler drops it
+            return
         want = self._next_ack(prev)
         if last != want:
             rep.fail("ack", f"{L}ACK for step {last} after the ACK of step {prev}; expected {want} "

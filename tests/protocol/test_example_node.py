@@ -33,22 +33,25 @@ def _wait_accepting(port: int, proc, timeout_s: float = 120.0) -> None:
 def test_example_plant_replaces_plant_3(tmp_path, short_observer):
     from cosim.analysis.compare import compare_logs
     from cosim.inprocess import run_inprocess
+    from cosim.runtime.integrity import new_secret, write_secret_file
     from cosim.runtime.transport import free_tcp_port
 
     run_id = f"example-{uuid.uuid4().hex[:8]}"
     hub = f"tcp/127.0.0.1:{free_tcp_port()}"
     out = tmp_path / "dist.mcap"
+    secret = str(tmp_path / "run.secret")  # the run secret (integrity tags), handed to every node
+    write_secret_file(secret, new_secret())
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     others = [a for a in short_observer.agent_names if a != "3"]
     cmds = {
         "scheduler": [sys.executable, "-m", "cosim", "node", "scheduler", str(EXAMPLES / "paper_observer.toml"),
                       "--external", "--listen", hub, "--run-id", run_id, "--t-end", "0.03", "--out", str(out),
-                      "--startup-timeout", "120", "--no-progress"],
+                      "--startup-timeout", "120", "--no-progress", "--secret-file", secret],
         # every other node in one worker process (same keys and messages as one process per node)
         "worker": [sys.executable, "-m", "cosim", "node", "worker", "--name", "rest", "--plants", ",".join(others),
-                   "--controllers", ",".join(short_observer.agent_names), "--run-id", run_id, "--connect", hub],
+                   "--controllers", ",".join(short_observer.agent_names), "--run-id", run_id, "--connect", hub, "--secret-file", secret],
         "example plant 3": [sys.executable, str(EXAMPLES / "nodes" / "plant.py"), "--agent", "3", "--run-id", run_id,
-                            "--connect", hub],
+                            "--connect", hub, "--secret-file", secret, "--timeout", "300"],
     }
     procs = {}
     try:
@@ -58,15 +61,16 @@ def test_example_plant_replaces_plant_3(tmp_path, short_observer):
                                            start_new_session=True)
             if name == "scheduler":  # nodes are started once the hub accepts (docs/PROTOCOL.md, Connecting)
                 _wait_accepting(int(hub.rsplit(":", 1)[1]), procs[name])
-        so, se = procs["scheduler"].communicate(timeout=300)  # a hang guard only
-        assert procs["scheduler"].returncode == 0, se[-3000:]
+        procs["scheduler"].wait(300)  # a hang guard only
         for name in ("worker", "example plant 3"):
-            assert procs[name].wait(60) == 0, (name, procs[name].stderr.read()[-2000:])
+            procs[name].wait(60)
     finally:
         for p in procs.values():
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait(10)
+    said = {name: p.communicate()[1][-1500:] for name, p in procs.items()}
+    assert all(p.returncode == 0 for p in procs.values()), {n: (procs[n].returncode, said[n]) for n in procs}
     run_inprocess(short_observer, out=tmp_path / "ref.mcap", progress=False)
     c = compare_logs(out, tmp_path / "ref.mcap", atol=0.0, rtol=0.0)  # bit for bit
     assert c.passed, (c.missing_in_a, c.missing_in_b, [(f.agent, f.signal, f.max_abs) for f in c.failures])
