@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from cosim.runtime.nodes import HEARTBEAT_S  # the heartbeat period of every host process
+
 NODE_SECTION_FORMAT = 1
-HEARTBEAT_S = 0.1  # the heartbeat period of every host process (docs/PROTOCOL.md, HEARTBEAT)
 
 
 def _plant_entry(s, name: str) -> dict[str, Any]:

@@ -7,7 +7,7 @@ inputs held over each macro step (zero-order hold), and follows the lifecycle of
 The run secret (integrity tags) comes from --secret-file or the environment variable COSIM_RUN_SECRET.
 """
 
-import argparse, hashlib, hmac, json, os, struct, sys, threading, time
+import argparse, hashlib, hmac, json, os, signal, struct, sys, threading, time
 
 import numpy as np
 import zenoh
@@ -162,6 +162,8 @@ else:
              "pid": os.getpid(), "subscriptions": [f"{R}/agent/{I}/u"], "publications": [Y_KEY]}
     text = json.dumps(ready).encode()
     put(NODE_KEY, f"plant {I}", header(READY, len(text), -1) + text)
+for sig in (signal.SIGTERM, signal.SIGINT):  # ended by hand: tell the scheduler (FAIL), exit 1
+    signal.signal(sig, lambda signum, _f: fail(f"interrupted ({signal.Signals(signum).name})"))
 while not done.wait(0.1):  # HEARTBEAT every 0.1 s until STOP or failure
     put(f"{R}/node/process/{PROC}", f"process {PROC}", header(HEARTBEAT, 1, st["k"]) + struct.pack("<d", 0.0))
 for ent in subs + watch + tokens:

@@ -39,6 +39,7 @@ def test_example_plant_passes(short_observer):
     ("version", "header", {}),
     ("no-ack", "ack", {"progress_timeout_s": 5.0}),
     ("late-heartbeat", "heartbeat", {}),
+    ("beyond-grant", "grant", {}),
 ])
 def test_broken_nodes_fail_naming_the_rule(short_observer, fault, rule, kw):
     r = _check(short_observer, "plant", "3", example_plant_cmd("3", fault), ends=("stop",), **kw)
