@@ -11,7 +11,7 @@ controller under test the reference ``y_i(t_k)`` and ``v_j(t_k)``.
 
 Every message goes through :mod:`cosim.runtime.protocol` (decoding, so the checker judges the same
 bytes the scheduler would) and :class:`cosim.runtime.transport.Transport` (so the run's integrity
-tags, where the runtime has them, are added and checked like in a run). Rules are those of
+tags are added and checked like in a run). Rules are those of
 ``docs/PROTOCOL.md``; each finding names its rule (:data:`RULES`).
 """
 
@@ -205,11 +205,9 @@ class CheckOptions:
 
 
 def _integrity_for(root: str):
-    """The run's integrity (secret, sealer/checker) where the runtime has it, else ``(None, None)``."""
-    try:
-        from cosim.runtime import integrity as I
-    except ImportError:
-        return None, None
+    """A fresh run secret and its sealer/checker, as in a run; ``(None, None)`` with integrity off."""
+    from cosim.runtime import integrity as I
+
     if not I.enabled():
         return None, None
     secret = I.new_secret()
@@ -267,9 +265,9 @@ class Session:
         self.endpoint = opts.listen or f"tcp/127.0.0.1:{free_tcp_port()}"
         self.secret, self.integrity = _integrity_for(self.keys.root)
         self.events: deque = deque()
-        kw = {"integrity": self.integrity} if self.integrity is not None else {}
         net = NetworkOptions(mode="peer", listen=(self.endpoint,), connect=tuple(opts.connect))
-        self.t = Transport("protocol checker", net, **kw)
+        self.t = Transport("protocol checker", net, integrity=self.integrity,
+                           on_reject=lambda key: self.events.append((time.monotonic(), "reject", key, None)))
         self.tokens_mine: set[str] = set()
         self.config_queries = 0
         self.t_config = None
@@ -337,24 +335,30 @@ class Session:
         from cosim.runtime.nodes import RunConfig
 
         s = self.s
-        extra: dict[str, Any] = {}
-        try:  # the failure detector's figures, where the runtime has them (docs/PROTOCOL.md, CONFIG)
-            from cosim.runtime import liveness as LV
-            from cosim.runtime.transport import DEFAULT_LEASE_MS
+        # the failure detector's figures (docs/PROTOCOL.md, CONFIG): the defaults of a run
+        from cosim.runtime import liveness as LV
+        from cosim.runtime.transport import DEFAULT_LEASE_MS
 
-            tmo = LV.Timeouts()
-            extra["liveness"] = {"heartbeat_period_s": HEARTBEAT_PERIOD_S, "heartbeat_timeout_s": tmo.heartbeat,
-                                 "lease_ms": DEFAULT_LEASE_MS, "step_timeout_s": tmo.step,
-                                 "stall_timeout_s": tmo.stall, "startup_timeout_s": self.opts.startup_timeout_s}
-        except ImportError:
-            pass
-        cfg = RunConfig(run_id=self.run_id, spec=s.spec.model_dump(mode="json"), source_text=s.source_text,
+        tmo = LV.Timeouts()
+        liveness = {"heartbeat_period_s": HEARTBEAT_PERIOD_S, "heartbeat_timeout_s": tmo.heartbeat,
+                    "lease_ms": DEFAULT_LEASE_MS, "step_timeout_s": tmo.step, "stall_timeout_s": tmo.stall,
+                    "startup_timeout_s": self.opts.startup_timeout_s}
+        spec = s.spec.model_dump(mode="json")
+        source_text = s.source_text
+        # no password in CONFIG, as in a run
+        from cosim.inprocess import redacted_source
+        from cosim.runtime.integrity import REDACTED
+
+        source_text = redacted_source(s)
+        if spec.get("network", {}).get("password") is not None:
+            spec["network"]["password"] = REDACTED
+        cfg = RunConfig(run_id=self.run_id, spec=spec, source_text=source_text,
                         path=str(s.path.resolve()) if s.path is not None else None, design=self.ref.design.to_dict(),
                         steps=self.N, h_ns=self.h_ns, every=self.every, window=self.W, ack_every=self.A,
                         early_exchange=self.early, publish_state=False,
                         node=node_section(s, self.ref.graph, steps=self.N, h_ns=self.h_ns, every=self.every,
                                           window=self.W, ack_every=self.A, early_exchange=self.early),
-                        **extra)
+                        liveness=liveness)
         return P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
 
     def _on_query(self, _key: str) -> bytes:
@@ -371,11 +375,11 @@ class Session:
             if not self._pump(lambda: (self.ready_info is not None and self.node_token in self.tok_seen)
                               or self.unreadable_ready, self.opts.startup_timeout_s) or self.unreadable_ready:
                 what = "fetch CONFIG" if not self.config_queries else "send READY and declare its token"
+                what += f" within {self.opts.startup_timeout_s:g} s"
                 if self.unreadable_ready:
-                    what = "send a READY the checker can read (see rule header)"
+                    what = "send a READY the checker can read (see rules header and integrity); the run cannot start"
                 rule = "connect" if not self.config_queries else "ready"
-                rep.fail(rule, f"{L}the node did not {what} within {self.opts.startup_timeout_s:g} s"
-                         + self._stderr_tail())
+                rep.fail(rule, f"{L}the node did not {what}" + self._stderr_tail())
                 return
             rep.ok("connect", f"{L}CONFIG fetched {self.t_config - self.t_start:.2f} s after the checker listened")
             self._pump(lambda: False, self.opts.hold_s)  # nothing may come before the first GRANT
@@ -575,6 +579,10 @@ class Session:
             self.config_queries += 1
             if self.t_config is None:
                 self.t_config = t
+            return
+        if what == "reject":  # a message failed the integrity check (counted; judged at the end)
+            if key == self.node_key and self.ready_info is None:
+                self.unreadable_ready = True
             return
         if what == "alive":
             if key in self.tokens_mine:

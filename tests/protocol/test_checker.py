@@ -40,6 +40,7 @@ def test_example_plant_passes(short_observer):
     ("no-ack", "ack", {"progress_timeout_s": 5.0}),
     ("late-heartbeat", "heartbeat", {}),
     ("beyond-grant", "grant", {}),
+    ("bad-tag", "integrity", {}),
 ])
 def test_broken_nodes_fail_naming_the_rule(short_observer, fault, rule, kw):
     r = _check(short_observer, "plant", "3", example_plant_cmd("3", fault), ends=("stop",), **kw)
