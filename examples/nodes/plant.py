@@ -96,7 +96,9 @@ def publish_y():  # y(t_k) once k is granted, exactly once per step
         st["published"] = k
 
 
-def fail(reason):
+def fail(reason):  # once, and never after STOP
+    if done.is_set():
+        return
     text = f"plant {I} failed at step {st['k']}: {reason}".encode()
     put(NODE_KEY, f"plant {I}", header(FAIL, len(text), st["k"]) + text)
     st["exit"] = 1
