@@ -145,7 +145,7 @@ def node_main(a: argparse.Namespace) -> None:
     os._exit(0)  # bench child: zenoh's threads need no orderly teardown here
 
 
-def run_floor(scenario, steps: int, dim: int = 2, link: str = "tcp") -> dict:
+def run_floor(scenario, steps: int, dim: int = 2) -> dict:
     """Run the floor pattern on ``scenario``'s graph for ``steps`` steps; returns steps/s, start-up
     time and CPU per node-step."""
     from cosim.build import build_graph
@@ -158,13 +158,7 @@ def run_floor(scenario, steps: int, dim: int = 2, link: str = "tcp") -> dict:
     partners = mesh_partners(procs, graph)
     ports = free_tcp_ports(len(procs) + 1)
     hub_ep = f"tcp/127.0.0.1:{ports[0]}"
-    if link == "unixsock":  # Zenoh's Unix-socket links between the node processes
-        import tempfile
-
-        sock_dir = tempfile.mkdtemp(prefix="cosim-floor-")
-        own = {name: f"unixsock-stream/{sock_dir}/{i}.sock" for i, (name, _, _) in enumerate(procs)}
-    else:
-        own = {name: f"tcp/127.0.0.1:{p}" for (name, _, _), p in zip(procs, ports[1:])}
+    own = {name: f"tcp/127.0.0.1:{p}" for (name, _, _), p in zip(procs, ports[1:])}
     order = {name: i for i, (name, _, _) in enumerate(procs)}
     run = f"r{os.getpid()}"
     t0 = time.perf_counter()
@@ -223,10 +217,6 @@ def run_floor(scenario, steps: int, dim: int = 2, link: str = "tcp") -> dict:
                 c.wait(30)
         del keep
         hub.close()
-        if link == "unixsock":
-            import shutil
-
-            shutil.rmtree(sock_dir, ignore_errors=True)
     cpu = sum(d["cpu"] for d in done.values())
     return {"steps_per_s": (steps + 1) / wall, "startup_s": startup, "procs": len(procs),
             "cpu_per_node_step_us": 1e6 * cpu / (len(procs) * (steps + 1))}
@@ -235,7 +225,6 @@ def run_floor(scenario, steps: int, dim: int = 2, link: str = "tcp") -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--link", default="tcp", help="tcp (loopback) or unixsock between node processes")
     ap.add_argument("--node", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--run", default="", help=argparse.SUPPRESS)
     ap.add_argument("--dim", type=int, default=2, help=argparse.SUPPRESS)
@@ -250,8 +239,8 @@ def main() -> None:
     from cosim.scenario import load_scenario
 
     s = load_scenario(ROOT / "examples" / "paper_observer.toml")
-    r = run_floor(s, a.steps, link=a.link)
-    print(f"bare Zenoh floor ({a.link} links), paper_observer graph, {r['procs']} processes: {r['steps_per_s']:,.0f} steps/s, "
+    r = run_floor(s, a.steps)
+    print(f"bare Zenoh floor, paper_observer graph, {r['procs']} processes: {r['steps_per_s']:,.0f} steps/s, "
           f"start-up {r['startup_s']:.1f} s, CPU {r['cpu_per_node_step_us']:.0f} us per node-step")
 
 
