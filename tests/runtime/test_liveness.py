@@ -182,8 +182,12 @@ def test_hand_started_node_waits_for_the_hub_and_leaves_when_the_scheduler_is_go
     port = free_tcp_port()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     rid = f"handstart-{os.getpid()}"
+    from cosim.runtime.integrity import new_secret, write_secret_file  # issue 9: hand-started nodes need it
+
+    secret = str(write_secret_file(tmp_path / "run.secret", new_secret()))
     node = subprocess.Popen([sys.executable, "-m", "cosim", "node", "plant", "--agent", "1", "--run-id", rid,
-                             "--connect", f"tcp/127.0.0.1:{port}", "--startup-timeout", "300"], cwd=tmp_path, env=env,
+                             "--connect", f"tcp/127.0.0.1:{port}", "--startup-timeout", "300",
+                             "--secret-file", secret], cwd=tmp_path, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     sched = None
     try:
@@ -191,7 +195,8 @@ def test_hand_started_node_waits_for_the_hub_and_leaves_when_the_scheduler_is_go
         assert node.poll() is None, node.stderr.read()
         sched = subprocess.Popen([sys.executable, "-m", "cosim", "node", "scheduler", str(EXAMPLES / "paper_observer.toml"),
                                   "--external", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", rid,
-                                  "--out", str(tmp_path / "h.mcap"), "--no-progress", "--startup-timeout", "300"],
+                                  "--out", str(tmp_path / "h.mcap"), "--no-progress", "--startup-timeout", "300",
+                                  "--secret-file", secret],
                                  cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 300
         line = ""
