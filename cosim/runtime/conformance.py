@@ -500,6 +500,7 @@ class Session:
                          f"cosim node {self.role} --agent {self.agent} --run-id {self.run_id} --connect {self.endpoint}"]
                 if secret_file:
                     lines.insert(2, f"run secret file: {secret_file}")
+                    lines[-1] += f" --secret-file {secret_file}"
                 self.opts.announce("\n".join(lines))
             return
         subst = {"{run_id}": self.run_id, "{endpoint}": self.endpoint, "{agent}": self.agent,
