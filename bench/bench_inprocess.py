@@ -2,13 +2,19 @@
 
     python bench/bench_inprocess.py [--repeats 3] [--t-end 10]
 
-Target on a 2-core machine: >= 10,000 macro steps/s; the 50 s observer run at h = 1 ms in under 5 s.
-Medians over interleaved repeats (the machine is shared and noisy).
+Target: >= 15,000 macro steps/s for ``examples/paper_observer.toml`` with logging (the 50 s run at
+h = 1 ms in under 3.4 s of loop), whatever the BLAS settings. Medians over interleaved repeats (the machine
+is shared and noisy). Two figures per case: steps per wall-clock second of the stepping loop, and steps per
+CPU second of this process (``time.process_time``; on a loaded machine this is the better estimate of the
+quiet-machine figure, since wall time also counts the time other processes held the CPU). The BLAS library
+numpy runs on (threadpoolctl) and the OpenBLAS environment variables are printed beside the figures: the
+stepping loop makes no BLAS calls, so they should not change it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -18,17 +24,48 @@ from cosim.inprocess import run_inprocess
 from cosim.scenario import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+TARGET = 15_000
+BLAS_ENV = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def one(example: str, t_end: float | None, log: bool) -> tuple[float, int]:
+def blas_configuration() -> list[str]:
+    """One line per BLAS library loaded by numpy/scipy, and the environment variables that steer it."""
+    lines = []
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        lines.append("BLAS: threadpoolctl not installed (pip install threadpoolctl) -- library unknown")
+    else:
+        import numpy  # noqa: F401 - load the BLAS before asking
+        import scipy.linalg  # noqa: F401
+
+        for lib in threadpool_info():
+            lines.append(f"BLAS: {lib.get('internal_api')} {lib.get('version')} kernel={lib.get('architecture')} "
+                         f"threads={lib.get('num_threads')} ({Path(lib.get('filepath', '?')).name})")
+    env = ", ".join(f"{k}={os.environ[k]}" if k in os.environ else f"{k} unset" for k in BLAS_ENV)
+    lines.append(f"environment: {env}")
+    return lines
+
+
+def one(example: str, t_end: float | None, log: bool) -> tuple[float, float, float, int]:
+    """(loop wall s, loop CPU s, total wall s, steps) of one run."""
     s = load_scenario(EXAMPLES / example)
     if t_end is not None:
         s = s.with_overrides(t_end=t_end)
+    cpu_loop: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        r = run_inprocess(s, out=Path(tmp) / "b.mcap" if log else None, progress=False)
+        marks: dict[str, float] = {}
+
+        def on_step(k: int) -> None:  # CPU time from the end of step 0 to the last step: the loop only
+            if k == 0:
+                marks["c0"], marks["w0"] = time.process_time(), time.perf_counter()
+
+        r = run_inprocess(s, out=Path(tmp) / "b.mcap" if log else None, progress=False, on_step=on_step)
+        c1 = time.process_time()
         total = time.perf_counter() - t0
-        return r.wall_s, total, r.steps
+        cpu_loop.append(c1 - marks["c0"])
+        return r.wall_s, cpu_loop[0], total, r.steps
 
 
 def main() -> None:
@@ -39,26 +76,36 @@ def main() -> None:
     cases = [("paper_observer.toml", args.t_end, True), ("paper_observer.toml", args.t_end, False),
              ("paper_adaptive.toml", args.t_end if args.t_end else 10.0, True),
              ("paper_static.toml", args.t_end, True)]
-    times: dict[tuple, list[float]] = {c: [] for c in cases}
+    walls: dict[tuple, list[float]] = {c: [] for c in cases}
+    cpus: dict[tuple, list[float]] = {c: [] for c in cases}
     totals: dict[tuple, list[float]] = {c: [] for c in cases}
     steps: dict[tuple, int] = {}
+    load0 = os.getloadavg()
     for _ in range(args.repeats):  # interleaved, so drift on a shared machine hits every case alike
         for c in cases:
-            wall, total, n = one(*c)
-            times[c].append(wall)
+            wall, cpu, total, n = one(*c)
+            walls[c].append(wall)
+            cpus[c].append(cpu)
             totals[c].append(total)
             steps[c] = n
-    print("loop = the stepping loop with logging; total = also load, LMI design and set-up")
-    print(f"{'example':32s} {'log':>4s} {'steps':>8s} {'loop [s]':>9s} {'total [s]':>9s} {'steps/s':>10s}")
+    load1 = os.getloadavg()
+    for line in blas_configuration():
+        print(line)
+    print(f"load average (1 min) {load0[0]:.2f} before, {load1[0]:.2f} after; {os.cpu_count()} CPUs")
+    print("loop = the stepping loop (with logging where log = yes); total = also load, LMI design and set-up")
+    print(f"{'example':24s} {'log':>4s} {'steps':>7s} {'loop [s]':>9s} {'total [s]':>9s} {'steps/s':>9s} "
+          f"{'steps/CPU-s':>12s}")
     for c in cases:
-        med = statistics.median(times[c])
-        print(f"{c[0]:32s} {'yes' if c[2] else 'no':>4s} {steps[c]:8d} {med:9.3f} "
-              f"{statistics.median(totals[c]):9.3f} {steps[c] / med:10,.0f}")
+        med = statistics.median(walls[c])
+        print(f"{c[0]:24s} {'yes' if c[2] else 'no':>4s} {steps[c]:7d} {med:9.3f} "
+              f"{statistics.median(totals[c]):9.3f} {steps[c] / med:9,.0f} {steps[c] / statistics.median(cpus[c]):12,.0f}")
     obs_log, obs_nolog = cases[0], cases[1]
-    print(f"logging overhead (observer): {statistics.median(times[obs_log]) / statistics.median(times[obs_nolog]):.2f}x")
-    rate = steps[obs_log] / statistics.median(times[obs_log])
-    print(f"target 10,000 steps/s: {'met' if rate >= 10_000 else 'NOT met'} ({rate:,.0f}); "
-          f"50 s observer run would take {50_000 / rate:.2f} s in the loop (target < 5 s)")
+    print(f"logging overhead (observer): {statistics.median(walls[obs_log]) / statistics.median(walls[obs_nolog]):.2f}x")
+    rate = steps[obs_log] / statistics.median(walls[obs_log])
+    rate_cpu = steps[obs_log] / statistics.median(cpus[obs_log])
+    print(f"target {TARGET:,} steps/s (observer, logging): {'met' if rate >= TARGET else 'NOT met'} "
+          f"({rate:,.0f} steps/s wall, {rate_cpu:,.0f} steps/CPU-s); the 50 s observer run takes "
+          f"{50_000 / rate:.2f} s in the loop")
 
 
 if __name__ == "__main__":

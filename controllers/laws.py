@@ -35,22 +35,28 @@ sampled loop the estimation error ``v - x`` follows ``e' = (A + L C) e`` only up
 Call order per step (ARCHITECTURE): ``exchanged`` -> ``command`` -> ``advance``; ``advance`` uses the
 ``s_k`` of the preceding ``command``.
 
-Performance: the hot path (``exchanged``, ``command``, ``advance``) does no validation and no dict
-lookups; ``w`` is ``Kd . own - KA . vec(V)`` with precomputed ``Kd = deg_i K`` and
-``KA = [a_i1 K, ..., a_im K]`` (two dot products), the ``p = 1`` case works on floats, and norms are
-``math.sqrt`` of a dot. ``exchanged`` returns the agent's array itself (state feedback: ``y``;
-observer: ``v``, replaced -- never mutated -- by ``advance``), so callers must not write into it.
+Performance: the per-step arithmetic is done on Python floats (the ``*_values`` methods; vectors are
+tuples, matrices tuples of row tuples precomputed at construction and per h), because numpy/BLAS calls on
+2 x 2 and 2 x 1 arrays cost a microsecond or more each, far more than the few multiply-adds they do. ``w``
+is ``Kd . own - KA . vec(V)`` with ``Kd = deg_i K`` and ``KA = [a_i1 K, ..., a_im K]``, the observer
+advance is one dot per row of ``[Phi, Gamma_u, Gamma_y]``, and the ``p = 1`` case works on scalars. The
+cost grows as n^2 in Python, which suits the small models of containment examples. The array API
+(``exchanged``, ``command``, ``advance``) converts exactly to and from floats and calls the same
+methods, so every runner computes the same bits. ``exchanged_values`` returns the agent's value itself
+(state feedback: ``y``; observer: the tuple ``v``, replaced -- never mutated -- by ``advance``).
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from operator import mul
 
 import numpy as np
 import scipy.linalg as sla
 
 from .design import FIXED_GAIN_KINDS, LAW_KINDS, OBSERVER_KINDS, Design
 from .errors import DesignError
+from .floatops import affine
 from .graph import ContainmentGraph
 from .signals import LeaderSignal
 
@@ -116,9 +122,26 @@ def adaptive_zoh(phi: float, tau: float, h: float) -> tuple[float, float]:
     return a, b
 
 
+# ---------------------------------------------------------------------------- float kernels
+def _rows(M: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    """Matrix rows as tuples of Python floats."""
+    return tuple(tuple(r) for r in np.atleast_2d(np.asarray(M, float)).tolist())
+
+
+def _floats(x):
+    """An array argument as Python floats (nested lists for 2-D); other sequences pass as they are."""
+    return x.tolist() if type(x) is np.ndarray else x
+
+
 # ---------------------------------------------------------------------------- base class
 class AgentLaw:
-    """AgentLaw API (docs/ARCHITECTURE.md): one object per agent, holding only that agent's state."""
+    """AgentLaw API (docs/ARCHITECTURE.md): one object per agent, holding only that agent's state.
+
+    Each step has two spellings computing the same numbers with the same code: the ``*_values``
+    methods take and return Python float sequences (tuples; what the in-process runner calls, no numpy
+    per step), and ``exchanged`` / ``command`` / ``advance`` take and return numpy arrays (the nodes and
+    replay); the array methods only convert (exactly) and call the ``*_values`` methods.
+    """
 
     __slots__ = ("agent", "role", "neighbors", "weights", "exchange_dim", "n", "p")
 
@@ -128,15 +151,28 @@ class AgentLaw:
     weights: np.ndarray
     exchange_dim: int
 
-    def exchanged(self, y: np.ndarray) -> np.ndarray:
+    # -- the implementation: Python floats
+    def exchanged_values(self, y):
         """Value sent to out-neighbours at ``t_k`` (state feedback: the measurement itself)."""
         return y
 
-    def command(self, t: float, y: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
+    def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
+        """``u_i(t_k)`` from ``y_i`` and the in-neighbours' exchanged values (a sequence per neighbour)."""
         raise NotImplementedError
 
-    def advance(self, h: float, y: np.ndarray, u: np.ndarray) -> None:
+    def advance_values(self, h: float, y, u) -> None:
         """Advance internal states over ``[t_k, t_k + h]`` with ``y``, ``u`` held (ZOH). Default: none."""
+
+    # -- the array API (docs/ARCHITECTURE.md): conversions around the above
+    def exchanged(self, y: np.ndarray | None) -> np.ndarray | None:
+        v = self.exchanged_values(y)
+        return v if v is None or type(v) is np.ndarray else np.array(v, dtype=float)
+
+    def command(self, t: float, y: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
+        return np.array(self.command_values(t, _floats(y), _floats(neighbor_values)), dtype=float)
+
+    def advance(self, h: float, y: np.ndarray, u: np.ndarray) -> None:
+        self.advance_values(h, _floats(y), _floats(u))
 
     def internals(self) -> dict[str, np.ndarray | float]:
         return {}
@@ -164,32 +200,38 @@ class _ObserverMixin:
     def _init_observer(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray, v0: np.ndarray | None) -> None:
         n = A.shape[0]
         self._A, self._B, self._C, self._L = A, B, C, L
-        self._v0 = np.zeros(n) if v0 is None else np.array(v0, float).reshape(n)
-        self._v = self._v0.copy()
+        self._v0 = (0.0,) * n if v0 is None else tuple(np.array(v0, float).reshape(n).tolist())
+        self._v = self._v0  # a tuple: replaced, never mutated, so values handed out stay valid
         self._h = -1.0
-        self._Mzoh = np.zeros((n, n + B.shape[1] + C.shape[0]))
-        self._zoh_cache: dict[float, np.ndarray] = {}
+        self._zoh = None
+        self._zoh_cache: dict[float, object] = {}
 
     def _set_h(self, h: float) -> None:
-        M = self._zoh_cache.get(h)
-        if M is None:
+        f = self._zoh_cache.get(h)
+        if f is None:  # v_{k+1} = [Phi, Gamma_u, Gamma_y] [v_k; u_k; y_k], compiled for this h
             M = observer_zoh(self._A, self._B, self._C, self._L, h)
-            self._zoh_cache[h] = M
-        self._Mzoh = M
+            f = self._zoh_cache[h] = affine(M, (("v", self._A.shape[0]), ("u", self._B.shape[1]),
+                                                ("y", self._C.shape[0])))
+        self._zoh = f
         self._h = h
 
-    def _advance_v(self, h: float, y: np.ndarray, u: np.ndarray) -> None:
+    def _advance_v(self, h: float, y, u) -> None:
         if h != self._h:
             self._set_h(h)
-        # a new array each step: values handed out by exchanged() stay valid
-        self._v = self._Mzoh.dot(np.concatenate((self._v, u, y)))
+        self._v = self._zoh(self._v, u, y)
+
+    def _v_internals(self) -> dict[str, np.ndarray | float]:
+        return {"v": np.array(self._v)}
+
+    def _set_v(self, s: np.ndarray) -> None:
+        self._v = tuple(np.asarray(s, float).ravel().tolist())
 
 
 # ---------------------------------------------------------------------------- leaders
 class LeaderLaw(AgentLaw):
     """Leader ``u_j = K_j x_j + w_j(t)`` (Section 6; Assumption 2), state feedback with ``y = x``."""
 
-    __slots__ = ("K", "signal", "_k1", "_sig1", "_p1")
+    __slots__ = ("K", "signal", "_kf", "_sig1", "_p1")
 
     def __init__(self, agent: str, K_j: np.ndarray, signal: LeaderSignal, n: int) -> None:
         self.agent = str(agent)
@@ -204,58 +246,57 @@ class LeaderLaw(AgentLaw):
             raise DesignError(f"leader {agent}: signal has p = {signal.p}, K_j has {self.p} rows")
         self.signal = signal
         self._p1 = self.p == 1
-        self._k1 = np.ascontiguousarray(self.K[0])
+        self._kf = affine(self.K, (("s", n),), scalar=self._p1)  # s -> K_j s
         self._sig1 = signal.scalar
 
-    def _u(self, t: float, s: np.ndarray) -> np.ndarray:
+    def _u(self, t: float, s) -> tuple[float, ...]:
         if self._p1:
-            return np.array((float(self._k1.dot(s)) + self._sig1(t),))
-        return self.K.dot(s) + self.signal(t)
+            return (self._kf(s) + self._sig1(t),)
+        return tuple([a + w for a, w in zip(self._kf(s), self.signal.values(t))])
 
-    def command(self, t: float, y: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
+    def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         return self._u(t, y)
 
 
 class ObserverLeaderLaw(_ObserverMixin, LeaderLaw):
     """Leader with its own observer (eq. (observer)): ``u_j = K_j v_j + w_j(t)``, exchanged value ``v_j``."""
 
-    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_Mzoh", "_zoh_cache")
+    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache")
 
     def __init__(self, agent: str, K_j: np.ndarray, signal: LeaderSignal, A: np.ndarray, B: np.ndarray,
                  C: np.ndarray, L: np.ndarray, v0: np.ndarray | None = None) -> None:
         LeaderLaw.__init__(self, agent, K_j, signal, A.shape[0])
         self._init_observer(A, B, C, L, v0)
 
-    def exchanged(self, y: np.ndarray) -> np.ndarray:
+    def exchanged_values(self, y):
         return self._v
 
-    def command(self, t: float, y: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
+    def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         return self._u(t, self._v)
 
-    def advance(self, h: float, y: np.ndarray, u: np.ndarray) -> None:
-        self._advance_v(h, y, u)
+    advance_values = _ObserverMixin._advance_v  # (h, y, u): the observer is the only internal state
 
     def internals(self) -> dict[str, np.ndarray | float]:
-        return {"v": self._v.copy()}
+        return self._v_internals()
 
     def get_state(self) -> np.ndarray:
-        return self._v.copy()
+        return np.array(self._v)
 
     def set_state(self, s: np.ndarray) -> None:
         s = np.asarray(s, float).ravel()
         if s.size != self.n:
             raise DesignError(f"{type(self).__name__} {self.agent}: state is v (size {self.n}), got size {s.size}")
-        self._v = s.copy()
+        self._set_v(s)
 
     def reset(self) -> None:
-        self._v = self._v0.copy()
+        self._v = self._v0
 
 
 # ---------------------------------------------------------------------------- followers
 class _FollowerLaw(AgentLaw):
     """Common part: ``w_i = K sum_j a_ij (s_i - s_j) = Kd . s_i - KA . vec(V)``."""
 
-    __slots__ = ("K", "_Kd", "_KA", "_kd1", "_ka1", "_p1", "_deg", "_wv")
+    __slots__ = ("K", "_Kd", "_KA", "_wf", "_krows", "_wts", "_p1", "_deg")
 
     def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray) -> None:
         self.agent = str(agent)
@@ -269,15 +310,21 @@ class _FollowerLaw(AgentLaw):
         self.exchange_dim = self.n
         self._deg = float(self.weights.sum())
         self._Kd = self._deg * self.K                                   # p x n
-        self._KA = np.ascontiguousarray(np.kron(self.weights[None, :], self.K))  # p x (m n), matches vec(V)
+        self._KA = np.kron(self.weights[None, :], self.K)              # p x (m n), matches vec(V)
         self._p1 = self.p == 1
-        self._kd1 = np.ascontiguousarray(self._Kd[0])
-        self._ka1 = np.ascontiguousarray(self._KA[0].reshape(len(self.neighbors), self.n))
-        self._wv = None
+        # (own, V) -> w = [Kd, -KA] [own; V_1; ...; V_m], compiled (a float for p = 1)
+        parts = (("own", self.n),) + tuple((f"V[{j}]", self.n) for j in range(len(self.neighbors)))
+        self._wf = affine(np.hstack([self._Kd, -self._KA]), parts, scalar=self._p1, args="own, V")
+        self._krows = _rows(self.K)
+        self._wts = tuple(self.weights.tolist())
+
+    def _e(self, own, V) -> list[float]:
+        """``e_i = sum_j a_ij (own - V_j)``, as ``deg own - sum_j a_ij V_j``."""
+        return [self._deg * o - sum(map(mul, self._wts, col)) for o, col in zip(own, zip(*V))]
 
     def relative_state(self, own: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
         """``e_i = sum_j a_ij (own - V_j)`` (not on the hot path)."""
-        return self._deg * np.asarray(own, float) - self.weights @ np.asarray(neighbor_values, float)
+        return np.array(self._e(_floats(np.asarray(own, float)), _floats(np.asarray(neighbor_values, float))))
 
 
 class DiscontinuousLaw(_FollowerLaw):
@@ -292,14 +339,15 @@ class DiscontinuousLaw(_FollowerLaw):
         super().__init__(agent, neighbors, weights, K)
         self.c1, self.c2 = float(c1), float(c2)
 
-    def command(self, t: float, y: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
+    def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         if self._p1:
-            w = float(self._kd1.dot(y)) - float(np.vdot(self._ka1, neighbor_values))
+            w = self._wf(y, neighbor_values)
             nw = abs(w)
-            return np.array((self.c1 * w + (self.c2 * w / nw if nw > 0.0 else 0.0),))
-        w = self._Kd.dot(y) - self._KA.dot(neighbor_values.reshape(-1))
-        nw = math.sqrt(w.dot(w))
-        return w * (self.c1 + self.c2 / nw) if nw > 0.0 else w * self.c1
+            return (self.c1 * w + (self.c2 * w / nw if nw > 0.0 else 0.0),)
+        w = self._wf(y, neighbor_values)
+        nw = math.sqrt(sum(map(mul, w, w)))
+        f = self.c1 + self.c2 / nw if nw > 0.0 else self.c1
+        return tuple([x * f for x in w])
 
 
 class StaticLaw(_FollowerLaw):
@@ -315,17 +363,18 @@ class StaticLaw(_FollowerLaw):
         super().__init__(agent, neighbors, weights, K)
         self.c1, self.c2, self.kappa = float(c1), float(c2), float(kappa)
 
-    def _u(self, own: np.ndarray, V: np.ndarray) -> np.ndarray:
+    def _u(self, own, V) -> tuple[float, ...]:
         kappa = self.kappa
         if self._p1:
-            w = float(self._kd1.dot(own)) - float(np.vdot(self._ka1, V))
+            w = self._wf(own, V)
             nw = abs(w)
-            return np.array(((self.c1 + self.c2 / (nw if nw > kappa else kappa)) * w,))
-        w = self._Kd.dot(own) - self._KA.dot(V.reshape(-1))
-        nw = math.sqrt(w.dot(w))
-        return w * (self.c1 + self.c2 / (nw if nw > kappa else kappa))
+            return ((self.c1 + self.c2 / (nw if nw > kappa else kappa)) * w,)
+        w = self._wf(own, V)
+        nw = math.sqrt(sum(map(mul, w, w)))
+        f = self.c1 + self.c2 / (nw if nw > kappa else kappa)
+        return tuple([x * f for x in w])
 
-    def command(self, t: float, y: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
+    def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         return self._u(y, neighbor_values)
 
 
@@ -339,7 +388,7 @@ class AdaptiveLaw(_FollowerLaw):
     With the designed ``Gamma = K^T K`` (Theorem 3), ``e^T Gamma e = ||w||^2`` is used (one dot fewer).
     """
 
-    __slots__ = ("kappa", "phi", "tau", "Gamma", "d", "d0", "_s", "_gamma_is_KK", "_hd", "_ad", "_bd")
+    __slots__ = ("kappa", "phi", "tau", "Gamma", "d", "d0", "_s", "_gamma_is_KK", "_grows", "_hd", "_ad", "_bd")
 
     def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray,
                  Gamma: np.ndarray, kappa: float, phi: float, tau: float, d0: float) -> None:
@@ -348,6 +397,7 @@ class AdaptiveLaw(_FollowerLaw):
         if not (self.kappa > 0 and self.phi > 0 and self.tau > 0):
             raise DesignError(f"follower {agent}: kappa, phi, tau must be > 0 (got {kappa}, {phi}, {tau})")
         self.Gamma = np.asarray(Gamma, float)
+        self._grows = _rows(self.Gamma)
         KK = self.K.T @ self.K
         self._gamma_is_KK = bool(np.allclose(self.Gamma, KK, rtol=1e-12, atol=1e-14 * max(1.0, np.abs(KK).max())))
         self.d0 = float(d0)
@@ -357,29 +407,30 @@ class AdaptiveLaw(_FollowerLaw):
         self._ad = 1.0
         self._bd = 0.0
 
-    def _u(self, own: np.ndarray, V: np.ndarray) -> np.ndarray:
+    def _u(self, own, V) -> tuple[float, ...]:
         d = self.d
         kappa = self.kappa
         if self._p1 and self._gamma_is_KK:
-            w = float(self._kd1.dot(own)) - float(np.vdot(self._ka1, V))
+            w = self._wf(own, V)
             nw = abs(w)
             self._s = nw * nw + nw
             dn = d * nw
-            return np.array((d * w + (d * w / nw if dn > kappa else d * d * w / kappa),))
+            return (d * w + (d * w / nw if dn > kappa else d * d * w / kappa),)
         if self._gamma_is_KK:
-            w = self._Kd.dot(own) - self._KA.dot(V.reshape(-1))
-            nw2 = float(w.dot(w))
+            w = self._wf(own, V)
+            nw2 = sum(map(mul, w, w))
             nw = math.sqrt(nw2)
             self._s = nw2 + nw
         else:  # hand-given Gamma != K^T K: the quadratic form needs e itself
-            e = self._deg * own - self.weights.dot(V)
-            w = self.K.dot(e)
-            nw = math.sqrt(float(w.dot(w)))
-            self._s = float(e.dot(self.Gamma.dot(e))) + nw
+            e = self._e(own, V)
+            w = [sum(map(mul, k, e)) for k in self._krows]
+            nw = math.sqrt(sum(map(mul, w, w)))
+            self._s = sum(map(mul, e, [sum(map(mul, g, e)) for g in self._grows])) + nw
         dn = d * nw
-        return w * (d + (d / nw if dn > kappa else d * d / kappa))
+        f = d + (d / nw if dn > kappa else d * d / kappa)
+        return tuple([x * f for x in w])
 
-    def command(self, t: float, y: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
+    def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         return self._u(y, neighbor_values)
 
     def _advance_d(self, h: float) -> None:
@@ -388,7 +439,7 @@ class AdaptiveLaw(_FollowerLaw):
             self._hd = h
         self.d = self._ad * self.d + self._bd * self._s
 
-    def advance(self, h: float, y: np.ndarray, u: np.ndarray) -> None:
+    def advance_values(self, h: float, y, u) -> None:
         self._advance_d(h)
 
     def internals(self) -> dict[str, np.ndarray | float]:
@@ -415,7 +466,7 @@ class ObserverLaw(_ObserverMixin, StaticLaw):
     ``e_i = sum_j a_ij (v_i - v_j)``; the exchanged value is ``v_i`` (it does not depend on ``y_i(t_k)``).
     """
 
-    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_Mzoh", "_zoh_cache")
+    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache")
 
     def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray, c1: float,
                  c2: float, kappa: float, A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray,
@@ -423,14 +474,13 @@ class ObserverLaw(_ObserverMixin, StaticLaw):
         StaticLaw.__init__(self, agent, neighbors, weights, K, c1, c2, kappa)
         self._init_observer(A, B, C, L, v0)
 
-    def exchanged(self, y: np.ndarray) -> np.ndarray:
+    def exchanged_values(self, y):
         return self._v
 
-    def command(self, t: float, y: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
+    def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         return self._u(self._v, neighbor_values)
 
-    def advance(self, h: float, y: np.ndarray, u: np.ndarray) -> None:
-        self._advance_v(h, y, u)
+    advance_values = _ObserverMixin._advance_v  # (h, y, u): the observer is the only internal state
 
     internals = ObserverLeaderLaw.internals
     get_state = ObserverLeaderLaw.get_state
@@ -464,7 +514,7 @@ class ObserverAdaptiveLaw(_ObserverMixin, AdaptiveLaw):
     ``internals()`` gives both ``{"v": ..., "d": ...}``; the state vector is ``[v, d]``.
     """
 
-    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_Mzoh", "_zoh_cache")
+    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache")
 
     def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray,
                  Gamma: np.ndarray, kappa: float, phi: float, tau: float, d0: float, A: np.ndarray,
@@ -472,31 +522,31 @@ class ObserverAdaptiveLaw(_ObserverMixin, AdaptiveLaw):
         AdaptiveLaw.__init__(self, agent, neighbors, weights, K, Gamma, kappa, phi, tau, d0)
         self._init_observer(A, B, C, L, v0)
 
-    def exchanged(self, y: np.ndarray) -> np.ndarray:
+    def exchanged_values(self, y):
         return self._v
 
-    def command(self, t: float, y: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
+    def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         return self._u(self._v, neighbor_values)
 
-    def advance(self, h: float, y: np.ndarray, u: np.ndarray) -> None:
+    def advance_values(self, h: float, y, u) -> None:
         self._advance_d(h)
         self._advance_v(h, y, u)
 
     def internals(self) -> dict[str, np.ndarray | float]:
-        return {"v": self._v.copy(), "d": self.d}
+        return {"v": np.array(self._v), "d": self.d}
 
     def get_state(self) -> np.ndarray:
-        return np.concatenate((self._v, [self.d]))
+        return np.array((*self._v, self.d))
 
     def set_state(self, s: np.ndarray) -> None:
         s = np.asarray(s, float).ravel()
         if s.size != self.n + 1:
             raise DesignError(f"ObserverAdaptiveLaw {self.agent}: state is [v, d] (size {self.n + 1}), got {s.size}")
-        self._v = s[: self.n].copy()
+        self._set_v(s[: self.n])
         self.d = float(s[self.n])
 
     def reset(self) -> None:
-        self._v = self._v0.copy()
+        self._v = self._v0
         AdaptiveLaw.reset(self)
 
 

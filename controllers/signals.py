@@ -84,7 +84,7 @@ class LeaderSignal:
         self._ph = tuple(ph)
         # hot-path data: one (omega, phase, amplitude-row) tuple per term; p == 1 uses floats
         self._scalar_terms = tuple((o, f, float(a[0])) for o, f, a in zip(om, ph, self._amps))
-        self._rows = tuple((o, f, a) for o, f, a in zip(om, ph, self._amps))
+        self._rows = tuple((o, f, tuple(a.tolist())) for o, f, a in zip(om, ph, self._amps))
 
     @classmethod
     def from_spec(cls, spec: Iterable[Mapping[str, Any] | SignalTerm], p: int = 1) -> "LeaderSignal":
@@ -101,14 +101,19 @@ class LeaderSignal:
             s += a * math.sin(om * t + ph)
         return s
 
+    def values(self, t: float) -> tuple[float, ...]:
+        """``w(t)`` as a tuple of p floats (the laws' float arithmetic)."""
+        if self.p == 1:
+            return (self.scalar(t),)
+        out = [0.0] * self.p
+        for om, ph, a in self._rows:
+            s = math.sin(om * t + ph)
+            out = [o + ai * s for o, ai in zip(out, a)]
+        return tuple(out)
+
     def __call__(self, t: float) -> np.ndarray:
         """``w(t)`` as a new array of length p."""
-        if self.p == 1:
-            return np.array((self.scalar(t),))
-        out = np.zeros(self.p)
-        for om, ph, a in self._rows:
-            out += a * math.sin(om * t + ph)
-        return out
+        return np.array(self.values(t))
 
     def sup_norm_bound(self) -> float:
         """``sum_k ||a_k||`` >= ``sup_t ||w(t)||`` (triangle inequality)."""

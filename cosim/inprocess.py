@@ -9,6 +9,7 @@ same operations in the same order, so the two logs agree to round-off.
 from __future__ import annotations
 
 import math
+import operator
 import time
 import uuid
 from dataclasses import dataclass
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from controllers.laws import AgentLaw
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
@@ -68,29 +70,37 @@ class _Agent:
 
 
 class SignalRecorder:
-    """Registers the per-agent channels and writes one recorded step (an observer: only watches)."""
+    """Registers the per-agent channels and writes one recorded step (an observer: only watches).
+
+    Values may be tuples or arrays of floats; each channel has a precompiled writer
+    (:meth:`RunLogWriter.sample_writer`).
+    """
 
     def __init__(self, log: RunLogWriter, names: list[str], plants: dict[str, Plant], laws: dict[str, AgentLaw]):
         self.log = log
         self.ch = {}
+        self._w = {}
         for name in names:
-            chans = {sig: log.channel(name, sig) for sig in ("y", "u", "v")}
-            if plants[name].n_states:
-                chans["x"] = log.channel(name, "x")
-            if "d" in laws[name].internals():
-                chans["d"] = log.channel(name, "d")
+            plant, law = plants[name], laws[name]
+            dims = {"y": plant.n_outputs, "u": plant.n_inputs, "v": law.exchange_dim}
+            if plant.n_states:
+                dims["x"] = plant.n_states
+            if "d" in law.internals():
+                dims["d"] = 1
+            chans = {sig: log.channel(name, sig) for sig in dims}
             self.ch[name] = chans
+            w = {sig: log.sample_writer(chans[sig], dim) for sig, dim in dims.items()}
+            self._w[name] = (w["y"], w["u"], w["v"], w.get("x"), w.get("d"))
 
     def record(self, t_ns: int, name: str, y, u, v, x, d) -> None:
-        c = self.ch[name]
-        w = self.log.write_sample
-        w(c["y"], t_ns, y)
-        w(c["u"], t_ns, u)
-        w(c["v"], t_ns, v)
-        if x is not None and "x" in c:
-            w(c["x"], t_ns, x)
-        if d is not None and "d" in c:
-            w(c["d"], t_ns, d)
+        wy, wu, wv, wx, wd = self._w[name]
+        wy(t_ns, y)
+        wu(t_ns, u)
+        wv(t_ns, v)
+        if x is not None and wx is not None:
+            wx(t_ns, x)
+        if d is not None and wd is not None:
+            wd(t_ns, (d,))
 
 
 def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool | None = None,
@@ -98,11 +108,14 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                   on_step: Callable[[int], None] | None = None) -> RunResult:
     """Run scenario ``s`` to its horizon in this process; write the MCAP log to ``out`` if given."""
     run_id = run_id or f"{s.name}-{uuid.uuid4().hex[:8]}"
-    graph = build_graph(s)
-    design = build_design(s, graph)
-    level, advice = check_macro_step(s, design, graph)
+    # offline design on small matrices: one BLAS thread (OpenBLAS's threads cost 100x on 4 x 4 products on a
+    # busy machine; bench/bench_inprocess.py prints the BLAS in use). The stepping loop makes no BLAS calls.
+    with threadpool_limits(limits=1, user_api="blas"):
+        graph = build_graph(s)
+        design = build_design(s, graph)
+        level, advice = check_macro_step(s, design, graph)
+        laws = build_laws(s, design, graph)
     warnings = [advice] if level != "ok" else []
-    laws = build_laws(s, design, graph)
     names = s.agent_names
     every = s.log_every()
     steps, h_ns = s.steps, s.h_ns
@@ -127,27 +140,29 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         agents = [_Agent(name, plants[name], laws[name], index[name],
                          np.array([index[j] for j in laws[name].neighbors], dtype=int)) for name in names]
         n = s.model_matrices()["A"].shape[0]
-        V = np.zeros((len(names), n))  # exchanged values v_j(t_k), the only thing neighbours see
-        Y: list[np.ndarray] = [None] * len(names)  # type: ignore[list-item]
+        # the loop passes Python floats (tuples): numpy calls on 2-vectors cost more than their arithmetic
+        V: list = [(0.0,) * n] * len(names)  # exchanged values v_j(t_k), the only thing neighbours see
+        Y: list = [None] * len(names)
         recorder = SignalRecorder(log, names, plants, laws) if log is not None else None
         bar = _progress(steps, progress)
         adaptive = s.spec.law.kind in ADAPTIVE_LAWS
         # bound methods hoisted out of the loop: this loop is the in-process speed
-        hot = [(a.index, a.neighbors, a.plant.get_outputs, a.law.exchanged, a.law.command,
-                a.plant.set_inputs, a.plant.step, a.law.advance) for a in agents]
+        hot = [(a.index, _gather(a.neighbors.tolist()), _output_values(a.plant), a.law.exchanged_values,
+                a.law.command_values, a.plant.set_inputs, a.plant.step, a.law.advance_values) for a in agents]
+        state_of = [_state_values(a.plant) for a in agents]
         for k in range(steps + 1):
             t_ns = k * h_ns
             t = t_ns * 1e-9
-            for i, _, get_outputs, exchanged, _, _, _, _ in hot:
-                y = get_outputs()
+            for i, _, output_values, exchanged, _, _, _, _ in hot:
+                y = output_values()
                 Y[i] = y
                 V[i] = exchanged(y)
             sample = k % every == 0 or k == steps  # recorded (with a log) and checked for divergence
             record = sample and recorder is not None
             if sample:
-                U = [command(t, Y[i], V[nb]) for i, nb, _, _, command, _, _, _ in hot]
+                U = [command(t, Y[i], gather(V)) for i, gather, _, _, command, _, _, _ in hot]
                 for a, u in zip(agents, U):
-                    x = a.plant.get_state()
+                    x = state_of[a.index]()
                     d = a.law.internals().get("d") if adaptive else None
                     _check_finite(a.name, k, t, Y[a.index], u, x, d)
                     if record:
@@ -161,9 +176,9 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                     step(t_ns, h_ns)
                     advance(h, Y[i], u)
             else:
-                for i, nb, _, _, command, set_inputs, step, advance in hot:
+                for i, gather, _, _, command, set_inputs, step, advance in hot:
                     y = Y[i]
-                    u = command(t, y, V[nb])
+                    u = command(t, y, gather(V))
                     set_inputs(u)
                     step(t_ns, h_ns)
                     advance(h, y, u)
@@ -175,7 +190,8 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         if bar is not None:
             bar.close()
         wall = time.perf_counter() - wall0
-        states = {a.name: (a.plant.get_state() if a.plant.n_states else Y[a.index]) for a in agents}
+        states = {a.name: (a.plant.get_state() if a.plant.n_states else np.asarray(Y[a.index], dtype=float))
+                  for a in agents}
         gains = {a.name: float(a.law.internals()["d"]) for a in agents if "d" in a.law.internals()}
         final, distance = final_summary(states, gains, s.followers, s.leaders)
         result = RunResult(steps=steps, wall_s=wall, final=final, hull_distance_final=distance,
@@ -202,11 +218,32 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
 def _check_finite(agent: str, k: int, t: float, y, u, x, d) -> None:
     # one sum per signal: it is non-finite exactly when an entry is (or the loop overflowed)
     for sig, val in (("y", y), ("u", u), ("x", x)):
-        if val is not None and not math.isfinite(val.sum()):
+        if val is not None and not math.isfinite(sum(val)):
             raise DivergenceError(f"agent {agent}: {sig} is not finite at step {k} (t = {t:g} s): the loop "
                                   "diverged (macro step too large for the law's gain?)")
     if d is not None and not math.isfinite(d):
         raise DivergenceError(f"agent {agent}: adaptive gain d is not finite at step {k} (t = {t:g} s)")
+
+
+def _gather(idx: list[int]) -> Callable[[list], tuple]:
+    """``V -> (V[j] for j in idx)`` as one C call (the neighbours' exchanged values, in law order)."""
+    if not idx:  # a leader
+        return lambda V: ()
+    if len(idx) == 1:
+        j = idx[0]
+        return lambda V: (V[j],)
+    return operator.itemgetter(*idx)
+
+
+def _output_values(plant: Plant) -> Callable[[], object]:
+    """The plant's outputs as floats: its tuple fast path if it has one, else the Plant API's array."""
+    return getattr(plant, "output_values", plant.get_outputs)
+
+
+def _state_values(plant: Plant) -> Callable[[], object]:
+    if not plant.n_states:
+        return lambda: None
+    return getattr(plant, "state_values", plant.get_state)
 
 
 def _progress(total: int, enabled: bool | None):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import struct
 from array import array
+from collections.abc import Callable, Sequence
 
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -87,12 +88,78 @@ class FastChunkBuilder:
         buf += data
         self.num_messages += 1
 
+    def add_record(self, cid: int, t: int, record: bytes) -> None:
+        """A whole MESSAGE record packed by the caller (:func:`sample_writer`): index and times only."""
+        if self.num_messages == 0:
+            self.message_start_time = t
+            self.message_end_time = t
+        elif t < self.message_start_time:
+            self.message_start_time = t
+        elif t > self.message_end_time:
+            self.message_end_time = t
+        idx = self.message_indices.get(cid)
+        if idx is None:
+            idx = self.message_indices[cid] = _FastMessageIndex(cid)
+        buf = self._buf
+        idx.entries.append(t)
+        idx.entries.append(len(buf))
+        buf += record
+        self.num_messages += 1
+
     def reset(self) -> None:
         self._buf.clear()
         self.message_indices = {}
         self.message_start_time = 0
         self.message_end_time = 0
         self.num_messages = 0
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def sample_writer(writer, channel_id: int, dim: int) -> Callable[[int, Sequence[float]], None] | None:
+    """A function ``write(t_ns, values)`` adding one ``cosim.Sample`` of ``dim`` float64 values on
+    ``channel_id`` to ``writer`` (an mcap ``Writer`` with a :class:`FastChunkBuilder` installed).
+
+    Same record bytes, statistics and chunking as ``Writer.add_message`` with the payload of
+    :func:`cosim.log.schema.encode_sample`, packed by one precompiled ``struct`` (MESSAGE header, the
+    ``t`` field and the packed doubles) from any float sequence (tuple or array). ``None`` when the
+    writer's internals are not the expected ones (the caller then uses ``add_message``).
+    """
+    cb = getattr(writer, "_Writer__chunk_builder", None)
+    stats = getattr(writer, "_Writer__statistics", None)
+    finalize = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+    if not isinstance(cb, FastChunkBuilder) or stats is None or finalize is None:
+        return None
+    prefix = b"\x12" + _varint(8 * dim)  # field 2 (value), packed, length-delimited
+    data_len = 9 + len(prefix) + 8 * dim
+    pack = struct.Struct(f"<BQHIQQBd{len(prefix)}s{dim}d").pack
+    op, rec_len = Opcode.MESSAGE, 22 + data_len
+    add = cb.add_record
+    counts = stats.channel_message_counts
+
+    def write(t_ns: int, values: Sequence[float]) -> None:
+        if len(values) != dim:
+            raise ValueError(f"channel {channel_id}: {len(values)} values, the channel has {dim}")
+        add(channel_id, t_ns, pack(op, rec_len, channel_id, 0, t_ns, t_ns, 9, t_ns / 1e9, prefix, *values))
+        if stats.message_count == 0 or t_ns < stats.message_start_time:
+            stats.message_start_time = t_ns
+        if t_ns > stats.message_end_time:
+            stats.message_end_time = t_ns
+        counts[channel_id] += 1
+        stats.message_count += 1
+        finalize()
+
+    return write
 
 
 def install(writer) -> bool:

@@ -10,7 +10,7 @@ import time
 import traceback
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -25,6 +25,7 @@ from .schema import (
     sample_value_prefix,
 )
 from ._fast_chunk import install as install_fast_chunks
+from ._fast_chunk import sample_writer
 from .schema import _T_PACK  # noqa: PLC2701 - the hot path packs (tag, t) itself
 
 LOG_FORMAT = "1"
@@ -208,6 +209,23 @@ class RunLogWriter:
         data = _T_PACK(9, t_ns / 1e9) + sample_value_prefix(values.shape[0]) + values.tobytes()
         self._w.add_message(channel_id, t_ns, data, t_ns)
         self._last_t_ns = t_ns
+
+    def sample_writer(self, channel_id: int, dim: int) -> Callable[[int, Sequence[float]], None]:
+        """``write(t_ns, values)`` for one channel of ``dim`` values: the recorders' hot path.
+
+        Writes the same message as :meth:`write_sample` from a tuple or array of floats, with the record
+        packed by one precompiled ``struct`` when the fast chunk builder is installed.
+        """
+        self._check_open()
+        fast = sample_writer(self._w, channel_id, int(dim)) if self.fast_chunks else None
+        if fast is None:
+            return lambda t_ns, values: self.write_sample(channel_id, t_ns, values)
+
+        def write(t_ns: int, values: Sequence[float]) -> None:
+            fast(t_ns, values)
+            self._last_t_ns = t_ns
+
+        return write
 
     def write_timing(self, t_ns: int, step: int, wall: float, compute: float, lateness: float) -> None:
         """One ``cosim.Timing`` on ``/run/timing``.

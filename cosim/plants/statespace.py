@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from controllers.floatops import affine
+
 
 def zoh_discretize(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH discretisation: Phi = e^{A h}, Gamma = int_0^h e^{A s} ds B (Van Loan's block exponential)."""
@@ -17,7 +19,13 @@ def zoh_discretize(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, 
 
 
 class StateSpacePlant:
-    """The reference backend: exact for inputs held over the step, so any step size is exact."""
+    """The reference backend: exact for inputs held over the step, so any step size is exact.
+
+    The state is kept as a tuple of Python floats and stepped with precomputed rows of ``[Phi, Gamma]``
+    (:mod:`controllers.floatops`: numpy calls on 2 x 2 arrays cost more than the arithmetic). ``output_values`` / ``state_values``
+    give tuples (the in-process runner's fast path); ``get_outputs`` / ``get_state`` the same numbers
+    as arrays (the Plant API).
+    """
 
     def __init__(self, name: str, A, B, C, D=None, x0=None) -> None:
         self.name = name
@@ -30,37 +38,62 @@ class StateSpacePlant:
         self.x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).reshape(n)
         self.n_states, self.n_inputs, self.n_outputs = n, p, q
         self._has_d = bool(np.any(self.D))
-        # y = x needs no multiply: the common state-feedback case stays cheap in the hot loop
+        # y = x needs no arithmetic: the common state-feedback case stays cheap in the hot loop
         self._y_is_x = not self._has_d and self.C.shape == (n, n) and np.array_equal(self.C, np.eye(n))
-        self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        # y = [C, D] [x; u] and x_{k+1} = [Phi, Gamma] [x_k; u_k], compiled to float arithmetic
+        self._yf = affine(np.hstack([self.C, self.D]), (("x", n), ("u", p))) if self._has_d else \
+            affine(self.C, (("x", n),))
+        self._cache: dict[int, object] = {}
         self._h_ns = -1
+        self._stepf = None
         self.reset()
 
     def reset(self) -> None:
-        self.x = self.x0.copy()
-        self.u = np.zeros(self.n_inputs)
+        self._x = tuple(self.x0.tolist())
+        self._u = (0.0,) * self.n_inputs
 
-    def set_inputs(self, u: np.ndarray) -> None:
-        self.u = u if type(u) is np.ndarray and u.shape == (self.n_inputs,) else \
-            np.asarray(u, dtype=float).reshape(self.n_inputs)
+    @property
+    def x(self) -> np.ndarray:
+        return np.array(self._x)
+
+    @property
+    def u(self) -> np.ndarray:
+        return np.array(self._u)
+
+    def set_inputs(self, u) -> None:
+        if type(u) is not tuple:  # the laws hand tuples; anything else goes through numpy once
+            u = tuple(np.asarray(u, dtype=float).ravel().tolist())
+        if len(u) != self.n_inputs:
+            raise ValueError(f"agent {self.name!r}: set_inputs got {len(u)} values for {self.n_inputs} input(s)")
+        self._u = u
+
+    def output_values(self) -> tuple[float, ...]:
+        """``y = C x + D u`` as a tuple (``x`` itself when ``y = x``: tuples are never mutated)."""
+        if self._y_is_x:
+            return self._x
+        if self._has_d:
+            return self._yf(self._x, self._u)
+        return self._yf(self._x)
+
+    def state_values(self) -> tuple[float, ...]:
+        return self._x
 
     def get_outputs(self) -> np.ndarray:
-        if self._y_is_x:
-            return self.x  # step() rebinds self.x, so the caller's reference stays y(t_k)
-        y = self.C @ self.x
-        return y + self.D @ self.u if self._has_d else y
+        return np.array(self.output_values())
 
     def get_state(self) -> np.ndarray:
-        return self.x.copy()
+        return np.array(self._x)
 
     def step(self, t_ns: int, h_ns: int) -> None:
         if h_ns != self._h_ns:
-            disc = self._cache.get(h_ns)
-            if disc is None:
-                disc = self._cache[h_ns] = zoh_discretize(self.A, self.B, h_ns * 1e-9)
-            self._phi, self._gam = disc
+            f = self._cache.get(h_ns)
+            if f is None:
+                phi, gam = zoh_discretize(self.A, self.B, h_ns * 1e-9)
+                f = self._cache[h_ns] = affine(np.hstack([phi, gam]), (("x", self.n_states), ("u", self.n_inputs)))
+            self._stepf = f
             self._h_ns = h_ns
-        self.x = self._phi @ self.x + self._gam @ self.u
+        self._x = self._stepf(self._x, self._u)
 
     def close(self) -> None:
         pass
+
