@@ -27,9 +27,10 @@ Hence (choices documented here):
 
 A-priori ``d_max`` for the adaptive laws (if not given): ``max(d0, 2 beta)`` with
 ``beta = max(max_j gamma_j, 1 / lambda_min(L1))``, gamma_j of the leaders' state-feedback inputs
-(``Design.gammas_state``; for the observer kinds these exclude the observer transient) (Theorem 3: the gains settle near the level beta
+(``Design.gammas_state``, bounds over all time, so the verdict does not depend on the horizon; for the
+observer kinds these exclude the observer transient) (Theorem 3: the gains settle near the level beta
 the proof needs; the transient overshoot on the paper example is about 2x: observed max d = 10.2 with
-the auto design, 14.6 with the paper's K, 9.2 for the observer-adaptive law, beta = 4.94). It is an estimate, not a bound: pass
+the auto design, 14.6 with the paper's K, 9.2 for the observer-adaptive law, beta = 4.71). It is an estimate, not a bound: pass
 ``d_max`` measured from a previous run to sharpen the advice.
 
 Calibration (paper example, kappa = 0.1, auto design): static faithful at 1e-3 and refused at 1e-2;

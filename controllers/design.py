@@ -40,7 +40,7 @@ from .errors import (
     UnstabilizableError,
 )
 from .graph import ContainmentGraph
-from .signals import LeaderSignal, leader_input_bound
+from .signals import LeaderSignal, leader_input_analysis
 
 __all__ = [
     "LAW_KINDS",
@@ -50,6 +50,8 @@ __all__ = [
     "design_containment",
     "solve_lmi",
     "P_from_K",
+    "P_minimising_bound",
+    "bound_metric",
     "lmi_margin",
     "alpha_of",
     "gains_from_P",
@@ -65,6 +67,9 @@ STATE_FEEDBACK_KINDS = ("discontinuous", "static", "adaptive")
 OBSERVER_KINDS = ("observer", "observer_adaptive")
 FIXED_GAIN_KINDS = ("discontinuous", "static", "observer")
 ADAPTIVE_KINDS = ("adaptive", "observer_adaptive")
+P_FOR_K = ("min_bound", "centre")
+GAMMA_MARGIN = 1.05  # default safety factor of c2 = "auto" over max_j gamma_j (a design option)
+GAMMA_RTOL = 1e-6    # relative accuracy of the certified gamma_j (leader_input_analysis)
 
 _SOLVERS = ("CLARABEL", "SCS")
 
@@ -232,7 +237,8 @@ def solve_lmi(A: np.ndarray, B: np.ndarray, margin: float = 1e-6) -> np.ndarray:
         raise InfeasibleLMIError(
             f"LMI (7) A P + P A^T - 2 B B^T <= -{margin:g} I has no solution with t I <= P <= I "
             f"(stage 1, solver status {status}, best t = {None if t.value is None else float(t.value):.3g}). "
-            "Fix: lower `margin`, or rescale the model (very fast open-loop modes need tiny P)."
+            "Fix: lower `margin`, or rescale the model (very fast open-loop modes need tiny P).",
+            status=status,
         )
     t1 = max(margin, 0.5 * float(t.value))
     P2 = cp.Variable((n, n), symmetric=True)
@@ -247,7 +253,8 @@ def solve_lmi(A: np.ndarray, B: np.ndarray, margin: float = 1e-6) -> np.ndarray:
         if lmi_margin(A, B, Pv) < margin:
             raise InfeasibleLMIError(
                 f"LMI (7): analytic-centre stage failed ({status2}) and the stage-1 point has margin "
-                f"{lmi_margin(A, B, Pv):.3g} < {margin:g}. Fix: lower `margin`."
+                f"{lmi_margin(A, B, Pv):.3g} < {margin:g}. Fix: lower `margin`.",
+                status=status2,
             )
     return Pv
 
@@ -277,14 +284,15 @@ def P_from_K(A: np.ndarray, B: np.ndarray, K: np.ndarray, margin: float = 1e-9) 
         raise InfeasibleLMIError(
             f"the given K = {K.tolist()} is not -B^T P^-1 for any P > 0 solving LMI (7) "
             f"(solver status {status}, best margin {None if t.value is None else float(t.value):.3g}). "
-            "Fix: use K = 'auto' or a K from a solution of (7)."
+            "Fix: use K = 'auto' or a K from a solution of (7).",
+            status=status,
         )
     t1 = 0.5 * float(t.value)
     X2 = cp.Variable((n, n), symmetric=True)
     lmi2 = X2 @ A + A.T @ X2 - 2.0 * KK
     obj = cp.log_det(-lmi2 - t1 * I) + cp.log_det(X2 - t1 * I) + cp.log_det(mu * I - X2)
     prob2 = cp.Problem(cp.Maximize(obj), [B.T @ X2 == -K])
-    _solve(prob2, "K-LMI centre")
+    status2 = _solve(prob2, "K-LMI centre")
     Xv = X2.value if X2.value is not None else X.value
     Xv = _sym(np.asarray(Xv))
     # enforce B^T X = -K exactly against solver tolerance: symmetric projection onto the affine set
@@ -293,7 +301,110 @@ def P_from_K(A: np.ndarray, B: np.ndarray, K: np.ndarray, margin: float = 1e-9) 
     Xv = _sym(Xv + Bp @ R + (Bp @ R).T - Bp @ B.T @ Bp @ R)
     P = _sym(np.linalg.inv(Xv))
     if lmi_margin(A, B, P) <= 0:
-        raise InfeasibleLMIError(f"the given K = {K.tolist()}: recovered P violates LMI (7) (margin {lmi_margin(A, B, P):.3g})")
+        raise InfeasibleLMIError(f"the given K = {K.tolist()}: recovered P violates LMI (7) (margin {lmi_margin(A, B, P):.3g})",
+                                 status=status2)
+    return P
+
+
+def _sym_nullspace_basis(B: np.ndarray) -> list[np.ndarray]:
+    """A basis of ``{N = N^T : B^T N = 0}``: the directions along which ``B^T X = -K`` leaves X free."""
+    n, p = B.shape
+    idx = [(a, b) for a in range(n) for b in range(a, n)]
+    cols = []
+    for a, b in idx:
+        E = np.zeros((n, n)); E[a, b] = E[b, a] = 1.0
+        cols.append((B.T @ E).ravel())
+    Mmap = np.array(cols).T  # (p n) x (number of symmetric entries)
+    _, sv, vh = np.linalg.svd(Mmap)
+    rank = int((sv > 1e-12 * max(1.0, sv[0] if sv.size else 1.0)).sum())
+    basis = []
+    for v in vh[rank:]:
+        N = np.zeros((n, n))
+        for c, (a, b) in zip(v, idx):
+            N[a, b] = N[b, a] = c
+        basis.append(N)
+    return basis
+
+
+def bound_metric(A: np.ndarray, B: np.ndarray, P: np.ndarray, which: str, rho: float | None = None) -> float:
+    """What a residual-set bound depends on through P (``inf`` if P violates (7)):
+
+    * ``"D1"``: ``lambda_max(P) / alpha`` (Theorem 2, eq. (d));
+    * ``"D2"``: ``lambda_max(P) / (alpha - rho)`` (Theorem 3, eq. (d2k) corrected; ``inf`` if ``alpha <= rho``);
+    * ``"D2_rigorous"``: ``lambda_max(P) / min(alpha, rho)`` (:func:`theorem3_bound`'s rigorous form).
+    """
+    P = _sym(P)
+    ev = np.linalg.eigvalsh(P)
+    m = lmi_margin(A, B, P)
+    if ev[0] <= 0 or m <= 0:
+        return math.inf
+    alpha = m / ev[-1]
+    if which == "D1":
+        return float(ev[-1] / alpha)
+    if which in ("D2", "D2_rigorous"):
+        if rho is None:
+            raise DesignError(f"bound_metric: {which} needs rho = min_i phi_i tau_i")
+        if which == "D2":
+            return float(ev[-1] / (alpha - rho)) if alpha > rho else math.inf
+        return float(ev[-1] / min(alpha, rho))
+    raise DesignError(f"bound_metric: which = {which!r}; use 'D1', 'D2' or 'D2_rigorous'")
+
+
+def P_minimising_bound(A: np.ndarray, B: np.ndarray, K: np.ndarray, which: str = "D1",
+                       rho: float | None = None, P_start: np.ndarray | None = None) -> np.ndarray:
+    """Among all P solving LMI (7) with ``K = -B^T P^{-1}`` (a hand-given K), the one minimising the
+    reported residual-set bound (:func:`bound_metric`: D1 of Theorem 2 or D2 of Theorem 3).
+
+    With ``X = P^{-1}``, the admissible family is ``X = X_c + sum_i theta_i N_i`` (``X_c`` from
+    :func:`P_from_K`, ``N_i`` a basis of the symmetric N with ``B^T N = 0``) intersected with
+    ``X > 0``, ``X A + A^T X - 2 K^T K < 0``. One free direction (n = 2, p = 1, as in the paper): a
+    global search on the feasible interval (a grid, then a bounded 1-D minimisation around the best
+    point). More: Nelder-Mead from ``X_c``. The bounds depend on P only through ``lambda_max(P)`` and
+    ``alpha``, so the law (which uses K only) is unchanged.
+    """
+    from scipy.optimize import minimize, minimize_scalar
+
+    A = _mat(A, "A"); n = A.shape[0]; B = _mat(B, "B", (n, None)); K = _mat(K, "K", (B.shape[1], n))
+    Pc = P_from_K(A, B, K) if P_start is None else _sym(np.asarray(P_start, float))
+    Xc = _sym(np.linalg.inv(Pc))
+    basis = _sym_nullspace_basis(B)
+    if not basis:
+        return Pc
+
+    def X_of(theta) -> np.ndarray:
+        return Xc + sum(t * N for t, N in zip(np.atleast_1d(theta), basis))
+
+    def f(theta) -> float:
+        X = X_of(theta)
+        if np.linalg.eigvalsh(X)[0] <= 0:
+            return math.inf
+        return bound_metric(A, B, np.linalg.inv(X), which, rho)
+
+    scale = float(np.linalg.norm(Xc, 2))
+    if len(basis) == 1:
+        edges = []
+        for sign in (-1.0, 1.0):  # feasible interval along the one direction, by doubling then bisection
+            lo, hi = 0.0, 1e-6 * scale
+            while math.isfinite(f(sign * hi)) and hi < 1e12 * scale:
+                lo, hi = hi, 2.0 * hi
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if math.isfinite(f(sign * mid)) else (lo, mid)
+            edges.append(sign * lo)
+        grid = np.linspace(edges[0], edges[1], 401)
+        vals = np.array([f(t) for t in grid])
+        k = int(np.argmin(vals))
+        a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        res = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": 1e-10 * max(1.0, abs(b - a))})
+        theta = res.x if res.fun <= vals[k] else grid[k]
+    else:
+        res = minimize(f, np.zeros(len(basis)), method="Nelder-Mead",
+                       options={"xatol": 1e-9 * scale, "fatol": 1e-12, "maxiter": 4000,
+                                "initial_simplex": None})
+        theta = res.x if res.fun <= f(np.zeros(len(basis))) else np.zeros(len(basis))
+    P = _sym(np.linalg.inv(X_of(theta)))
+    if not f(theta) <= f(np.zeros(len(basis))) or lmi_margin(A, B, P) <= 0:
+        return Pc
     return P
 
 
@@ -446,6 +557,7 @@ class Design:
     bounds: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     gammas_state: dict[str, float] = field(default_factory=dict)
+    gamma_margin: float = GAMMA_MARGIN
 
     @property
     def n(self) -> int:
@@ -481,6 +593,7 @@ class Design:
             bounds=dict(d.get("bounds", {})),
             notes=list(d.get("notes", [])),
             gammas_state={str(k): float(v) for k, v in d.get("gammas_state", {}).items()},
+            gamma_margin=float(d.get("gamma_margin", GAMMA_MARGIN)),
         )
 
 
@@ -499,71 +612,17 @@ def _per_follower(value: float | Mapping[str, float], followers: Sequence[str], 
     return out
 
 
-def design_containment(
-    A: np.ndarray,
-    B: np.ndarray,
-    C: np.ndarray | None,
-    graph: ContainmentGraph,
-    law_kind: str,
-    *,
-    kappa: float = 0.1,
-    phi: float | Mapping[str, float] = 0.005,
-    tau: float | Mapping[str, float] = 5.0,
-    leaders: Mapping[str, tuple] | None = None,
-    t_end: float = 50.0,
-    K: np.ndarray | None = None,
-    Gamma: np.ndarray | None = None,
-    P: np.ndarray | None = None,
-    L: np.ndarray | None = None,
-    c1: float | str = "auto",
-    c2: float | str = "auto",
-    c1_factor: float = 1.0,
-    observer_poles: Sequence[complex] | None = None,
-    lmi_margin_min: float = 1e-6,
-    d0: float | Mapping[str, float] = 1.0,
-) -> Design:
-    """Design a containment law of the paper (Theorems 1-4) and its residual-set bounds.
-
-    Parameters
-    ----------
-    A, B, C:
-        Agent model eq. (1). ``C`` is used by the observer kinds (``None`` or ``I`` for state feedback).
-    graph:
-        Validated :class:`ContainmentGraph` (Assumption 1).
-    law_kind:
-        One of :data:`LAW_KINDS`.
-    kappa, phi, tau:
-        Boundary layer width; sigma-modification ``phi_i`` and adaptation rate ``tau_i`` (scalar or
-        per follower) of eq. (acons).
-    leaders:
-        ``{name: (K_j, signal, x0)}`` or ``(K_j, signal, x0, v0)``: leader ``u_j = K_j x_j + w_j(t)``
-        (or ``K_j v_j + w_j`` for the observer kinds). Used for ``gamma_j`` (Assumption 2),
-        ``c2 = "auto"`` and the bounds. May be omitted for the adaptive kinds with ``c2`` unused.
-    t_end:
-        Horizon of ``gamma_j = max ||u_j||`` over ``[0, t_end]``.
-    K, Gamma, P, L:
-        Hand-given matrices (validated): ``P`` must satisfy (7); ``K`` alone is accepted if it equals
-        ``-B^T P^{-1}`` for some P solving (7) (found by :func:`P_from_K`); ``Gamma`` is compared
-        with ``K^T K`` (warning if different); ``L`` must make ``A + L C`` Hurwitz.
-    c1, c2:
-        ``"auto"``: ``c1 = c1_factor / lambda_min(L1)`` (``c1_factor >= 1``), ``c2 = max_j gamma_j``
-        (Theorem 1); a number is checked against these (warning if smaller).
-    observer_poles:
-        Poles of ``A + L C`` for :func:`design_observer` (default there).
-    d0:
-        Initial adaptive gains (only used by the advisor's a-priori estimate; stored in notes).
-    """
+def _check_model(A, B, C, law_kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """A, B, C of eq. (1) validated for ``law_kind`` (state feedback needs ``y = x``)."""
     if law_kind not in LAW_KINDS:
         raise DesignError(f"law kind {law_kind!r} is unknown; use one of {LAW_KINDS}")
     A = _mat(A, "A"); n = A.shape[0]
     if A.shape != (n, n):
         raise DesignError(f"A has shape {A.shape}; it must be square")
-    B = _mat(B, "B", (n, None)); p = B.shape[1]
-    notes: list[str] = []
-    observer = law_kind in OBSERVER_KINDS
+    B = _mat(B, "B", (n, None))
     if C is not None:
         C = _mat(C, "C", (None, n))
-    if observer:
+    if law_kind in OBSERVER_KINDS:
         if C is None:
             raise DesignError(f"law {law_kind!r} needs the output matrix C (q x n); got None")
     elif C is not None and not (C.shape == (n, n) and np.allclose(C, np.eye(n))):
@@ -571,13 +630,18 @@ def design_containment(
             f"law {law_kind!r} is state feedback and needs y = x (C = I_{n}); got C = {C.tolist()}. "
             "Fix: use an observer law ('observer' or 'observer_adaptive') for output feedback."
         )
-    if not kappa > 0:
-        raise DesignError(f"kappa = {kappa} must be > 0 (boundary-layer width of eq. (satu))")
-    followers = list(graph.followers); leader_names = list(graph.leaders)
-    phi_d = _per_follower(phi, followers, "phi")
-    tau_d = _per_follower(tau, followers, "tau")
+    return A, B, C
 
-    # --- P, K, Gamma -------------------------------------------------------
+
+def _bound_for(law_kind: str) -> str:
+    """The residual-set bound a law reports (and a hand-given K's P minimises): D1 or D2 (paper form)."""
+    return "D2" if law_kind in ADAPTIVE_KINDS else "D1"
+
+
+def _design_gains(A, B, P, K, Gamma, law_kind: str, rho: float, P_for_K: str, lmi_margin_min: float,
+                  notes: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P, K and Gamma of Theorems 1 and 3: designed (LMI (7)), or checked when given by hand."""
+    n, p = B.shape
     if P is not None:
         P = _sym(_mat(P, "P", (n, n)))
         if np.linalg.eigvalsh(P)[0] <= 0:
@@ -597,19 +661,26 @@ def design_containment(
             if not np.allclose(K, K_P, rtol=1e-3, atol=1e-6):
                 warnings.warn(
                     f"given K = {K.tolist()} differs from -B^T P^-1 = {K_P.tolist()} of the given P; "
-                    "using the given K, the bounds use the given P", DesignWarning, stacklevel=2)
+                    "using the given K, the bounds use the given P", DesignWarning, stacklevel=3)
             notes.append("P and K given by hand")
     elif K is not None:
         K = _mat(K, "K", (p, n))
         check_stabilizable(A, B)
-        P = P_from_K(A, B, K)
-        notes.append("K given by hand; P recovered by P_from_K (analytic centre of {X = P^-1: B^T X = -K, X A + A^T X - 2K^TK < 0})")
+        if P_for_K not in P_FOR_K:
+            raise DesignError(f"P_for_K = {P_for_K!r}; use one of {P_FOR_K}")
+        Pc = P_from_K(A, B, K)
+        if P_for_K == "centre":
+            P = Pc
+            notes.append("K given by hand; P = analytic centre of {X = P^-1: B^T X = -K, X A + A^T X - 2K^TK < 0}")
+        else:
+            which = _bound_for(law_kind)
+            P = P_minimising_bound(A, B, K, which, rho=rho, P_start=Pc)
+            notes.append(f"K given by hand; P = the solution of (7) with K = -B^T P^-1 minimising the {which} bound "
+                         f"(alpha = {alpha_of(A, B, P):.4g}; the analytic centre has alpha = {alpha_of(A, B, Pc):.4g})")
     else:
         P = solve_lmi(A, B, margin=lmi_margin_min)
         K, _ = gains_from_P(B, P)
         notes.append("P from solve_lmi: max-margin then analytic centre of {A P + P A^T - 2BB^T <= -t1 I, t1 I <= P <= I}")
-    margin = lmi_margin(A, B, P)
-    alpha = alpha_of(A, B, P)
     KK = K.T @ K
     if Gamma is None:
         Gamma = _sym(KK)  # = P^-1 B B^T P^-1 when K = -B^T P^-1 (Theorem 3)
@@ -624,29 +695,39 @@ def design_containment(
         if rel > 1e-3:
             warnings.warn(
                 f"given Gamma differs from K^T K = P^-1 B B^T P^-1 by {rel:.2e} (relative); Theorem 3 assumes "
-                "equality", DesignWarning, stacklevel=2)
+                "equality", DesignWarning, stacklevel=3)
         notes.append(f"Gamma given by hand (relative difference to K^T K: {rel:.2e})")
+    return P, K, Gamma
 
-    # --- observer gain -------------------------------------------------------
+
+def _observer_gain(A, C, L, observer: bool, observer_poles, notes: list[str]) -> np.ndarray | None:
+    """L of eq. (observer) for the observer kinds: given (checked) or by pole placement."""
     if observer:
         if L is not None:
-            L = _mat(L, "L", (n, C.shape[0]))
+            L = _mat(L, "L", (A.shape[0], C.shape[0]))
             _check_observer(A, C, L)
             notes.append("L given by hand")
-        else:
-            L = design_observer(A, C, observer_poles)
-            notes.append(f"L from design_observer, poles {np.linalg.eigvals(A + L @ C).tolist()}")
-    elif L is not None:
+            return L
+        L = design_observer(A, C, observer_poles)
+        notes.append(f"L from design_observer, poles {np.linalg.eigvals(A + L @ C).tolist()}")
+        return L
+    if L is not None:
         notes.append("L given but unused by a state-feedback law")
-        L = None
+    return None
 
-    # --- leaders' input bounds (Assumption 2) ------------------------------
-    gammas: dict[str, float] = {}
-    gammas_state: dict[str, float] = {}  # state-feedback leader bounds (no observer transient), for the advisor
-    leaders = dict(leaders or {})
+
+def _leader_bounds(A, B, C, L, leaders: Mapping[str, tuple], leader_names: list[str], observer: bool
+                   ) -> tuple[dict[str, float], dict[str, float], dict[str, Any]]:
+    """gamma_j of Assumption 2 over all time (:func:`controllers.signals.leader_input_analysis`):
+    ``(gammas, gammas_state, details)``; ``gammas_state`` are the state-feedback bounds (no observer
+    transient), which the macro-step advisor uses."""
+    n, p = B.shape
     unknown = [k for k in leaders if k not in leader_names]
     if unknown:
         raise DesignError(f"leaders {unknown} are not leaders of the graph {leader_names}")
+    gammas: dict[str, float] = {}
+    gammas_state: dict[str, float] = {}
+    details: dict[str, Any] = {}
     for name in leader_names:
         if name not in leaders:
             continue
@@ -656,59 +737,64 @@ def design_containment(
         if not isinstance(sig, LeaderSignal):
             sig = LeaderSignal.from_spec(sig, p=p)
         Kj = _mat(Kj, f"K_{name}", (p, n))
-        gammas_state[name] = leader_input_bound(A, B, Kj, x0, sig, t_end)
+        state = leader_input_analysis(A, B, Kj, x0, sig, name=name)
+        gammas_state[name] = state.gamma
+        details[name] = {"state_feedback": state.to_dict()}
         if observer:
-            gammas[name] = leader_input_bound(A, B, Kj, x0, sig, t_end, C=C, L=L, v0=v0)
+            est = leader_input_analysis(A, B, Kj, x0, sig, C=C, L=L, v0=v0, name=name)
+            gammas[name] = est.gamma
+            details[name]["observer"] = est.to_dict()
         else:
-            gammas[name] = gammas_state[name]
-    have_gamma = len(gammas) == len(leader_names) and len(leader_names) > 0
-    gamma_max = max(gammas.values()) if have_gamma else None
+            gammas[name] = state.gamma
+    return gammas, gammas_state, details
 
-    # --- coupling gains (Theorem 1) ----------------------------------------
-    lam = graph.lambda_min_L1
-    c1_v: float | None = None
-    c2_v: float | None = None
-    if law_kind in FIXED_GAIN_KINDS:
-        if c1_factor < 1.0:
-            raise DesignError(f"c1_factor = {c1_factor} must be >= 1 (Theorem 1: c1 >= 1/lambda_min(L1))")
-        if c1 == "auto":
-            c1_v = c1_factor / lam
-        else:
-            c1_v = float(c1)
-            if c1_v * lam < 1.0 - 1e-12:
-                warnings.warn(f"c1 = {c1_v:.4g} < 1/lambda_min(L1) = {1 / lam:.4g}: Theorem 1's condition fails",
-                              DesignWarning, stacklevel=2)
-        if c2 == "auto":
-            if gamma_max is None:
-                raise DesignError(
-                    "c2 = 'auto' needs every leader's (K_j, signal, x0) to bound its input (Assumption 2); "
-                    f"got leaders {sorted(leaders)} of {leader_names}. Fix: pass `leaders` or a number for c2."
-                )
-            c2_v = gamma_max
-        else:
-            c2_v = float(c2)
-            if gamma_max is not None and c2_v < gamma_max:
-                warnings.warn(f"c2 = {c2_v:.4g} < max_j gamma_j = {gamma_max:.4g}: Theorem 1's condition fails",
-                              DesignWarning, stacklevel=2)
 
-    # --- bounds -------------------------------------------------------------
-    M = graph.M
+def _coupling_gains(law_kind: str, lam: float, gamma_max: float | None, c1, c2, c1_factor: float,
+                    gamma_margin: float, leader_names: list[str], leaders: Mapping[str, tuple]
+                    ) -> tuple[float | None, float | None]:
+    """c1, c2 of Theorem 1: ``c1 >= 1/lambda_min(L1)``, ``c2 >= max_j gamma_j`` (auto: ``gamma_margin`` times it)."""
+    if law_kind not in FIXED_GAIN_KINDS:
+        return None, None
+    if c1_factor < 1.0:
+        raise DesignError(f"c1_factor = {c1_factor} must be >= 1 (Theorem 1: c1 >= 1/lambda_min(L1))")
+    if c1 == "auto":
+        c1_v = c1_factor / lam
+    else:
+        c1_v = float(c1)
+        if c1_v * lam < 1.0 - 1e-12:
+            warnings.warn(f"c1 = {c1_v:.4g} < 1/lambda_min(L1) = {1 / lam:.4g}: Theorem 1's condition fails",
+                          DesignWarning, stacklevel=3)
+    if c2 == "auto":
+        if gamma_max is None:
+            raise DesignError(
+                "c2 = 'auto' needs every leader's (K_j, signal, x0) to bound its input (Assumption 2); "
+                f"got leaders {sorted(leaders)} of {leader_names}. Fix: pass `leaders` or a number for c2."
+            )
+        c2_v = gamma_margin * gamma_max
+    else:
+        c2_v = float(c2)
+        # against the certified bound itself (no margin), with its stated relative accuracy
+        if gamma_max is not None and c2_v < gamma_max * (1.0 - GAMMA_RTOL):
+            warnings.warn(f"c2 = {c2_v:.6g} < max_j gamma_j = {gamma_max:.6g}: Theorem 1's condition fails",
+                          DesignWarning, stacklevel=3)
+    return c1_v, c2_v
+
+
+def _residual_bounds(law_kind: str, P, alpha: float, M: int, kappa: float, gamma_max: float | None,
+                     lam: float, phi: list[float], tau: list[float], observer: bool) -> dict[str, Any]:
+    """The residual sets of Theorems 1-4 as numbers (bounds on ``||xi||``)."""
     bounds: dict[str, Any] = {
         "note": "bounds on ||xi|| (xi = x_f + (L1^-1 L2 (x) I) x_l, eq. (change)); the distance of follower i "
         "to the leaders' convex hull is <= ||xi_i|| <= ||xi||",
         "lambda_max_P": float(np.linalg.eigvalsh(P)[-1]),
     }
-    if have_gamma:
+    if gamma_max is not None:
         beta = max(gamma_max, 1.0 / lam)
         bounds["gamma_max"] = gamma_max
         bounds["theorem1"] = {"xi_norm": 0.0, "formula": "xi -> 0 asymptotically (Theorem 1, discontinuous law)"}
         bounds["theorem2_D1"] = theorem2_bound(P, alpha, M, kappa, gamma_max, lam)
-        bounds["theorem3_D2"] = theorem3_bound(P, alpha, kappa, [phi_d[f] for f in followers],
-                                               [tau_d[f] for f in followers], beta, lam)
-        if observer:
-            obs = "eq. (sdc) and the leaders' observers"
-        else:
-            obs = "the observer laws"
+        bounds["theorem3_D2"] = theorem3_bound(P, alpha, kappa, phi, tau, beta, lam)
+        obs = "eq. (sdc) and the leaders' observers" if observer else "the observer laws"
         bounds["theorem4"] = {
             "xi_norm": None,
             "reason": "Theorem 4 proves uniform ultimate boundedness only. Derived here: the estimation "
@@ -721,11 +807,102 @@ def design_containment(
         }
     else:
         bounds["reason"] = "leaders' (K_j, signal, x0) not given: gamma_j unknown, no residual-set numbers"
-    relevant = {
+    bounds["applies"] = {
         "discontinuous": "theorem1", "static": "theorem2_D1", "adaptive": "theorem3_D2",
         "observer": "theorem4", "observer_adaptive": "theorem4",
     }[law_kind]
-    bounds["applies"] = relevant
+    return bounds
+
+
+def design_containment(
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray | None,
+    graph: ContainmentGraph,
+    law_kind: str,
+    *,
+    kappa: float = 0.1,
+    phi: float | Mapping[str, float] = 0.005,
+    tau: float | Mapping[str, float] = 5.0,
+    leaders: Mapping[str, tuple] | None = None,
+    K: np.ndarray | None = None,
+    Gamma: np.ndarray | None = None,
+    P: np.ndarray | None = None,
+    L: np.ndarray | None = None,
+    c1: float | str = "auto",
+    c2: float | str = "auto",
+    c1_factor: float = 1.0,
+    gamma_margin: float = GAMMA_MARGIN,
+    P_for_K: str = "min_bound",
+    observer_poles: Sequence[complex] | None = None,
+    lmi_margin_min: float = 1e-6,
+    d0: float | Mapping[str, float] = 1.0,
+) -> Design:
+    """Design a containment law of the paper (Theorems 1-4) and its residual-set bounds.
+
+    Parameters
+    ----------
+    A, B, C:
+        Agent model eq. (1). ``C`` is used by the observer kinds (``None`` or ``I`` for state feedback).
+    graph:
+        Validated :class:`ContainmentGraph` (Assumption 1).
+    law_kind:
+        One of :data:`LAW_KINDS`.
+    kappa, phi, tau:
+        Boundary layer width; sigma-modification ``phi_i`` and adaptation rate ``tau_i`` (scalar or
+        per follower) of eq. (acons).
+    leaders:
+        ``{name: (K_j, signal, x0)}`` or ``(K_j, signal, x0, v0)``: leader ``u_j = K_j x_j + w_j(t)``
+        (or ``K_j v_j + w_j`` for the observer kinds). Used for ``gamma_j`` (Assumption 2, bounded over
+        all ``t >= 0``: no horizon), ``c2 = "auto"`` and the bounds. May be omitted for the adaptive
+        kinds with ``c2`` unused.
+    K, Gamma, P, L:
+        Hand-given matrices (validated): ``P`` must satisfy (7); ``K`` alone is accepted if it equals
+        ``-B^T P^{-1}`` for some P solving (7); ``Gamma`` is compared with ``K^T K`` (warning if
+        different); ``L`` must make ``A + L C`` Hurwitz.
+    P_for_K:
+        With K alone by hand, which P of that family: ``"min_bound"`` (default, :func:`P_minimising_bound`
+        for the law's reported bound) or ``"centre"`` (the analytic centre of :func:`P_from_K`).
+    c1, c2, gamma_margin:
+        ``"auto"``: ``c1 = c1_factor / lambda_min(L1)`` (``c1_factor >= 1``), ``c2 = gamma_margin *
+        max_j gamma_j`` (Theorem 1 needs ``c2 >= max_j gamma_j``; the margin, default 1.05, is a safety
+        factor for model error, not needed by the certified bound); a number is checked against
+        ``max_j gamma_j`` itself (warning if smaller).
+    observer_poles:
+        Poles of ``A + L C`` for :func:`design_observer` (default there).
+    d0:
+        Initial adaptive gains (only used by the advisor's a-priori estimate; stored in the bounds).
+    """
+    A, B, C = _check_model(A, B, C, law_kind)
+    if not kappa > 0:
+        raise DesignError(f"kappa = {kappa} must be > 0 (boundary-layer width of eq. (satu))")
+    if not gamma_margin >= 1.0:
+        raise DesignError(f"gamma_margin = {gamma_margin} must be >= 1 (c2 = gamma_margin max_j gamma_j, Theorem 1)")
+    notes: list[str] = []
+    observer = law_kind in OBSERVER_KINDS
+    followers = list(graph.followers); leader_names = list(graph.leaders)
+    phi_d = _per_follower(phi, followers, "phi")
+    tau_d = _per_follower(tau, followers, "tau")
+    rho = min(phi_d[f] * tau_d[f] for f in followers)
+    P, K, Gamma = _design_gains(A, B, P, K, Gamma, law_kind, rho, P_for_K, lmi_margin_min, notes)
+    margin = lmi_margin(A, B, P)
+    alpha = alpha_of(A, B, P)
+    L = _observer_gain(A, C, L, observer, observer_poles, notes)
+    leaders = dict(leaders or {})
+    gammas, gammas_state, gamma_details = _leader_bounds(A, B, C, L, leaders, leader_names, observer)
+    gamma_max = max(gammas.values()) if len(gammas) == len(leader_names) and leader_names else None
+    lam = graph.lambda_min_L1
+    c1_v, c2_v = _coupling_gains(law_kind, lam, gamma_max, c1, c2, c1_factor, gamma_margin, leader_names, leaders)
+    if c2 == "auto" and c2_v is not None:
+        notes.append(f"c2 = gamma_margin * max_j gamma_j = {gamma_margin:g} * {gamma_max:.6g}")
+    bounds = _residual_bounds(law_kind, P, alpha, graph.M, kappa, gamma_max, lam,
+                              [phi_d[f] for f in followers], [tau_d[f] for f in followers], observer)
+    if gamma_details:
+        bounds["leader_inputs"] = {
+            "method": "sup over all t >= 0 of ||u_j(t)||: closed-form steady state plus the decaying transient, "
+            f"certified to a relative {GAMMA_RTOL:g} (controllers.signals.leader_input_analysis); no horizon",
+            **gamma_details,
+        }
     d0_d = _per_follower(d0, followers, "d0") if law_kind in ADAPTIVE_KINDS else {}
     if d0_d:
         bounds["d0"] = d0_d
@@ -733,5 +910,5 @@ def design_containment(
         law_kind=law_kind, A=A, B=B, C=C, P=P, K=K, Gamma=Gamma, alpha=alpha, lmi_margin=margin, L=L,
         c1=c1_v, c2=c2_v, gammas=gammas, lambda_min_L1=lam, hull_weights=graph.hull_weights,
         followers=followers, leaders=leader_names, kappa=float(kappa), phi=phi_d, tau=tau_d,
-        bounds=bounds, notes=notes, gammas_state=gammas_state,
+        bounds=bounds, notes=notes, gammas_state=gammas_state, gamma_margin=float(gamma_margin),
     )

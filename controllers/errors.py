@@ -40,7 +40,15 @@ class DesignError(ControlError):
 
 
 class InfeasibleLMIError(DesignError):
-    """The LMI (7) ``A P + P A^T - 2 B B^T < 0`` (or a derived LMI) has no solution with the margin."""
+    """The LMI (7) ``A P + P A^T - 2 B B^T < 0`` (or a derived LMI) has no solution with the margin.
+
+    :attr:`status` is the solver's status (e.g. ``"CLARABEL: infeasible"``), or ``None`` when no solver
+    was involved (a hand-given P checked directly); the message says it too.
+    """
+
+    def __init__(self, message: str, status: str | None = None) -> None:
+        super().__init__(message)
+        self.status = status
 
 
 class UnstabilizableError(DesignError):

@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
+import scipy.linalg as sla
 
 from .errors import DesignError
 
-__all__ = ["SignalTerm", "LeaderSignal", "leader_input_bound"]
+__all__ = ["SignalTerm", "LeaderSignal", "InputBound", "leader_input_analysis", "leader_input_bound"]
 
 _KINDS = ("sin", "cos", "const")
 
@@ -123,61 +123,179 @@ class LeaderSignal:
         return max(self._om, default=0.0)
 
 
+@dataclass(frozen=True)
+class InputBound:
+    """``gamma_j >= sup_{t >= 0} ||u_j(t)||`` of one leader (Assumption 2) and how it was found.
+
+    ``steady``: bound of the steady-state part (exact for one sinusoid per channel); ``peak`` and
+    ``t_peak``: the largest ``||u_j||`` found on ``[0, t_settle]`` (a value the input reaches);
+    ``t_settle``: after it the decaying transient is below ``tail`` (a Lyapunov bound), so
+    ``||u_j(t)|| <= steady + tail`` for ``t >= t_settle``; ``gamma``: the certified bound, at most
+    ``rtol`` (relative) above ``max(peak, steady + tail)``.
+    """
+
+    gamma: float
+    steady: float
+    peak: float
+    t_peak: float
+    t_settle: float
+    tail: float
+    rtol: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+
+
+def _leader_closed_loop(A, B, K_j, x0, C, L, v0):
+    """``(Acl, Bw, Ku, z0)``: the leader (and its observer) ``z' = Acl z + Bw w``, ``u = Ku z + w``."""
+    A = np.atleast_2d(np.asarray(A, float)); B = np.asarray(B, float).reshape(A.shape[0], -1)
+    n, p = B.shape
+    K_j = np.asarray(K_j, float).reshape(p, n)
+    x0 = np.asarray(x0, float).ravel()
+    if C is not None and L is not None:
+        C = np.atleast_2d(np.asarray(C, float)); L = np.asarray(L, float).reshape(n, C.shape[0])
+        v0 = np.zeros(n) if v0 is None else np.asarray(v0, float).ravel()
+        # z = [x; v]:  x' = A x + B (K v + w),  v' = (A + L C + B K) v - L C x + B w
+        Acl = np.block([[A, B @ K_j], [-L @ C, A + L @ C + B @ K_j]])
+        return Acl, np.vstack([B, B]), np.hstack([np.zeros((p, n)), K_j]), np.concatenate([x0, v0])
+    return A + B @ K_j, B, K_j, x0
+
+
+def _observable_part(Acl, Bw, Ku, z0):
+    """The part of the loop that ``u`` sees (Kalman decomposition): modes unobservable from ``Ku``
+    never reach ``u``, so a leader whose own state diverges along them still has a bounded input."""
+    nz = Acl.shape[0]
+    O = np.vstack([Ku @ np.linalg.matrix_power(Acl, k) for k in range(nz)])
+    _, sv, vh = np.linalg.svd(O)
+    tol = max(O.shape) * np.finfo(float).eps * (sv[0] if sv.size else 0.0)
+    T = vh[: int((sv > tol).sum())]
+    return T @ Acl @ T.T, T @ Bw, Ku @ T.T, T @ z0
+
+
+def leader_input_analysis(
+    A: np.ndarray,
+    B: np.ndarray,
+    K_j: np.ndarray,
+    x0: np.ndarray,
+    signal: LeaderSignal,
+    *,
+    C: np.ndarray | None = None,
+    L: np.ndarray | None = None,
+    v0: np.ndarray | None = None,
+    rtol: float = 1e-6,
+    name: str = "",
+) -> InputBound:
+    """A bound ``gamma_j`` of ``||u_j(t)||`` over all ``t >= 0`` (Assumption 2), independent of any horizon.
+
+    The leader applies ``u_j = K_j x_j + w_j(t)`` (with ``C`` and ``L``: ``K_j v_j + w_j`` with its own
+    observer, eq. (observer)), so ``z' = Acl z + Bw w``, ``u = Ku z + w`` is linear and its solution is
+    known in closed form: ``u(t) = u_ss(t) + Ku e^{Acl t} (z0 - z_ss(0))``, where the steady state of each
+    term ``a sin(omega t + phi)`` of ``w`` is ``Im(H(i omega) a e^{i(omega t + phi)})`` with
+    ``H(s) = I + Ku (s I - Acl)^{-1} Bw`` (only the part of the loop observable from ``u`` is used; it
+    must be Hurwitz, else ``u_j`` grows without bound and no ``gamma_j`` exists).
+
+    * ``t >= t_settle``: ``||u|| <= steady + tail``, ``steady`` the sum of the terms' amplitudes
+      ``sigma_max([Re c, Im c])`` (one sinusoid: exactly its amplitude) and ``tail`` the Lyapunov bound
+      ``||Ku Q^{-1/2}|| sqrt(zeta^T Q zeta)`` of the transient ``zeta(t_settle)`` (``Acl^T Q + Q Acl = -I``),
+      with ``t_settle`` the first time ``tail <= rtol * steady``;
+    * ``[0, t_settle]``: the maximum of ``||u||`` on a grid, refined by bisection of every interval whose
+      Lipschitz bound (``|d/dt ||u||| <= sum omega |c| + ||Ku Acl Q^{-1/2}|| sqrt(zeta0^T Q zeta0)``) could
+      exceed the best value found by more than ``rtol``: the result is certified, not sampled.
+    """
+    Acl, Bw, Ku, z0 = _leader_closed_loop(A, B, K_j, x0, C, L, v0)
+    p = Ku.shape[0]
+    who = f"leader {name}: " if name else ""
+    Ar, Br, Kr, zr0 = _observable_part(Acl, Bw, Ku, z0)
+    r = Ar.shape[0]
+    if r and np.linalg.eigvals(Ar).real.max() >= 0:
+        eig = np.linalg.eigvals(Ar)
+        raise DesignError(
+            f"{who}the input u_j = K_j x_j + w_j(t) grows without bound: its closed loop has the mode(s) "
+            f"{[complex(e) for e in eig[eig.real >= 0]]} seen by u_j, so no bound gamma_j over all time exists "
+            "(Assumption 2). Fix: choose K_j with A + B K_j Hurwitz.")
+    # steady state: constant terms add up to one vector, each sinusoid contributes its amplitude
+    const = np.zeros(p)
+    terms = []  # (omega, c) with u_ss = sum Im(c e^{i omega t}) + const
+    zss0 = np.zeros(r)
+    for om, ph, a in zip(signal._om, signal._ph, signal._amps):
+        G = np.linalg.solve(1j * om * np.eye(r) - Ar, Br.astype(complex)) if r else np.zeros((0, p))
+        c = (Kr @ G + np.eye(p)) @ a * np.exp(1j * ph)
+        zss0 = zss0 + (G @ a * np.exp(1j * ph)).imag
+        if om == 0.0:
+            const = const + c.imag
+        else:
+            terms.append((om, c))
+    amp = [float(np.linalg.norm(np.column_stack([c.real, c.imag]), 2)) for _, c in terms]
+    steady = float(np.linalg.norm(const)) + sum(amp)
+    zeta0 = zr0 - zss0
+    if r == 0 or not np.any(zeta0):
+        return InputBound(steady, steady, steady, 0.0, 0.0, 0.0, rtol)
+    Q = sla.solve_continuous_lyapunov(Ar.T, -np.eye(r))
+    Q = 0.5 * (Q + Q.T)
+    lq, Vq = np.linalg.eigh(Q)
+    Qmh = Vq @ np.diag(lq ** -0.5) @ Vq.T  # Q^{-1/2}
+    gain_u, gain_du = np.linalg.norm(Kr @ Qmh, 2), np.linalg.norm(Kr @ Ar @ Qmh, 2)
+    lip = sum(om * a for (om, _), a in zip(terms, amp)) + gain_du * math.sqrt(float(zeta0 @ Q @ zeta0))
+
+    def u_at(ts: np.ndarray, zetas: np.ndarray) -> np.ndarray:
+        """||u(t)|| at times ts with the transient states zetas (r x len(ts))."""
+        U = (Kr @ zetas).T + const
+        for om, c in terms:
+            U = U + (np.exp(1j * om * ts)[:, None] * c[None, :]).imag
+        return np.sqrt((U * U).sum(axis=1))
+
+    fast = max(max((om for om, _ in terms), default=0.0), float(np.abs(np.linalg.eigvals(Ar)).max()), 1e-3)
+    dt = 2.0 * math.pi / (64.0 * fast)
+    E = sla.expm(Ar * dt)
+    # march the transient until its tail bound is negligible (capped: a very slow leader just keeps the cap)
+    eps = rtol * max(steady, float(np.linalg.norm(Kr @ zeta0)), 1e-300)
+    zs, z = [zeta0], zeta0
+    for _ in range(2_000_000):
+        if gain_u * math.sqrt(max(float(z @ Q @ z), 0.0)) <= eps:
+            break
+        z = E @ z
+        zs.append(z)
+    t_settle = (len(zs) - 1) * dt
+    tail = gain_u * math.sqrt(max(float(z @ Q @ z), 0.0))
+    Z = np.array(zs).T
+    ts = np.arange(Z.shape[1]) * dt
+    f = u_at(ts, Z)
+    k = int(np.argmax(f))
+    best, t_best = float(f[k]), float(ts[k])
+    # certify the maximum on [0, t_settle]: bisect intervals whose Lipschitz bound may beat `best`
+    lo_t, lo_z, fa, fb = ts[:-1], Z[:, :-1], f[:-1], f[1:]
+    width = dt
+    while lo_t.size:
+        upper = 0.5 * (fa + fb) + 0.5 * lip * width
+        keep = upper > best * (1.0 + rtol)
+        if not keep.any():
+            break
+        lo_t, lo_z, fa, fb = lo_t[keep], lo_z[:, keep], fa[keep], fb[keep]
+        width *= 0.5
+        mid_z = sla.expm(Ar * width) @ lo_z
+        fm = u_at(lo_t + width, mid_z)
+        k = int(np.argmax(fm))
+        if fm[k] > best:
+            best, t_best = float(fm[k]), float(lo_t[k] + width)
+        lo_t, lo_z = np.concatenate([lo_t, lo_t + width]), np.hstack([lo_z, mid_z])
+        fa, fb = np.concatenate([fa, fm]), np.concatenate([fm, fb])
+        if width < 1e-12 * max(dt, 1.0):
+            break
+    gamma = max(best * (1.0 + rtol), steady + tail)
+    return InputBound(gamma, steady, best, t_best, t_settle, tail, rtol)
+
+
 def leader_input_bound(
     A: np.ndarray,
     B: np.ndarray,
     K_j: np.ndarray,
     x0: np.ndarray,
     signal: LeaderSignal,
-    t_end: float,
     *,
     C: np.ndarray | None = None,
     L: np.ndarray | None = None,
     v0: np.ndarray | None = None,
-    safety: float = 1.05,
-    points_per_period: int = 400,
+    rtol: float = 1e-6,
 ) -> float:
-    """An upper bound ``gamma_j`` of ``||u_j(t)||`` over ``[0, t_end]`` (Assumption 2).
-
-    Method: the leader's own closed loop ``x' = (A + B K_j) x + B w(t)`` (or, with ``C`` and ``L``,
-    the leader and its observer (eq. (observer)) with ``u = K_j v + w``) is integrated with
-    ``solve_ivp`` (DOP853, rtol 1e-10) and ``||u_j||`` is sampled on a grid of at least
-    ``points_per_period`` points per period of the fastest of the signal and closed-loop modes
-    (and at least 20 points per second). For a smooth ``u`` the sampled maximum under-estimates
-    the true one by at most about ``(2 pi / points_per_period)^2 / 8`` relative (3e-5 at 400), so
-    the result is multiplied by ``safety`` (default 1.05: a 5 % margin that covers the grid
-    error many times over, keeping ``c2`` close to the true ``max ||u_j||``).
-    """
-    A = np.atleast_2d(np.asarray(A, float)); B = np.asarray(B, float).reshape(A.shape[0], -1)
-    K_j = np.asarray(K_j, float).reshape(B.shape[1], A.shape[0])
-    x0 = np.asarray(x0, float).ravel()
-    n, p = B.shape
-    if t_end <= 0:
-        raise DesignError(f"leader_input_bound: t_end = {t_end} must be > 0")
-    observer = C is not None and L is not None
-    if observer:
-        C = np.atleast_2d(np.asarray(C, float)); L = np.asarray(L, float).reshape(n, C.shape[0])
-        v0 = np.zeros(n) if v0 is None else np.asarray(v0, float).ravel()
-        # z = [x; v]:  x' = A x + B (K v + w),  v' = (A + L C + B K) v - L C x + B w
-        Acl = np.block([[A, B @ K_j], [-L @ C, A + L @ C + B @ K_j]])
-        Bw = np.vstack([B, B])
-        z0 = np.concatenate([x0, v0])
-        Ku = np.hstack([np.zeros((p, n)), K_j])
-    else:
-        Acl = A + B @ K_j
-        Bw = B
-        z0 = x0
-        Ku = K_j
-    fast = max(signal.max_omega(), float(np.max(np.abs(np.linalg.eigvals(Acl)))), 1.0)
-    dt = min(2.0 * math.pi / (fast * points_per_period), 0.05)
-    ts = np.linspace(0.0, t_end, int(math.ceil(t_end / dt)) + 1)
-
-    def rhs(t: float, z: np.ndarray) -> np.ndarray:
-        return Acl @ z + Bw @ signal(t)
-
-    sol = solve_ivp(rhs, (0.0, t_end), z0, method="DOP853", t_eval=ts, rtol=1e-10, atol=1e-12)
-    if not sol.success:
-        raise DesignError(f"leader_input_bound: integration of the leader failed: {sol.message}")
-    W = np.array([signal(t) for t in ts]).reshape(len(ts), p)
-    U = sol.y.T @ Ku.T + W
-    return float(safety * np.sqrt((U * U).sum(axis=1)).max())
+    """``gamma_j``: a bound of ``||u_j(t)||`` over all ``t >= 0`` (:func:`leader_input_analysis`)."""
+    return leader_input_analysis(A, B, K_j, x0, signal, C=C, L=L, v0=v0, rtol=rtol).gamma

@@ -54,9 +54,10 @@ def build_design(s: Scenario, graph: ContainmentGraph | None = None) -> Design:
         leaders[name] = (np.asarray(a.K, dtype=float), signals[name], np.asarray(a.x0, dtype=float), v0)
     return design_containment(
         m["A"], m["B"], m["C"] if law.kind in OBSERVER_LAWS else None, graph, law.kind,
-        kappa=law.kappa, phi=law.phi, tau=law.tau, leaders=leaders, t_end=s.spec.run.t_end,
+        kappa=law.kappa, phi=law.phi, tau=law.tau, leaders=leaders,
         P=_matrix_or_none(d.P), K=_matrix_or_none(d.K), Gamma=_matrix_or_none(d.Gamma),
         L=_matrix_or_none(d.L), c1=law.c1, c2=law.c2, observer_poles=d.observer_poles, d0=law.d0,
+        gamma_margin=d.gamma_margin, P_for_K=d.P_for_K,
     )
 
 

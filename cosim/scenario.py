@@ -104,6 +104,8 @@ class DesignSpec(_Strict):
     Gamma: Matrix | Literal["auto"] = "auto"
     L: Matrix | Literal["auto"] = "auto"
     observer_poles: list[float] | None = None
+    gamma_margin: float = Field(1.05, ge=1.0, description="c2 = 'auto' is gamma_margin * max_j gamma_j")
+    P_for_K: Literal["min_bound", "centre"] = "min_bound"
 
 
 class GraphSpec(_Strict):

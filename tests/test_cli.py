@@ -63,3 +63,21 @@ def test_too_large_step_is_refused(tmp_path: Path) -> None:
               "--t-end", "1", "--out", str(tmp_path / "x.mcap"))
     assert r.returncode == 2
     assert "run.step" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_design_does_not_depend_on_the_horizon() -> None:
+    """gamma_j bounds the leaders' inputs over all time: c2, gamma_j and the step verdict are the same for a
+    2 s and a 50 s run (observer example: its leaders' observer transient peaks after 3 s; adaptive example
+    at h = 1e-4, whose verdict used to change with the horizon)."""
+    for example in ("paper_observer.toml", "paper_adaptive.toml"):
+        out = {}
+        for t_end in ("2", "50"):
+            r = cosim("design", str(EXAMPLES / example), "--json", "--t-end", t_end)
+            assert r.returncode == 0, r.stderr
+            out[t_end] = json.loads(r.stdout)
+        a, b = out["2"], out["50"]
+        assert a["gammas"] == b["gammas"] and a["gammas_state"] == b["gammas_state"]
+        assert a["c2"] == b["c2"]
+        assert a["step_check"]["level"] == b["step_check"]["level"]
+        assert a["step_check"]["message"] == b["step_check"]["message"]
+    assert a["gammas_state"]["7"] > 4.70  # the leader 7 transient peak (4.7054), not the horizon's sample

@@ -104,12 +104,15 @@ def run(
 def design(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     as_json: bool = typer.Option(False, "--json", help="print everything as JSON"),
+    t_end: Optional[float] = typer.Option(None, "--t-end", help="override the horizon [s] (the design does not "
+                                          "depend on it: gamma_j bounds the leaders' inputs over all time)"),
+    step: Optional[float] = typer.Option(None, "--step", help="override the macro step [s] for the step check"),
 ) -> None:
     """Graph analysis (Assumption 1, L1, hull weights) and every designed quantity of a scenario."""
     from controllers.errors import ControlError
     from cosim.build import build_design, build_graph, check_macro_step
 
-    s = load_or_exit(scenario)
+    s = load_or_exit(scenario, t_end, step)
     try:
         graph = build_graph(s)
         d = build_design(s, graph)

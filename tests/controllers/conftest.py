@@ -18,7 +18,7 @@ def designs(graph):
         obs = kind.startswith("observer")
         out[kind] = design_containment(
             pp.A, pp.B, pp.C_OUTPUT if obs else None, graph, kind,
-            kappa=pp.KAPPA, phi=pp.PHI, tau=pp.TAU, leaders=pp.leaders(), t_end=20.0,
+            kappa=pp.KAPPA, phi=pp.PHI, tau=pp.TAU, leaders=pp.leaders(),
             L=pp.L_OBSERVER if obs else None,
         )
     return out
