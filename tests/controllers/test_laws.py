@@ -170,3 +170,41 @@ def test_make_laws_api(kind, designs, graph):
         assert "v" in f1.internals() and isinstance(laws["7"], ObserverLeaderLaw)
     else:
         assert isinstance(laws["7"], LeaderLaw)
+
+
+@pytest.mark.parametrize("kind", ["discontinuous", "static", "adaptive", "observer", "observer_adaptive"])
+def test_float_and_array_api_compute_the_same_bits(kind, designs, graph):
+    """The in-process runner calls the *_values methods on tuples, the nodes and replay the array methods:
+    one implementation, so the numbers are identical (not merely close)."""
+    a = make_laws(kind, designs[kind], graph, leaders=pp.leaders(False))
+    b = make_laws(kind, designs[kind], graph, leaders=pp.leaders(False))
+    rng = np.random.default_rng(7)
+    for k in range(50):
+        t = 0.01 * k
+        Y = {n: rng.normal(size=1 if kind.startswith("observer") else 2) for n in graph.names}
+        Va = {n: a[n].exchanged(Y[n]) for n in graph.names}
+        Vb = {n: b[n].exchanged_values(tuple(Y[n].tolist())) for n in graph.names}
+        for n in graph.names:
+            assert Va[n].tolist() == list(Vb[n])
+            ua = a[n].command(t, Y[n], np.array([Va[j] for j in a[n].neighbors]).reshape(-1, 2))
+            ub = b[n].command_values(t, tuple(Y[n].tolist()), tuple(Vb[j] for j in b[n].neighbors))
+            assert type(ub) is tuple and ua.tolist() == list(ub)
+            a[n].advance(1e-3, Y[n], ua)
+            b[n].advance_values(1e-3, tuple(Y[n].tolist()), ub)
+            assert a[n].get_state().tolist() == b[n].get_state().tolist()
+
+
+def test_compiled_matvec_matches_numpy():
+    from controllers.floatops import affine
+
+    rng = np.random.default_rng(0)
+    for shape in ((1, 2), (2, 3), (3, 7), (4, 4)):
+        M = rng.normal(size=shape)
+        M[0, 0], M[-1, -1] = 0.0, -1.0  # exact zeros are skipped, +-1 not multiplied
+        x = rng.normal(size=shape[1])
+        f = affine(M, (("a", 1), ("b", shape[1] - 1)))
+        np.testing.assert_allclose(f(x[:1].tolist(), tuple(x[1:])), M @ x, rtol=1e-14, atol=1e-15)
+    g = affine(np.array([[2.0, 0.0]]), (("x", 2),), scalar=True)
+    assert g((1.5, float("nan"))) == 3.0 and isinstance(g((1.0, 1.0)), float)
+    with pytest.raises(ValueError, match="columns"):
+        affine(np.eye(2), (("x", 3),))
