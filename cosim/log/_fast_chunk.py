@@ -138,13 +138,15 @@ def sample_writer(writer, channel_id: int, dim: int) -> Callable[[int, Sequence[
     cb = getattr(writer, "_Writer__chunk_builder", None)
     stats = getattr(writer, "_Writer__statistics", None)
     finalize = getattr(writer, "_Writer__maybe_finalize_chunk", None)
-    if not isinstance(cb, FastChunkBuilder) or stats is None or finalize is None:
+    chunk_size = getattr(writer, "_Writer__chunk_size", None)
+    if not isinstance(cb, FastChunkBuilder) or stats is None or finalize is None or chunk_size is None:
         return None
     prefix = b"\x12" + _varint(8 * dim)  # field 2 (value), packed, length-delimited
     data_len = 9 + len(prefix) + 8 * dim
     pack = struct.Struct(f"<BQHIQQBd{len(prefix)}s{dim}d").pack
     op, rec_len = Opcode.MESSAGE, 22 + data_len
     add = cb.add_record
+    buf = cb._buf  # the builder clears it in place, never replaces it
     counts = stats.channel_message_counts
 
     def write(t_ns: int, values: Sequence[float]) -> None:
@@ -157,7 +159,8 @@ def sample_writer(writer, channel_id: int, dim: int) -> Callable[[int, Sequence[
             stats.message_end_time = t_ns
         counts[channel_id] += 1
         stats.message_count += 1
-        finalize()
+        if len(buf) > chunk_size:  # what Writer.add_message's chunk check does, without two calls
+            finalize()
 
     return write
 
