@@ -1,6 +1,9 @@
 """In-process speed: macro steps per second of the 8-agent paper example (prints figures, asserts nothing).
 
-    python bench/bench_inprocess.py [--repeats 3] [--t-end 10]
+    python bench/bench_inprocess.py [--repeats 3] [--t-end 10] [--baseline DIR]
+
+``--baseline DIR``: also run every case with the ``cosim`` package of another checkout (e.g. a
+``git worktree`` of an older commit), interleaved with this one, and print the before/after ratios.
 
 Target: >= 15,000 macro steps/s for ``examples/paper_observer.toml`` with logging (the 50 s run at
 h = 1 ms in under 3.4 s of loop), whatever the BLAS settings. Medians over interleaved repeats (the machine
@@ -68,10 +71,32 @@ def one(example: str, t_end: float | None, log: bool) -> tuple[float, float, flo
         return r.wall_s, cpu_loop[0], total, r.steps
 
 
+_BASELINE_CHILD = """
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+sys.path.insert(1, sys.argv[2])
+from bench_inprocess import one
+print(json.dumps(one(sys.argv[3], None if sys.argv[4] == 'None' else float(sys.argv[4]), sys.argv[5] == '1')))
+"""
+
+
+def one_baseline(root: str, example: str, t_end: float | None, log: bool) -> tuple[float, float, float, int]:
+    """:func:`one` in a child process whose ``cosim`` is the checkout at ``root``."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _BASELINE_CHILD, str(Path(root).resolve()),
+                          str(Path(__file__).resolve().parent), example, str(t_end), "1" if log else "0"],
+                         capture_output=True, text=True, check=True, cwd=root, timeout=3600)
+    return tuple(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--t-end", type=float, default=None, help="shorter horizon for a quick look")
+    ap.add_argument("--baseline", default=None, help="another checkout to compare with (before/after)")
     args = ap.parse_args()
     cases = [("paper_observer.toml", args.t_end, True), ("paper_observer.toml", args.t_end, False),
              ("paper_adaptive.toml", args.t_end if args.t_end else 10.0, True),
@@ -80,6 +105,7 @@ def main() -> None:
     cpus: dict[tuple, list[float]] = {c: [] for c in cases}
     totals: dict[tuple, list[float]] = {c: [] for c in cases}
     steps: dict[tuple, int] = {}
+    base: dict[tuple, list[tuple[float, float]]] = {c: [] for c in cases}
     load0 = os.getloadavg()
     for _ in range(args.repeats):  # interleaved, so drift on a shared machine hits every case alike
         for c in cases:
@@ -88,6 +114,9 @@ def main() -> None:
             cpus[c].append(cpu)
             totals[c].append(total)
             steps[c] = n
+            if args.baseline:
+                bw, bc, _, _ = one_baseline(args.baseline, *c)
+                base[c].append((bw, bc))
     load1 = os.getloadavg()
     for line in blas_configuration():
         print(line)
@@ -99,6 +128,17 @@ def main() -> None:
         med = statistics.median(walls[c])
         print(f"{c[0]:24s} {'yes' if c[2] else 'no':>4s} {steps[c]:7d} {med:9.3f} "
               f"{statistics.median(totals[c]):9.3f} {steps[c] / med:9,.0f} {steps[c] / statistics.median(cpus[c]):12,.0f}")
+    if args.baseline:
+        print(f"before = {args.baseline}, after = this checkout (same runs, interleaved)")
+        print(f"{'example':24s} {'log':>4s} {'before steps/s':>15s} {'after':>9s} {'ratio':>6s} "
+              f"{'before steps/CPU-s':>19s} {'after':>9s} {'ratio':>6s}")
+        for c in cases:
+            bw = steps[c] / statistics.median(x[0] for x in base[c])
+            bc = steps[c] / statistics.median(x[1] for x in base[c])
+            aw = steps[c] / statistics.median(walls[c])
+            ac = steps[c] / statistics.median(cpus[c])
+            print(f"{c[0]:24s} {'yes' if c[2] else 'no':>4s} {bw:15,.0f} {aw:9,.0f} {aw / bw:6.2f} "
+                  f"{bc:19,.0f} {ac:9,.0f} {ac / bc:6.2f}")
     obs_log, obs_nolog = cases[0], cases[1]
     print(f"logging overhead (observer): {statistics.median(walls[obs_log]) / statistics.median(walls[obs_nolog]):.2f}x")
     rate = steps[obs_log] / statistics.median(walls[obs_log])
