@@ -236,14 +236,28 @@ def _gather(idx: list[int]) -> Callable[[list], tuple]:
 
 
 def _output_values(plant: Plant) -> Callable[[], object]:
-    """The plant's outputs as floats: its tuple fast path if it has one, else the Plant API's array."""
-    return getattr(plant, "output_values", plant.get_outputs)
+    """The plant's outputs as Python floats: its tuple fast path if it has one, else the Plant API's array
+    as a list (the laws' arithmetic then stays on floats, not numpy scalars)."""
+    fast = getattr(plant, "output_values", None)
+    if fast is not None:
+        return fast
+    get = plant.get_outputs
+    return lambda: get().tolist()
 
 
 def _state_values(plant: Plant) -> Callable[[], object]:
     if not plant.n_states:
         return lambda: None
-    return getattr(plant, "state_values", plant.get_state)
+    fast = getattr(plant, "state_values", None)
+    if fast is not None:
+        return fast
+    get = plant.get_state
+
+    def state() -> list[float] | None:
+        x = get()
+        return None if x is None else np.asarray(x, dtype=float).tolist()
+
+    return state
 
 
 def _progress(total: int, enabled: bool | None):
