@@ -19,7 +19,15 @@ well-conditioned point in two convex stages:
 
 For the paper example this gives ``K = -[0.8123 2.1913]`` and ``alpha = 0.4646`` (see
 :mod:`controllers.paper` and the tests); the paper's printed ``K = -[1.6203 4.7567]`` is another
-point of the same family and is accepted by hand (:func:`P_from_K`).
+point of the same family and is accepted by hand (:func:`P_from_K`). With K given by hand, the P reported
+is by default the member of that family minimising the law's residual-set bound
+(:func:`P_minimising_bound`; for the paper's K: alpha = 0.455 instead of the analytic centre's 0.068,
+D1 2.3x and D2 2.8x smaller); K, and so every run, is the same either way.
+
+The leaders' input bounds gamma_j (Assumption 2) hold over all t >= 0
+(:func:`controllers.signals.leader_input_analysis`), so nothing here depends on a run's horizon;
+``c2 = "auto"`` is ``gamma_margin`` (default 1.05, a stated safety factor) times ``max_j gamma_j``, and a
+hand-given c2 is checked against ``max_j gamma_j`` itself.
 """
 from __future__ import annotations
 
@@ -531,7 +539,9 @@ class Design:
 
     Matrices are numpy arrays; :meth:`to_dict` turns them into nested lists (JSON).
     ``bounds`` holds the residual sets of Theorems 2-4 as numbers (bounds on ``||xi||``; the distance
-    of follower i to the leaders' convex hull is ``<= ||xi_i|| <= ||xi||``).
+    of follower i to the leaders' convex hull is ``<= ||xi_i|| <= ||xi||``). ``gammas`` are the leaders'
+    input bounds over all time (no margin; ``bounds["leader_inputs"]`` says how each was found),
+    ``gamma_margin`` the factor of ``c2 = "auto"`` over their maximum.
     """
 
     law_kind: str
