@@ -76,7 +76,8 @@ def build_plant(s: Scenario, name: str) -> Plant:
     from cosim.plants.factory import make_plant
 
     a = s.agent(name)
-    return make_plant(name, a.plant, s.model_matrices(), np.asarray(a.x0, dtype=float), s.base_dir)
+    return make_plant(name, a.plant, s.model_matrices(), np.asarray(a.x0, dtype=float), s.base_dir,
+                      leader=a.role == "leader")
 
 
 def check_macro_step(s: Scenario, design: Design, graph: ContainmentGraph | None = None) -> tuple[str, str]:

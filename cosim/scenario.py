@@ -397,7 +397,8 @@ def _plant_problems(scenario: Scenario) -> list[str]:
     out: list[str] = []
     model = scenario.model_matrices()
     for i, a in enumerate(scenario.spec.agents):
-        for msg in check_plant_spec(a.name, a.plant, model, np.asarray(a.x0, dtype=float), scenario.base_dir):
+        for msg in check_plant_spec(a.name, a.plant, model, np.asarray(a.x0, dtype=float), scenario.base_dir,
+                                    leader=a.role == "leader"):
             out.append(f"agents[{i} (name {a.name!r})].plant: {msg}")
     return out
 

@@ -1,6 +1,6 @@
 """``cosim fmu ...``: build the project's FMUs, show any FMU's interface, linearise an FMU.
 
-    cosim fmu build --n 2 --p 1 --q 1 --fmi 2 [-o fmus/build/linear.fmu] [--force]
+    cosim fmu build --n 2 --p 1 --q 1 --fmi 2 [-o fmus/build/linear.fmu] [--force] [--arrays]
     cosim fmu build-vendor [--script fmus/vendor/vendor_plant.py] [-o ...]
     cosim fmu info FILE [--all] [--json]
     cosim fmu linearize FILE [--at NAME=VALUE ...] [--state NAME[:START] ...] [--input NAME ...]
@@ -46,6 +46,8 @@ def build_cmd(
     fmi: int = typer.Option(2, "--fmi", help="FMI version: 2 or 3"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="output .fmu (default: the cache, fmus/build/)"),
     force: bool = typer.Option(False, "--force", help="rebuild even if a matching FMU exists"),
+    arrays: bool = typer.Option(False, "--arrays", help="FMI 3: arrays sized by the structural parameters n, m, r "
+                                "(set in Configuration Mode; --n/--p/--q are their start values)"),
 ) -> None:
     """Build (cached) the linear state-space FMU x' = A x + B u, y = C x + D u for (n, p, q)."""
     from cosim.fmu.build import FMUBuildError, build_linear_fmu
@@ -53,7 +55,7 @@ def build_cmd(
     if fmi not in (2, 3):
         _fail(f"--fmi must be 2 or 3, got {fmi}")
     try:
-        path = build_linear_fmu(n, p, q, fmi, out, force=force)  # type: ignore[arg-type]
+        path = build_linear_fmu(n, p, q, fmi, out, force=force, arrays=arrays)  # type: ignore[arg-type]
     except (FMUBuildError, ValueError) as e:
         _fail(str(e))
     typer.echo(str(path))

@@ -6,6 +6,12 @@ layout (so they always agree), compiles ``fmus/linear_ss/fmi{2,3}_linear_ss.c`` 
 (``cc``, or ``$CC``) against the FMI headers that FMPy ships (found at build time inside the installed
 ``fmpy`` package), and packs ``binaries/<platform>/linear_ss.<ext>`` plus the description into an ``.fmu``.
 
+``build_linear_fmu(n, p, q, 3, arrays=True)`` (``cosim fmu build --fmi 3 --arrays``) is the structural
+variant: the UInt64 structural parameters ``n``, ``m``, ``r`` (states, inputs, outputs, as in the
+Modelica Association's StateSpace reference FMU) size the arrays ``A[n,n]``, ``B[n,m]``, ``C[r,n]``,
+``D[r,m]``, ``x0[n]``, ``u[m]``, ``y[r]``, ``x[n]`` (``<Dimension valueReference=...>``); the importer sets
+them in Configuration Mode (the build's (n, p, q) are their start values, each up to ``ARRAYS_CAP``).
+
 Builds are cached by a hash of (sources, dimensions, FMI version, compiler identity, platform, this
 builder's format version) and only rebuilt when one of these changes. The default cache directory is
 ``fmus/build/`` of the checkout (git-ignored); ``$COSIM_FMU_CACHE`` overrides it. Writes are atomic
@@ -30,8 +36,9 @@ from pathlib import Path
 from typing import Literal
 from xml.sax.saxutils import quoteattr
 
-BUILDER_VERSION = "1"  # bump when the generated description or the compile flags change
+BUILDER_VERSION = "2"  # bump when the generated description or the compile flags change
 MODEL_IDENTIFIER = "linear_ss"
+ARRAYS_CAP = 16  # largest n, m, r the structural (--arrays) variant accepts
 _REPO = Path(__file__).resolve().parents[2]
 LINEAR_SS_SOURCES = _REPO / "fmus" / "linear_ss"
 VENDOR_SOURCES = _REPO / "fmus" / "vendor"
@@ -129,7 +136,11 @@ class LinearLayout:
         out["END"] = vr
         return out
 
-    VR3 = {"time": 0, "A": 1, "B": 2, "C": 3, "D": 4, "x0": 5, "u": 6, "y": 7, "x": 8, "der(x)": 9}
+    VR3 = {"time": 0, "A": 1, "B": 2, "C": 3, "D": 4, "x0": 5, "u": 6, "y": 7, "x": 8, "der(x)": 9,
+           "n": 10, "m": 11, "r": 12}
+    # structural variant: which structural parameter sizes each dimension of a block
+    DIMS3 = {"A": ("n", "n"), "B": ("n", "m"), "C": ("r", "n"), "D": ("r", "m"), "x0": ("n",), "u": ("m",),
+             "y": ("r",), "x": ("n",), "der(x)": ("n",)}
 
     # the names a plant maps
     def names(self, fmi: int) -> dict[str, list[str]]:
@@ -165,7 +176,7 @@ def _default_start(name: str, r: int, c: int) -> list[float]:
     return [0.0] * (r * (c or 1))
 
 
-def _config_header(lay: LinearLayout, token: str) -> str:
+def _config_header(lay: LinearLayout, token: str, arrays: bool = False) -> str:
     v2 = lay.vr2()
     key = {"A": "A", "B": "B", "C": "C", "D": "D", "x0": "X0", "u": "U", "y": "Y", "x": "X", "der(x)": "DX"}
     lines = [
@@ -183,6 +194,12 @@ def _config_header(lay: LinearLayout, token: str) -> str:
     lines.append(f"#define LSS_VR_END {v2['END']}u")
     lines.append("/* FMI 3: array value references */")
     lines.append(f"#define LSS3_VR_TIME {lay.VR3['time']}u")
+    if arrays:
+        lines.append("/* structural build: dimensions are the structural parameters n, m, r */")
+        lines.append("#define LSS_STRUCTURAL 1")
+        lines.append(f"#define LSS_CAP {ARRAYS_CAP}")
+        for nm in ("n", "m", "r"):
+            lines.append(f"#define LSS3_VR_S{nm.upper()} {lay.VR3[nm]}u")
     for name, k in key.items():
         lines.append(f"#define LSS3_VR_{k} {lay.VR3[name]}u")
     lines += ["#endif", ""]
@@ -260,7 +277,7 @@ def _model_description2(lay: LinearLayout, token: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def _model_description3(lay: LinearLayout, token: str) -> str:
+def _model_description3(lay: LinearLayout, token: str, arrays: bool = False) -> str:
     caps = 'canGetAndSetFMUState="true" canSerializeFMUState="true" providesDirectionalDerivatives="true"'
     vr = lay.VR3
     out = [
@@ -281,25 +298,38 @@ def _model_description3(lay: LinearLayout, token: str) -> str:
     def dims(*ds: int) -> str:
         return "".join(f'<Dimension start="{d}"/>' for d in ds)
 
+    if arrays:
+        for nm, val, what in (("n", lay.n, "number of states"), ("m", lay.p, "number of inputs"),
+                              ("r", lay.q, "number of outputs")):
+            out.append(f'    <UInt64 name="{nm}" valueReference="{vr[nm]}" causality="structuralParameter" '
+                       f'variability="fixed" start="{val}" description="{what}"/>')
+    block_name = ""
+
+    def dims_of(name: str, *ds: int) -> str:
+        if not arrays:
+            return dims(*ds)
+        return "".join(f'<Dimension valueReference="{vr[s]}"/>' for s in lay.DIMS3[block_name])
+
     for name, r, c in lay.blocks2():
+        block_name = name
         shape = (r, c) if c else (r,)
         if name in ("A", "B", "C", "D", "x0"):
             start = " ".join(_fmt(v) for v in _default_start(name, r, c))
             out.append(f'    <Float64 name="{name}" valueReference="{vr[name]}" causality="parameter" '
-                       f'variability="fixed" start="{start}">{dims(*shape)}</Float64>')
+                       f'variability="fixed" start="{start}">{dims_of(name, *shape)}</Float64>')
         elif name == "u":
             start = " ".join("0.0" for _ in range(r))
             out.append(f'    <Float64 name="u" valueReference="{vr["u"]}" causality="input" '
-                       f'variability="continuous" start="{start}">{dims(*shape)}</Float64>')
+                       f'variability="continuous" start="{start}">{dims_of(name, *shape)}</Float64>')
         elif name == "y":
             out.append(f'    <Float64 name="y" valueReference="{vr["y"]}" causality="output" '
-                       f'variability="continuous" initial="calculated">{dims(*shape)}</Float64>')
+                       f'variability="continuous" initial="calculated">{dims_of(name, *shape)}</Float64>')
         elif name == "x":
             out.append(f'    <Float64 name="x" valueReference="{vr["x"]}" causality="local" '
-                       f'variability="continuous" initial="calculated">{dims(*shape)}</Float64>')
+                       f'variability="continuous" initial="calculated">{dims_of(name, *shape)}</Float64>')
         else:
             out.append(f'    <Float64 name="der(x)" valueReference="{vr["der(x)"]}" causality="local" '
-                       f'variability="continuous" initial="calculated" derivative="{vr["x"]}">{dims(*shape)}</Float64>')
+                       f'variability="continuous" initial="calculated" derivative="{vr["x"]}">{dims_of(name, *shape)}</Float64>')
     out += [
         "  </ModelVariables>",
         "  <ModelStructure>",
@@ -374,7 +404,7 @@ def _compile(sources_c: Path, gen_dir: Path, out_lib: Path) -> None:
 
 
 def build_linear_fmu(n: int, p: int, q: int, fmi: Literal[2, 3] = 2, out: Path | None = None,
-                     *, force: bool = False) -> Path:
+                     *, force: bool = False, arrays: bool = False) -> Path:
     """Build (or reuse from the cache) the linear state-space FMU for n states, p inputs and q outputs.
 
     Parameters
@@ -384,6 +414,8 @@ def build_linear_fmu(n: int, p: int, q: int, fmi: Literal[2, 3] = 2, out: Path |
     out : where to put the .fmu; default ``<cache>/linear_ss_n{n}p{p}q{q}_fmi{fmi}_<hash>.fmu``. An
         existing ``out`` built from the same inputs (key stored in the FMU) is reused.
     force : rebuild even when a matching FMU exists.
+    arrays : FMI 3 only: the structural variant (module docstring); (n, p, q) are the start values of the
+        structural parameters n, m, r.
 
     Returns the path of the .fmu. Raises ``FMUBuildError`` (naming the compiler command and its output) on
     failure and ``ValueError`` for bad dimensions.
@@ -393,11 +425,16 @@ def build_linear_fmu(n: int, p: int, q: int, fmi: Literal[2, 3] = 2, out: Path |
             raise ValueError(f"build_linear_fmu: {k} must be an integer >= 1, got {v!r}")
     if fmi not in (2, 3):
         raise ValueError(f"build_linear_fmu: fmi must be 2 or 3, got {fmi!r}")
-    key = linear_build_key(n, p, q, fmi)
+    if arrays and fmi != 3:
+        raise ValueError("build_linear_fmu: arrays (structural parameters) need fmi = 3")
+    if arrays and max(n, p, q) > ARRAYS_CAP:
+        raise ValueError(f"build_linear_fmu: the arrays variant takes n, p, q up to {ARRAYS_CAP}")
+    key = linear_build_key(n, p, q, fmi) + ("-arrays" if arrays else "")
     if out is None:
         cache = default_cache_dir()
         cache.mkdir(parents=True, exist_ok=True)
-        out = cache / f"linear_ss_n{n}p{p}q{q}_fmi{fmi}_{key[:12]}.fmu"
+        tag = "_arrays" if arrays else ""
+        out = cache / f"linear_ss{tag}_n{n}p{p}q{q}_fmi{fmi}_{key[:12]}.fmu"
     out = Path(out)
     if not force and out.is_file() and _fmu_key(out) == key:
         return out
@@ -407,10 +444,10 @@ def build_linear_fmu(n: int, p: int, q: int, fmi: Literal[2, 3] = 2, out: Path |
     token = _token(key)
     with tempfile.TemporaryDirectory(prefix="cosim_fmu_build_") as tmp:
         tmpd = Path(tmp)
-        (tmpd / "linear_ss_config.h").write_text(_config_header(lay, token))
+        (tmpd / "linear_ss_config.h").write_text(_config_header(lay, token, arrays))
         lib = tmpd / (MODEL_IDENTIFIER + _shared_ext())
         _compile(LINEAR_SS_SOURCES / f"fmi{fmi}_linear_ss.c", tmpd, lib)
-        md = _model_description2(lay, token) if fmi == 2 else _model_description3(lay, token)
+        md = _model_description2(lay, token) if fmi == 2 else _model_description3(lay, token, arrays)
         fd, part = tempfile.mkstemp(prefix=out.name + ".", suffix=".part", dir=out.parent)
         os.close(fd)
         try:

@@ -14,7 +14,7 @@ import difflib
 import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Mapping
 
 FLOAT_TYPES = ("Real", "Float64")  # what plant inputs, outputs and states must be
 
@@ -111,6 +111,82 @@ def find_variable(md, name: str):
     return variables_by_name(md).get(name)
 
 
+_ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<idx>\s*\d+\s*(?:,\s*\d+\s*)*)\]$")
+
+
+class ElementError(ValueError):
+    """``a[i, j]`` names an array but the index does not fit its shape."""
+
+
+def resolve(md, name: str) -> tuple[Any, list[int] | None] | None:
+    """``(variable, flat element indices)`` for ``name``: a variable (indices None: all its elements), or
+    one element ``a[i]`` / ``a[i,j]`` of an FMI 3 array variable ``a`` (1-based, as FMI 3 names elements;
+    row-major flat index). None when neither exists; ``ElementError`` for an index outside the shape."""
+    v = find_variable(md, name)
+    if v is not None:
+        return v, None
+    m = _ELEMENT.match(name)
+    if not m:
+        return None
+    v = find_variable(md, m.group("base"))
+    if v is None or not getattr(v, "shape", None):
+        return None
+    idx = [int(x) for x in m.group("idx").split(",")]
+    shape = [int(d) for d in v.shape]
+    if len(idx) != len(shape) or any(i < 1 or i > d for i, d in zip(idx, shape)):
+        raise ElementError(f"{name!r}: {m.group('base')!r} has shape {tuple(shape)} (1-based indices "
+                           f"{', '.join(f'1..{d}' for d in shape)})")
+    flat = 0
+    for i, d in zip(idx, shape):
+        flat = flat * d + (i - 1)
+    return v, [flat]
+
+
+def structural_parameters(md) -> list[Any]:
+    """The FMI 3 structural parameters (causality ``structuralParameter``)."""
+    return [v for v in md.modelVariables if v.causality == "structuralParameter"]
+
+
+def apply_structural(md, values: Mapping[str, Any]) -> list[str]:
+    """Set the array shapes of ``md`` from structural parameter ``values`` (name -> int) as the FMU will
+    have them after Configuration Mode; return the problems (unknown name, not structural, not >= 1)."""
+    probs: list[str] = []
+    by_vr: dict[int, int] = {}
+    for name, val in values.items():
+        v = find_variable(md, name)
+        if v is None:
+            probs.append(missing_message("structural parameter", name, md))
+            continue
+        if v.causality != "structuralParameter":
+            probs.append(f"{name!r} has causality {v.causality!r}; structural = {{...}} sets FMI 3 structural "
+                         "parameters (causality 'structuralParameter', set in Configuration Mode); "
+                         "use parameters = {...} for it")
+            continue
+        if isinstance(val, bool) or not isinstance(val, int) or val < 0:
+            probs.append(f"structural parameter {name!r} must be an integer >= 0, got {val!r}")
+            continue
+        by_vr[int(v.valueReference)] = int(val)
+        v.start = str(val)
+    for v in md.modelVariables:
+        dims = getattr(v, "dimensions", None) or []
+        if not dims:
+            continue
+        shape = []
+        for d in dims:
+            if d.start is not None:
+                shape.append(int(d.start))
+            elif d.valueReference is not None and int(d.valueReference) in by_vr:
+                shape.append(by_vr[int(d.valueReference)])
+            else:
+                var = getattr(d, "variable", None)
+                shape.append(int(var.start) if var is not None and var.start is not None else 0)
+        v.shape = tuple(shape)
+    if md.fmiVersion.startswith("3") and by_vr:
+        md.numberOfContinuousStates = sum(element_count(u.variable) for u in md.derivatives)
+        md.numberOfEventIndicators = sum(element_count(u.variable) for u in md.eventIndicators)
+    return probs
+
+
 def missing_message(what: str, name: str, md) -> str:
     names = variables_by_name(md)
     close = close_names(name, names)
@@ -141,11 +217,16 @@ def settable_before_init(var) -> bool:
 
 
 def check_role(md, role: str, name: str) -> list[str]:
-    """Problems with using variable ``name`` as a plant ``role`` (input, output, state, parameter)."""
-    v = find_variable(md, name)
+    """Problems with using variable ``name`` (or an array element ``a[i]``) as a plant ``role`` (input,
+    output, state, parameter)."""
     label = {"input": "input", "output": "output", "state": "state", "parameter": "parameter"}[role]
-    if v is None:
+    try:
+        found = resolve(md, name)
+    except ElementError as e:
+        return [f"{label} {e}"]
+    if found is None:
         return [missing_message(label, name, md)]
+    v = found[0]
     caus, varis, float_only = ROLE_RULES[role]
     probs = []
     if v.causality not in caus:
@@ -170,7 +251,12 @@ def check_start(md, name: str, value: Any) -> list[str]:
                      f"{v.variability!r}, initial {v.initial!r})")
     count = element_count(v)
     vals = _flatten(value)
-    if len(vals) != count:
+    shape = tuple(int(d) for d in (getattr(v, "shape", None) or ()))
+    given = _nested_shape(value)
+    if len(given) > 1 and given != shape:  # a matrix given as rows: its shape must be the variable's
+        probs.append(f"{name!r} has shape {shape} (row-major; sized by its structural parameters where it has "
+                     f"some) but a {'x'.join(map(str, given))} matrix was given")
+    elif len(vals) != count:
         probs.append(f"{name!r} has {count} element(s) but {len(vals)} value(s) were given")
     t = v.type
     for x in vals:
@@ -188,6 +274,17 @@ def check_start(md, name: str, value: Any) -> list[str]:
             probs.append(f"{name!r} has type {t}; the value {x!r} does not fit")
             break
     return probs
+
+
+def _nested_shape(value: Any) -> tuple[int, ...]:
+    """Shape of a nested list (rows of equal length), () for a scalar; ragged lists give their top size."""
+    if not isinstance(value, (list, tuple)):
+        return ()
+    if value and all(isinstance(r, (list, tuple)) for r in value):
+        inner = {_nested_shape(r) for r in value}
+        if len(inner) == 1:
+            return (len(value), *inner.pop())
+    return (len(value),)
 
 
 def _flatten(value: Any) -> list[Any]:
@@ -224,6 +321,7 @@ class VariableInfo:
     shape: list[int] = field(default_factory=list)
     unit: str | None = None
     description: str | None = None
+    dimensions: list[str] = field(default_factory=list)  # per dimension: a number, or the structural parameter
 
 
 @dataclass
@@ -240,6 +338,11 @@ class FMUInfo:
     default_experiment: dict[str, Any] | None
     platforms: list[str]
     variables: list[VariableInfo]
+    quirks: list[str] = field(default_factory=list)  # each: what the FMU declares, and what `cosim run` does
+
+    @property
+    def structural_parameters(self) -> list[VariableInfo]:
+        return self.by_causality("structuralParameter")
 
     def by_causality(self, causality: str) -> list[VariableInfo]:
         return [v for v in self.variables if v.causality == causality]
@@ -298,16 +401,86 @@ def fmu_info(path: str | Path) -> FMUInfo:
     except Exception:
         platforms = []
     variables = []
+    by_vr = {int(v.valueReference): v for v in md.modelVariables if v.causality == "structuralParameter"}
     for v in md.modelVariables:
+        dims = []
+        for d in getattr(v, "dimensions", None) or []:
+            if d.start is not None:
+                dims.append(str(d.start))
+            else:
+                sp = by_vr.get(int(d.valueReference)) if d.valueReference is not None else None
+                dims.append(sp.name if sp is not None else f"vr {d.valueReference}")
         variables.append(VariableInfo(
             name=v.name, type=v.type, causality=v.causality, variability=v.variability, initial=v.initial,
             start=v.start, value_reference=int(v.valueReference), shape=list(v.shape or []),
             unit=getattr(v, "unit", None) or (getattr(v.declaredType, "unit", None) if v.declaredType else None),
-            description=v.description))
+            description=v.description, dimensions=dims))
     return FMUInfo(path=str(path), fmi_version=md.fmiVersion, model_name=md.modelName,
                    generation_tool=md.generationTool, kinds=kinds(md), guid=md.guid,
                    continuous_states=md.numberOfContinuousStates, event_indicators=md.numberOfEventIndicators,
-                   capabilities=caps, default_experiment=dexp, platforms=platforms, variables=variables)
+                   capabilities=caps, default_experiment=dexp, platforms=platforms, variables=variables,
+                   quirks=fmu_quirks(md, Path(path), platforms))
+
+
+def fmu_quirks(md, path: Path, platforms: list[str]) -> list[str]:
+    """What an FMU declares that changes how it can be run, each with what ``cosim run`` does about it."""
+    out: list[str] = []
+    ks = kinds(md)
+    fmi = int(md.fmiVersion.split(".")[0]) if md.fmiVersion[:1].isdigit() else 0
+    if "SE" in ks and not ({"CS", "ME"} & set(ks)):
+        out.append("only Scheduled Execution: `cosim run` refuses it (a plant needs Co-Simulation or Model "
+                   "Exchange)")
+    try:
+        import fmpy
+
+        here = fmpy.platform  # fmpy.supported_platforms names FMI 3 platform tuples the same way
+    except Exception:  # pragma: no cover - fmpy is a dependency
+        here = None
+    if here and platforms and here not in platforms and not any(p in ("c-code",) for p in platforms):
+        out.append(f"no binary for this platform ({here}; the FMU has {', '.join(platforms)}): `cosim run` "
+                   "refuses it (export it for this platform or as a source FMU)")
+    idents = set()
+    for k, it in (("CS", md.coSimulation), ("ME", md.modelExchange)):
+        if it is None:
+            continue
+        ident = getattr(it, "modelIdentifier", None)
+        if ident and path.suffix == ".fmu" and ident != path.stem and ident not in idents:
+            idents.add(ident)
+            out.append(f"{k}: modelIdentifier {ident!r} differs from the file name {path.name!r}: `cosim run` loads "
+                       f"binaries/<platform>/{ident} (the file name does not matter)")
+        if getattr(it, "needsExecutionTool", False):
+            out.append(f"{k}: needsExecutionTool = true: the exporting tool must be installed (and licensed) "
+                       "here; `cosim run` loads the FMU as usual and reports the FMU's own messages if "
+                       "instantiation fails")
+        if getattr(it, "canBeInstantiatedOnlyOncePerProcess", False):
+            out.append(f"{k}: canBeInstantiatedOnlyOncePerProcess = true: `cosim run` refuses a second agent "
+                       "with this FMU in one process (use --mode distributed, one agent per process)")
+    cs = md.coSimulation
+    if cs is not None:
+        if not getattr(cs, "canHandleVariableCommunicationStepSize", True):
+            out.append("CS: canHandleVariableCommunicationStepSize = false: `cosim run` steps it with the one "
+                       "macro step h and refuses any change of h")
+        fixed = getattr(cs, "fixedInternalStepSize", None)
+        if fixed:
+            out.append(f"CS: fixedInternalStepSize = {float(fixed):g} s: `cosim run` refuses a macro step h that "
+                       f"is not a multiple of it (with h < {float(fixed):g} s the outputs would be stale between "
+                       "internal steps); if the declaration is false, plant.internal_step = <the real step> "
+                       "overrides it (with a warning in the log)")
+    if (path.is_file() and _is_pythonfmu(path)):
+        out.append("pythonfmu export: runs Python inside the loading process; `cosim run` in process refuses "
+                   "FMUs of two pythonfmu versions side by side (they clash); --mode distributed runs each "
+                   "in its own process")
+    return out
+
+
+def _is_pythonfmu(path: Path) -> bool:
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return "resources/slavemodule.txt" in zf.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
 
 
 def format_info(info: FMUInfo, all_variables: bool = False) -> str:
@@ -338,9 +511,14 @@ def format_info(info: FMUInfo, all_variables: bool = False) -> str:
                      f"{'shape':<7} start")
         for v in vs:
             shape = "x".join(map(str, v.shape)) if v.shape else "-"
+            if v.dimensions and any(not d.isdigit() for d in v.dimensions):
+                shape = f"[{','.join(v.dimensions)}]={shape}"
             lines.append(f"  {v.name:<{w}}  {v.type:<8} {v.causality or '-':<12} {v.variability or '-':<11} "
                          f"{v.initial or '-':<10} {shape:<7} {v.start if v.start is not None else '-'}")
 
+    if info.structural_parameters:
+        lines.append("structural     " + ", ".join(f"{v.name} = {v.start}" for v in info.structural_parameters)
+                     + " (set in Configuration Mode: scenario plant.structural = { ... })")
     table("inputs", info.inputs)
     table("outputs", info.outputs)
     table("parameters", info.parameters)
@@ -348,4 +526,8 @@ def format_info(info: FMUInfo, all_variables: bool = False) -> str:
         rest = [v for v in info.variables if v.causality not in
                 ("input", "output", "parameter", "structuralParameter", "calculatedParameter")]
         table("other variables", rest)
+    if info.quirks:
+        lines.append("")
+        lines.append(f"quirks ({len(info.quirks)})")
+        lines += [f"  - {q}" for q in info.quirks]
     return "\n".join(lines)

@@ -84,8 +84,9 @@ class FMUInstance:
     """One FMU instance with its own extracted copy. See the module docstring."""
 
     def __init__(self, path: str | Path, owner: str, interface: Interface = "auto",
-                 work_dir: str | Path | None = None, md=None) -> None:
+                 work_dir: str | Path | None = None, md=None, event_mode: bool = False) -> None:
         self.owner = str(owner)
+        self.event_mode = bool(event_mode)  # FMI 3 CS: instantiate with eventModeUsed (Event Mode after init)
         self.path = Path(path)
         self.c: int | None = None
         self.broken: str | None = None
@@ -203,7 +204,7 @@ class FMUInstance:
                 self._iu = fmi3IntermediateUpdateCallback()
                 self._req = (c_uint * 0)()
                 self.c = self._instantiate_call("fmi3InstantiateCoSimulation", name, guid, res, c_bool(False),
-                                                c_bool(False), c_bool(False), c_bool(False), self._req, 0,
+                                                c_bool(False), c_bool(self.event_mode), c_bool(False), self._req, 0,
                                                 None, self._log3, self._iu)
             else:
                 self.c = self._instantiate_call("fmi3InstantiateModelExchange", name, guid, res, c_bool(False),
@@ -317,10 +318,20 @@ class FMUInstance:
     # ---- initialisation, reset, free --------------------------------------------------------------------
 
     def initialize(self, values: Mapping[str, Any] | None = None, tolerance: float | None = None,
-                   start_time: float = 0.0) -> None:
-        """Set ``values`` (parameters, start values) before initialisation, then initialise. For ME, run the
-        initial event iteration and enter continuous-time mode."""
+                   start_time: float = 0.0, *, structural: Mapping[str, Any] | None = None,
+                   event_values: Mapping[str, Any] | None = None) -> None:
+        """Set ``structural`` parameters in Configuration Mode (FMI 3), then ``values`` (parameters, start
+        values) before initialisation, then initialise. ``event_values`` (FMI 3) are set in Event Mode right
+        after initialisation (FMUs that take their state there). For ME, run the initial event iteration
+        and enter continuous-time mode; for CS instantiated with ``event_mode``, enter Step Mode."""
         values = dict(values or {})
+        if structural:
+            if self.fmi != 3:
+                raise PlantError(f"agent {self.owner!r}: structural parameters need an FMI 3 FMU")
+            self.call("fmi3EnterConfigurationMode", self.c)
+            for k, v in structural.items():
+                self.set_value(k, v)
+            self.call("fmi3ExitConfigurationMode", self.c)
         tol_def = tolerance is not None
         tol = float(tolerance) if tol_def else 0.0
         if self.fmi == 2:
@@ -336,6 +347,19 @@ class FMUInstance:
                       c_bool(False), 0.0)
             self.call("fmi3ExitInitializationMode", self.c)
         self.initialized = True
+        if event_values:
+            if self.fmi != 3 or not (self.kind == "ME" or self.event_mode):
+                raise PlantError(f"agent {self.owner!r}: values in Event Mode need an FMI 3 Model Exchange FMU or "
+                                 "a Co-Simulation FMU instantiated with eventModeUsed")
+            for k, v in event_values.items():
+                self.set_value(k, v)
+        if self.kind == "CS" and self.event_mode:
+            terminate, _ = self.event_iteration()
+            if terminate:
+                self.broken = "fmi3UpdateDiscreteStates requested termination"
+                raise PlantError(f"agent {self.owner!r}: the FMU requested termination in its initial Event Mode"
+                                 f"{self._fmu_says(0)}")
+            self.call("fmi3EnterStepMode", self.c)
         self.next_event_time: float | None = None
         if self.kind == "ME":
             terminate, self.next_event_time = self.event_iteration()

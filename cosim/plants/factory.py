@@ -85,6 +85,16 @@ def _vendor_fmu(agent: str, spec: PlantSpec, base_dir: Path) -> Path:
         raise PlantError(f"agent {agent!r}: cannot build the FMU from {spec.source!r}: {e}") from None
 
 
+def _arrays_fmu(agent: str) -> Path:
+    """The project's FMI 3 structural-parameter FMU (built once, cached), used as a vendor FMU."""
+    from cosim.fmu.build import FMUBuildError, build_linear_fmu
+
+    try:
+        return build_linear_fmu(2, 1, 1, 3, arrays=True)
+    except FMUBuildError as e:
+        raise PlantError(f"agent {agent!r}: cannot build the linear_ss_arrays FMU: {e}") from None
+
+
 def _linear_parameters(m: dict[str, np.ndarray], x0: np.ndarray, fmi: int) -> dict[str, Any]:
     from cosim.fmu.build import LinearLayout
 
@@ -102,9 +112,19 @@ def _linear_parameters(m: dict[str, np.ndarray], x0: np.ndarray, fmi: int) -> di
     return out
 
 
+def autonomous(spec: PlantSpec, md, leader: bool) -> bool:
+    """A leader FMU with no input mapped (``inputs = []``, or none given and the FMU has no inputs)."""
+    if not leader or spec.type != "fmu":
+        return False
+    if spec.inputs is not None:
+        return len(spec.inputs) == 0
+    return md is not None and not any(v.causality == "input" for v in md.modelVariables)
+
+
 def make_plant(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_dir: Path,
-               *, work_dir: Path | None = None) -> Plant:
-    """The plant of ``agent`` (see the module docstring). Raises ``PlantError`` naming the agent."""
+               *, work_dir: Path | None = None, leader: bool = False) -> Plant:
+    """The plant of ``agent`` (see the module docstring). Raises ``PlantError`` naming the agent.
+    ``leader``: a leader may have an autonomous FMU (no inputs)."""
     x0 = np.asarray(x0, dtype=float).ravel()
     if spec.type == "statespace":
         m = effective_model(spec, model)
@@ -135,31 +155,58 @@ def make_plant(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_d
         return FMUPlant(agent, path, spec.inputs or names["inputs"], spec.outputs or names["outputs"],
                         spec.states or names["states"], parameters=params, start=spec.start, **extra)
 
-    if spec.source is not None:
+    if spec.builtin == "linear_ss_arrays":
+        path = _arrays_fmu(agent)
+    elif spec.source is not None:
         path = _vendor_fmu(agent, spec, base_dir)
     elif spec.path is not None:
         path = resolve_fmu_path(spec, base_dir)
     else:
         raise PlantError(f"agent {agent!r}: a plant with type = 'fmu' needs path, source or builtin")
-    if not spec.inputs or not spec.outputs:
+    from cosim.fmu.info import read_md
+
+    free = autonomous(spec, read_md(path), leader)
+    if (not spec.inputs and not free) or not spec.outputs:
         raise PlantError(f"agent {agent!r}: the FMU plant {path.name} needs inputs = [...] and outputs = [...] "
                          "(the FMU variables mapped to u and y)")
     start = dict(spec.start)
+    event_values: dict[str, Any] = {}
     if spec.apply_x0 and spec.states:
-        start = {**_x0_start(spec.states, x0, path, agent), **start}
-    return FMUPlant(agent, path, spec.inputs, spec.outputs, spec.states, parameters=spec.parameters,
-                    start=start, **extra)
+        values = _x0_start(spec.states, x0, path, agent, spec.structural)
+        if spec.x0_at == "event":
+            event_values = values
+        else:
+            start = {**values, **start}
+    return FMUPlant(agent, path, spec.inputs or [], spec.outputs, spec.states, parameters=spec.parameters,
+                    start=start, structural=spec.structural, event_values=event_values,
+                    x0_check=x0 if spec.apply_x0 and spec.states else None, internal_step=spec.internal_step,
+                    allow_no_inputs=free, **extra)
 
 
-def _x0_start(states: list[str], x0: np.ndarray, path: Path, agent: str) -> dict[str, Any]:
-    """x0 split over the state variables (FMI 3 arrays take a slice each)."""
-    from cosim.fmu.info import element_count, find_variable, read_md
+def _x0_start(states: list[str], x0: np.ndarray, path: Path, agent: str,
+              structural: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """x0 split over the state variables (FMI 3 arrays take a slice each; mapped elements ``x[i]`` of an
+    array set that array, its other elements keeping their start values)."""
+    from cosim.fmu.info import apply_structural, element_count, flatten, read_md, resolve
 
     md = read_md(path)
+    if structural:
+        apply_structural(md, structural)
     out: dict[str, Any] = {}
     k = 0
     for nm in states:
-        v = find_variable(md, nm)
+        found = resolve(md, nm)
+        if found is not None and found[1] is not None:  # an element of an array
+            v, (e,) = found
+            cur = out.get(v.name)
+            if cur is None:
+                starts = flatten(str(v.start).split()) if v.start is not None else []
+                cur = [float(x) for x in starts] if len(starts) == element_count(v) else [0.0] * element_count(v)
+            cur[e] = float(x0[k]) if k < x0.size else float("nan")
+            out[v.name] = cur
+            k += 1
+            continue
+        v = found[0] if found is not None else None
         cnt = element_count(v) if v is not None else 1
         vals = x0[k:k + cnt].tolist()
         k += cnt
@@ -174,7 +221,7 @@ def _x0_start(states: list[str], x0: np.ndarray, path: Path, agent: str) -> dict
 
 
 def check_plant_spec(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_dir: Path,
-                     *, h: float | None = None) -> list[str]:
+                     *, h: float | None = None, leader: bool = False) -> list[str]:
     """Every problem with an agent's plant table (empty: fine). Reads FMU model descriptions only.
 
     ``h`` (optional, seconds): also check that an FMU can take this macro step.
@@ -236,7 +283,12 @@ def check_plant_spec(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, 
             probs.append(f"x0 has {x0.size} entries, the model has {m['A'].shape[0]} states")
         return probs
 
-    if spec.source is not None:
+    if spec.builtin == "linear_ss_arrays":
+        try:
+            path = _arrays_fmu(agent)
+        except PlantError as e:
+            return probs + [f"builtin: {e}"]
+    elif spec.source is not None:
         script = Path(spec.source).expanduser()
         script = script if script.is_absolute() else Path(base_dir) / script
         if not script.is_file():
@@ -261,16 +313,24 @@ def check_plant_spec(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, 
     try:
         kind = choose_kind(md, spec.interface, agent)
     except PlantError as e:
-        probs.append(str(e).split(": ", 1)[-1])
-        kind = None
+        # the cause: nothing else about this FMU matters (its variables' types follow from it)
+        return probs + [str(e).split(": ", 1)[-1]]
+    if spec.structural:
+        from cosim.fmu.info import apply_structural
+
+        probs += [f"structural: {m}" for m in apply_structural(md, spec.structural)]
+    if spec.x0_at == "event" and not md.fmiVersion.startswith("3"):
+        probs.append("x0_at: 'event' (x0 set in Event Mode after initialisation) needs an FMI 3 FMU")
+    free = autonomous(spec, md, leader)
 
     def listing(causality: str) -> str:
         vs = [v.name for v in md.modelVariables if v.causality == causality]
         return ", ".join(vs[:12]) + (" ..." if len(vs) > 12 else "") if vs else "none"
 
-    if not spec.inputs:
+    if not spec.inputs and not free:
+        hint = " (a leader whose FMU has its own motion takes inputs = [])" if leader else ""
         probs.append(f"inputs: missing mapping: name the FMU inputs for u (p = {p_law}); the FMU's inputs are: "
-                     f"{listing('input')}")
+                     f"{listing('input')}{hint}")
     if not spec.outputs:
         probs.append(f"outputs: missing mapping: name the FMU outputs for y (q = {q_law}); the FMU's outputs "
                      f"are: {listing('output')}")
@@ -278,9 +338,14 @@ def check_plant_spec(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, 
     probs += check_mapping(md, spec.inputs, spec.outputs, spec.states, values)
 
     def all_exist(names):
-        return names and all(find_variable(md, nm) is not None for nm in names)
+        from cosim.fmu.info import ElementError, resolve
 
-    if all_exist(spec.inputs) and mapped_size(md, spec.inputs) != p_law:
+        try:
+            return names and all(resolve(md, nm) is not None for nm in names)
+        except ElementError:
+            return False
+
+    if not free and all_exist(spec.inputs) and mapped_size(md, spec.inputs) != p_law:
         probs.append(f"inputs: {spec.inputs} give {mapped_size(md, spec.inputs)} value(s) but the law's u has "
                      f"p = {p_law}")
     if all_exist(spec.outputs) and mapped_size(md, spec.outputs) != q_law:
@@ -290,23 +355,25 @@ def check_plant_spec(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, 
         ns = mapped_size(md, spec.states)
         if ns != x0.size:
             probs.append(f"states: {spec.states} give {ns} value(s) but x0 has {x0.size}")
-        elif spec.apply_x0:
-            from cosim.fmu.info import settable_before_init
+        elif spec.apply_x0 and spec.x0_at == "start":
+            from cosim.fmu.info import resolve, settable_before_init
 
             for nm in spec.states:
-                v = find_variable(md, nm)
+                v = resolve(md, nm)[0]
                 if nm not in spec.start and not settable_before_init(v):
                     probs.append(f"states: x0 cannot be applied: {nm!r} is not settable before initialisation "
                                  f"(causality {v.causality!r}, initial {v.initial!r}); set the FMU's own initial-"
-                                 "state parameters in parameters/start and apply_x0 = false")
+                                 "state parameters in parameters/start and apply_x0 = false (or x0_at = 'event' "
+                                 "for an FMI 3 FMU that takes its state in Event Mode)")
     if kind == "CS" and h is not None:
         it = md.coSimulation
-        fixed = getattr(it, "fixedInternalStepSize", None)
+        fixed = spec.internal_step if spec.internal_step is not None else getattr(it, "fixedInternalStepSize", None)
         if fixed:
             ratio = h / float(fixed)
             if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
                 probs.append(f"the FMU integrates with a fixed internal step of {float(fixed):g} s, which does not "
-                             f"divide the macro step h = {h:g} s")
+                             f"divide the macro step h = {h:g} s (if the FMU's fixedInternalStepSize is false, "
+                             "give its real step as plant.internal_step = ...)")
     if kind == "ME" and spec.solver == "euler" and spec.me_step and h is not None:
         ratio = h / spec.me_step
         if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):

@@ -38,7 +38,7 @@ import numpy as np
 
 from cosim.fmu.info import FMUReadError, check_role, check_start, element_count, read_md
 from cosim.fmu.instance import DISCARD, FMUInstance, choose_kind
-from cosim.plants.base import PlantError
+from cosim.plants.base import PlantError, PlantTerminated
 
 Solver = Literal["cvode", "euler"]
 
@@ -56,32 +56,72 @@ def check_mapping(md, inputs: Sequence[str] | None, outputs: Sequence[str] | Non
 
 
 def mapped_size(md, names: Sequence[str] | None) -> int:
-    """Number of scalar elements the (existing) variables ``names`` contribute."""
+    """Number of scalar elements the (existing) variables or array elements ``names`` contribute."""
+    from cosim.fmu.info import ElementError, resolve
+
     total = 0
     for nm in names or []:
-        from cosim.fmu.info import find_variable
-
-        v = find_variable(md, nm)
-        total += element_count(v) if v is not None else 1
+        try:
+            found = resolve(md, nm)
+        except ElementError:
+            found = None
+        if found is None:
+            total += 1
+        else:
+            total += element_count(found[0]) if found[1] is None else len(found[1])
     return total
 
 
+def _element_names(name: str, shape) -> list[str]:
+    """FMI 3 element names of array ``name`` (1-based, row-major): ``A[1,1]``, ``A[1,2]``, ..."""
+    idx = [()]
+    for d in shape:
+        idx = [i + (k + 1,) for i in idx for k in range(int(d))]
+    return [f"{name}[{','.join(map(str, i))}]" for i in idx]
+
+
 class _Channel:
-    """Preallocated value references + value buffer for a group of Real/Float64 variables."""
+    """Preallocated value references + value buffer for a group of Real/Float64 variables.
+
+    Names are variables (all their elements) or array elements ``a[i]``: the buffer holds every element
+    of each variable involved (FMI 3 gets and sets whole arrays), ``pick`` the mapped elements in order
+    (None when the mapping is the whole buffer, the hot path's common case)."""
 
     def __init__(self, md, names: Sequence[str]) -> None:
-        from cosim.fmu.info import find_variable
+        from cosim.fmu.info import resolve
 
-        vars_ = [find_variable(md, n) for n in names]
-        self.nvr = len(vars_)
-        self.count = sum(element_count(v) for v in vars_)
-        self.vr = (c_uint * max(self.nvr, 1))(*[int(v.valueReference) for v in vars_])
-        self.buf = (c_double * max(self.count, 1))()
-        self.view = np.ctypeslib.as_array(self.buf)[: self.count]
+        vars_: list[Any] = []
+        offsets: dict[str, int] = {}
+        pick: list[int] = []
         self.names: list[str] = []
-        for n, v in zip(names, vars_):
-            k = element_count(v)
-            self.names += [n] if (k == 1 and not v.shape) else [f"{n}[{i + 1}]" for i in range(k)]
+        total = 0
+        for n in names:
+            v, elems = resolve(md, n)
+            if v.name not in offsets:
+                offsets[v.name] = total
+                vars_.append(v)
+                total += element_count(v)
+            base = offsets[v.name]
+            if elems is None:
+                k = element_count(v)
+                pick += range(base, base + k)
+                self.names += [n] if (k == 1 and not v.shape) else _element_names(n, v.shape)
+            else:
+                pick += [base + e for e in elems]
+                self.names.append(n)
+        self.nvr = len(vars_)
+        self.full = total
+        self.count = len(pick)
+        self.vr = (c_uint * max(self.nvr, 1))(*[int(v.valueReference) for v in vars_])
+        self.buf = (c_double * max(total, 1))()
+        self.all = np.ctypeslib.as_array(self.buf)[:total]
+        self.pick = None if pick == list(range(total)) else np.asarray(pick, dtype=int)
+        self.view = self.all if self.pick is None else np.zeros(self.count)
+        self.variables = vars_
+
+    def gathered(self) -> np.ndarray:
+        """The mapped elements (after a get into ``buf``), as a new array."""
+        return self.all.copy() if self.pick is None else self.all[self.pick]
 
 
 class _NoInput:
@@ -106,23 +146,41 @@ class FMUPlant:
     interface : ``"auto"`` (CS if declared, else ME), ``"cs"`` or ``"me"``.
     solver, tolerance, me_step : Model Exchange integration (see module docstring).
     work_dir : where the agent's private copy of the FMU is extracted (default: system temp dir).
+    structural : FMI 3 structural parameters (name -> int), set in Configuration Mode; array shapes follow.
+    event_values : values set in Event Mode right after initialisation (FMI 3; the scenario's
+        ``x0_at = "event"``: FMUs that take their state there rather than as start values).
+    x0_check : the x0 the state must have after initialisation (read back from ``states``); a mismatch is
+        a PlantError naming the FMU parameters that look like they set the initial state.
+    internal_step : overrides the FMU's declared ``fixedInternalStepSize`` (a false declaration) in the
+        macro-step check; ``warnings`` says so.
+    allow_no_inputs : an autonomous FMU (a leader's own motion): no input mapped, u is ignored.
     """
 
     def __init__(self, name: str, path: str | Path, inputs: Sequence[str], outputs: Sequence[str],
                  states: Sequence[str] | None = None, parameters: Mapping[str, Any] | None = None,
                  start: Mapping[str, Any] | None = None, interface: Literal["auto", "cs", "me"] = "auto",
                  solver: Solver = "cvode", tolerance: float | None = None, me_step: float | None = None,
-                 work_dir: str | Path | None = None) -> None:
+                 work_dir: str | Path | None = None, *, structural: Mapping[str, int] | None = None,
+                 event_values: Mapping[str, Any] | None = None, x0_check: np.ndarray | None = None,
+                 internal_step: float | None = None, allow_no_inputs: bool = False) -> None:
         self.name = str(name)
         self.path = Path(path)
         self._inst: FMUInstance | None = None
+        self.warnings: list[str] = []
         try:
             md = read_md(self.path)
         except FMUReadError as e:
             raise PlantError(f"agent {self.name!r}: {e}") from None
+        from cosim.fmu.info import apply_structural
+
+        self._structural = dict(structural or {})
+        probs = apply_structural(md, self._structural) if self._structural else []
         self._values = {**dict(parameters or {}), **dict(start or {})}
-        probs = check_mapping(md, inputs, outputs, states, self._values)
-        if not inputs:
+        self._event_values = dict(event_values or {})
+        self._x0_check = None if x0_check is None else np.asarray(x0_check, dtype=float).ravel()
+        self.internal_step = internal_step
+        probs += check_mapping(md, inputs, outputs, states, self._values)
+        if not inputs and not allow_no_inputs:
             probs.append("no inputs mapped (the plant needs at least one input for u)")
         if not outputs:
             probs.append("no outputs mapped (the plant needs at least one output for y)")
@@ -145,7 +203,13 @@ class FMUPlant:
             self.n_states = int(md.numberOfContinuousStates)
         else:
             self.n_states = 0
-        self._inst = FMUInstance(self.path, self.name, interface=self.kind.lower(), work_dir=work_dir, md=md)
+        self._inst = FMUInstance(self.path, self.name, interface=self.kind.lower(), work_dir=work_dir, md=md,
+                                 event_mode=bool(self._event_values) and self.kind == "CS")
+        if internal_step is not None and self.kind == "CS":
+            fixed = getattr(self._inst.it, "fixedInternalStepSize", None)
+            self.warnings.append(f"agent {self.name!r}: plant.internal_step = {internal_step:g} s overrides the FMU's "
+                                 f"declared fixedInternalStepSize = {fixed} s (the step check uses "
+                                 f"{internal_step:g} s)")
         self.md = md
         self._h_first: int | None = None
         self._h_ok: int | None = None
@@ -163,7 +227,7 @@ class FMUPlant:
         tol = None
         if self.kind == "ME":
             tol = self.tolerance if self.tolerance is not None else 1e-8
-        inst.initialize(self._values, tolerance=tol)
+        inst.initialize(self._values, tolerance=tol, structural=self._structural, event_values=self._event_values)
         c = inst.c
         f = self.fmi
         u, y = self._u, self._y
@@ -173,10 +237,12 @@ class FMUPlant:
             if self._x is not None:
                 self._getx = ("fmi2GetReal", c, self._x.vr, self._x.nvr, self._x.buf)
         else:
-            self._set = ("fmi3SetFloat64", c, u.vr, u.nvr, u.buf, u.count)
-            self._get = ("fmi3GetFloat64", c, y.vr, y.nvr, y.buf, y.count)
+            self._set = ("fmi3SetFloat64", c, u.vr, u.nvr, u.buf, u.full)
+            self._get = ("fmi3GetFloat64", c, y.vr, y.nvr, y.buf, y.full)
             if self._x is not None:
-                self._getx = ("fmi3GetFloat64", c, self._x.vr, self._x.nvr, self._x.buf, self._x.count)
+                self._getx = ("fmi3GetFloat64", c, self._x.vr, self._x.nvr, self._x.buf, self._x.full)
+            if u.pick is not None:  # some elements of an input array are mapped: the others keep their values
+                inst.call("fmi3GetFloat64", c, u.vr, u.nvr, u.buf, u.full)
         if self.kind == "CS":
             if f == 3:
                 self._ev, self._term, self._early = c_bool(False), c_bool(False), c_bool(False)
@@ -187,6 +253,48 @@ class FMUPlant:
             self._me = _MEStepper(self)
         self._t_ns = 0
         self._fresh = True
+        if self._x0_check is not None and self._x is not None:
+            self._verify_x0()
+
+    def _verify_x0(self) -> None:
+        """The state read back after initialisation must be x0 (an FMU may overwrite its start values from
+        its own initial-state parameters when initialisation ends)."""
+        x = self.get_state()
+        x0 = self._x0_check
+        if x is None or x.shape == x0.shape and np.allclose(x, x0, rtol=1e-9, atol=1e-12):
+            return
+        names = self._x.names
+        suspects = self._initial_state_parameters(x)
+        if suspects:
+            if len(suspects) == x0.size:
+                vals = ", ".join(f"{p} = {float(v):.12g}" for p, v in zip(suspects, x0))
+            else:
+                vals = f"{suspects[0]} = {[float(v) for v in x0]}"
+            hint = (f"the FMU takes its initial state from its parameters {', '.join(suspects)}: set them, "
+                    f"parameters = {{ {vals} }}, and apply_x0 = false")
+        else:
+            hint = ("the FMU sets its initial state itself: set the FMU parameters that define it (see "
+                    "`cosim fmu info --all`) in parameters = {...} and apply_x0 = false")
+        raise PlantError(f"agent {self.name!r}: after initialisation the FMU's state {names} = "
+                         f"{[float(v) for v in x]} but x0 = {x0.tolist()}: the FMU ignored or overwrote x0; {hint} "
+                         "(or x0_at = 'event' if the FMU accepts its state in Event Mode)")
+
+    def _initial_state_parameters(self, x: np.ndarray) -> list[str]:
+        """Parameters named like the states' initial values (x1 -> x1_0, x10, x1_start, x1_init; an array
+        x -> x0, x_0, x_start), in state order; [] when not every state has one."""
+        import re
+
+        params = {v.name for v in self.md.modelVariables if v.causality in ("parameter", "structuralParameter")}
+        out: list[str] = []
+        for nm in self._x.names:
+            base = re.sub(r"\[.*\]$", "", nm)
+            cands = [f"{nm}_0", f"{nm}0", f"{nm}_start", f"{nm}_init", f"{base}0", f"{base}_0", f"{base}_start"]
+            hit = next((c for c in cands if c in params), None)
+            if hit is None:
+                return []
+            if hit not in out:
+                out.append(hit)
+        return out
 
     # ---- Plant protocol -------------------------------------------------------------------------------
 
@@ -196,12 +304,18 @@ class FMUPlant:
             raise PlantError(f"agent {self.name!r}: reset() after close()")
         if self._fresh:
             return
+        self._h_first = None
         self._inst.reset()
         self._initialize()
 
     def set_inputs(self, u: np.ndarray) -> None:
+        if self._u.nvr == 0:  # an autonomous FMU (a leader's own motion): u is not applied
+            return
         try:
-            self._u.view[:] = u
+            if self._u.pick is None:
+                self._u.view[:] = u
+            else:
+                self._u.all[self._u.pick] = u
         except ValueError:
             raise PlantError(f"agent {self.name!r}: set_inputs got {np.shape(u)} values for the "
                              f"{self.n_inputs} input(s) {self._u.names}") from None
@@ -212,14 +326,14 @@ class FMUPlant:
         y = self._y
         if not math.isfinite(sum(y.buf)):
             self._nonfinite(y, "output")
-        return y.view.copy()
+        return y.gathered()
 
     def get_state(self) -> np.ndarray | None:
         if self._x is not None:
             self._inst.call(*self._getx)
             if not math.isfinite(sum(self._x.buf)):
                 self._nonfinite(self._x, "state")
-            return self._x.view.copy()
+            return self._x.gathered()
         if self.kind == "ME":
             return self._me.get_x()
         return None
@@ -273,7 +387,8 @@ class FMUPlant:
                 raise PlantError(f"agent {self.name!r}: the FMU cannot handle a variable communication step size "
                                  f"(canHandleVariableCommunicationStepSize = false): it was stepped with "
                                  f"h = {self._h_first * 1e-9:g} s and now h = {h:g} s")
-            fixed = getattr(it, "fixedInternalStepSize", None)
+            fixed = self.internal_step if self.internal_step is not None else getattr(it, "fixedInternalStepSize",
+                                                                                         None)
             if fixed:
                 fixed = float(fixed)
                 ratio = h / fixed
@@ -291,7 +406,7 @@ class FMUPlant:
     # ---- failures ----------------------------------------------------------------------------------------
 
     def _nonfinite(self, ch: _Channel, what: str) -> None:
-        bad = [(ch.names[i], v) for i, v in enumerate(ch.view) if not math.isfinite(v)]
+        bad = [(ch.names[i], v) for i, v in enumerate(ch.gathered()) if not math.isfinite(v)]
         if not bad:
             return  # the sum overflowed but every value is finite
         self._inst.broken = f"non-finite {what}"
@@ -308,9 +423,9 @@ class FMUPlant:
         at = f" at t = {last.value:.9g} s" if st2 == 0 else ""
         inst.broken = "fmi2DoStep returned Discard"
         if st == 0 and term.value:
-            raise PlantError(f"agent {self.name!r}: the FMU requested termination{at} (fmi2DoStep returned "
-                             f"Discard and fmi2Terminated = true) during the step [{t:.9g}, {t + h:.9g}] s"
-                             f"{inst._fmu_says(0)}")
+            raise PlantTerminated(f"agent {self.name!r}: the FMU requested termination{at} (fmi2DoStep returned "
+                                  f"Discard and fmi2Terminated = true) during the step [{t:.9g}, {t + h:.9g}] s"
+                                  f"{inst._fmu_says(0)}", self.name, last.value if st2 == 0 else t)
         raise PlantError(f"agent {self.name!r}: fmi2DoStep returned Discard: the FMU could not complete the step "
                          f"[{t:.9g}, {t + h:.9g}] s{at}{inst._fmu_says(0)}")
 
@@ -318,9 +433,9 @@ class FMUPlant:
         inst = self._inst
         inst.broken = "fmi3DoStep stopped early"
         if self._term.value:
-            raise PlantError(f"agent {self.name!r}: the FMU requested termination at t = {self._last.value:.9g} s "
-                             f"(fmi3DoStep returned terminateSimulation = true) during the step "
-                             f"[{t:.9g}, {t + h:.9g}] s{inst._fmu_says(0)}")
+            raise PlantTerminated(f"agent {self.name!r}: the FMU requested termination at t = {self._last.value:.9g} s "
+                                  f"(fmi3DoStep returned terminateSimulation = true) during the step "
+                                  f"[{t:.9g}, {t + h:.9g}] s{inst._fmu_says(0)}", self.name, self._last.value)
         raise PlantError(f"agent {self.name!r}: fmi3DoStep returned early at t = {self._last.value:.9g} s "
                          f"(earlyReturn = true) instead of completing [{t:.9g}, {t + h:.9g}] s; cosim does not "
                          f"allow early return{inst._fmu_says(0)}")

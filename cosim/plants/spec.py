@@ -28,12 +28,22 @@ class PlantSpec(BaseModel):
     the scenario file; ``builtin = "linear_ss"`` builds (cached) the project's own linear FMU for the
     agent's model instead (FMI version ``fmi``); ``source`` names a pythonfmu model script (relative to the
     scenario) that is built on demand into a cached FMU (third-party exporter, see ``fmus/vendor/``).
+    ``builtin = "linear_ss_arrays"`` builds (cached) the project's FMI 3 structural-parameter FMU
+    (``cosim fmu build --fmi 3 --arrays``) and uses it like any vendor FMU: the scenario gives its
+    ``structural``, ``parameters`` and mapping.
     ``inputs``/``outputs``/``states`` map FMU variable names to u, y and the true-state channel, in order
     (an FMI 3 array variable contributes all its elements). ``parameters`` and ``start`` are set by name
     before initialisation (FMI 3 arrays as lists). ``apply_x0``: set the agent's ``x0`` as the start values
     of the ``states`` variables (they must be settable). ``nominal``: the (A, B, C) for control design when
     the FMU is the "true" plant. Model Exchange: ``solver`` (FMPy's ``cvode`` or ``euler``),
     ``tolerance`` (relative, CVode), ``me_step`` (Euler step; must divide the macro step).
+    FMI 3: ``structural`` sets structural parameters in Configuration Mode (arrays are sized by them);
+    ``inputs``/``outputs``/``states`` may name whole arrays (``"u"``) or elements (``"u[1]"``, 1-based);
+    ``x0_at = "event"`` sets x0 in Event Mode after initialisation instead of as start values. After
+    initialisation the state read from ``states`` must equal x0 (else a named error). ``nominal_check``:
+    the FMU's linearisation at its initial point against the design's nominal model (``nominal_tolerance``).
+    ``internal_step`` overrides a false ``fixedInternalStepSize``. ``isolate``: in process, the FMU runs in
+    a child process. A leader's plant may be an FMU with no inputs (``inputs = []``): its own motion.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -43,7 +53,7 @@ class PlantSpec(BaseModel):
     C: Matrix | None = None
     D: Matrix | None = None
     path: str | None = None
-    builtin: Literal["linear_ss"] | None = None
+    builtin: Literal["linear_ss", "linear_ss_arrays"] | None = None
     source: str | None = None
     fmi: Literal[2, 3] = 2
     interface: Literal["auto", "cs", "me"] = "auto"
@@ -57,3 +67,15 @@ class PlantSpec(BaseModel):
     solver: Literal["cvode", "euler"] = "cvode"
     tolerance: float | None = Field(default=None, gt=0)
     me_step: float | None = Field(default=None, gt=0)
+    # FMI 3 structural parameters (set in Configuration Mode before anything else; array shapes follow)
+    structural: dict[str, int] = Field(default_factory=dict)
+    # where x0 goes: "start" (start values before initialisation) or "event" (set in Event Mode right
+    # after initialisation, for FMI 3 FMUs that take their state only there)
+    x0_at: Literal["start", "event"] = "start"
+    # the FMU linearised at its initial point vs the nominal model the design uses (before the run)
+    nominal_check: Literal["refuse", "warn", "off"] = "refuse"
+    nominal_tolerance: float = Field(default=1e-3, gt=0, description="relative, on [[A, B], [C, 0]]")
+    # overrides a false fixedInternalStepSize of a Co-Simulation FMU (seconds)
+    internal_step: float | None = Field(default=None, gt=0)
+    # in process: run this FMU plant in a child process (a native crash then cannot take the run down)
+    isolate: bool = False

@@ -4,6 +4,12 @@
  *   time (independent); parameters A (n x n), B (n x p), C (q x n), D (q x p), x0 (n)
  *   input u (p); output y (q); locals x (n, the continuous states) and der(x) (n).
  * Value references come from the generated linear_ss_config.h (LSS3_VR_*).
+ *
+ * Structural build (LSS_STRUCTURAL, `cosim fmu build --fmi 3 --arrays`): the dimensions are the UInt64
+ * structural parameters n (states), m (inputs), r (outputs), as in the Modelica Association's StateSpace
+ * reference FMU, set in Configuration Mode (each between 1 and LSS_CAP; changing one resets A, B, C, D, x0
+ * to their defaults for the new sizes). Both builds accept the state x in Event Mode after initialisation
+ * (Co-Simulation with eventModeUsed, or Model Exchange), for importers that set x0 there.
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -11,8 +17,8 @@
 #include "fmi3Functions.h"
 #include "linear_ss_core.h"
 
-enum { M_INSTANTIATED = 1, M_INIT, M_STEP, M_EVENT, M_CONT, M_TERMINATED, M_ERROR };
-enum { K_NONE = 0, K_TIME, K_A, K_B, K_C, K_D, K_X0, K_U, K_Y, K_X, K_DX };
+enum { M_INSTANTIATED = 1, M_CONFIG, M_INIT, M_STEP, M_EVENT, M_CONT, M_TERMINATED, M_ERROR };
+enum { K_NONE = 0, K_TIME, K_A, K_B, K_C, K_D, K_X0, K_U, K_Y, K_X, K_DX, K_SN, K_SM, K_SR };
 
 typedef struct {
     lss_data d;
@@ -43,21 +49,33 @@ static fmi3Status fail(Inst *c, const char *fn, const char *msg) {
 }
 
 /* kind and element count of an (array) variable */
-static int vr_kind(fmi3ValueReference vr, size_t *count) {
+static int vr_kind(const lss_data *d, fmi3ValueReference vr, size_t *count) {
+    (void)d; /* the dimensions DN, DP, DQ of a structural build */
     switch (vr) {
+#ifdef LSS_STRUCTURAL
+    case LSS3_VR_SN: *count = 1; return K_SN;
+    case LSS3_VR_SM: *count = 1; return K_SM;
+    case LSS3_VR_SR: *count = 1; return K_SR;
+#endif
     case LSS3_VR_TIME: *count = 1; return K_TIME;
-    case LSS3_VR_A: *count = LSS_N * LSS_N; return K_A;
-    case LSS3_VR_B: *count = LSS_N * LSS_P; return K_B;
-    case LSS3_VR_C: *count = LSS_Q * LSS_N; return K_C;
-    case LSS3_VR_D: *count = LSS_Q * LSS_P; return K_D;
-    case LSS3_VR_X0: *count = LSS_N; return K_X0;
-    case LSS3_VR_U: *count = LSS_P; return K_U;
-    case LSS3_VR_Y: *count = LSS_Q; return K_Y;
-    case LSS3_VR_X: *count = LSS_N; return K_X;
-    case LSS3_VR_DX: *count = LSS_N; return K_DX;
+    case LSS3_VR_A: *count = DN * DN; return K_A;
+    case LSS3_VR_B: *count = DN * DP; return K_B;
+    case LSS3_VR_C: *count = DQ * DN; return K_C;
+    case LSS3_VR_D: *count = DQ * DP; return K_D;
+    case LSS3_VR_X0: *count = DN; return K_X0;
+    case LSS3_VR_U: *count = DP; return K_U;
+    case LSS3_VR_Y: *count = DQ; return K_Y;
+    case LSS3_VR_X: *count = DN; return K_X;
+    case LSS3_VR_DX: *count = DN; return K_DX;
     default: *count = 0; return K_NONE;
     }
 }
+
+#ifdef LSS_STRUCTURAL
+#define NSTATES(c) ((c)->d.n)
+#else
+#define NSTATES(c) LSS_N
+#endif
 
 #define CHECK_C(fn) Inst *c = (Inst *)instance; if (!c) return fmi3Error; (void)c
 #define IN_MODES(fn, cond) if (!(cond)) return fail(c, fn, "illegal call sequence (wrong mode)")
@@ -81,6 +99,9 @@ static Inst *new_inst(fmi3String name, fmi3String token, fmi3Boolean loggingOn, 
     c->log = log;
     c->loggingOn = loggingOn ? 1 : 0;
     snprintf(c->name, sizeof(c->name), "%s", name ? name : "linear_ss");
+#ifdef LSS_STRUCTURAL
+    c->d.n = LSS_N; c->d.p = LSS_P; c->d.q = LSS_Q;
+#endif
     lss_defaults(&c->d);
     c->mode = M_INSTANTIATED;
     return c;
@@ -162,6 +183,9 @@ fmi3Status fmi3Terminate(fmi3Instance instance) {
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     CHECK_C("fmi3Reset");
+#ifdef LSS_STRUCTURAL
+    c->d.n = LSS_N; c->d.p = LSS_P; c->d.q = LSS_Q;
+#endif
     lss_defaults(&c->d);
     c->mode = M_INSTANTIATED;
     return fmi3OK;
@@ -177,7 +201,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     if (nvr > 0 && (!vr || !values)) return fail(c, "fmi3GetFloat64", "NULL argument");
     if (c->mode <= M_INIT) memcpy(c->d.x, c->d.x0, sizeof(c->d.x));
     for (i = 0; i < nvr; i++) {
-        int kind = vr_kind(vr[i], &n);
+        int kind = vr_kind(&c->d, vr[i], &n);
         switch (kind) {
         case K_TIME: src = &c->d.time; break;
         case K_A: src = c->d.A; break;
@@ -206,13 +230,16 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     CHECK_C("fmi3SetFloat64");
     if (nvr > 0 && (!vr || !values)) return fail(c, "fmi3SetFloat64", "NULL argument");
     for (i = 0; i < nvr; i++) {
-        int kind = vr_kind(vr[i], &n);
+        int kind = vr_kind(&c->d, vr[i], &n);
         if (kind >= K_A && kind <= K_X0) {
             if (c->mode != M_INSTANTIATED && c->mode != M_INIT)
                 return fail(c, "fmi3SetFloat64", "the parameters A, B, C, D, x0 are fixed: set them before or during initialisation");
             if (kind == K_A || kind == K_B) c->d.cache_valid = 0;
         } else if (kind == K_U) {
             if (c->mode == M_TERMINATED || c->mode == M_ERROR) return fail(c, "fmi3SetFloat64", "illegal call sequence");
+        } else if (kind == K_X) {
+            if (c->mode != M_EVENT)
+                return fail(c, "fmi3SetFloat64", "the state x can be set in Event Mode only (after initialisation)");
         } else if (kind == K_NONE) {
             return fail(c, "fmi3SetFloat64", "unknown value reference");
         } else {
@@ -224,6 +251,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         case K_C: dst = c->d.C; break;
         case K_D: dst = c->d.D; break;
         case K_X0: dst = c->d.x0; break;
+        case K_X: dst = c->d.x; break;
         default: dst = c->d.u; break;
         }
         if (k + n > nValues) return fail(c, "fmi3SetFloat64", "nValues too small for the given variables");
@@ -242,7 +270,48 @@ NO_VARS(fmi3GetUInt16, fmi3UInt16)
 NO_VARS(fmi3GetInt32, fmi3Int32)
 NO_VARS(fmi3GetUInt32, fmi3UInt32)
 NO_VARS(fmi3GetInt64, fmi3Int64)
+#ifdef LSS_STRUCTURAL
+static int *dim_of(Inst *c, int kind) {
+    return kind == K_SN ? &c->d.n : kind == K_SM ? &c->d.p : kind == K_SR ? &c->d.q : NULL;
+}
+
+fmi3Status fmi3GetUInt64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 values[],
+                         size_t nValues) {
+    size_t i, n;
+    CHECK_C("fmi3GetUInt64");
+    if (nvr != nValues || (nvr > 0 && (!vr || !values))) return fail(c, "fmi3GetUInt64", "bad arguments");
+    for (i = 0; i < nvr; i++) {
+        int *dim = dim_of(c, vr_kind(&c->d, vr[i], &n));
+        if (!dim) return fail(c, "fmi3GetUInt64", "unknown value reference");
+        values[i] = (fmi3UInt64)*dim;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetUInt64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3UInt64 values[],
+                         size_t nValues) {
+    size_t i, n;
+    int changed = 0;
+    CHECK_C("fmi3SetUInt64");
+    if (nvr != nValues || (nvr > 0 && (!vr || !values))) return fail(c, "fmi3SetUInt64", "bad arguments");
+    for (i = 0; i < nvr; i++) {
+        int *dim = dim_of(c, vr_kind(&c->d, vr[i], &n));
+        if (!dim) return fail(c, "fmi3SetUInt64", "unknown value reference");
+        if (c->mode != M_CONFIG)
+            return fail(c, "fmi3SetUInt64", "the structural parameters n, m, r can be set in Configuration Mode only");
+        if (values[i] < 1 || values[i] > LSS_CAP) {
+            logf_(c, fmi3Error, "logStatusError", "fmi3SetUInt64: a dimension must be between 1 and %d, got %llu",
+                  LSS_CAP, (unsigned long long)values[i]);
+            return fmi3Error;
+        }
+        if (*dim != (int)values[i]) { *dim = (int)values[i]; changed = 1; }
+    }
+    if (changed) lss_defaults(&c->d);
+    return fmi3OK;
+}
+#else
 NO_VARS(fmi3GetUInt64, fmi3UInt64)
+#endif
 NO_VARS(fmi3GetBoolean, fmi3Boolean)
 NO_VARS(fmi3GetString, fmi3String)
 NO_VARS(fmi3SetFloat32, const fmi3Float32)
@@ -253,7 +322,9 @@ NO_VARS(fmi3SetUInt16, const fmi3UInt16)
 NO_VARS(fmi3SetInt32, const fmi3Int32)
 NO_VARS(fmi3SetUInt32, const fmi3UInt32)
 NO_VARS(fmi3SetInt64, const fmi3Int64)
+#ifndef LSS_STRUCTURAL
 NO_VARS(fmi3SetUInt64, const fmi3UInt64)
+#endif
 NO_VARS(fmi3SetBoolean, const fmi3Boolean)
 NO_VARS(fmi3SetString, const fmi3String)
 
@@ -355,13 +426,13 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueRe
     size_t i, j, a, b, nu, nk, ks, ku = 0;
     CHECK_C("fmi3GetDirectionalDerivative");
     for (i = 0; i < nU; i++) {
-        char cu = kind_char(vr_kind(unknowns[i], &nu));
+        char cu = kind_char(vr_kind(&c->d, unknowns[i], &nu));
         if (!cu) return fail(c, "fmi3GetDirectionalDerivative", "unknown must be der(x), y or x");
         for (a = 0; a < nu; a++) {
             double s = 0.0;
             ks = 0;
             for (j = 0; j < nK; j++) {
-                char ck = kind_char(vr_kind(knowns[j], &nk));
+                char ck = kind_char(vr_kind(&c->d, knowns[j], &nk));
                 if (ck != 'x' && ck != 'u') return fail(c, "fmi3GetDirectionalDerivative", "known must be x or u");
                 for (b = 0; b < nk; b++) {
                     if (ks >= nSeed) return fail(c, "fmi3GetDirectionalDerivative", "nSeed too small");
@@ -386,8 +457,23 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueRefere
 
 /* ---- configuration mode and clocks (not used by this model) ----------------------------------------- */
 
+#ifdef LSS_STRUCTURAL
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
+    CHECK_C("fmi3EnterConfigurationMode");
+    IN_MODES("fmi3EnterConfigurationMode", c->mode == M_INSTANTIATED);
+    c->mode = M_CONFIG;
+    return fmi3OK;
+}
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
+    CHECK_C("fmi3ExitConfigurationMode");
+    IN_MODES("fmi3ExitConfigurationMode", c->mode == M_CONFIG);
+    c->mode = M_INSTANTIATED;
+    return fmi3OK;
+}
+#else
 fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) { CHECK_C("x"); NOT_SUPPORTED("fmi3EnterConfigurationMode"); }
 fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) { CHECK_C("x"); NOT_SUPPORTED("fmi3ExitConfigurationMode"); }
+#endif
 fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t n, fmi3Float64 iv[],
                                   fmi3IntervalQualifier q[]) {
     CHECK_C("x"); (void)vr; (void)n; (void)iv; (void)q; NOT_SUPPORTED("fmi3GetIntervalDecimal");
@@ -455,13 +541,13 @@ fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
 }
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
     CHECK_C("fmi3SetContinuousStates");
-    if (nx != LSS_N || !x) return fail(c, "fmi3SetContinuousStates", "wrong number of states");
-    memcpy(c->d.x, x, sizeof(c->d.x));
+    if (nx != (size_t)NSTATES(c) || !x) return fail(c, "fmi3SetContinuousStates", "wrong number of states");
+    memcpy(c->d.x, x, nx * sizeof(double));
     return fmi3OK;
 }
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 dx[], size_t nx) {
     CHECK_C("fmi3GetContinuousStateDerivatives");
-    if (nx != LSS_N || !dx) return fail(c, "fmi3GetContinuousStateDerivatives", "wrong number of states");
+    if (nx != (size_t)NSTATES(c) || !dx) return fail(c, "fmi3GetContinuousStateDerivatives", "wrong number of states");
     if (c->mode <= M_INIT) memcpy(c->d.x, c->d.x0, sizeof(c->d.x));
     lss_derivatives(&c->d, dx);
     return fmi3OK;
@@ -472,14 +558,14 @@ fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 z[], size_t
 }
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
     CHECK_C("fmi3GetContinuousStates");
-    if (nx != LSS_N || !x) return fail(c, "fmi3GetContinuousStates", "wrong number of states");
-    memcpy(x, c->mode <= M_INIT ? c->d.x0 : c->d.x, sizeof(c->d.x));
+    if (nx != (size_t)NSTATES(c) || !x) return fail(c, "fmi3GetContinuousStates", "wrong number of states");
+    memcpy(x, c->mode <= M_INIT ? c->d.x0 : c->d.x, nx * sizeof(double));
     return fmi3OK;
 }
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 xn[], size_t nx) {
     size_t i;
     CHECK_C("fmi3GetNominalsOfContinuousStates");
-    if (nx != LSS_N || !xn) return fail(c, "fmi3GetNominalsOfContinuousStates", "wrong number of states");
+    if (nx != (size_t)NSTATES(c) || !xn) return fail(c, "fmi3GetNominalsOfContinuousStates", "wrong number of states");
     for (i = 0; i < nx; i++) xn[i] = 1.0;
     return fmi3OK;
 }
@@ -490,7 +576,7 @@ fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *n) {
 }
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *n) {
     CHECK_C("fmi3GetNumberOfContinuousStates");
-    if (n) *n = LSS_N;
+    if (n) *n = (size_t)NSTATES(c);
     return fmi3OK;
 }
 

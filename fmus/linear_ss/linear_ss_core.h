@@ -33,65 +33,99 @@
 #error "linear_ss needs n >= 1, p >= 1 and q >= 1"
 #endif
 
-#define LSS_M (LSS_N + LSS_P) /* size of the augmented matrix [[A, B], [0, 0]] */
+/* Dimensions used by the code below, DN, DP, DQ, DM (DM = DN + DP, the size of the augmented matrix
+   [[A, B], [0, 0]]), and the storage sizes LSS_CN, LSS_CP, LSS_CQ, LSS_CM.
+   Fixed build: the compile-time LSS_N, LSS_P, LSS_Q.
+   Structural build (LSS_STRUCTURAL, `cosim fmu build --fmi 3 --arrays`): the structural parameters
+   n, m, r of the instance (d->n, d->p, d->q; every function below has its lss_data in `d`), stored in
+   arrays of capacity LSS_CAP; LSS_N, LSS_P, LSS_Q are then the structural parameters' start values. */
+#ifdef LSS_STRUCTURAL
+#if LSS_N > LSS_CAP || LSS_P > LSS_CAP || LSS_Q > LSS_CAP
+#error "linear_ss: the default dimensions exceed LSS_CAP"
+#endif
+#define LSS_CN LSS_CAP
+#define LSS_CP LSS_CAP
+#define LSS_CQ LSS_CAP
+#define DN (d->n)
+#define DP (d->p)
+#define DQ (d->q)
+#else
+#define LSS_CN LSS_N
+#define LSS_CP LSS_P
+#define LSS_CQ LSS_Q
+#define DN LSS_N
+#define DP LSS_P
+#define DQ LSS_Q
+#endif
+#define LSS_CM (LSS_CN + LSS_CP)
+#define DM (DN + DP)
 
 /* Everything that makes up the FMU state (copied by get/set FMU state). */
 typedef struct {
-    double A[LSS_N * LSS_N];
-    double B[LSS_N * LSS_P];
-    double C[LSS_Q * LSS_N];
-    double D[LSS_Q * LSS_P];
-    double x0[LSS_N];
-    double u[LSS_P];
-    double x[LSS_N];
+#ifdef LSS_STRUCTURAL
+    int n, p, q; /* the structural parameters n, m, r */
+#endif
+    double A[LSS_CN * LSS_CN];
+    double B[LSS_CN * LSS_CP];
+    double C[LSS_CQ * LSS_CN];
+    double D[LSS_CQ * LSS_CP];
+    double x0[LSS_CN];
+    double u[LSS_CP];
+    double x[LSS_CN];
     double time;
     /* ZOH cache */
     double h_cached;
     int cache_valid;
-    double Phi[LSS_N * LSS_N];
-    double Gam[LSS_N * LSS_P];
+    double Phi[LSS_CN * LSS_CN];
+    double Gam[LSS_CN * LSS_CP];
 } lss_data;
 
 /* Scratch memory for the matrix exponential (kept in the instance: no allocation while stepping). */
 typedef struct {
-    double M[LSS_M * LSS_M];
-    double A2[LSS_M * LSS_M];
-    double A4[LSS_M * LSS_M];
-    double A6[LSS_M * LSS_M];
-    double U[LSS_M * LSS_M];
-    double V[LSS_M * LSS_M];
-    double T[LSS_M * LSS_M];
-    double E[LSS_M * LSS_M];
-    int piv[LSS_M];
-    double y[LSS_Q];  /* output buffer */
-    double dx[LSS_N]; /* derivative buffer */
-    double xn[LSS_N]; /* next state buffer */
+    double M[LSS_CM * LSS_CM];
+    double A2[LSS_CM * LSS_CM];
+    double A4[LSS_CM * LSS_CM];
+    double A6[LSS_CM * LSS_CM];
+    double U[LSS_CM * LSS_CM];
+    double V[LSS_CM * LSS_CM];
+    double T[LSS_CM * LSS_CM];
+    double E[LSS_CM * LSS_CM];
+    int piv[LSS_CM];
+    double y[LSS_CQ];  /* output buffer */
+    double dx[LSS_CN]; /* derivative buffer */
+    double xn[LSS_CN]; /* next state buffer */
 } lss_work;
 
 static void lss_defaults(lss_data *d) {
     int i;
+#ifdef LSS_STRUCTURAL
+    int n = d->n, p = d->p, q = d->q; /* the dimensions survive a reset of the values */
     memset(d, 0, sizeof(*d));
+    d->n = n; d->p = p; d->q = q;
+#else
+    memset(d, 0, sizeof(*d));
+#endif
     /* C defaults to the first q rows of the identity (y = x when q = n); everything else is zero. */
-    for (i = 0; i < LSS_Q && i < LSS_N; i++) d->C[i * LSS_N + i] = 1.0;
+    for (i = 0; i < DQ && i < DN; i++) d->C[i * DN + i] = 1.0;
     d->cache_valid = 0;
 }
 
 static void lss_outputs(const lss_data *d, double *y) {
     int i, j;
-    for (i = 0; i < LSS_Q; i++) {
+    for (i = 0; i < DQ; i++) {
         double s = 0.0;
-        for (j = 0; j < LSS_N; j++) s += d->C[i * LSS_N + j] * d->x[j];
-        for (j = 0; j < LSS_P; j++) s += d->D[i * LSS_P + j] * d->u[j];
+        for (j = 0; j < DN; j++) s += d->C[i * DN + j] * d->x[j];
+        for (j = 0; j < DP; j++) s += d->D[i * DP + j] * d->u[j];
         y[i] = s;
     }
 }
 
 static void lss_derivatives(const lss_data *d, double *dx) {
     int i, j;
-    for (i = 0; i < LSS_N; i++) {
+    for (i = 0; i < DN; i++) {
         double s = 0.0;
-        for (j = 0; j < LSS_N; j++) s += d->A[i * LSS_N + j] * d->x[j];
-        for (j = 0; j < LSS_P; j++) s += d->B[i * LSS_P + j] * d->u[j];
+        for (j = 0; j < DN; j++) s += d->A[i * DN + j] * d->x[j];
+        for (j = 0; j < DP; j++) s += d->B[i * DP + j] * d->u[j];
         dx[i] = s;
     }
 }
@@ -238,17 +272,17 @@ static int lss_discretize(lss_data *d, lss_work *w, double h) {
     int i, j;
     double *Maug = w->V; /* V is free before lss_expm copies its input */
     double *E = w->E;
-    const int m = LSS_M;
+    const int m = DM;
     memset(Maug, 0, sizeof(double) * m * m);
-    for (i = 0; i < LSS_N; i++) {
-        for (j = 0; j < LSS_N; j++) Maug[i * m + j] = d->A[i * LSS_N + j] * h;
-        for (j = 0; j < LSS_P; j++) Maug[i * m + LSS_N + j] = d->B[i * LSS_P + j] * h;
+    for (i = 0; i < DN; i++) {
+        for (j = 0; j < DN; j++) Maug[i * m + j] = d->A[i * DN + j] * h;
+        for (j = 0; j < DP; j++) Maug[i * m + DN + j] = d->B[i * DP + j] * h;
     }
     /* lss_expm copies Maug into w->M first, so aliasing w->V is safe */
     if (lss_expm(m, Maug, E, w) != 0) { d->cache_valid = 0; return -1; }
-    for (i = 0; i < LSS_N; i++) {
-        for (j = 0; j < LSS_N; j++) d->Phi[i * LSS_N + j] = E[i * m + j];
-        for (j = 0; j < LSS_P; j++) d->Gam[i * LSS_P + j] = E[i * m + LSS_N + j];
+    for (i = 0; i < DN; i++) {
+        for (j = 0; j < DN; j++) d->Phi[i * DN + j] = E[i * m + j];
+        for (j = 0; j < DP; j++) d->Gam[i * DP + j] = E[i * m + DN + j];
     }
     d->h_cached = h;
     d->cache_valid = 1;
@@ -262,10 +296,10 @@ static int lss_step(lss_data *d, lss_work *w, double h) {
     if (!d->cache_valid || d->h_cached != h) {
         if (lss_discretize(d, w, h) != 0) return -1;
     }
-    for (i = 0; i < LSS_N; i++) {
+    for (i = 0; i < DN; i++) {
         double s = 0.0;
-        for (j = 0; j < LSS_N; j++) s += d->Phi[i * LSS_N + j] * d->x[j];
-        for (j = 0; j < LSS_P; j++) s += d->Gam[i * LSS_P + j] * d->u[j];
+        for (j = 0; j < DN; j++) s += d->Phi[i * DN + j] * d->x[j];
+        for (j = 0; j < DP; j++) s += d->Gam[i * DP + j] * d->u[j];
         w->xn[i] = s;
     }
     memcpy(d->x, w->xn, sizeof(d->x));
@@ -275,10 +309,10 @@ static int lss_step(lss_data *d, lss_work *w, double h) {
 /* Partial derivative of an unknown (der(x)_i, y_i or x_i) with respect to a known (x_j or u_j).
    Kinds: 'd' = der(x), 'y' = output, 'x' = state, 'u' = input. */
 static double lss_partial(const lss_data *d, char unk, int i, char kn, int j) {
-    if (unk == 'd' && kn == 'x') return d->A[i * LSS_N + j];
-    if (unk == 'd' && kn == 'u') return d->B[i * LSS_P + j];
-    if (unk == 'y' && kn == 'x') return d->C[i * LSS_N + j];
-    if (unk == 'y' && kn == 'u') return d->D[i * LSS_P + j];
+    if (unk == 'd' && kn == 'x') return d->A[i * DN + j];
+    if (unk == 'd' && kn == 'u') return d->B[i * DP + j];
+    if (unk == 'y' && kn == 'x') return d->C[i * DN + j];
+    if (unk == 'y' && kn == 'u') return d->D[i * DP + j];
     if (unk == kn && i == j) return 1.0;
     return 0.0;
 }
