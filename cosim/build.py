@@ -20,11 +20,48 @@ def _matrix_or_none(value):
     return None if value == "auto" else np.asarray(value, dtype=float)
 
 
+def autonomous_leaders(s: Scenario) -> list[str]:
+    """Leaders whose plant is an FMU with no input (``inputs = []``): their motion is their own."""
+    return [j for j in s.leaders if s.agent(j).plant.type == "fmu" and s.agent(j).plant.inputs == []]
+
+
+_LEADER_RUNS: dict[tuple, object] = {}
+
+
+def leader_run(s: Scenario, name: str):
+    """The autonomous leader FMU ``name`` run alone over the horizon: its effective input and gamma
+    estimate (``cosim.plants.leader``); cached per scenario text, horizon and step."""
+    from cosim.plants.leader import run_autonomous_leader
+
+    key = (s.source_text, str(s.path), name, s.h_ns, s.steps)
+    if key not in _LEADER_RUNS:
+        m = s.model_matrices()
+        plant = build_plant(s, name)
+        try:
+            _LEADER_RUNS[key] = run_autonomous_leader(plant, m["A"], m["B"], s.h_ns, s.steps)
+        finally:
+            plant.close()
+    return _LEADER_RUNS[key]
+
+
+def leader_gains(s: Scenario) -> dict[str, np.ndarray]:
+    """K_j of every leader (zero for an autonomous leader FMU, whose u_j is its effective input)."""
+    m = s.model_matrices()
+    free = set(autonomous_leaders(s))
+    return {j: (np.zeros((m["B"].shape[1], m["A"].shape[0])) if j in free
+                else np.asarray(s.agent(j).K, dtype=float)) for j in s.leaders}
+
+
 def leader_signals(s: Scenario) -> dict[str, LeaderSignal]:
-    """w_j(t) of every leader (sums of sines, cosines and constants)."""
+    """w_j(t) of every leader (sums of sines, cosines and constants; for an autonomous leader FMU its
+    estimated effective input, a tabulated array source)."""
     p = s.model_matrices()["B"].shape[1]
+    free = set(autonomous_leaders(s))
     out = {}
     for name in s.leaders:
+        if name in free:
+            out[name] = leader_run(s, name).signal
+            continue
         a = s.agent(name)
         terms = [SignalTerm(kind=t.kind, amplitude=t.amplitude, omega=t.omega, phase=t.phase) for t in a.input]
         out[name] = LeaderSignal(terms, p)
@@ -47,17 +84,21 @@ def build_design(s: Scenario, graph: ContainmentGraph | None = None) -> Design:
     law = s.spec.law
     d = s.spec.design
     signals = leader_signals(s)
+    gains = leader_gains(s)
     leaders = {}
     for name in s.leaders:
         a = s.agent(name)
         v0 = np.asarray(a.v0, dtype=float) if a.v0 is not None else np.zeros(len(a.x0))
-        leaders[name] = (np.asarray(a.K, dtype=float), signals[name], np.asarray(a.x0, dtype=float), v0)
-    return design_containment(
+        leaders[name] = (gains[name], signals[name], np.asarray(a.x0, dtype=float), v0)
+    design = design_containment(
         m["A"], m["B"], m["C"] if law.kind in OBSERVER_LAWS else None, graph, law.kind,
         kappa=law.kappa, phi=law.phi, tau=law.tau, leaders=leaders, t_end=s.spec.run.t_end,
         P=_matrix_or_none(d.P), K=_matrix_or_none(d.K), Gamma=_matrix_or_none(d.Gamma),
         L=_matrix_or_none(d.L), c1=law.c1, c2=law.c2, observer_poles=d.observer_poles, d0=law.d0,
     )
+    for name in autonomous_leaders(s):  # stated in `cosim design` and in the log's design record
+        design.notes.append(leader_run(s, name).note(name))
+    return design
 
 
 def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = None) -> dict[str, AgentLaw]:
@@ -67,7 +108,8 @@ def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = Non
     n = s.model_matrices()["A"].shape[0]
     v0 = {a.name: np.asarray(a.v0 if a.v0 is not None else np.zeros(n), dtype=float) for a in s.spec.agents}
     signals = leader_signals(s)
-    leaders = {name: (np.asarray(s.agent(name).K, dtype=float), signals[name]) for name in s.leaders}
+    gains = leader_gains(s)
+    leaders = {name: (gains[name], signals[name]) for name in s.leaders}
     return make_laws(law.kind, design, graph, kappa=law.kappa, phi=law.phi, tau=law.tau, d0=law.d0,
                      v0=v0, leaders=leaders)
 
@@ -89,6 +131,17 @@ def check_macro_step(s: Scenario, design: Design, graph: ContainmentGraph | None
 
     graph = graph or build_graph(s)
     law = s.spec.law
+    nominal = check_nominal_models(s)  # the design's model must be the plants' (before any step)
+    if nominal:
+        level, message = _check_step(s, design, graph)
+        return "warn", "; ".join(nominal + ([message] if level != "ok" else []))
+    return _check_step(s, design, graph)
+
+
+def _check_step(s: Scenario, design: Design, graph: ContainmentGraph) -> tuple[str, str]:
+    from controllers.advisor import advise_step, check_step
+
+    law = s.spec.law
     if law.step_check == "off":
         return "ok", "macro-step check disabled by law.step_check = 'off'"
     advice = advise_step(design, graph, law.kind, kappa=law.kappa, d0=law.d0)
@@ -101,6 +154,125 @@ def check_macro_step(s: Scenario, design: Design, graph: ContainmentGraph | None
 
 class StepSizeError(ValueError):
     """The macro step is too large for the sampled loop to be faithful (PAPER_NOTES, sampled-data)."""
+
+
+class NominalModelError(ValueError):
+    """An FMU plant's linearisation at its initial point differs from the nominal model the design uses."""
+
+
+def _fmt_matrix(M: np.ndarray) -> str:
+    return "[" + ", ".join("[" + ", ".join(f"{v:.6g}" for v in row) + "]" for row in np.atleast_2d(M)) + "]"
+
+
+def _fmt_eigs(M: np.ndarray) -> str:
+    ev = np.linalg.eigvals(np.atleast_2d(M))
+    return "[" + ", ".join(f"{complex(e).real:.4g}{complex(e).imag:+.4g}j" if abs(complex(e).imag) > 1e-12
+                           else f"{complex(e).real:.4g}" for e in sorted(ev, key=lambda z: (z.real, z.imag))) + "]"
+
+
+def _base_and_picks(md, names: list[str]) -> tuple[list[str], list[int]]:
+    """Whole variables behind a mapping (``u[1]`` -> ``u``) and the mapped elements' flat indices."""
+    from cosim.fmu.info import element_count, resolve
+
+    bases: list[str] = []
+    offsets: dict[str, int] = {}
+    picks: list[int] = []
+    total = 0
+    for nm in names:
+        v, elems = resolve(md, nm)
+        if v.name not in offsets:
+            offsets[v.name] = total
+            bases.append(v.name)
+            total += element_count(v)
+        picks += [offsets[v.name] + e for e in (elems if elems is not None else range(element_count(v)))]
+    return bases, picks
+
+
+def linearize_plant(s: Scenario, name: str):
+    """The FMU plant of agent ``name`` linearised at its initial point (x0, u = 0): (A, B, C, D), with the
+    mapping's order. Model Exchange FMUs through their continuous states, Co-Simulation FMUs through the
+    mapped ``states`` (set as start values)."""
+    from cosim.fmu.info import read_md
+    from cosim.fmu.linearize import linearize_model
+    from cosim.plants.factory import fmu_file
+
+    a = s.agent(name)
+    spec = a.plant
+    path = fmu_file(name, spec, s.base_dir)
+    md = read_md(path)
+    if spec.structural:
+        from cosim.fmu.info import apply_structural
+
+        apply_structural(md, spec.structural)
+    ins, upick = _base_and_picks(md, list(spec.inputs or []))
+    outs, ypick = _base_and_picks(md, list(spec.outputs or []))
+    values = {**spec.parameters, **spec.start}
+    use_me = md.modelExchange is not None and spec.interface != "cs"
+    if use_me:
+        lin = linearize_model(path, inputs=ins, outputs=outs, parameters=values, interface="me",
+                              structural=spec.structural)
+    else:
+        states, _ = _base_and_picks(md, list(spec.states or []))
+        if not spec.states:
+            return None
+        from cosim.plants.factory import _x0_start
+
+        at = _x0_start(list(spec.states), np.asarray(a.x0, dtype=float), path, name, spec.structural)
+        lin = linearize_model(path, at=at, inputs=ins, outputs=outs, states=states, parameters=values,
+                              interface="cs", structural=spec.structural, cs_step=min(s.spec.run.step, 1e-2))
+    A, B, C, D = lin.matrices()
+    return A, B[:, upick], C[ypick, :], D[np.ix_(ypick, upick)]
+
+
+def check_nominal_models(s: Scenario) -> list[str]:
+    """Every FMU plant linearised at its initial point vs the nominal model its agent's control is designed
+    for (``plant.nominal``, else ``[model]``). Relative mismatch of ``[[A, B], [C, D]]`` (Frobenius) above
+    ``plant.nominal_tolerance``: ``NominalModelError`` listing both models and their eigenvalues, or with
+    ``plant.nominal_check = "warn"`` a warning (returned, for the log); ``"off"`` skips the agent."""
+    from cosim.plants.base import PlantError
+    from cosim.plants.factory import autonomous, nominal_model
+
+    out: list[str] = []
+    model = s.model_matrices()
+    for name in s.agent_names:
+        a = s.agent(name)
+        spec = a.plant
+        if spec.type != "fmu" or spec.builtin == "linear_ss" or spec.nominal_check == "off":
+            continue
+        if a.role == "leader" and autonomous(spec, None, True):
+            continue  # its motion is its own: it has no input to design for
+        where = f"{s.path or s.name}: agent {name!r}"
+        try:
+            lin = linearize_plant(s, name)
+        except PlantError as e:
+            out.append(f"{where}: plant.nominal_check: the FMU could not be linearised ({e}); the nominal model "
+                       "is not checked")
+            continue
+        if lin is None:
+            out.append(f"{where}: plant.nominal_check: a Co-Simulation FMU without states = [...] cannot be "
+                       "linearised; the nominal model is not checked")
+            continue
+        A, B, C, D = lin
+        An, Bn, Cn = nominal_model(spec, model)
+        Dn = np.zeros((Cn.shape[0], Bn.shape[1])) if model.get("D") is None else np.asarray(model["D"], float)
+        if (A.shape, B.shape, C.shape) != (An.shape, Bn.shape, Cn.shape):
+            err = np.inf
+        else:
+            Mf = np.block([[A, B], [C, D]])
+            Mn = np.block([[An, Bn], [Cn, Dn if Dn.shape == D.shape else np.zeros_like(D)]])
+            err = float(np.linalg.norm(Mf - Mn) / max(np.linalg.norm(Mn), 1e-300))
+        if err <= spec.nominal_tolerance:
+            continue
+        msg = (f"{where}: the FMU linearised at its initial point differs from the nominal model the design uses "
+               f"(relative difference {err:.3g} > plant.nominal_tolerance = {spec.nominal_tolerance:g}):\n"
+               f"  FMU:     A = {_fmt_matrix(A)}, B = {_fmt_matrix(B)}, C = {_fmt_matrix(C)}; eig(A) = {_fmt_eigs(A)}\n"
+               f"  nominal: A = {_fmt_matrix(An)}, B = {_fmt_matrix(Bn)}, C = {_fmt_matrix(Cn)}; "
+               f"eig(A) = {_fmt_eigs(An)}")
+        if spec.nominal_check == "refuse":
+            raise NominalModelError(msg + "\n  (fix the nominal model: plant.nominal or [model]; "
+                                    "plant.nominal_check = 'warn' runs anyway)")
+        out.append(msg + " (plant.nominal_check = 'warn': running anyway)")
+    return out
 
 
 def build_plants(s: Scenario) -> dict[str, Plant]:

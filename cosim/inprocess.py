@@ -20,7 +20,7 @@ import numpy as np
 from controllers.laws import AgentLaw
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
 from cosim.log.writer import RunLogWriter
-from cosim.plants.base import Plant
+from cosim.plants.base import Plant, PlantTerminated
 from cosim.result import RunResult, final_summary
 from cosim.scenario import ADAPTIVE_LAWS, Scenario
 
@@ -108,8 +108,19 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
     steps, h_ns = s.steps, s.h_ns
     h = h_ns * 1e-9
     plants = build_plants(s)
+    for p in plants.values():  # e.g. plant.internal_step overriding an FMU's declaration
+        warnings += list(getattr(p, "warnings", []))
+    # FMU plants run native code in this process: flush the log every 0.25 s so that a native crash keeps
+    # everything up to the last flush, and let faulthandler name the agent (FMUPlant.step's frame name)
+    native = any(a.plant.type == "fmu" for a in s.spec.agents)
+    if native:
+        import faulthandler
+        import sys
+
+        if not faulthandler.is_enabled():
+            faulthandler.enable(file=sys.stderr)
     log = RunLogWriter(out, run_meta=run_meta(s, "inprocess", run_id, every), scenario_text=s.source_text,
-                       design=design.to_dict()) if out is not None else None
+                       design=design.to_dict(), flush_every_s=0.25 if native else None) if out is not None else None
     wall0 = time.perf_counter()
     k = 0
     # a diverging loop is reported by _check_finite with the agent and step; numpy's overflow warnings
@@ -185,6 +196,18 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
             log.set_summary({"steps": str(steps), "wall_s": repr(wall), "status": "completed",
                              "hull_distance_final": repr(distance)})
         return result
+    except PlantTerminated as exc:  # an FMU asked to end the run: not a failure; the log stays complete
+        wall = time.perf_counter() - wall0
+        message = f"run ended at step {k} (t = {exc.t:.9g} s): {exc}"
+        states = {a.name: Y[a.index] for a in agents}
+        final, distance = final_summary(states, {}, s.followers, s.leaders)
+        if log is not None:
+            log.event(k * h_ns, "terminated", message, agent=exc.agent)
+            log.set_summary({"steps": str(k), "wall_s": repr(wall), "status": "terminated", "agent": exc.agent,
+                             "t_terminated": repr(exc.t), "hull_distance_final": repr(distance)})
+        return RunResult(steps=k, wall_s=wall, final=final, hull_distance_final=distance,
+                         log_path=None if out is None else str(out), mode="inprocess", run_id=run_id,
+                         warnings=warnings + [message])
     except BaseException as exc:
         if log is not None:
             t_fail = k * h_ns

@@ -305,11 +305,14 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
         if a.v0 is not None and len(a.v0) != n:
             p.append(f"{where}.v0: must have {n} entries, got {len(a.v0)}")
         if a.role == "leader":
-            if a.K is None:
+            own_motion = a.plant.type == "fmu" and a.plant.inputs == []  # an autonomous FMU: no K_j, no w_j
+            if own_motion:
+                pass
+            elif a.K is None:
                 p.append(f"{where}.K: a leader needs its feedback gain K_j (shape ({m}, {n}))")
             elif _shape(a.K) != (m, n):
                 p.append(f"{where}.K: must have shape ({m}, {n}), got {_shape(a.K)}")
-            if not a.input:
+            if not a.input and not own_motion:
                 p.append(f"{where}.input: a leader needs a bounded input signal w_j(t) (nonzero, Assumption 2)")
             for k, term in enumerate(a.input):
                 amp = np.atleast_1d(np.asarray(term.amplitude, dtype=float))

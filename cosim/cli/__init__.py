@@ -41,6 +41,11 @@ def default_log_path(name: str) -> Path:
     return Path("logs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
 
 
+def _log_kept(out: Path) -> str:
+    """Where the log is -- only if one was written (a run can fail before its log is created)."""
+    return f"the log written so far is in {out}" if out.exists() else "no log was written"
+
+
 def _jsonable(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()
@@ -86,9 +91,9 @@ def run(
     except StepSizeError as exc:
         fail(str(exc))
     except KeyboardInterrupt:
-        fail(f"interrupted; the log written so far is in {out}", 130)
+        fail(f"interrupted; {_log_kept(out)}", 130)
     except (PlantError, RuntimeError, ValueError) as exc:
-        fail(f"{exc} (the log written so far is in {out})", 1)
+        fail(f"{exc} ({_log_kept(out)})", 1)
     for w in result.warnings:
         typer.echo(f"cosim: warning: {w}", err=True)
     if as_json:

@@ -104,15 +104,24 @@ def linearize_model(fmu_path: str | Path, at: Mapping[str, Any] | None = None, *
                     inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
                     states: Sequence[str] | None = None, state_starts: Mapping[str, str] | None = None,
                     parameters: Mapping[str, Any] | None = None, interface: Literal["auto", "cs", "me"] = "auto",
-                    method: Method = "auto", eps: float = 1e-6, cs_step: float = 1e-2) -> Linearization:
+                    method: Method = "auto", eps: float = 1e-6, cs_step: float = 1e-2,
+                    structural: Mapping[str, int] | None = None) -> Linearization:
     """Linearise an FMU; see the module docstring. ``at``: operating point (input and state values by
-    name; missing ones are the FMU's start values). Returns a ``Linearization`` (matrices + names)."""
+    name; missing ones are the FMU's start values). ``structural``: FMI 3 structural parameters, set in
+    Configuration Mode. Returns a ``Linearization`` (matrices + names)."""
     path = Path(fmu_path)
     owner = f"linearize {path.name}"
     try:
         md = read_md(path)
     except Exception as e:
         raise PlantError(f"{owner}: {e}") from None
+    structural = dict(structural or {})
+    if structural:
+        from cosim.fmu.info import apply_structural
+
+        probs = apply_structural(md, structural)
+        if probs:
+            raise PlantError(f"{owner}: " + "; ".join(probs))
     ks = []
     if md.modelExchange is not None:
         ks.append("ME")
@@ -132,12 +141,12 @@ def linearize_model(fmu_path: str | Path, at: Mapping[str, Any] | None = None, *
                 raise PlantError(f"{owner}: {missing_message(role, nm, md)}")
     flat_at = _split_at(md, at or {})
     if kind == "ME":
-        return _linearize_me(path, md, owner, flat_at, inputs, outputs, parameters or {}, method, eps)
+        return _linearize_me(path, md, owner, flat_at, inputs, outputs, parameters or {}, method, eps, structural)
     if not states:
         raise PlantError(f"{owner}: a Co-Simulation-only FMU has no declared states; name them (states=[...], "
                          "CLI --state NAME[:START]) -- each must be settable before initialisation")
     return _linearize_cs(path, md, owner, flat_at, inputs, outputs, list(states), dict(state_starts or {}),
-                         parameters or {}, eps, cs_step)
+                         parameters or {}, eps, cs_step, structural)
 
 
 def linearize(fmu_path: str | Path, at: Mapping[str, Any] | None = None, **kwargs
@@ -149,7 +158,7 @@ def linearize(fmu_path: str | Path, at: Mapping[str, Any] | None = None, **kwarg
 # ---- Model Exchange ----------------------------------------------------------------------------------------
 
 
-def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps) -> Linearization:
+def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps, structural=None) -> Linearization:
     snames = _me_states(md)
     s_el = _elements(md, snames)
     u_el = _elements(md, inputs)
@@ -164,7 +173,7 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps)
                          f"nor inputs {[e[0] for e in u_el]}")
     inst = FMUInstance(path, owner, interface="me", md=md)
     try:
-        inst.initialize(parameters)
+        inst.initialize(parameters, structural=structural)
         f = inst.fmi
         c = inst.c
         # operating point: inputs by name, states through SetContinuousStates
@@ -266,8 +275,8 @@ def _directional(inst, md, snames, inputs, outputs, nx, nu, ny) -> np.ndarray:
 # ---- Co-Simulation -------------------------------------------------------------------------------------------
 
 
-def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, parameters, eps, cs_step
-                  ) -> Linearization:
+def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, parameters, eps, cs_step,
+                  structural=None) -> Linearization:
     from scipy.linalg import logm
 
     # each state (element) and the start variable (element) that initialises it
@@ -301,7 +310,7 @@ def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, pa
                          f"nor inputs {[e[0] for e in u_el]}")
     inst = FMUInstance(path, owner, interface="cs", md=md)
     try:
-        inst.initialize(parameters)
+        inst.initialize(parameters, structural=structural)
         x0 = np.array(inst.get_float([s.split(":")[0] for s in states]))
         u0 = np.array(inst.get_float(inputs)) if inputs else np.zeros(0)
         for i, (en, _v, _k) in enumerate(s_el):
@@ -325,7 +334,7 @@ def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, pa
             vals = dict(parameters)
             vals.update(group(starts, x))
             vals.update(group(inputs, u))
-            inst.initialize(vals)
+            inst.initialize(vals, structural=structural)
             y = np.array(inst.get_float(outputs)) if outputs else np.zeros(0)
             if inst.fmi == 2:
                 inst.call("fmi2DoStep", inst.c, 0.0, cs_step, 1)

@@ -85,6 +85,15 @@ def _vendor_fmu(agent: str, spec: PlantSpec, base_dir: Path) -> Path:
         raise PlantError(f"agent {agent!r}: cannot build the FMU from {spec.source!r}: {e}") from None
 
 
+def fmu_file(agent: str, spec: PlantSpec, base_dir: Path) -> Path:
+    """The .fmu file of an FMU plant (built on demand for ``builtin``/``source``)."""
+    if spec.builtin == "linear_ss_arrays":
+        return _arrays_fmu(agent)
+    if spec.source is not None:
+        return _vendor_fmu(agent, spec, base_dir)
+    return resolve_fmu_path(spec, base_dir)
+
+
 def _arrays_fmu(agent: str) -> Path:
     """The project's FMI 3 structural-parameter FMU (built once, cached), used as a vendor FMU."""
     from cosim.fmu.build import FMUBuildError, build_linear_fmu

@@ -30,6 +30,7 @@ on the same memory); each step is one raw ``fmi*SetReal/Float64``, one ``fmi*DoS
 from __future__ import annotations
 
 import math
+import types
 from ctypes import byref, c_bool, c_double, c_int, c_uint
 from pathlib import Path
 from typing import Any, Literal, Mapping, Sequence
@@ -214,6 +215,10 @@ class FMUPlant:
         self._h_first: int | None = None
         self._h_ok: int | None = None
         self._t_ns = 0
+        # a native crash inside the FMU's doStep is reported by faulthandler with the Python frames: give
+        # this instance's step a frame name that says whose FMU it is ("... in step_of_agent_3")
+        code = FMUPlant.step.__code__.replace(co_name=f"step_of_agent_{self.name}")
+        self.step = types.MethodType(types.FunctionType(code, FMUPlant.step.__globals__), self)
         try:
             self._initialize()
         except BaseException:

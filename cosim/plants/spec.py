@@ -74,7 +74,9 @@ class PlantSpec(BaseModel):
     x0_at: Literal["start", "event"] = "start"
     # the FMU linearised at its initial point vs the nominal model the design uses (before the run)
     nominal_check: Literal["refuse", "warn", "off"] = "refuse"
-    nominal_tolerance: float = Field(default=1e-3, gt=0, description="relative, on [[A, B], [C, 0]]")
+    # relative (Frobenius) on [[A, B], [C, D]]: catches a wrong model (a 1e4 N/m spring declared
+    # as 1) and lets a mildly nonlinear plant through (vendor_swap: 2.3 % at its initial point)
+    nominal_tolerance: float = Field(default=0.1, gt=0)
     # overrides a false fixedInternalStepSize of a Co-Simulation FMU (seconds)
     internal_step: float | None = Field(default=None, gt=0)
     # in process: run this FMU plant in a child process (a native crash then cannot take the run down)

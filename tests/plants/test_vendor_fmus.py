@@ -1,0 +1,148 @@
+"""Vendor FMUs used as they come (real FMUs through FMPy, built in the tests by pythonfmu or cc):
+the nominal model checked against the FMU, the state read back after initialisation, an FMU's request to
+terminate, an autonomous leader FMU, and a native crash in process."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.build import NominalModelError, build_design, build_plants
+from cosim.fmu.build import build_vendor_fmu, fmi_headers_dir
+from cosim.inprocess import run_inprocess
+from cosim.log import read_log
+from cosim.plants import PlantError
+from cosim.scenario import parse_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+PYFMUS = Path(__file__).resolve().parent / "pyfmus"
+CFMU = Path(__file__).resolve().parent / "cfmu"
+PAPER = (ROOT / "examples" / "paper_static.toml").read_text()
+
+
+def scenario(tmp_path: Path, agent: str, plant: str, *, t_end: float, drop_leader_law: bool = False,
+             name: str = "s.toml"):
+    """paper_static with agent ``agent``'s table followed by ``plant`` (an [agents.plant] table body)."""
+    text = PAPER.replace("t_end = 50.0", f"t_end = {t_end}")
+    m = re.search(rf'\[\[agents\]\]\nname = "{agent}"\n(role = "leader"\n)?x0 = \[[^\]]*\]\n', text)
+    block = m.group(0)
+    rest = text[m.end():]
+    if drop_leader_law:  # an autonomous leader has no K_j and no w_j
+        rest = re.sub(r"^K = .*\n^input = .*\n", "", rest, count=1, flags=re.M)
+    text = text[:m.start()] + block + "[agents.plant]\n" + plant + rest
+    path = tmp_path / name
+    path.write_text(text)
+    return parse_scenario(text, path)
+
+
+def source(name: str) -> str:
+    return f'type = "fmu"\nsource = "{PYFMUS / name}"\n'
+
+
+def test_nominal_mismatch_is_refused_with_both_models(tmp_path):
+    """A pythonfmu plant with A = [[0, 1], [-4, -2]] declared as the paper's agent: refused before the run
+    with both matrices and eigenvalues; nominal_check = "warn" runs it and the log says so."""
+    plant = source("other_plant.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=0.2)
+    with pytest.raises(NominalModelError) as e:
+        run_inprocess(s, out=tmp_path / "a.mcap", progress=False)
+    msg = str(e.value)
+    assert "agent '3'" in msg and "FMU:     A = [[" in msg and "-4, -2]]" in msg.replace("-4, -2.0000", "-4, -2")
+    assert "nominal: A = [[0, 1], [-1, 1]]" in msg and "eig(A) = [-1-1.732j, -1+1.732j]" in msg
+    assert not (tmp_path / "a.mcap").exists()
+    s = scenario(tmp_path, "3", plant + 'nominal_check = "warn"\n', t_end=0.2)
+    r = run_inprocess(s, out=tmp_path / "b.mcap", progress=False)
+    log = read_log(tmp_path / "b.mcap")
+    assert log.complete and r.steps == s.steps
+    warned = [e["message"] for e in log.events if e["kind"] == "warning"]
+    assert any("nominal_check = 'warn'" in w and "-1+1.732j" in w for w in warned), warned
+
+
+def test_state_overwritten_at_initialisation_is_refused_by_name(tmp_path):
+    plant = source("overwrite_state.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=0.1)
+    with pytest.raises(PlantError) as e:
+        build_plants(s)
+    msg = str(e.value)
+    assert "agent '3': after initialisation the FMU's state ['x1', 'x2'] = [0.0, 0.0] but x0 = [1.345416, 1.374016]" in msg
+    assert "parameters = { x1_0 = 1.345416, x2_0 = 1.374016 }, and apply_x0 = false" in msg
+    fixed = plant + "parameters = { x1_0 = 1.345416, x2_0 = 1.374016 }\napply_x0 = false\n"
+    plants = build_plants(scenario(tmp_path, "3", fixed, t_end=0.1))
+    try:
+        np.testing.assert_array_equal(plants["3"].get_state(), [1.345416, 1.374016])
+    finally:
+        for p in plants.values():
+            p.close()
+
+
+def test_fmu_termination_ends_the_run_cleanly(tmp_path):
+    """A pythonfmu FMU that asks to stop at t = 2 s: the run ends there, says who and when, log complete."""
+    plant = source("terminating.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=3.0)
+    r = run_inprocess(s, out=tmp_path / "t.mcap", progress=False)
+    assert r.steps == 2000
+    assert any("agent '3': the FMU requested termination at t = 2 s" in w for w in r.warnings)
+    log = read_log(tmp_path / "t.mcap")
+    assert log.complete and log.summary["status"] == "terminated" and log.summary["agent"] == "3"
+    t, _ = log.signals("1", "y")
+    assert t[-1] == 2_000_000_000
+
+
+@pytest.mark.slow
+def test_autonomous_leader_fmu_contains_the_followers(tmp_path):
+    """Leader 7 is a Van der Pol oscillator FMU with no inputs: its gamma is estimated from its run (said
+    so in the design), and the followers end in the hull of the leaders."""
+    from controllers.hull import distance_to_hull
+
+    plant = source("oscillator.py") + 'inputs = []\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "7", plant, t_end=20.0, drop_leader_law=True)
+    d = build_design(s)
+    assert any(n.startswith("leader 7: plant is an autonomous FMU; gamma_7 = ") and "ESTIMATE" in n for n in d.notes)
+    assert d.gammas["7"] > 0
+    r = run_inprocess(s, out=tmp_path / "l.mcap", progress=False)
+    log = read_log(tmp_path / "l.mcap")
+    assert any("ESTIMATE" in n for n in log.design["notes"])
+    t, x7 = log.signals("7", "x")
+    assert np.ptp(x7[:, 0]) > 2.0  # the leader moved on its own (no input applied)
+    V = np.stack([log.signals(j, "x")[1] for j in ("7", "8")], axis=1)
+    late = t >= 15e9
+    for i in s.followers:
+        dist = distance_to_hull(log.signals(i, "x")[1][late], V[late])
+        assert dist.max() < 0.1, (i, dist.max())
+
+
+def _segv_fmu(tmp_path: Path) -> Path:
+    lib = tmp_path / "segv_fmu.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-O0", "-I", str(fmi_headers_dir()), "-o", str(lib),
+                    str(CFMU / "segv_fmu.c")], check=True, capture_output=True)
+    fmu = tmp_path / "segv_fmu.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.write(CFMU / "modelDescription.xml", "modelDescription.xml")
+        zf.write(lib, "binaries/linux64/segv_fmu.so")
+    return fmu
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the test FMU is built for linux64")
+def test_native_crash_in_process_names_the_agent_and_keeps_the_log(tmp_path):
+    fmu = _segv_fmu(tmp_path)
+    plant = f'type = "fmu"\npath = "{fmu}"\ninputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    plant += "parameters = { crash_at = 15.0 }\n"
+    scenario(tmp_path, "3", plant, t_end=20.0)
+    out = tmp_path / "c.mcap"
+    env = dict(os.environ, CI="true")
+    res = subprocess.run([sys.executable, "-m", "cosim", "run", str(tmp_path / "s.toml"), "--mode", "inprocess",
+                          "--out", str(out), "--no-progress"], capture_output=True, text=True, timeout=600,
+                         env=env, stdin=subprocess.DEVNULL)
+    assert res.returncode == -11, (res.returncode, res.stderr[-2000:])
+    assert "Fatal Python error: Segmentation fault" in res.stderr
+    assert "in step_of_agent_3" in res.stderr
+    log = read_log(out)  # no footer: read up to the last flushed chunk
+    t, y = log.signals("1", "y")
+    assert len(t) > 0 and t[-1] < 15e9
