@@ -63,9 +63,39 @@ def leader_signals(s: Scenario) -> dict[str, LeaderSignal]:
             out[name] = leader_run(s, name).signal
             continue
         a = s.agent(name)
-        terms = [SignalTerm(kind=t.kind, amplitude=t.amplitude, omega=t.omega, phase=t.phase) for t in a.input]
-        out[name] = LeaderSignal(terms, p)
+        terms = [SignalTerm(kind=t.kind, amplitude=t.amplitude, omega=t.omega, phase=t.phase)
+                 for t in a.input if t.kind != "fmu"]
+        analytic = LeaderSignal(terms, p)
+        fmu_terms = [t for t in a.input if t.kind == "fmu"]
+        out[name] = analytic if not fmu_terms else _fmu_signal(s, name, fmu_terms, analytic, p)
     return out
+
+
+_SIGNAL_RUNS: dict[tuple, np.ndarray] = {}
+
+
+def _fmu_signal(s: Scenario, name: str, terms, analytic: LeaderSignal, p: int) -> LeaderSignal:
+    """w_j(t) with signal-FMU terms: each FMU sampled at the macro steps (cached), plus the analytic terms."""
+    from cosim.plants.base import PlantError
+    from cosim.plants.factory import resolve_fmu_path, _vendor_fmu
+    from cosim.plants.leader import TabulatedSignal, sample_signal_fmu
+    from cosim.plants.spec import PlantSpec
+
+    total = np.zeros((s.steps + 1, p))
+    for k, t in enumerate(terms):
+        outputs = [t.output] if isinstance(t.output, str) else list(t.output)
+        if len(outputs) not in (1, p):
+            raise PlantError(f"{s.path or s.name}: agents {name!r}: input[{k}].output: {len(outputs)} outputs "
+                             f"for w_j of size p = {p}")
+        spec = PlantSpec(type="fmu", path=t.path, source=t.source)
+        path = _vendor_fmu(name, spec, s.base_dir) if t.source else resolve_fmu_path(spec, s.base_dir)
+        scale = np.atleast_1d(np.asarray(1.0 if t.amplitude is None else t.amplitude, dtype=float))
+        key = (str(path), path.stat().st_mtime_ns, tuple(outputs), s.h_ns, s.steps)
+        if key not in _SIGNAL_RUNS:
+            _SIGNAL_RUNS[key] = sample_signal_fmu(name, path, outputs, s.h_ns, s.steps, np.ones(1))
+        W = _SIGNAL_RUNS[key] * scale
+        total += W if W.shape[1] == p else np.repeat(W, p, axis=1)
+    return TabulatedSignal(np.arange(s.steps + 1) * (s.h_ns * 1e-9), total, base=analytic)
 
 
 def build_graph(s: Scenario) -> ContainmentGraph:

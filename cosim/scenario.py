@@ -127,10 +127,32 @@ class GraphSpec(_Strict):
 
 
 class SignalTermSpec(_Strict):
-    kind: Literal["sin", "cos", "const"]
-    amplitude: float | list[float]
+    """A term of w_j(t): ``sin``/``cos``/``const`` (amplitude, omega, phase), or ``fmu``: the output(s)
+    ``output`` of a signal FMU with no inputs (``path`` to a .fmu or ``source`` a pythonfmu script, relative
+    to the scenario), sampled at the macro steps and scaled by ``amplitude`` (default 1)."""
+
+    kind: Literal["sin", "cos", "const", "fmu"]
+    amplitude: float | list[float] | None = None
     omega: float = 0.0
     phase: float = 0.0
+    path: str | None = None
+    source: str | None = None
+    output: str | list[str] | None = None
+
+    @model_validator(mode="after")
+    def _fields_of_kind(self) -> "SignalTermSpec":
+        if self.kind == "fmu":
+            if (self.path is None) == (self.source is None):
+                raise ValueError("a signal term with kind = 'fmu' needs exactly one of path = '....fmu' or "
+                                 "source = '....py' (pythonfmu)")
+            if not self.output:
+                raise ValueError("a signal term with kind = 'fmu' needs output = 'NAME' (the FMU output for w_j)")
+        else:
+            if self.amplitude is None:
+                raise ValueError(f"a {self.kind!r} term needs an amplitude")
+            if self.path or self.source or self.output:
+                raise ValueError("path, source and output belong to kind = 'fmu' terms")
+        return self
 
 
 class AgentSpec(_Strict):
@@ -315,6 +337,8 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
             if not a.input and not own_motion:
                 p.append(f"{where}.input: a leader needs a bounded input signal w_j(t) (nonzero, Assumption 2)")
             for k, term in enumerate(a.input):
+                if term.amplitude is None:
+                    continue
                 amp = np.atleast_1d(np.asarray(term.amplitude, dtype=float))
                 if amp.size not in (1, m):
                     p.append(f"{where}.input[{k}].amplitude: must be a number or {m} numbers, got {amp.size}")

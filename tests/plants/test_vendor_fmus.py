@@ -101,10 +101,10 @@ def test_autonomous_leader_fmu_contains_the_followers(tmp_path):
     so in the design), and the followers end in the hull of the leaders."""
     from controllers.hull import distance_to_hull
 
-    plant = source("oscillator.py") + 'inputs = []\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    plant = f'type = "fmu"\nsource = "{ROOT / "fmus" / "vendor" / "oscillator.py"}"\n' + 'inputs = []\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
     s = scenario(tmp_path, "7", plant, t_end=20.0, drop_leader_law=True)
     d = build_design(s)
-    assert any(n.startswith("leader 7: plant is an autonomous FMU; gamma_7 = ") and "ESTIMATE" in n for n in d.notes)
+    assert any(n.startswith("leader 7: plant is an autonomous FMU; gamma_7 is an ESTIMATE") for n in d.notes)
     assert d.gammas["7"] > 0
     r = run_inprocess(s, out=tmp_path / "l.mcap", progress=False)
     log = read_log(tmp_path / "l.mcap")
@@ -146,3 +146,20 @@ def test_native_crash_in_process_names_the_agent_and_keeps_the_log(tmp_path):
     log = read_log(out)  # no footer: read up to the last flushed chunk
     t, y = log.signals("1", "y")
     assert len(t) > 0 and t[-1] < 15e9
+
+
+def test_leader_input_from_a_signal_fmu_equals_the_analytic_input(tmp_path):
+    """Leader 8's w_j(t) = 2 cos(t) from a pythonfmu signal FMU output: the run equals paper_static."""
+    text = PAPER.replace("t_end = 50.0", "t_end = 1.0")
+    ref = parse_scenario(text, tmp_path / "ref.toml")
+    fmu_term = f'input = [{{ kind = "fmu", source = "{PYFMUS / "cos_signal.py"}", output = "w" }}]'
+    text = text.replace('input = [{ kind = "cos", amplitude = 2.0, omega = 1.0 }]', fmu_term)
+    assert fmu_term in text
+    s = parse_scenario(text, tmp_path / "sig.toml")
+    run_inprocess(ref, out=tmp_path / "ref.mcap", progress=False)
+    run_inprocess(s, out=tmp_path / "sig.mcap", progress=False)
+    la, lb = read_log(tmp_path / "sig.mcap"), read_log(tmp_path / "ref.mcap")
+    for agent in ref.agent_names:
+        for sig in lb.agent_signals(agent):
+            va, vb = la.signals(agent, sig)[1], lb.signals(agent, sig)[1]
+            assert np.abs(va - vb).max() <= 1e-9 * max(np.abs(vb).max(), 1.0), (agent, sig)
