@@ -73,21 +73,23 @@ def run(
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.build import StepSizeError
+    from cosim.fmu.stdio import StdoutToStderr
     from cosim.plants.base import PlantError
 
     s = load_or_exit(scenario, t_end, step)
     out = out or default_log_path(s.name)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        if mode is Mode.inprocess:
-            from cosim.inprocess import run_inprocess
+        with StdoutToStderr():  # what FMUs print goes to stderr: stdout is the run's summary (--json) only
+            if mode is Mode.inprocess:
+                from cosim.inprocess import run_inprocess
 
-            result = run_inprocess(s, out=out, progress=progress)
-        else:
-            from cosim.runtime import run_distributed
+                result = run_inprocess(s, out=out, progress=progress)
+            else:
+                from cosim.runtime import run_distributed
 
-            result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
-                                     group_size=group_size, pacing=pacing, rt_factor=rt_factor)
+                result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
+                                         group_size=group_size, pacing=pacing, rt_factor=rt_factor)
     except StepSizeError as exc:
         fail(str(exc))
     except KeyboardInterrupt:

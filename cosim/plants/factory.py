@@ -135,6 +135,10 @@ def make_plant(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_d
     """The plant of ``agent`` (see the module docstring). Raises ``PlantError`` naming the agent.
     ``leader``: a leader may have an autonomous FMU (no inputs)."""
     x0 = np.asarray(x0, dtype=float).ravel()
+    if spec.type == "fmu" and spec.isolate:
+        from cosim.plants.isolated import IsolatedPlant
+
+        return IsolatedPlant(agent, spec, model, x0, base_dir, leader=leader)
     if spec.type == "statespace":
         m = effective_model(spec, model)
         n = m["A"].shape[0]

@@ -163,3 +163,20 @@ def test_leader_input_from_a_signal_fmu_equals_the_analytic_input(tmp_path):
         for sig in lb.agent_signals(agent):
             va, vb = la.signals(agent, sig)[1], lb.signals(agent, sig)[1]
             assert np.abs(va - vb).max() <= 1e-9 * max(np.abs(vb).max(), 1.0), (agent, sig)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the test FMU is built for linux64")
+def test_isolated_plant_crash_is_a_named_error_with_a_complete_log(tmp_path):
+    """plant.isolate = true: the same native crash kills only the plant's child process; the run stops
+    with an error naming the agent and the signal, and the log is finished (status failed)."""
+    fmu = _segv_fmu(tmp_path)
+    plant = f'type = "fmu"\npath = "{fmu}"\ninputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant + "parameters = { crash_at = 0.5 }\nisolate = true\n", t_end=1.0)
+    with pytest.raises(PlantError) as e:
+        run_inprocess(s, out=tmp_path / "i.mcap", progress=False)
+    assert "agent '3': the FMU plant's process (plant.isolate = true) was killed by SIGSEGV" in str(e.value)
+    assert "t = 0.5 s" in str(e.value)
+    log = read_log(tmp_path / "i.mcap")
+    assert log.complete and log.summary["status"] == "failed"
+    t, x = log.signals("3", "x")
+    assert t[-1] == 500_000_000 and np.all(np.isfinite(x))
