@@ -191,7 +191,9 @@ class FMUInstance:
             self._callbacks = cb
             uri = (self._dir / "resources").as_uri().encode()
             kind = 1 if self.kind == "CS" else 0
-            self.c = self._instantiate_call("fmi2Instantiate", name, kind, guid, uri, byref(cb), 0, 0)
+            # loggingOn until initialisation is done: many FMUs (pythonfmu among them) say why they fail
+            # only with logging on; quiet_after_init() turns it off for stepping
+            self.c = self._instantiate_call("fmi2Instantiate", name, kind, guid, uri, byref(cb), 0, 1)
         else:
             from fmpy.fmi3 import fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
 
@@ -204,11 +206,11 @@ class FMUInstance:
                 self._iu = fmi3IntermediateUpdateCallback()
                 self._req = (c_uint * 0)()
                 self.c = self._instantiate_call("fmi3InstantiateCoSimulation", name, guid, res, c_bool(False),
-                                                c_bool(False), c_bool(self.event_mode), c_bool(False), self._req, 0,
+                                                c_bool(True), c_bool(self.event_mode), c_bool(False), self._req, 0,
                                                 None, self._log3, self._iu)
             else:
                 self.c = self._instantiate_call("fmi3InstantiateModelExchange", name, guid, res, c_bool(False),
-                                                c_bool(False), None, self._log3)
+                                                c_bool(True), None, self._log3)
 
     def _instantiate_call(self, fname: str, *args) -> int:
         before = len(self.messages)
@@ -347,6 +349,7 @@ class FMUInstance:
                       c_bool(False), 0.0)
             self.call("fmi3ExitInitializationMode", self.c)
         self.initialized = True
+        self._quiet_after_init()
         if event_values:
             if self.fmi != 3 or not (self.kind == "ME" or self.event_mode):
                 raise PlantError(f"agent {self.owner!r}: values in Event Mode need an FMI 3 Model Exchange FMU or "
@@ -369,6 +372,18 @@ class FMUInstance:
                 raise PlantError(f"agent {self.owner!r}: the FMU requested termination during the initial event "
                                  f"iteration ({fname} returned terminateSimulation = true){self._fmu_says(0)}")
             self.call(f"fmi{self.fmi}EnterContinuousTimeMode", self.c)
+
+    def _quiet_after_init(self) -> None:
+        """Debug logging off once initialised (the instance was created with loggingOn so that its failures
+        say why). Python FMUs keep it: they report a step's Python exception only with logging on."""
+        if self._python_fmu:
+            return
+        try:
+            self.call(f"fmi{self.fmi}SetDebugLogging", self.c, 0 if self.fmi == 2 else c_bool(False), 0, None,
+                      allow_discard=True)
+        except PlantError as e:  # an FMU that cannot change its logging still runs; say so
+            log.debug("%s", e)
+            self.broken = None
 
     def event_iteration(self) -> tuple[bool, float | None]:
         """ME event mode: iterate discrete states until converged. Returns (terminate, next event time)."""

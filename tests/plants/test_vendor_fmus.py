@@ -180,3 +180,14 @@ def test_isolated_plant_crash_is_a_named_error_with_a_complete_log(tmp_path):
     assert log.complete and log.summary["status"] == "failed"
     t, x = log.signals("3", "x")
     assert t[-1] == 500_000_000 and np.all(np.isfinite(x))
+
+
+def test_instantiation_failure_carries_the_fmus_own_message(tmp_path):
+    """A pythonfmu FMU whose model raises when instantiated: the error quotes the FMU's own log."""
+    fmu = build_vendor_fmu(ROOT / "tests" / "fmu" / "pyfmus" / "bad_init.py", tmp_path / "bad_init.fmu")
+    from cosim.plants.fmu import FMUPlant
+
+    with pytest.raises(PlantError) as e:
+        FMUPlant("4", fmu, ["u"], ["y"])
+    assert "agent '4': fmi2Instantiate failed (returned NULL); the FMU says:" in str(e.value)
+    assert "license server not reachable" in str(e.value)
