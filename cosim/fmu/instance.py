@@ -78,6 +78,9 @@ def choose_kind(md, interface: Interface, owner: str) -> str:
 
 
 _ONCE_PER_PROCESS: dict[str, str] = {}  # guid -> owner, for canBeInstantiatedOnlyOncePerProcess FMUs
+# exporter runtime of the Python FMUs loaded in this process: package -> (version, first owner); kept for
+# the life of the process (a Python FMU's module is never unloaded)
+_PYTHON_RUNTIMES: dict[str, tuple[str, str]] = {}
 
 
 class FMUInstance:
@@ -143,6 +146,9 @@ class FMUInstance:
         cls = {(2, "CS"): fmi2.FMU2Slave, (2, "ME"): fmi2.FMU2Model,
                (3, "CS"): fmi3.FMU3Slave, (3, "ME"): fmi3.FMU3Model}[(self.fmi, self.kind)]
         self._python_fmu = (self._dir / "resources" / "slavemodule.txt").is_file()
+        runtime = self._python_runtime() if self._python_fmu else None
+        if runtime is not None:
+            self._check_python_runtime(*runtime)
         cwd = os.getcwd()
         try:
             self._lib = cls(guid=self.md.guid, unzipDirectory=str(self._dir), modelIdentifier=ident,
@@ -154,6 +160,37 @@ class FMUInstance:
         finally:
             os.chdir(cwd)  # FMPy changes into the binaries folder and does not come back when loading fails
         self.fn: dict[str, Any] = self._lib._functions
+        if runtime is not None:
+            _PYTHON_RUNTIMES.setdefault(runtime[0], (runtime[1], self.owner))
+
+    def _python_runtime(self) -> tuple[str, str] | None:
+        """(package, version) of the exporter runtime a Python FMU ships in resources/ (pythonfmu, pythonfmu3)."""
+        import re
+
+        for pkg in ("pythonfmu", "pythonfmu3"):
+            vfile = self._dir / "resources" / pkg / "_version.py"
+            if vfile.is_file():
+                m = re.search(r"__version__\s*=\s*['\"]([^'\"]+)['\"]", vfile.read_text(errors="replace"))
+                return pkg, (m.group(1) if m else "unknown")
+        return None
+
+    def _check_python_runtime(self, pkg: str, version: str) -> None:
+        """Python FMUs import their exporter's runtime package by name into the one interpreter of the
+        process: two versions of it cannot coexist (the first one imported serves both, and breaks the
+        other). Refuse the second version, naming both and the fix."""
+        have = _PYTHON_RUNTIMES.get(pkg)
+        if have is None:
+            mod = sys.modules.get(pkg)
+            loaded = getattr(mod, "__version__", None) if mod is not None else None
+            if loaded is not None:
+                have = (str(loaded), f"this process (the installed {pkg} package)")
+        if have is not None and have[0] != version:
+            owner = have[1] if " " in have[1] else f"agent {have[1]!r}'s FMU"
+            raise PlantError(f"agent {self.owner!r}: the FMU {self.path.name} was exported by {pkg} {version}, but "
+                             f"{pkg} {have[0]} is already loaded by {owner}: Python FMUs of different {pkg} "
+                             f"versions break each other in one process. Run them in separate processes: "
+                             f"--mode distributed (with group_size = 1) or plant.isolate = true for this agent "
+                             f"(or re-export the FMUs with one {pkg} version)")
 
     def _log_message(self, status: int, category: bytes | None, message: bytes | None) -> None:
         msg = (message or b"").decode("utf-8", "replace")

@@ -191,3 +191,28 @@ def test_instantiation_failure_carries_the_fmus_own_message(tmp_path):
         FMUPlant("4", fmu, ["u"], ["y"])
     assert "agent '4': fmi2Instantiate failed (returned NULL); the FMU says:" in str(e.value)
     assert "license server not reachable" in str(e.value)
+
+
+def test_two_pythonfmu_versions_in_one_process_are_refused_by_name(tmp_path):
+    """A Python FMU whose shipped pythonfmu runtime is another version than the one already loaded in this
+    process (the FMU's version stamp edited to 0.6.0: the only difference between the two exports that the
+    check reads) is refused with both versions and the fix."""
+    from cosim.plants.fmu import FMUPlant
+
+    good = build_vendor_fmu(ROOT / "fmus" / "vendor" / "vendor_plant.py")
+    first = FMUPlant("1", good, ["u"], ["x1", "x2"])  # loads this process's pythonfmu runtime
+    other = tmp_path / "old_export.fmu"
+    with zipfile.ZipFile(good) as zin, zipfile.ZipFile(other, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "resources/pythonfmu/_version.py":
+                data = b'__version__ = "0.6.0"\n'
+            zout.writestr(item, data)
+    try:
+        with pytest.raises(PlantError) as e:
+            FMUPlant("2", other, ["u"], ["x1", "x2"])
+        msg = str(e.value)
+        assert "agent '2': the FMU old_export.fmu was exported by pythonfmu 0.6.0, but pythonfmu 0.7" in msg
+        assert "--mode distributed (with group_size = 1) or plant.isolate = true" in msg
+    finally:
+        first.close()
