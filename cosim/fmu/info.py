@@ -430,15 +430,17 @@ def fmu_quirks(md, path: Path, platforms: list[str]) -> list[str]:
     if "SE" in ks and not ({"CS", "ME"} & set(ks)):
         out.append("only Scheduled Execution: `cosim run` refuses it (a plant needs Co-Simulation or Model "
                    "Exchange)")
+    binaries, has_sources = _binary_dirs(path)
     try:
         import fmpy
 
-        here = fmpy.platform  # fmpy.supported_platforms names FMI 3 platform tuples the same way
+        here = fmpy.platform if fmi == 2 else fmpy.platform_tuple
     except Exception:  # pragma: no cover - fmpy is a dependency
         here = None
-    if here and platforms and here not in platforms and not any(p in ("c-code",) for p in platforms):
-        out.append(f"no binary for this platform ({here}; the FMU has {', '.join(platforms)}): `cosim run` "
-                   "refuses it (export it for this platform or as a source FMU)")
+    if here and binaries is not None and here not in binaries and not has_sources:
+        out.append(f"no binary for this platform (binaries/{here}; the FMU has "
+                   f"{', '.join(sorted(binaries)) or 'none'}): `cosim run` refuses it (export it for this platform "
+                   "or as a source FMU)")
     idents = set()
     for k, it in (("CS", md.coSimulation), ("ME", md.modelExchange)):
         if it is None:
@@ -471,6 +473,19 @@ def fmu_quirks(md, path: Path, platforms: list[str]) -> list[str]:
                    "FMUs of two pythonfmu versions side by side (they clash); --mode distributed runs each "
                    "in its own process")
     return out
+
+
+def _binary_dirs(path: Path) -> tuple[set[str] | None, bool]:
+    """The ``binaries/<platform>`` folders that hold a file, and whether there are ``sources/`` (None: not a zip)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return None, False
+    dirs = {n.split("/")[1] for n in names if n.startswith("binaries/") and len(n.split("/")) > 2 and n.split("/")[2]}
+    return dirs, any(n.startswith("sources/") for n in names)
 
 
 def _is_pythonfmu(path: Path) -> bool:
