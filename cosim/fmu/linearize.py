@@ -202,13 +202,32 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps,
             inst.call(f"fmi{f}SetContinuousStates", c, xb, nx)
 
         def eval_(x, u):
+            # outputs first, then the states set again before the derivatives: some FMUs count either
+            # read as "evaluated" and return the other one stale (an output read after fmi2GetDerivatives)
             set_x(x)
             if nu:
                 set_u(u)
+            y = np.array(inst.get_float(outputs)) if outputs else np.zeros(0)
+            set_x(x)
             dx = (c_double * max(nx, 1))()
             inst.call("fmi2GetDerivatives" if f == 2 else "fmi3GetContinuousStateDerivatives", c, dx, nx)
-            y = np.array(inst.get_float(outputs)) if outputs else np.zeros(0)
             return np.array(list(dx)[:nx]), y
+
+        def finite_differences():
+            J = np.zeros((nx + ny, nx + nu))
+            z0 = np.concatenate([x0, u0])
+            for j in range(nx + nu):
+                d = eps * max(1.0, abs(z0[j]))
+                zp, zm = z0.copy(), z0.copy()
+                zp[j] += d
+                zm[j] -= d
+                fp, yp = eval_(zp[:nx], zp[nx:])
+                fm, ym = eval_(zm[:nx], zm[nx:])
+                J[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
+            set_x(x0)
+            if nu:
+                set_u(u0)
+            return J
 
         set_x(x0)
         if nu:
@@ -223,17 +242,20 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps,
         if has_dd and method in ("auto", "directional"):
             J = _directional(inst, md, snames, inputs, outputs, nx, nu, ny)
             used = "directional derivatives (Model Exchange)"
+            if method == "auto":
+                # some FMUs' directional derivatives cover only part of the unknowns (e.g. the state
+                # derivatives, not the outputs) and return 0 for the rest: where a row is all zero but
+                # finite differences are not, take the finite differences
+                Jfd = finite_differences()
+                scale = max(1.0, float(np.abs(Jfd).max()))
+                partial = [i for i in range(nx + ny) if not np.any(J[i]) and np.abs(Jfd[i]).max() > 1e-6 * scale]
+                if partial:
+                    J[partial] = Jfd[partial]
+                    rows = [("der " + s_el[i][0]) if i < nx else y_el[i - nx][0] for i in partial]
+                    used = (f"directional derivatives (Model Exchange); rows {rows} by central finite differences "
+                            "(the FMU's directional derivatives return 0 for them)")
         else:
-            J = np.zeros((nx + ny, nx + nu))
-            z0 = np.concatenate([x0, u0])
-            for j in range(nx + nu):
-                d = eps * max(1.0, abs(z0[j]))
-                zp, zm = z0.copy(), z0.copy()
-                zp[j] += d
-                zm[j] -= d
-                fp, yp = eval_(zp[:nx], zp[nx:])
-                fm, ym = eval_(zm[:nx], zm[nx:])
-                J[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
+            J = finite_differences()
             used = "central finite differences (Model Exchange)"
     finally:
         inst.free()
