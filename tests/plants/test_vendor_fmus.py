@@ -216,3 +216,19 @@ def test_two_pythonfmu_versions_in_one_process_are_refused_by_name(tmp_path):
         assert "--mode distributed (with group_size = 1) or plant.isolate = true" in msg
     finally:
         first.close()
+
+
+def test_fmu_stdout_goes_to_stderr_not_into_the_json_summary(tmp_path):
+    """`cosim run --json` in process with a pythonfmu plant that prints at every step: stdout is the JSON
+    summary only, the FMU's prints are on stderr."""
+    import json
+
+    plant = source("chatty.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    scenario(tmp_path, "3", plant, t_end=0.05)
+    res = subprocess.run([sys.executable, "-m", "cosim", "run", str(tmp_path / "s.toml"), "--mode", "inprocess",
+                          "--json", "--out", str(tmp_path / "j.mcap")], capture_output=True, text=True,
+                         timeout=600, stdin=subprocess.DEVNULL, env=dict(os.environ, CI="true"))
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads(res.stdout)
+    assert summary["steps"] == 50
+    assert "chatty FMU: step at t = 0.000" in res.stderr

@@ -1,0 +1,21 @@
+"""Test FMU: the paper's agent (Euler) that prints to stdout at every step, as some exports do."""
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+
+
+class Chatty(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.x1 = 0.0
+        self.x2 = 0.0
+        self.u = 0.0
+        self.register_variable(Real("u", causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                                    start=0.0))
+        for nm in ("x1", "x2"):
+            self.register_variable(Real(nm, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                                        initial=Fmi2Initial.exact, start=0.0))
+
+    def do_step(self, current_time, step_size):
+        print(f"chatty FMU: step at t = {current_time:.3f}")
+        x1, x2 = self.x1, self.x2
+        self.x1, self.x2 = x1 + step_size * x2, x2 + step_size * (-x1 + x2 + self.u)
+        return True
