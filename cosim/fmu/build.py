@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Literal
 from xml.sax.saxutils import quoteattr
 
-BUILDER_VERSION = "2"  # bump when the generated description or the compile flags change
+BUILDER_VERSION = "3"  # bump when the generated description or the compile flags change
 MODEL_IDENTIFIER = "linear_ss"
 ARRAYS_CAP = 16  # largest n, m, r the structural (--arrays) variant accepts
 _REPO = Path(__file__).resolve().parents[2]
@@ -286,7 +286,8 @@ def _model_description3(lay: LinearLayout, token: str, arrays: bool = False) -> 
         f'description={quoteattr(_DESCRIPTION)} generationTool="cosim.fmu.build {BUILDER_VERSION}" '
         f'variableNamingConvention="structured">',
         f'  <ModelExchange modelIdentifier="{MODEL_IDENTIFIER}" {caps}/>',
-        f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" {caps}/>',
+        f'  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" '
+        f'hasEventMode="true" {caps}/>',
         "  <LogCategories>",
         '    <Category name="logStatusError" description="errors"/>',
         "  </LogCategories>",

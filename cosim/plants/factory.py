@@ -334,6 +334,9 @@ def check_plant_spec(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, 
         probs += [f"structural: {m}" for m in apply_structural(md, spec.structural)]
     if spec.x0_at == "event" and not md.fmiVersion.startswith("3"):
         probs.append("x0_at: 'event' (x0 set in Event Mode after initialisation) needs an FMI 3 FMU")
+    elif spec.x0_at == "event" and kind == "CS" and not getattr(md.coSimulation, "hasEventMode", False):
+        probs.append("x0_at: 'event' needs Event Mode, which this Co-Simulation FMU does not declare "
+                     "(hasEventMode = false); give x0 as its start values or parameters instead")
     free = autonomous(spec, md, leader)
 
     def listing(causality: str) -> str:
