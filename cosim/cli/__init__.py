@@ -41,6 +41,11 @@ def default_log_path(name: str) -> Path:
     return Path("logs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
 
 
+def _log_kept(out: Path) -> str:
+    """Where the log is -- only if one was written (a run can fail before its log is created)."""
+    return f"the log written so far is in {out}" if out.exists() else "no log was written"
+
+
 def _jsonable(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()
@@ -68,27 +73,29 @@ def run(
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.build import StepSizeError
+    from cosim.fmu.stdio import StdoutToStderr
     from cosim.plants.base import PlantError
 
     s = load_or_exit(scenario, t_end, step)
     out = out or default_log_path(s.name)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        if mode is Mode.inprocess:
-            from cosim.inprocess import run_inprocess
+        with StdoutToStderr():  # what FMUs print goes to stderr: stdout is the run's summary (--json) only
+            if mode is Mode.inprocess:
+                from cosim.inprocess import run_inprocess
 
-            result = run_inprocess(s, out=out, progress=progress)
-        else:
-            from cosim.runtime import run_distributed
+                result = run_inprocess(s, out=out, progress=progress)
+            else:
+                from cosim.runtime import run_distributed
 
-            result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
-                                     group_size=group_size, pacing=pacing, rt_factor=rt_factor)
+                result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
+                                         group_size=group_size, pacing=pacing, rt_factor=rt_factor)
     except StepSizeError as exc:
         fail(str(exc))
     except KeyboardInterrupt:
-        fail(f"interrupted; the log written so far is in {out}", 130)
+        fail(f"interrupted; {_log_kept(out)}", 130)
     except (PlantError, RuntimeError, ValueError) as exc:
-        fail(f"{exc} (the log written so far is in {out})", 1)
+        fail(f"{exc} ({_log_kept(out)})", 1)
     for w in result.warnings:
         typer.echo(f"cosim: warning: {w}", err=True)
     if as_json:
