@@ -21,6 +21,7 @@ from threadpoolctl import threadpool_limits
 
 from controllers.laws import AgentLaw
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
+from cosim import runstop
 from cosim.log.writer import RunLogWriter
 from cosim.plants.base import Plant, PlantTerminated
 from cosim.result import RunResult, final_summary
@@ -29,6 +30,15 @@ from cosim.scenario import ADAPTIVE_LAWS, Scenario
 
 class DivergenceError(RuntimeError):
     """A signal became non-finite: names the agent, the signal and the step."""
+
+
+def redacted_source(s: Scenario) -> str:
+    """The scenario text as stored in logs: passwords redacted (issue 9)."""
+    from cosim.runtime.integrity import REDACTED, redact_toml
+
+    text = redact_toml(s.source_text)
+    pw = s.spec.network.password
+    return text.replace(pw, REDACTED) if pw and len(pw) >= 4 else text
 
 
 def run_meta(s: Scenario, mode: str, run_id: str, every: int) -> dict[str, str]:
@@ -132,10 +142,11 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
 
         if not faulthandler.is_enabled():
             faulthandler.enable(file=sys.stderr)
-    log = RunLogWriter(out, run_meta=run_meta(s, "inprocess", run_id, every), scenario_text=s.source_text,
+    log = RunLogWriter(out, run_meta=run_meta(s, "inprocess", run_id, every), scenario_text=redacted_source(s),
                        design=design.to_dict(), flush_every_s=0.25 if native else None) if out is not None else None
     wall0 = time.perf_counter()
     k = 0
+    finished = False
     # a diverging loop is reported by _check_finite with the agent and step; numpy's overflow warnings
     # on the way there would only be noise
     errstate = np.errstate(over="ignore", invalid="ignore")
@@ -211,6 +222,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         if log is not None:
             log.set_summary({"steps": str(steps), "wall_s": repr(wall), "status": "completed",
                              "hull_distance_final": repr(distance)})
+        finished = True
         return result
     except PlantTerminated as exc:  # an FMU asked to end the run: not a failure; the log stays complete
         wall = time.perf_counter() - wall0
@@ -225,17 +237,29 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                          log_path=None if out is None else str(out), mode="inprocess", run_id=run_id,
                          warnings=warnings + [message])
     except BaseException as exc:
-        if log is not None:
+        exc = runstop.as_write_error(exc, out)  # issue 9: a full disk is named, not a traceback
+        if log is not None and not isinstance(exc, runstop.LogWriteError):
             t_fail = k * h_ns
-            log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}")
-            log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc)})
+            try:
+                if isinstance(exc, KeyboardInterrupt):  # Ctrl-C and SIGTERM
+                    why = runstop.interrupt_reason(exc)
+                    log.event(t_fail, "stop", f"run stopped at step {k}: {why}", step=k)
+                    log.set_summary({"status": "interrupted", "failed_step": str(k), "error": why})
+                else:
+                    log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}")
+                    log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc)})
+            except OSError as write_exc:
+                exc = runstop.as_write_error(write_exc, out)
+        if isinstance(exc, runstop.LogWriteError):
+            raise exc from None
         raise
     finally:
         errstate.__exit__(None, None, None)
-        if log is not None:
-            log.__exit__(None, None, None)
         for p in plants.values():
             p.close()
+        write_error = runstop.close_log(log)  # issue 9: after the plants, whatever happens
+        if write_error is not None and finished:
+            raise write_error
 
 
 def _check_finite(agent: str, k: int, t: float, y, u, x, d) -> None:

@@ -13,15 +13,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
-from cosim.plants.spec import PlantSpec
-
-Matrix = list[list[float]]
+from cosim.plants.spec import Matrix, PlantSpec, reject_booleans
 LawKind = Literal["discontinuous", "static", "adaptive", "observer", "observer_adaptive"]
 OBSERVER_LAWS = ("observer", "observer_adaptive")
 ADAPTIVE_LAWS = ("adaptive", "observer_adaptive")
 NS_PER_S = 1_000_000_000
+MAX_STATE = 1e150  # largest |x0| entry: its square (in x^T P x) still fits a float64
 
 
 class ScenarioError(ValueError):
@@ -33,7 +32,14 @@ class ScenarioError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # NaN and infinities are refused wherever a number is read (x0, gains, kappa, c1, c2, matrices)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_booleans(cls, v: Any, info: ValidationInfo) -> Any:
+        """``true`` is not the number 1 (pydantic would take it as one)."""
+        return reject_booleans(v, cls.model_fields[info.field_name].annotation)
 
 
 class RunSpec(_Strict):
@@ -169,7 +175,15 @@ class AgentSpec(_Strict):
     @field_validator("name", mode="before")
     @classmethod
     def _str_name(cls, v: Any) -> Any:
-        return str(v) if isinstance(v, int) else v
+        return str(v) if isinstance(v, int) and not isinstance(v, bool) else v
+
+    @field_validator("x0", "v0")
+    @classmethod
+    def _simulable(cls, v: list[float] | None) -> list[float] | None:
+        # finite is not enough: a state of 1e308 overflows the first product of the loop
+        if v is not None and any(abs(x) > MAX_STATE for x in v):
+            raise ValueError(f"entries must be below {MAX_STATE:g} in magnitude (larger ones overflow float64)")
+        return v
 
 
 class NetworkSpec(_Strict):
@@ -183,7 +197,17 @@ class NetworkSpec(_Strict):
     tls_cert: str | None = None
     tls_key: str | None = None
     group_size: int = Field(1, ge=1, description="nodes hosted per worker process")
-    step_timeout: float = Field(2.0, gt=0, description="seconds without progress before a node is hung")
+    step_timeout: float = Field(2.0, gt=0, description="seconds one step may compute, while its process keeps "
+                                "responding, before the node is called hung")
+    # failure detector knobs (docs/PROTOCOL.md, Failure semantics); None: the default
+    heartbeat_timeout: float | None = Field(None, gt=0, description="seconds a process's heartbeats may lag "
+                                            "behind the other processes' before it is not responding (default 10)")
+    lease: float | None = Field(None, gt=0, description="Zenoh link lease [s]: a link silent this long is "
+                                "closed (default 10)")
+    startup_timeout: float | None = Field(None, gt=0, description="seconds for every node to be alive and ready "
+                                          "(default 120 + 2 per process; 600 for nodes started by hand)")
+    stall_timeout: float | None = Field(None, gt=0, description="seconds with no node progressing and none "
+                                        "computing before the run is stalled (default 30)")
 
 
 class ScenarioModel(_Strict):
@@ -283,6 +307,22 @@ def _loc(loc: tuple, data: dict) -> str:
             parts.append(str(item))
             node = node.get(item) if isinstance(node, dict) else None
     return ".".join(parts)
+
+
+def _keys_only(loc: tuple) -> tuple:
+    """The key path of a pydantic error without its union branch tags (``float``, ``literal['auto']``,
+    ``function-after[...]``), which name no key of the file."""
+    return tuple(x for x in loc if isinstance(x, int) or not (x in _TYPE_TAGS or "[" in x))
+
+
+_TYPE_TAGS = {"float", "int", "str", "bool", "list", "dict", "tuple"}
+
+
+def _drop_alternatives(problems: list[str]) -> list[str]:
+    """``key: Input should be 'auto'`` says nothing when the same key has a more specific problem."""
+    out = list(dict.fromkeys(problems))
+    specific = {p.rsplit(": ", 1)[0] for p in out if "Input should be '" not in p}
+    return [p for p in out if "Input should be '" not in p or p.rsplit(": ", 1)[0] not in specific]
 
 
 def _shape(x: Any) -> tuple[int, ...]:
@@ -407,8 +447,8 @@ def parse_scenario(text: str, path: Path | None = None) -> Scenario:
                 msg = "unknown key (misspelled?)"
             elif err["type"] == "missing":
                 msg = "required key is missing"
-            problems.append(f"{where}: {_loc(err['loc'], data)}: {msg}")
-        raise ScenarioError(problems) from None
+            problems.append(f"{where}: {_loc(_keys_only(err['loc']), data)}: {msg}")
+        raise ScenarioError(_drop_alternatives(problems)) from None
     problems = [f"{where}: {msg}" for msg in _semantic_problems(spec)]
     if problems:
         raise ScenarioError(problems)
@@ -436,7 +476,13 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file (see ``parse_scenario``)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise ScenarioError([f"{path}: cannot read the scenario file: {exc.strerror}"]) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ScenarioError([f"{path}: line {line}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset "
+                             f"{exc.start}); TOML files are UTF-8"]) from None
     return parse_scenario(text, path)

@@ -54,6 +54,13 @@ def _jsonable(obj):
     raise TypeError(type(obj).__name__)
 
 
+def _node_help(knob: str) -> str:
+    """The failure-detector options share their help texts with ``cosim node scheduler``."""
+    from cosim.cli import node_cmd
+
+    return getattr(node_cmd, f"HELP_{knob}")
+
+
 @app.command()
 def run(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
@@ -70,6 +77,13 @@ def run(
     group_size: Optional[int] = typer.Option(None, "--group-size", help="nodes hosted per worker process"),
     pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
     rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="real-time factor for --pacing realtime"),
+    heartbeat_timeout: Optional[float] = typer.Option(None, "--heartbeat-timeout", help=_node_help("HEARTBEAT")),
+    lease: Optional[float] = typer.Option(None, "--lease", help=_node_help("LEASE")),
+    step_timeout: Optional[float] = typer.Option(None, "--step-timeout", help=_node_help("STEP")),
+    stall_timeout: Optional[float] = typer.Option(None, "--stall-timeout", help=_node_help("STALL")),
+    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="seconds for every node to be "
+                                                    "alive and ready (default: the scenario's network.startup_timeout, else "
+                                                    "120 + 2 per process)"),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.build import StepSizeError
@@ -79,6 +93,9 @@ def run(
     s = load_or_exit(scenario, t_end, step)
     out = out or default_log_path(s.name)
     out.parent.mkdir(parents=True, exist_ok=True)
+    from cosim import runstop
+
+    runstop.handle_sigterm()  # issue 9: SIGTERM ends the run like Ctrl-C (exit 143)
     try:
         with StdoutToStderr():  # what FMUs print goes to stderr: stdout is the run's summary (--json) only
             if mode is Mode.inprocess:
@@ -89,9 +106,16 @@ def run(
                 from cosim.runtime import run_distributed
 
                 result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
-                                         group_size=group_size, pacing=pacing, rt_factor=rt_factor)
+                                         group_size=group_size, pacing=pacing, rt_factor=rt_factor,
+                                         heartbeat_timeout=heartbeat_timeout, lease=lease,
+                                         step_timeout=step_timeout, stall_timeout=stall_timeout,
+                                         startup_timeout=startup_timeout)
     except StepSizeError as exc:
         fail(str(exc))
+    except runstop.Terminated:
+        fail(f"terminated (SIGTERM); the log written so far is in {out}", 143)
+    except runstop.LogWriteError as exc:
+        fail(str(exc), 1)
     except KeyboardInterrupt:
         fail(f"interrupted; {_log_kept(out)}", 130)
     except (PlantError, RuntimeError, ValueError) as exc:
@@ -143,10 +167,13 @@ def design(
 
 
 def _register_groups() -> None:
-    """Command groups live in their own modules; each adds itself to ``app``."""
+    """Command groups live in their own modules; each adds itself to ``app``. A node process
+    (``cosim node plant|controller|worker``, started 16 times per run) loads only the node group:
+    the others import pandas and the analysis (~1 s of CPU per process on start-up)."""
     import importlib
 
-    for module in ("fmu_cmd", "analysis_cmd", "node_cmd"):
+    node_process = sys.argv[1:2] == ["node"] and sys.argv[2:3] in (["plant"], ["controller"], ["worker"])
+    for module in ("node_cmd",) if node_process else ("fmu_cmd", "analysis_cmd", "node_cmd"):
         try:
             mod = importlib.import_module(f"cosim.cli.{module}")
         except ModuleNotFoundError as exc:

@@ -19,6 +19,8 @@ Key space (``R`` = the run id, unique per run)::
 
 Every message: a 16-byte little-endian header ``<2sBBIq`` = magic ``b"cz"``, version (1), kind,
 count, step; then the payload (``count`` float64 for DATA, ``count`` bytes of UTF-8 for text kinds).
+On the wire every message is followed by its 16-byte integrity tag (:mod:`cosim.runtime.integrity`,
+added and checked by the transport).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ class Kind(IntEnum):
     HEARTBEAT = 6
     FAIL = 7
     CONFIG = 8
+    REJECT = 9  # issue 9: messages a node dropped (integrity check), JSON [{key, sender, reason, count}]
 
 
 class ProtocolError(RuntimeError):
@@ -197,6 +200,14 @@ def encode_ack(last_step: int, timing: np.ndarray, rec_steps: np.ndarray, record
     return _pack(MAGIC, VERSION, int(Kind.ACK), len(body), last_step) + body
 
 
+def ack_timing_count(buf: bytes) -> int:
+    """n_timing of an ACK (the number of steps it covers: ``step - n_timing + 1 .. step``)."""
+    kind, count, step = decode_header(buf)
+    if kind != Kind.ACK or len(buf) < HEADER_SIZE + _ACK_SUB.size:
+        raise ProtocolError("malformed ACK message")
+    return _ACK_SUB.unpack_from(buf, HEADER_SIZE)[0]
+
+
 def decode_ack(buf: bytes) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """``(last_step, timing (nt, 2), rec_steps (nr,), records (nr, rec_len))``."""
     kind, count, step = decode_header(buf)
@@ -282,6 +293,7 @@ __all__ = [
     "ProtocolError",
     "ROLES",
     "VERSION",
+    "ack_timing_count",
     "check_name",
     "decode_ack",
     "decode_data",

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import threading
+import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterable
 
@@ -28,9 +30,13 @@ from typing import Any, Callable, Iterable
 #: An empty value makes zenoh panic.
 DEFAULT_ZENOH_RUNTIME = "(app: (worker_threads: 2), acc: (handover: app), tx: (handover: app), rx: (handover: app), net: (handover: app))"
 
-#: lease [ms] announced by every session: a frozen (SIGSTOPped) peer's link is closed after it
-#: (the application heartbeat, 1.2 s, notices a frozen node first; a killed one is seen at once).
-DEFAULT_LEASE_MS = 2000
+#: lease [ms] announced by every session: a link silent this long is closed. Long (Zenoh's own
+#: default), because nothing needs it short: a killed process closes its sockets (seen at once) and
+#: a stopped one is found by the scheduler through the OS (``docs/PROTOCOL.md``, Failure semantics);
+#: a short lease only turns a starved machine into false deaths.
+DEFAULT_LEASE_MS = 10_000
+#: how long a client keeps retrying to reach its hub (``open``), unless told otherwise [ms]
+DEFAULT_CONNECT_TIMEOUT_MS = 60_000
 
 
 class TransportError(RuntimeError):
@@ -65,7 +71,7 @@ class NetworkOptions:
     tls_private_key: str | None = None
     tls_verify_name: bool = False
     lease_ms: int = DEFAULT_LEASE_MS
-    connect_timeout_ms: int = 10_000
+    connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS
     lowlatency: bool = os.environ.get("COSIM_ZENOH_LOWLATENCY", "1") != "0"
     extra: dict[str, Any] = field(default_factory=dict)  # raw "a/b/c": value config insertions
 
@@ -136,6 +142,36 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
     return free_tcp_ports(1, host)[0]
 
 
+def _tcp_targets(endpoints: Iterable[str]) -> list[tuple[str, int]]:
+    out = []
+    for ep in endpoints:
+        m = re.match(r"^(?:tcp|tls)/(\[[^\]]+\]|[^:/]+):(\d+)", ep)
+        if m:
+            host = m.group(1).strip("[]")
+            host = "127.0.0.1" if host in ("0.0.0.0", "localhost") else ("::1" if host == "::" else host)
+            out.append((host, int(m.group(2))))
+    return out
+
+
+def wait_accepting(endpoints: Iterable[str], timeout_s: float = 30.0) -> None:
+    """Return once every TCP/TLS endpoint in ``endpoints`` accepts a connection (bounded: raises
+    :class:`TransportError` after ``timeout_s``). Zenoh may bind a listener after ``open()``
+    returns; a hub says "listening" only after this."""
+    deadline = time.monotonic() + timeout_s
+    for host, port in _tcp_targets(endpoints):
+        delay = 0.01
+        while True:
+            try:
+                with socket.create_connection((host, port), timeout=1.0):
+                    break
+            except OSError as exc:
+                if time.monotonic() > deadline:
+                    raise TransportError("scheduler", "listen", None,
+                                         f"{host}:{port} accepts no connection after {timeout_s:g} s: {exc}") from exc
+                time.sleep(delay)
+                delay = min(0.2, 2 * delay)
+
+
 def session_config(opts: NetworkOptions) -> dict[str, Any]:
     """The Zenoh configuration (as ``{"a/b": value}`` insertions) for ``opts``."""
     cfg: dict[str, Any] = {
@@ -150,7 +186,8 @@ def session_config(opts: NetworkOptions) -> dict[str, Any]:
         "transport/unicast/qos/enabled": not opts.lowlatency,
         "timestamping/enabled": False,
     }
-    retry = {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 1.5}
+    # back-off 50 ms doubling to 1 s between attempts, up to connect_timeout_ms in all
+    retry = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2.0}
     if opts.mode == "client":
         cfg["connect/timeout_ms"] = int(opts.connect_timeout_ms)
         cfg["connect/exit_on_failure"] = True
@@ -221,10 +258,15 @@ class Transport:
     thread; exceptions inside are caught and handed to ``on_error`` (the process must then fail).
     """
 
-    def __init__(self, node: str, opts: NetworkOptions, on_error: Callable[[BaseException], None] | None = None) -> None:
+    def __init__(self, node: str, opts: NetworkOptions, on_error: Callable[[BaseException], None] | None = None,
+                 integrity: Any = None, on_reject: Callable[[str], None] | None = None) -> None:
         self.node = node
         self.opts = opts
         self.on_error = on_error
+        # issue 9: every message sealed / checked with the run's keys (cosim.runtime.integrity);
+        # on_reject(key) is called on the first dropped message of each key and reason
+        self.integrity = integrity
+        self.on_reject = on_reject
         self._z = _zenoh()
         self._closed = False
         self._lock = threading.Lock()
@@ -270,11 +312,20 @@ class Transport:
         pin = _pin_thread_state
 
         fixed = None if ("*" in key or "$" in key) else key  # a plain key: no per-sample key string
+        integ, rejected = self.integrity, self._rejected
+        open_fixed = integ.opener(fixed) if (integ is not None and fixed) else None
 
         def _cb(sample: Any) -> None:
             pin()
             try:
-                callback(fixed or str(sample.key_expr), sample.payload.to_bytes())
+                k = fixed or str(sample.key_expr)
+                payload = sample.payload.to_bytes()
+                if integ is not None:  # issue 9: drop what the key's one sender did not seal
+                    payload = open_fixed(payload) if open_fixed is not None else integ.open(k, payload)
+                    if payload is None:
+                        rejected(k)
+                        return
+                callback(k, payload)
             except BaseException as exc:  # noqa: BLE001 - never unwind into zenoh's thread
                 if on_error is not None:
                     on_error(exc)
@@ -297,8 +348,17 @@ class Transport:
         self.subscriptions.append(key)
         return sub
 
+    def _rejected(self, key: str) -> None:
+        """A message on ``key`` failed the integrity check (already counted): tell the owner once per
+        key and reason (the counts keep growing in ``integrity.rejected``)."""
+        cb = self.on_reject
+        if cb is not None:
+            cb(key)
+
     def put(self, key: str, payload: bytes) -> None:
         z = self._z
+        if self.integrity is not None:  # issue 9
+            payload = self.integrity.seal(key, payload)
         try:
             self.session.put(key, payload, congestion_control=z.CongestionControl.BLOCK)
         except Exception as exc:  # noqa: BLE001
@@ -349,9 +409,12 @@ class Transport:
         """Answer ``get(key)`` with ``reply(selector_key)`` (the configure step)."""
         on_error = self.on_error
 
+        integ = self.integrity
+
         def _cb(query: Any) -> None:
             try:
-                query.reply(key, reply(str(query.key_expr)))
+                payload = reply(str(query.key_expr))
+                query.reply(key, integ.seal(key, payload) if integ is not None else payload)  # issue 9
             except BaseException as exc:  # noqa: BLE001
                 if on_error is not None:
                     on_error(exc)
@@ -368,7 +431,13 @@ class Transport:
         try:
             for r in self.session.get(key, timeout=timeout_s):
                 if r.ok is not None:
-                    return r.ok.payload.to_bytes()
+                    payload = r.ok.payload.to_bytes()
+                    if self.integrity is not None:  # issue 9: a stranger's reply is skipped
+                        payload = self.integrity.open(key, payload)
+                        if payload is None:
+                            self._rejected(key)
+                            continue
+                    return payload
             return None
         except Exception as exc:  # noqa: BLE001
             raise TransportError(self.node, "get", key, exc) from exc
@@ -411,8 +480,12 @@ class Publisher:
         self.key = key
         self._pub = pub
         raw = pub.put
+        integ = transport.integrity
+        tag = integ.tagger(key) if integ is not None else None
 
         def put(payload: bytes, _raw=raw) -> None:
+            if tag is not None:  # issue 9: sealed with the key's sender's key
+                payload += tag(payload)
             try:
                 _raw(payload)
             except Exception as exc:  # noqa: BLE001
@@ -439,6 +512,7 @@ def network_options_from(
     tls_certificate: str | None = None,
     tls_private_key: str | None = None,
     lease_ms: int | None = None,
+    connect_timeout_s: float | None = None,
 ) -> NetworkOptions:
     return NetworkOptions(
         mode=mode,
@@ -451,10 +525,12 @@ def network_options_from(
         tls_certificate=tls_certificate,
         tls_private_key=tls_private_key,
         lease_ms=int(lease_ms) if lease_ms else DEFAULT_LEASE_MS,
+        connect_timeout_ms=int(connect_timeout_s * 1000) if connect_timeout_s else DEFAULT_CONNECT_TIMEOUT_MS,
     )
 
 
 __all__ = [
+    "DEFAULT_CONNECT_TIMEOUT_MS",
     "DEFAULT_LEASE_MS",
     "DEFAULT_ZENOH_RUNTIME",
     "NetworkOptions",
@@ -465,4 +541,5 @@ __all__ = [
     "free_tcp_ports",
     "network_options_from",
     "session_config",
+    "wait_accepting",
 ]
