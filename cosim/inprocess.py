@@ -13,13 +13,13 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
 from controllers.laws import AgentLaw
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
-from cosim.log.writer import RunLogWriter
+from cosim.log.writer import LogTap, RunLogWriter
 from cosim.plants.base import Plant
 from cosim.result import RunResult, final_summary
 from cosim.scenario import ADAPTIVE_LAWS, Scenario
@@ -95,8 +95,12 @@ class SignalRecorder:
 
 def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool | None = None,
                   run_id: str | None = None,
-                  on_step: Callable[[int], None] | None = None) -> RunResult:
-    """Run scenario ``s`` to its horizon in this process; write the MCAP log to ``out`` if given."""
+                  on_step: Callable[[int], None] | None = None, live: LogTap | None = None,
+                  log_finish: Sequence[Callable[[RunLogWriter], None]] = ()) -> RunResult:
+    """Run scenario ``s`` to its horizon in this process; write the MCAP log to ``out`` if given.
+
+    ``live`` (a :class:`~cosim.log.writer.LogTap`, e.g. :class:`cosim.live.LiveView`) and
+    ``log_finish`` (callbacks run as the log is finished) are handed to the log writer; both need ``out``."""
     run_id = run_id or f"{s.name}-{uuid.uuid4().hex[:8]}"
     graph = build_graph(s)
     design = build_design(s, graph)
@@ -109,7 +113,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
     h = h_ns * 1e-9
     plants = build_plants(s)
     log = RunLogWriter(out, run_meta=run_meta(s, "inprocess", run_id, every), scenario_text=s.source_text,
-                       design=design.to_dict()) if out is not None else None
+                       design=design.to_dict(), tap=live, on_finish=log_finish) if out is not None else None
     wall0 = time.perf_counter()
     k = 0
     # a diverging loop is reported by _check_finite with the agent and step; numpy's overflow warnings

@@ -65,30 +65,45 @@ def run(
     group_size: Optional[int] = typer.Option(None, "--group-size", help="nodes hosted per worker process"),
     pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
     rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="real-time factor for --pacing realtime"),
+    live: Optional[str] = typer.Option(None, "--live", is_flag=False, flag_value="127.0.0.1:8765",
+                                       metavar="[HOST:PORT]",
+                                       help="serve the run to Foxglove over WebSocket while it runs "
+                                            "(default 127.0.0.1:8765; docs/FOXGLOVE.md)"),
+    live_rate: float = typer.Option(50.0, "--live-rate", help="live view: steps served per second"),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
+    from cosim.analysis.metrics import write_metrics
     from cosim.build import StepSizeError
+    from cosim.paths import OutputPathError, check_output_file
     from cosim.plants.base import PlantError
 
     s = load_or_exit(scenario, t_end, step)
     out = out or default_log_path(s.name)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        check_output_file(out, "LOG")
+    except OutputPathError as exc:
+        fail(str(exc))
+    view = _start_live(s, live, live_rate) if live is not None else None
     try:
         if mode is Mode.inprocess:
             from cosim.inprocess import run_inprocess
 
-            result = run_inprocess(s, out=out, progress=progress)
+            result = run_inprocess(s, out=out, progress=progress, live=view, log_finish=[write_metrics])
         else:
             from cosim.runtime import run_distributed
 
             result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
-                                     group_size=group_size, pacing=pacing, rt_factor=rt_factor)
+                                     group_size=group_size, pacing=pacing, rt_factor=rt_factor,
+                                     live=view, log_finish=[write_metrics])
     except StepSizeError as exc:
         fail(str(exc))
     except KeyboardInterrupt:
         fail(f"interrupted; the log written so far is in {out}", 130)
     except (PlantError, RuntimeError, ValueError) as exc:
         fail(f"{exc} (the log written so far is in {out})", 1)
+    finally:
+        if view is not None:
+            view.stop()
     for w in result.warnings:
         typer.echo(f"cosim: warning: {w}", err=True)
     if as_json:
@@ -98,6 +113,19 @@ def run(
                    f" steps/s), log {result.log_path}")
         for name, dist in result.hull_distance_final.items():
             typer.echo(f"  follower {name}: distance to the leaders' hull at t_end = {dist:.3e}")
+
+
+def _start_live(s, address: str, rate: float):
+    """The live view of ``cosim run --live`` (cosim/live), started before the run; exit 2 if it cannot."""
+    from cosim.live import LiveView, LiveViewError, parse_address
+
+    try:
+        host, port = parse_address(address)
+        view = LiveView.for_scenario(s, host, port, rate_hz=rate)
+    except LiveViewError as exc:
+        fail(str(exc))
+    typer.echo(f"cosim: live view on {view.url} (Foxglove: Open connection > Foxglove WebSocket)", err=True)
+    return view
 
 
 @app.command()
@@ -136,7 +164,7 @@ def _register_groups() -> None:
     """Command groups live in their own modules; each adds itself to ``app``."""
     import importlib
 
-    for module in ("fmu_cmd", "analysis_cmd", "node_cmd"):
+    for module in ("fmu_cmd", "analysis_cmd", "node_cmd", "live_cmd"):
         try:
             mod = importlib.import_module(f"cosim.cli.{module}")
         except ModuleNotFoundError as exc:

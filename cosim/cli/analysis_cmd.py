@@ -45,10 +45,22 @@ def analyze_cmd(
     transient: Optional[float] = typer.Option(
         None, "--transient", help="seconds excluded from post-transient maxima (default 20% of the horizon)"
     ),
+    write_back: bool = typer.Option(False, "--write-back",
+                                    help="add the containment metrics to the log as /metrics/... channels"),
 ) -> None:
     """Containment error, hull distances, gains, bounds, timing and events of a run."""
     from cosim.analysis.containment import analyze, format_text, load_run
+    from cosim.paths import OutputPathError, check_output_dir, check_output_file
 
+    try:
+        if plots is not None:
+            check_output_dir(plots, "PLOTS")
+        if html is not None:
+            check_output_file(html, "HTML")
+        if write_back:
+            check_output_file(log, "LOG", create_parents=False)
+    except OutputPathError as exc:
+        _fail(str(exc))
     rl = _read(log)
     try:
         run = load_run(rl)
@@ -67,6 +79,15 @@ def analyze_cmd(
             from cosim.analysis.report import write_html
 
             typer.echo(f"wrote {write_html(run, html, a, pngs)}", err=True)
+    if write_back:
+        from cosim.analysis.metrics import write_back as add_metrics
+        from cosim.log import LogError
+
+        try:
+            topics = add_metrics(log)
+        except (LogError, ValueError) as exc:
+            _fail(str(exc))
+        typer.echo(f"wrote {len(topics)} metric channels into {log}", err=True)
     if as_json:
         typer.echo(json.dumps(a.to_dict()))
     else:
@@ -83,6 +104,12 @@ def export_cmd(
 
     if (csv is None) == (parquet is None):
         _fail("give exactly one of --csv DIR or --parquet DIR")
+    from cosim.paths import OutputPathError, check_output_dir
+
+    try:
+        check_output_dir(csv if csv is not None else parquet, "CSV" if csv is not None else "PARQUET")
+    except OutputPathError as exc:
+        _fail(str(exc))
     rl = _read(log)
     _warn(rl.warnings)
     try:

@@ -10,7 +10,9 @@ import time
 import traceback
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, Protocol, Sequence
+
+from dataclasses import dataclass
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -30,6 +32,8 @@ from .schema import _T_PACK  # noqa: PLC2701 - the hot path packs (tag, t) itsel
 LOG_FORMAT = "1"
 TIMING_TOPIC = "/run/timing"
 EVENTS_TOPIC = "/run/events"
+LOG_TOPIC = "/run/log"  # the events again, as foxglove.Log (Foxglove's Log panel)
+METRICS_PREFIX = "/metrics"
 RUN_METADATA = "cosim.run"
 SUMMARY_METADATA = "cosim.summary"
 SCENARIO_ATTACHMENT = "scenario.toml"
@@ -66,6 +70,39 @@ def agent_topic(agent: str, signal: str) -> str:
     return f"/agent/{agent}/{signal}"
 
 
+def metric_topic(agent: str | None, name: str) -> str:
+    """``/metrics/<agent>/<name>`` (per follower) or ``/metrics/<name>`` (run-wide)."""
+    return f"{METRICS_PREFIX}/{agent}/{name}" if agent is not None else f"{METRICS_PREFIX}/{name}"
+
+
+# event kind -> foxglove.LogLevel member (values: Unknown 0, Debug 1, Info 2, Warning 3, Error 4, Fatal 5)
+_LOG_LEVELS = {"debug": "Debug", "info": "Info", "stop": "Info", "warning": "Warning", "fault": "Error",
+               "error": "Error"}
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    """What a tap needs to advertise a channel exactly as the log declares it."""
+
+    id: int
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    metadata: dict[str, str]
+
+
+class LogTap(Protocol):
+    """An observer of the writer (the live view): sees every channel, and the messages of the steps
+    it asks for. It must never block or raise into the run."""
+
+    def on_channel(self, info: ChannelInfo) -> None: ...
+    def on_message(self, channel_id: int, t_ns: int, data: bytes) -> None: ...
+    def due(self) -> bool: ...  # forward the next recorded step? (its own display rate)
+    def on_close(self) -> None: ...
+
+
 class RunLogWriter:
     """Write one run to an MCAP file; use as a context manager.
 
@@ -91,6 +128,15 @@ class RunLogWriter:
     flush_every_s
         If set, :meth:`write_timing` closes the chunk in progress when this much wall-clock time
         passed since the last flush (bounds the loss on a crash in real-time runs).
+    tap
+        A :class:`LogTap` (the live view, :mod:`cosim.live`): told every channel, and fed the
+        messages of one recorded step whenever its ``due()`` says so (asked once per step, at
+        :meth:`write_timing`), the timing of that step, and every event. The log is the same with
+        or without a tap.
+    on_finish
+        Callables ``f(writer)`` run when the file is finished, before its summary: they may add
+        channels and messages (the containment metrics, :mod:`cosim.analysis.metrics`). One that
+        raises is reported as a ``warning`` event; the file is finished either way.
 
     Timestamps: ``log_time = publish_time = t_ns`` (integer simulation nanoseconds).
 
@@ -110,6 +156,8 @@ class RunLogWriter:
         compression: str = "zstd",
         flush_every_s: float | None = None,
         fast_chunks: bool = True,
+        tap: LogTap | None = None,
+        on_finish: Sequence[Callable[["RunLogWriter"], None]] = (),
     ) -> None:
         comp = {
             "zstd": CompressionType.ZSTD,
@@ -128,6 +176,12 @@ class RunLogWriter:
         self._last_t_ns = 0
         self._flush_every_s = flush_every_s
         self._last_flush = time.monotonic()
+        self._tap = tap
+        self._on_finish = list(on_finish)
+        self._live_on = False  # forward the samples of the step being written to the tap
+        self._live_t: int | None = None  # time of the step forwarded last
+        self._schemas: dict[int, tuple[str, str, bytes]] = {}
+        self._metric_channels: dict[tuple[str | None, str], int] = {}
         try:
             self._w = Writer(self._stream, chunk_size=int(chunk_size), compression=comp)
             self.fast_chunks = fast_chunks and install_fast_chunks(self._w)
@@ -150,13 +204,16 @@ class RunLogWriter:
                     created, 0, DESIGN_ATTACHMENT, "application/json", to_json(design, indent=1).encode()
                 )
             fds = file_descriptor_set()
-            self._sample_schema = self._w.register_schema(SAMPLE_SCHEMA_NAME, "protobuf", fds)
-            self._timing_schema = self._w.register_schema(TIMING_SCHEMA_NAME, "protobuf", fds)
-            self._event_schema = self._w.register_schema(
-                EVENT_SCHEMA_NAME, "jsonschema", event_schema_bytes()
-            )
-            self._timing_ch = self._w.register_channel(TIMING_TOPIC, "protobuf", self._timing_schema)
-            self._events_ch = self._w.register_channel(EVENTS_TOPIC, "json", self._event_schema)
+            self._sample_schema = self._schema(SAMPLE_SCHEMA_NAME, "protobuf", fds)
+            self._timing_schema = self._schema(TIMING_SCHEMA_NAME, "protobuf", fds)
+            self._event_schema = self._schema(EVENT_SCHEMA_NAME, "jsonschema", event_schema_bytes())
+            from foxglove.messages import Log as _FoxgloveLog
+
+            fox = _FoxgloveLog.get_schema()
+            self._log_schema = self._schema(fox.name, fox.encoding, bytes(fox.data))
+            self._timing_ch = self._register(TIMING_TOPIC, "protobuf", self._timing_schema)
+            self._events_ch = self._register(EVENTS_TOPIC, "json", self._event_schema)
+            self._log_ch = self._register(LOG_TOPIC, "protobuf", self._log_schema)
             # make the header, metadata and attachments durable before the run starts
             self._w.flush()
         except BaseException:
@@ -184,18 +241,27 @@ class RunLogWriter:
         return False
 
     # ------------------------------------------------------------------ channels and messages
+    def _schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = self._w.register_schema(name, encoding, data)
+        self._schemas[sid] = (name, encoding, data)
+        return sid
+
+    def _register(self, topic: str, message_encoding: str, schema_id: int,
+                  metadata: dict[str, str] | None = None) -> int:
+        cid = self._w.register_channel(topic, message_encoding, schema_id, metadata or {})
+        if self._tap is not None:
+            name, enc, data = self._schemas[schema_id]
+            self._tap.on_channel(ChannelInfo(cid, topic, message_encoding, name, enc, data, dict(metadata or {})))
+        return cid
+
     def channel(self, agent: str, signal: str) -> int:
         """The channel id of ``/agent/<agent>/<signal>`` (registered on first use)."""
         key = (str(agent), str(signal))
         cid = self._channels.get(key)
         if cid is None:
             self._check_open()
-            cid = self._w.register_channel(
-                agent_topic(*key),
-                "protobuf",
-                self._sample_schema,
-                {"agent": key[0], "signal": key[1]},
-            )
+            cid = self._register(agent_topic(*key), "protobuf", self._sample_schema,
+                                 {"agent": key[0], "signal": key[1]})
             self._channels[key] = cid
         return cid
 
@@ -208,6 +274,35 @@ class RunLogWriter:
         data = _T_PACK(9, t_ns / 1e9) + sample_value_prefix(values.shape[0]) + values.tobytes()
         self._w.add_message(channel_id, t_ns, data, t_ns)
         self._last_t_ns = t_ns
+        if self._live_on:
+            self._live_sample(channel_id, t_ns, data)
+
+    def _live_sample(self, channel_id: int, t_ns: int, data: bytes) -> None:
+        # one step per due(): the first sample after arming fixes the step, a later one disarms
+        if self._live_t is None:
+            self._live_t = t_ns
+        elif t_ns != self._live_t:
+            self._live_on = False
+            return
+        self._tap.on_message(channel_id, t_ns, data)  # type: ignore[union-attr]
+
+    def _live_step_end(self, t_ns: int, timing: bytes) -> None:
+        tap = self._tap
+        if t_ns == self._live_t:
+            tap.on_message(self._timing_ch, t_ns, timing)  # type: ignore[union-attr]
+        if tap.due():  # type: ignore[union-attr]
+            self._live_on, self._live_t = True, None
+
+    def metric_channel(self, agent: str | None, name: str) -> int:
+        """The channel id of ``/metrics/<agent>/<name>`` (``cosim.Sample``; registered on first use)."""
+        key = (None if agent is None else str(agent), str(name))
+        cid = self._metric_channels.get(key)
+        if cid is None:
+            self._check_open()
+            meta = {"metric": key[1]} | ({"agent": key[0]} if key[0] is not None else {})
+            cid = self._register(metric_topic(*key), "protobuf", self._sample_schema, meta)
+            self._metric_channels[key] = cid
+        return cid
 
     def write_timing(self, t_ns: int, step: int, wall: float, compute: float, lateness: float) -> None:
         """One ``cosim.Timing`` on ``/run/timing``.
@@ -216,24 +311,35 @@ class RunLogWriter:
         ``compute``: wall-clock seconds the step took; ``lateness``: seconds behind the real-time
         schedule (> 0 is an overrun; 0 in as-fast-as-possible runs).
         """
-        self._w.add_message(
-            self._timing_ch, t_ns, encode_timing(step, t_ns / 1e9, wall, compute, lateness), t_ns
-        )
+        timing = encode_timing(step, t_ns / 1e9, wall, compute, lateness)
+        self._w.add_message(self._timing_ch, t_ns, timing, t_ns)
         self._last_t_ns = t_ns
+        if self._tap is not None:
+            self._live_step_end(t_ns, timing)
         if self._flush_every_s is not None:
             now = time.monotonic()
             if now - self._last_flush >= self._flush_every_s:
                 self.flush()
 
     def event(self, t_ns: int, kind: str, message: str, **fields: Any) -> None:
-        """A JSON event on ``/run/events``: ``{"t", "t_ns", "kind", "message", **fields}``.
+        """A JSON event on ``/run/events``: ``{"t", "t_ns", "kind", "message", **fields}``, and the
+        same event as a ``foxglove.Log`` on ``/run/log`` (level from the kind: info/stop INFO,
+        warning WARNING, fault/error ERROR; name = the node, the agent, else ``cosim``).
 
         Kinds used by cosim: ``fault``, ``warning``, ``error``, ``stop`` (field ``reason``), ``info``.
         """
         self._check_open()
         payload = {"t": t_ns / 1e9, "t_ns": int(t_ns), "kind": str(kind), "message": str(message)}
         payload.update(fields)
-        self._w.add_message(self._events_ch, int(t_ns), to_json(payload).encode(), int(t_ns))
+        t_ns = int(t_ns)
+        data = to_json(payload).encode()
+        self._w.add_message(self._events_ch, t_ns, data, t_ns)
+        log_data = encode_foxglove_log(t_ns, str(kind), str(message),
+                                       str(fields.get("node") or fields.get("agent") or "cosim"))
+        self._w.add_message(self._log_ch, t_ns, log_data, t_ns)
+        if self._tap is not None:
+            self._tap.on_message(self._events_ch, t_ns, data)
+            self._tap.on_message(self._log_ch, t_ns, log_data)
 
     def set_summary(self, summary: Mapping[str, Any]) -> None:
         """Written as metadata ``cosim.summary`` when the file is finished. String values are
@@ -255,6 +361,16 @@ class RunLogWriter:
         """Finish the file (summary metadata, indexes, footer) and close it. Idempotent."""
         if self._closed:
             return
+        self._live_on = False  # the metrics written at the end are not live data
+        for finish in self._on_finish:
+            try:
+                finish(self)
+            except Exception as exc:  # noqa: BLE001 - reported in the log; the file must be finished
+                self.event(self._last_t_ns, "warning", f"{getattr(finish, '__name__', finish)!s} failed at the "
+                           f"end of the run: {type(exc).__name__}: {exc}")
+        self._on_finish = []
+        if self._tap is not None:
+            self._tap.on_close()
         self._closed = True
         try:
             if self._summary is not None:
@@ -277,4 +393,14 @@ class RunLogWriter:
             raise ValueError(f"{self.path}: the log writer is closed")
 
 
-__all__ = ["RunLogWriter", "agent_topic", "to_json"]
+def encode_foxglove_log(t_ns: int, kind: str, message: str, name: str) -> bytes:
+    """One ``foxglove.Log`` (timestamp = simulation time, level from the event kind)."""
+    from foxglove.messages import Log, LogLevel, Timestamp
+
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return Log(timestamp=Timestamp(sec=sec, nsec=nsec), level=getattr(LogLevel, _LOG_LEVELS.get(kind, "Unknown")),
+               message=message, name=name).encode()
+
+
+__all__ = ["ChannelInfo", "LogTap", "RunLogWriter", "agent_topic", "encode_foxglove_log", "metric_topic",
+           "to_json"]

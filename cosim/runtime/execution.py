@@ -166,6 +166,8 @@ def run_distributed(
     topology: str | None = None,
     on_started: Callable[[dict[str, Any]], None] | None = None,
     on_tick: Callable[[int], None] | None = None,
+    live=None,
+    log_finish=(),
 ):
     """Run ``scenario`` with every plant and controller in its own process (or ``group_size`` nodes
     per worker process) over Zenoh; write the MCAP log to ``out``. Returns a
@@ -179,6 +181,8 @@ def run_distributed(
     ``external=True`` launches nothing: the scheduler waits (``startup_timeout``, default 600 s) for
     nodes started by hand (``cosim node plant|controller --run-id ID --connect ...``).
     ``on_started(info)`` is called once every node is ready (info: run id, pids, endpoints).
+    ``live`` (a :class:`~cosim.log.writer.LogTap`: the live view, fed by the recorder's writer in
+    this process) and ``log_finish`` (callbacks run as the log is finished) go to the log writer.
     Raises :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails.
     """
     from cosim.build import build_design, build_graph, check_macro_step
@@ -260,7 +264,7 @@ def run_distributed(
                      "pacing": pacing_kind, "processes": str(0 if external else len(procs)),
                      "topology": topology})
         log = RunLogWriter(out, run_meta=meta, scenario_text=s.source_text, design=design.to_dict(),
-                           flush_every_s=1.0)
+                           flush_every_s=1.0, tap=live, on_finish=log_finish)
     recorder = Recorder(log, names, steps, h_ns, every)
     # node stderr goes to files (in the run's temporary directory unless node_log_dir is given), so
     # that a node that fails at start-up is reported with its own last words

@@ -89,7 +89,8 @@ def test_official_mcap_reader_and_protobuf_agree(tmp_path):
     with open(p, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        assert summary.statistics.message_count == 50 * 9 + 50 + 1
+        # 9 signals x 50 steps, 50 timings, the stop event on /run/events and again on /run/log
+        assert summary.statistics.message_count == 50 * 9 + 50 + 1 + 1
         classes = {}
         seen = 0
         for schema, channel, message in reader.iter_messages(topics=["/agent/2/x", "/run/events"]):
