@@ -94,7 +94,9 @@ class FoxgloveClient:
 
     def receive(self, timeout: float) -> Received | None:
         """The next decoded message (subscribing to channels as they are advertised), or None when
-        nothing arrives within ``timeout`` seconds."""
+        nothing arrives within ``timeout`` seconds or the server closed the connection."""
+        from websockets.exceptions import ConnectionClosed
+
         deadline = time.monotonic() + timeout
         while True:
             left = deadline - time.monotonic()
@@ -102,7 +104,7 @@ class FoxgloveClient:
                 return None
             try:
                 frame = self.ws.recv(timeout=left)
-            except TimeoutError:
+            except (TimeoutError, ConnectionClosed):
                 return None
             if isinstance(frame, str):
                 self._handle_text(frame)

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
+from foxglove.websocket import ServerListener
 
 from cosim.live.server import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ, LiveView
 from cosim.log.writer import EVENTS_TOPIC, LOG_TOPIC, METRICS_PREFIX, ChannelInfo
@@ -20,7 +20,7 @@ from cosim.log.writer import EVENTS_TOPIC, LOG_TOPIC, METRICS_PREFIX, ChannelInf
 __all__ = ["serve_log"]
 
 
-class _FirstSubscriber:
+class _FirstSubscriber(ServerListener):
     """foxglove ServerListener: sets an event when a client subscribes to a channel."""
 
     def __init__(self) -> None:
@@ -51,15 +51,11 @@ def serve_log(path: str | Path, *, host: str = DEFAULT_HOST, port: int = DEFAULT
                     leaders=() if has_metrics else leaders, hull_weights=W, name=f"cosim {path.name}",
                     listener=listener)
     try:
-        if on_ready is not None:
-            on_ready(view)
-        if wait_s > 0:
-            listener.event.wait(wait_s)
         always = set()
         with open(path, "rb") as f:
             reader = make_reader(f)
             summary = reader.get_summary()
-            if summary is not None:
+            if summary is not None:  # advertise every channel before a viewer connects
                 for cid, ch in sorted(summary.channels.items()):
                     sc = summary.schemas.get(ch.schema_id)
                     view.on_channel(ChannelInfo(cid, ch.topic, ch.message_encoding, sc.name if sc else "",
@@ -67,6 +63,10 @@ def serve_log(path: str | Path, *, host: str = DEFAULT_HOST, port: int = DEFAULT
                                                 dict(ch.metadata)))
                     if ch.topic in (EVENTS_TOPIC, LOG_TOPIC):
                         always.add(cid)
+            if on_ready is not None:
+                on_ready(view)
+            if wait_s > 0:
+                listener.event.wait(wait_s)
             wall0 = time.monotonic()
             t_first = None
             current, forward, steps, sent = None, False, 0, 0

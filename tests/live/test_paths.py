@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from live_helpers import cli
+
 from cosim.paths import OutputPathError, check_output_dir, check_output_file
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -24,16 +26,7 @@ def cosim_process(*args: str) -> subprocess.CompletedProcess:
                           cwd=ROOT, stdin=subprocess.DEVNULL)
 
 
-def cosim(*args: str) -> subprocess.CompletedProcess:
-    """The same command line in this process (the typer app itself; saves a Python start-up each)."""
-    from typer.testing import CliRunner
-
-    from cosim.cli import app
-
-    r = CliRunner().invoke(app, list(args))
-    if r.exception is not None and not isinstance(r.exception, SystemExit):
-        raise r.exception
-    return subprocess.CompletedProcess(args, r.exit_code, r.stdout, r.stderr)
+cosim = cli  # the same command line in this process (saves a Python start-up per case)
 
 
 def writable(d: Path) -> bool:
