@@ -53,7 +53,8 @@ def parse_address(text: str | None) -> tuple[str, int]:
     try:
         p = int(port)
     except ValueError:
-        raise LiveViewError(f"live view address {text!r}: the port {port!r} is not a number") from None
+        raise LiveViewError(f"live view address {text!r}: the port {port!r} is not a number (give HOST:PORT, "
+                            "or put --live after the scenario)") from None
     if not 0 <= p <= 65535:
         raise LiveViewError(f"live view address {text!r}: port {p} is out of range")
     return host, p
