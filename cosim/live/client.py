@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import struct
 import time
 from dataclasses import dataclass, field
@@ -41,6 +42,7 @@ class FoxgloveClient:
     channels: dict[int, dict] = field(default_factory=dict)
     _subs: dict[int, int] = field(default_factory=dict)  # subscription id -> channel id
     _classes: dict[int, Any] = field(default_factory=dict)
+    _retries: dict[int, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         from websockets.sync.client import connect
@@ -88,6 +90,17 @@ class FoxgloveClient:
                 new.append({"id": sub, "channelId": ch["id"]})
             if new:
                 self.ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+        elif op == "status" and "unknown channel" in str(msg.get("message", "")).lower():
+            # the server advertised a channel it had not finished registering when our subscribe came
+            # (seen with channels created while a client is connected): subscribe again, a few times
+            m = re.search(r"unknown channel(?: id)?:?\s*(\d+)", msg["message"], re.IGNORECASE)
+            cid = int(m.group(1)) if m else None
+            if cid in self.channels and self._retries.get(cid, 0) < 3:
+                self._retries[cid] = self._retries.get(cid, 0) + 1
+                time.sleep(0.05)
+                sub = len(self._subs) + 1
+                self._subs[sub] = cid
+                self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sub, "channelId": cid}]}))
         elif op == "unadvertise":
             for cid in msg.get("channelIds", []):
                 self.channels.pop(cid, None)

@@ -94,9 +94,14 @@ class LiveView:
         self._has: set[tuple[str, str]] = set()
         self._state_signal: str | None = None
         self._state_cids: dict[int, str] = {}
-        self._latest: dict[str, np.ndarray] = {}
-        self._timing_cid: int | None = None
+        self._latest: dict[str, tuple[int, np.ndarray]] = {}
         self._metric_ch: dict[tuple[str | None, str], object] = {}
+        if self.followers and self.leaders:  # advertised from the start, like the log's channels
+            names = [HULL_DISTANCE] + ([XI_NORM] if self._weights() is not None else [])
+            for f in self.followers:
+                for n in names:
+                    self._metric(f, n)
+            self._metric(None, HULL_DISTANCE_MAX)
 
     @classmethod
     def for_scenario(cls, s: "Scenario", host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
@@ -122,8 +127,6 @@ class LiveView:
         schema = fg.Schema(name=info.schema_name, encoding=info.schema_encoding, data=info.schema_data)
         self._channels[info.id] = fg.Channel(info.topic, schema=schema, message_encoding=info.message_encoding,
                                              context=self._ctx, metadata=dict(info.metadata) or None)
-        if info.topic == "/run/timing":
-            self._timing_cid = info.id
         agent, signal = info.metadata.get("agent"), info.metadata.get("signal")
         if agent is not None and signal is not None:
             self._agent_signals[info.id] = (agent, signal)
@@ -177,19 +180,23 @@ class LiveView:
             self._state_cids = {cid: a for cid, (a, sig) in self._agent_signals.items()
                                 if sig == self._state_signal}
         agent = self._state_cids.get(channel_id)
-        if agent is not None:
-            self._latest[agent] = decode_sample(data)[1]
-        elif channel_id == self._timing_cid:
+        if agent is None:
+            return
+        latest = self._latest
+        latest[agent] = (t_ns, decode_sample(data)[1])
+        # a step is complete when every agent's state of the same time has been served
+        if len(latest) == len(self.followers) + len(self.leaders) and all(t == t_ns for t, _ in latest.values()):
             self._publish_metrics(t_ns)
+
+    def _weights(self) -> np.ndarray | None:
+        W = self.W
+        return W if W is not None and W.shape == (len(self.followers), len(self.leaders)) else None
 
     def _publish_metrics(self, t_ns: int) -> None:
         latest = self._latest
-        if any(a not in latest for a in self.followers + self.leaders):
-            return
-        Xf = np.stack([latest[a] for a in self.followers])
-        Xl = np.stack([latest[a] for a in self.leaders])
-        W = self.W if self.W is not None and self.W.shape == (len(self.followers), len(self.leaders)) else None
-        dist, xi = containment_metrics(Xf, Xl, W)
+        Xf = np.stack([latest[a][1] for a in self.followers])
+        Xl = np.stack([latest[a][1] for a in self.leaders])
+        dist, xi = containment_metrics(Xf, Xl, self._weights())
         t = t_ns / 1e9
         for i, f in enumerate(self.followers):
             self._metric(f, HULL_DISTANCE).log(encode_sample(t, dist[i:i + 1]), log_time=t_ns)

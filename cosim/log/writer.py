@@ -8,11 +8,10 @@ from __future__ import annotations
 import json
 import time
 import traceback
+from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Callable, Mapping, Protocol, Sequence
-
-from dataclasses import dataclass
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -179,7 +178,8 @@ class RunLogWriter:
         self._tap = tap
         self._on_finish = list(on_finish)
         self._live_on = False  # forward the samples of the step being written to the tap
-        self._live_t: int | None = None  # time of the step forwarded last
+        self._live_t: int | None = None  # time of the step being forwarded (None: the next one)
+        self._live_last: int | None = None  # time of the step forwarded last
         self._schemas: dict[int, tuple[str, str, bytes]] = {}
         self._metric_channels: dict[tuple[str | None, str], int] = {}
         try:
@@ -280,7 +280,7 @@ class RunLogWriter:
     def _live_sample(self, channel_id: int, t_ns: int, data: bytes) -> None:
         # one step per due(): the first sample after arming fixes the step, a later one disarms
         if self._live_t is None:
-            self._live_t = t_ns
+            self._live_t = self._live_last = t_ns
         elif t_ns != self._live_t:
             self._live_on = False
             return
@@ -288,7 +288,7 @@ class RunLogWriter:
 
     def _live_step_end(self, t_ns: int, timing: bytes) -> None:
         tap = self._tap
-        if t_ns == self._live_t:
+        if t_ns == self._live_last:  # the timing of the step whose samples were forwarded
             tap.on_message(self._timing_ch, t_ns, timing)  # type: ignore[union-attr]
         if tap.due():  # type: ignore[union-attr]
             self._live_on, self._live_t = True, None
