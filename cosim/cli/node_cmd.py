@@ -189,6 +189,13 @@ def scheduler(
     password = os.environ.get(password_env) if password_env else None
     rid = run_id or _run_id(s.name)
     out = out or Path("logs") / f"{s.name}-{_time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    from cosim.paths import OutputPathError, check_output_file
+
+    try:
+        check_output_file(out, "LOG")
+    except OutputPathError as exc:
+        typer.echo(f"cosim: error: {exc}", err=True)
+        raise typer.Exit(2)
     if external:
         eps = listen or s.spec.network.listen
         typer.echo(f"run id: {rid}", err=True)
@@ -223,7 +230,13 @@ def generate(
 ) -> None:
     """Write a scenario of the paper's agents (A, B of the example) on a random graph satisfying Assumption 1."""
     from cosim.generate import generate_scenario
+    from cosim.paths import OutputPathError, check_output_file
 
+    try:
+        check_output_file(out, "SCENARIO")
+    except OutputPathError as exc:
+        typer.echo(f"cosim: error: {exc}", err=True)
+        raise typer.Exit(2)
     text = generate_scenario(followers, leaders, seed=seed, law=law, t_end=t_end, step=step,
                              extra_edges=extra_edges, kappa=kappa, step_check=step_check)
     out.parent.mkdir(parents=True, exist_ok=True)

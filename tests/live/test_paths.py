@@ -119,6 +119,14 @@ def test_layout_out(case: str, small_log: Path, a_file: Path, read_only_dir: Pat
     assert_path_error(cosim("layout", str(small_log), "-o", str(base / "layout.json")), "LAYOUT")
 
 
+@pytest.mark.parametrize("case", ["parent is a file", "read-only directory"])
+def test_node_scheduler_out_and_generated_scenario(case: str, a_file: Path, read_only_dir: Path) -> None:
+    base = a_file if case == "parent is a file" else read_only_dir
+    assert_path_error(cosim("node", "scheduler", SCENARIO, "--out", str(base / "run.mcap")), "LOG")
+    assert_path_error(cosim("scenario", "generate", "--followers", "3", "--leaders", "2",
+                            "-o", str(base / "gen.toml")), "SCENARIO")
+
+
 def test_missing_parents_are_created_for_the_log(tmp_path: Path) -> None:
     out = tmp_path / "a" / "b" / "run.mcap"
     assert check_output_file(out, "LOG") == out
