@@ -14,7 +14,7 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 from controllers.laws import AgentLaw
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
 from cosim import runstop
-from cosim.log.writer import RunLogWriter
+from cosim.log.writer import LogTap, RunLogWriter
 from cosim.plants.base import Plant, PlantTerminated
 from cosim.result import RunResult, final_summary
 from cosim.scenario import ADAPTIVE_LAWS, Scenario
@@ -115,8 +115,12 @@ class SignalRecorder:
 
 def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool | None = None,
                   run_id: str | None = None,
-                  on_step: Callable[[int], None] | None = None) -> RunResult:
-    """Run scenario ``s`` to its horizon in this process; write the MCAP log to ``out`` if given."""
+                  on_step: Callable[[int], None] | None = None, live: LogTap | None = None,
+                  log_finish: Sequence[Callable[[RunLogWriter], None]] = ()) -> RunResult:
+    """Run scenario ``s`` to its horizon in this process; write the MCAP log to ``out`` if given.
+
+    ``live`` (a :class:`~cosim.log.writer.LogTap`, e.g. :class:`cosim.live.LiveView`) and
+    ``log_finish`` (callbacks run as the log is finished) are handed to the log writer; both need ``out``."""
     run_id = run_id or f"{s.name}-{uuid.uuid4().hex[:8]}"
     # offline design on small matrices: one BLAS thread (OpenBLAS's threads cost 100x on 4 x 4 products on a
     # busy machine; bench/bench_inprocess.py prints the BLAS in use). The stepping loop makes no BLAS calls.
@@ -143,7 +147,8 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         if not faulthandler.is_enabled():
             faulthandler.enable(file=sys.stderr)
     log = RunLogWriter(out, run_meta=run_meta(s, "inprocess", run_id, every), scenario_text=redacted_source(s),
-                       design=design.to_dict(), flush_every_s=0.25 if native else None) if out is not None else None
+                       design=design.to_dict(), flush_every_s=0.25 if native else None, tap=live,
+                       on_finish=log_finish) if out is not None else None
     wall0 = time.perf_counter()
     k = 0
     finished = False

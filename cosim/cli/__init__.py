@@ -84,24 +84,35 @@ def run(
     startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="seconds for every node to be "
                                                     "alive and ready (default: the scenario's network.startup_timeout, else "
                                                     "120 + 2 per process)"),
+    live: Optional[str] = typer.Option(None, "--live", is_flag=False, flag_value="127.0.0.1:8765",
+                                       metavar="[HOST:PORT]",
+                                       help="serve the run to Foxglove over WebSocket while it runs "
+                                            "(default 127.0.0.1:8765; docs/FOXGLOVE.md)"),
+    live_rate: float = typer.Option(50.0, "--live-rate", help="live view: steps served per second"),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
+    from cosim.analysis.metrics import write_metrics
     from cosim.build import StepSizeError
     from cosim.fmu.stdio import StdoutToStderr
+    from cosim.paths import OutputPathError, check_output_file
     from cosim.plants.base import PlantError
 
     s = load_or_exit(scenario, t_end, step)
     out = out or default_log_path(s.name)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        check_output_file(out, "LOG")
+    except OutputPathError as exc:
+        fail(str(exc))
     from cosim import runstop
 
     runstop.handle_sigterm()  # issue 9: SIGTERM ends the run like Ctrl-C (exit 143)
+    view = _start_live(s, live, live_rate) if live is not None else None
     try:
         with StdoutToStderr():  # what FMUs print goes to stderr: stdout is the run's summary (--json) only
             if mode is Mode.inprocess:
                 from cosim.inprocess import run_inprocess
 
-                result = run_inprocess(s, out=out, progress=progress)
+                result = run_inprocess(s, out=out, progress=progress, live=view, log_finish=[write_metrics])
             else:
                 from cosim.runtime import run_distributed
 
@@ -109,7 +120,7 @@ def run(
                                          group_size=group_size, pacing=pacing, rt_factor=rt_factor,
                                          heartbeat_timeout=heartbeat_timeout, lease=lease,
                                          step_timeout=step_timeout, stall_timeout=stall_timeout,
-                                         startup_timeout=startup_timeout)
+                                         startup_timeout=startup_timeout, live=view, log_finish=[write_metrics])
     except StepSizeError as exc:
         fail(str(exc))
     except runstop.Terminated:
@@ -120,6 +131,9 @@ def run(
         fail(f"interrupted; {_log_kept(out)}", 130)
     except (PlantError, RuntimeError, ValueError) as exc:
         fail(f"{exc} ({_log_kept(out)})", 1)
+    finally:
+        if view is not None:
+            view.stop()
     for w in result.warnings:
         typer.echo(f"cosim: warning: {w}", err=True)
     if as_json:
@@ -129,6 +143,19 @@ def run(
                    f" steps/s), log {result.log_path}")
         for name, dist in result.hull_distance_final.items():
             typer.echo(f"  follower {name}: distance to the leaders' hull at t_end = {dist:.3e}")
+
+
+def _start_live(s, address: str, rate: float):
+    """The live view of ``cosim run --live`` (cosim/live), started before the run; exit 2 if it cannot."""
+    from cosim.live import LiveView, LiveViewError, parse_address
+
+    try:
+        host, port = parse_address(address)
+        view = LiveView.for_scenario(s, host, port, rate_hz=rate)
+    except LiveViewError as exc:
+        fail(str(exc))
+    typer.echo(f"cosim: live view on {view.url} (Foxglove: Open connection > Foxglove WebSocket)", err=True)
+    return view
 
 
 @app.command()
@@ -173,7 +200,7 @@ def _register_groups() -> None:
     import importlib
 
     node_process = sys.argv[1:2] == ["node"] and sys.argv[2:3] in (["plant"], ["controller"], ["worker"])
-    for module in ("node_cmd",) if node_process else ("fmu_cmd", "analysis_cmd", "node_cmd"):
+    for module in ("node_cmd",) if node_process else ("fmu_cmd", "analysis_cmd", "node_cmd", "live_cmd"):
         try:
             mod = importlib.import_module(f"cosim.cli.{module}")
         except ModuleNotFoundError as exc:

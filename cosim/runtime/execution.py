@@ -179,6 +179,8 @@ def run_distributed(
     on_started: Callable[[dict[str, Any]], None] | None = None,
     on_tick: Callable[[int], None] | None = None,
     secret_file: str | Path | None = None,
+    live=None,
+    log_finish=(),
 ):
     """Run ``scenario`` with every plant and controller in its own process (or ``group_size`` nodes
     per worker process) over Zenoh; write the MCAP log to ``out``. Returns a
@@ -198,6 +200,8 @@ def run_distributed(
     Failure detector knobs (seconds; ``None``: the scenario's ``[network]`` value, else the
     default of :mod:`cosim.runtime.liveness`): ``heartbeat_timeout``, ``lease`` (Zenoh link lease),
     ``step_timeout``, ``stall_timeout``, ``startup_timeout``. See ``docs/PROTOCOL.md``.
+    ``live`` (a :class:`~cosim.log.writer.LogTap`: the live view, fed by the recorder's writer in
+    this process) and ``log_finish`` (callbacks run as the log is finished) go to the log writer.
     Raises :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails.
     """
     from cosim.build import build_design, build_graph, check_macro_step
@@ -304,7 +308,7 @@ def run_distributed(
                      "tls": "on" if any(e.startswith("tls/") for e in listen_eps) else "off"})
         try:
             log = RunLogWriter(out, run_meta=meta, scenario_text=redacted_source(s), design=design.to_dict(),
-                               flush_every_s=1.0)
+                               flush_every_s=1.0, tap=live, on_finish=log_finish)
         except BaseException as exc:
             tmpdir.cleanup()
             _forget_secret(secret_path, made_secret)
