@@ -122,6 +122,11 @@ class LeaderSignal:
     def max_omega(self) -> float:
         return max(self._om, default=0.0)
 
+    def samples(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(times, values)`` for a signal known only by samples (e.g. from a vendor's FMU run), else
+        ``None``: an analytic sum of sinusoids, whose bound :func:`leader_input_analysis` derives exactly."""
+        return None
+
 
 @dataclass(frozen=True)
 class InputBound:
@@ -144,6 +149,31 @@ class InputBound:
 
     def to_dict(self) -> dict[str, float]:
         return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+
+
+def _sampled_input_estimate(Acl, Bw, Ku, z0, times: np.ndarray, W: np.ndarray, rtol: float) -> InputBound:
+    """``max_k ||u_j(t_k)||`` over a sampled ``w_j`` (input held over each sample interval, the loop
+    stepped exactly): an estimate over the samples' span, not a bound over all time (no closed form
+    exists for an arbitrary signal); the design says so where such a signal is used."""
+    times = np.asarray(times, float); W = np.asarray(W, float).reshape(len(times), -1)
+    nz = Acl.shape[0]
+    u = np.empty(len(times))
+    z = np.asarray(z0, float).copy()
+    h_prev, Ad, Bd = None, None, None
+    for k in range(len(times)):
+        uk = Ku @ z + W[k]
+        u[k] = math.sqrt(float(uk @ uk))
+        if k + 1 < len(times):
+            h = float(times[k + 1] - times[k])
+            if h != h_prev:  # the ZOH pair of the interval, computed once per distinct step
+                M = sla.expm(np.block([[Acl, Bw], [np.zeros((Bw.shape[1], nz + Bw.shape[1]))]]) * h)
+                Ad, Bd, h_prev = M[:nz, :nz], M[:nz, nz:], h
+            z = Ad @ z + Bd @ W[k]
+    k_peak = int(np.argmax(u)) if len(u) else 0
+    peak = float(u[k_peak]) if len(u) else 0.0
+    span = float(times[-1]) if len(times) else 0.0
+    return InputBound(gamma=peak, steady=float("nan"), peak=peak, t_peak=float(times[k_peak]) if len(u) else 0.0,
+                      t_settle=span, tail=float("nan"), rtol=rtol)
 
 
 def _leader_closed_loop(A, B, K_j, x0, C, L, v0):
@@ -205,6 +235,9 @@ def leader_input_analysis(
     Acl, Bw, Ku, z0 = _leader_closed_loop(A, B, K_j, x0, C, L, v0)
     p = Ku.shape[0]
     who = f"leader {name}: " if name else ""
+    table = signal.samples()
+    if table is not None:
+        return _sampled_input_estimate(Acl, Bw, Ku, z0, *table, rtol=rtol)
     Ar, Br, Kr, zr0 = _observable_part(Acl, Bw, Ku, z0)
     r = Ar.shape[0]
     if r and np.linalg.eigvals(Ar).real.max() >= 0:

@@ -86,13 +86,15 @@ class SignalRecorder:
     (:meth:`RunLogWriter.sample_writer`).
     """
 
-    def __init__(self, log: RunLogWriter, names: list[str], plants: dict[str, Plant], laws: dict[str, AgentLaw]):
+    def __init__(self, log: RunLogWriter, names: list[str], plants: dict[str, Plant], laws: dict[str, AgentLaw],
+                 p: int | None = None):
         self.log = log
         self.ch = {}
         self._w = {}
         for name in names:
             plant, law = plants[name], laws[name]
-            dims = {"y": plant.n_outputs, "u": plant.n_inputs, "v": law.exchange_dim}
+            # u is the law's command (p values), also for an autonomous leader FMU that takes no input
+            dims = {"y": plant.n_outputs, "u": p if p is not None else plant.n_inputs, "v": law.exchange_dim}
             if plant.n_states:
                 dims["x"] = plant.n_states
             if "d" in law.internals():
@@ -170,7 +172,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         # the loop passes Python floats (tuples): numpy calls on 2-vectors cost more than their arithmetic
         V: list = [(0.0,) * n] * len(names)  # exchanged values v_j(t_k), the only thing neighbours see
         Y: list = [None] * len(names)
-        recorder = SignalRecorder(log, names, plants, laws) if log is not None else None
+        recorder = SignalRecorder(log, names, plants, laws, p=s.model_matrices()["B"].shape[1]) if log is not None else None
         bar = _progress(steps, progress)
         adaptive = s.spec.law.kind in ADAPTIVE_LAWS
         # bound methods hoisted out of the loop: this loop is the in-process speed

@@ -58,6 +58,13 @@ class TabulatedSignal(LeaderSignal):
         table = float(np.sqrt((self._v * self._v).sum(axis=1)).max()) if len(self._v) else 0.0
         return table + (self._base.sup_norm_bound() if self._base is not None else 0.0)
 
+    def samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """The samples with the analytic terms added: the design estimates gamma_j from them."""
+        W = self._v.copy()
+        if self._base is not None:
+            W += np.array([self._base.values(float(t)) for t in self._t])
+        return self._t, W
+
     def max_omega(self) -> float:
         # sampled: the design's grid is set by the closed-loop modes and the analytic terms
         return self._base.max_omega() if self._base is not None else 0.0
