@@ -136,7 +136,7 @@ def _register_groups() -> None:
     """Command groups live in their own modules; each adds itself to ``app``."""
     import importlib
 
-    for module in ("fmu_cmd", "analysis_cmd", "node_cmd"):
+    for module in ("fmu_cmd", "analysis_cmd", "node_cmd", "study_cmd"):
         try:
             mod = importlib.import_module(f"cosim.cli.{module}")
         except ModuleNotFoundError as exc:
