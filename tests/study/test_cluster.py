@@ -44,6 +44,14 @@ def _end(procs: list[subprocess.Popen]) -> None:
                 continue
 
 
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+        return True
+    except ProcessLookupError:
+        return False
+
+
 def _wait_for(cond, what: str, timeout: float = 300.0) -> None:
     """Hang guard only: a busy machine is slow, a hang is a failure."""
     deadline = time.monotonic() + timeout
@@ -90,6 +98,7 @@ def test_killed_driver_resumes_without_rerunning(tmp_path: Path) -> None:
         first.send_signal(signal.SIGKILL)  # the driver only: its LocalCluster workers notice and exit
         first.wait(timeout=60)
         killed_at = time.time()
+        _wait_for(lambda: not _group_alive(first.pid), "the killed driver's workers to exit", timeout=120)
     finally:
         _end([first])
     before = read_table(out)
