@@ -55,6 +55,8 @@ def run_cmd(
                                              "e.g. --set run.t_end=1.0 (repeatable)"),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
                                             help="progress bar (default: on a terminal; else a line every 5 %)"),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="run the failed runs again (diverged runs "
+                                      "are results and stay)"),
 ) -> None:
     """Run a study: one Dask task per run, one Parquet row per run as it finishes; resumable."""
     from cosim.study import StudyError, run_study
@@ -65,7 +67,8 @@ def run_cmd(
         st = load_study(study)
         out_dir = out or default_out(st)
         table = run_study(st, out_dir, scheduler=scheduler, workers=workers, limit=limit,
-                          overrides=parse_sets(sets), progress=progress)
+                          overrides=parse_sets(sets), progress=progress,
+                          retry_failed=retry_failed)
     except StudyError as exc:
         _fail(str(exc))
     except OSError as exc:

@@ -109,6 +109,7 @@ def run_study(
     limit: int | None = None,
     overrides: dict[str, Any] | None = None,
     progress: bool | None = None,
+    retry_failed: bool = False,
     compact_at_end: bool = True,
 ) -> pd.DataFrame:
     """Run every run of ``study`` that has no row in ``out`` yet; return the study's table.
@@ -128,6 +129,9 @@ def run_study(
         e.g. ``{"run.t_end": 1.0}``) applied to every run. They change the runs, hence their ids.
     progress
         Progress bar: None on a terminal only (else a line every 5 %), False never.
+    retry_failed
+        Run again the runs whose row says ``failed`` (a new row replaces the old one); diverged runs
+        are results, not failures, and stay.
     """
     st = study if isinstance(study, Study) else load_study(study)
     out_dir = Path(out) if out is not None else default_out(st)
@@ -144,6 +148,9 @@ def run_study(
         "limit": limit, "overrides": overrides or {},
     })
     done = finished_ids(out_dir)
+    if retry_failed and done:
+        old = read_table(out_dir)
+        done -= set(old.loc[old["status"] == "failed", "run_id"])
     todo = [r for r in runs if r.run_id not in done]
     if todo:
         ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers)

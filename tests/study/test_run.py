@@ -103,12 +103,36 @@ def test_failing_and_diverging_runs_are_rows(tmp_path: Path, client) -> None:
     assert len(t) == 4
     assert (t["status"] == "failed").all()  # the advisor refuses all four steps...
     assert t["error"].str.contains("StepSizeError").all()
+    # a failed run is not run again, unless asked
+    assert run_study(p, tmp_path / "f", client=client, progress=False)["started_utc"].tolist() == t["started_utc"].tolist()
+    retried = run_study(p, tmp_path / "f", client=client, progress=False, retry_failed=True)
+    assert len(retried) == 4 and (retried["started_utc"].to_numpy() > t["started_utc"].to_numpy()).all()
     p.write_text(p.read_text().replace('"law.step_check" = "refuse"', '"law.step_check" = "off"'))
     t = run_study(p, tmp_path / "f2", client=client, progress=False)
     ad = t[t["law"] == "adaptive"]
     assert ad["diverged"].all() and (ad["status"] == "diverged").all(), ad[["status", "error"]]
     assert (ad["diverged_at_s"] > 0).all() and (ad["diverged_at_s"] < 20.0).all()
     assert not ad["contained"].any()
+
+
+def test_distributed_mode_runs_on_a_worker(tmp_path: Path, client) -> None:
+    """study.mode = "distributed": a Dask task launches the run's Zenoh node processes on loopback."""
+    p = write_study(tmp_path, """mode = "distributed"
+[overrides]
+"run.t_end" = 0.2
+"network.group_size" = 4
+""", base="paper_observer.toml")
+    t = run_study(p, tmp_path / "d", client=client, progress=False)
+    assert len(t) == 1 and t["status"].iloc[0] == "ok", t["error"].iloc[0]
+    local = run_study(_inprocess_twin(p), tmp_path / "i", client=client,
+                      progress=False)
+    assert t["xi_final"].iloc[0] == pytest.approx(local["xi_final"].iloc[0], rel=1e-12)
+
+
+def _inprocess_twin(p: Path) -> Path:
+    q = p.with_name("inprocess.toml")
+    q.write_text(p.read_text().replace('mode = "distributed"', 'mode = "inprocess"'))
+    return q
 
 
 def test_progress_lines_without_a_terminal(tmp_path: Path) -> None:
