@@ -52,7 +52,8 @@ def run_cmd(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="study folder (default logs/studies/NAME)"),
     limit: Optional[int] = typer.Option(None, "--limit", min=1, help="run only N runs spread over the study"),
     sets: Optional[list[str]] = typer.Option(None, "--set", help="KEY=VALUE override of every run's scenario, "
-                                             "e.g. --set run.t_end=1.0 (repeatable)"),
+                                             "e.g. --set run.t_end=1.0, or of the [study] table, e.g. "
+                                             "--set study.transient=0.5 (repeatable)"),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
                                             help="progress bar (default: on a terminal; else a line every 5 %)"),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="run the failed runs again (diverged runs "

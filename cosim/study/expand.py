@@ -5,7 +5,8 @@ The factors combine as a full product, in this order (the expansion order, also 
 ``[initial_states]`` seeds. Every random draw comes from a generator seeded by the study's
 ``seed``, the kind of draw and its index only, so sample ``r`` (or initial-state seed ``s``) is the
 same at every grid point and in every re-run. The run id is the run's index and a hash of its
-scenario text: a resumed study finds its finished runs by id, and a changed run gets a new id.
+scenario text and of the study options that shape its row (mode, tol, transient, diverge_above): a
+resumed study finds its finished runs by id, and a changed run gets a new id.
 """
 
 from __future__ import annotations
@@ -81,8 +82,11 @@ def _random_x0(study: Study, seed: int, agents: list[dict[str, Any]]) -> None:
             a["x0"] = [round(float(v), 6) for v in rng.uniform(ini.low, ini.high, size=len(a["x0"]))]
 
 
-def _run_id(index: int, text: str) -> str:
-    return f"r{index:05d}-{hashlib.sha1(text.encode()).hexdigest()[:10]}"
+def _run_id(index: int, text: str, study: Study) -> str:
+    # what a row holds depends on the scenario and on how the run is run and analysed
+    o = study.spec.study
+    key = f"{text}\n{o.mode}|{o.tol!r}|{o.transient!r}|{o.diverge_above!r}"
+    return f"r{index:05d}-{hashlib.sha1(key.encode()).hexdigest()[:10]}"
 
 
 def expand_runs(study: Study, *, overrides: dict[str, Any] | None = None, validate: bool = True) -> list[PlannedRun]:
@@ -137,7 +141,7 @@ def expand_runs(study: Study, *, overrides: dict[str, Any] | None = None, valida
         set_path(data, "run.name", run_name)
         text = (f"# run {index} of study {spec.study.name!r}; factors: "
                 + (", ".join(f"{k} = {v!r}" for k, v in factors.items()) or "none") + "\n" + tomli_w.dumps(data))
-        rid = _run_id(index, text)
+        rid = _run_id(index, text, study)
         if validate:
             try:
                 parse_scenario(text, study.base_path)

@@ -167,7 +167,7 @@ def fig_kappa(df: pd.DataFrame) -> Figure | None:
     ax.set_yscale("log")
     ax.set_xlabel("boundary-layer width kappa")
     ax.set_ylabel("post-transient max ||xi||")
-    ax.set_title("ultimate containment error vs kappa (Theorem 2: static, Theorem 3: adaptive)")
+    ax.set_title("ultimate ||xi|| vs kappa (bounds: Theorem 2 static, Theorem 3 adaptive)", fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     return fig

@@ -11,6 +11,7 @@ writes each row (one Parquet part file) as soon as its task finishes. The cluste
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import sys
@@ -99,6 +100,26 @@ def _failed_row(run: PlannedRun, exc: BaseException) -> dict[str, Any]:
             "error": f"{type(exc).__name__}: {exc}", "finished_utc": time.time()}
 
 
+def with_study_overrides(st: Study, overrides: dict[str, Any] | None) -> tuple[Study, dict[str, Any]]:
+    """Apply the ``study.*`` keys of ``overrides`` (e.g. ``study.transient``) to the study's ``[study]``
+    table; return the study and the remaining (scenario) overrides."""
+    overrides = dict(overrides or {})
+    mine = {k.split(".", 1)[1]: overrides.pop(k) for k in list(overrides) if k.startswith("study.")}
+    if not mine:
+        return st, overrides
+    from pydantic import ValidationError
+
+    from .spec import StudyError, StudySection
+
+    try:
+        section = StudySection.model_validate({**st.spec.study.model_dump(), **mine})
+    except ValidationError as exc:
+        raise StudyError([f"override study.{'.'.join(str(x) for x in e['loc'])}: {e['msg']}"
+                          for e in exc.errors()]) from None
+    spec = st.spec.model_copy(update={"study": section})
+    return dataclasses.replace(st, spec=spec), overrides
+
+
 def run_study(
     study: str | Path | Study,
     out: str | Path | None = None,
@@ -126,7 +147,9 @@ def run_study(
         else a new LocalCluster of ``workers`` processes (default one per core).
     limit, overrides
         A reduced study: ``limit`` runs spread over the expansion order, ``overrides`` (dotted keys,
-        e.g. ``{"run.t_end": 1.0}``) applied to every run. They change the runs, hence their ids.
+        e.g. ``{"run.t_end": 1.0}``) applied to every run's scenario; ``study.*`` keys (e.g.
+        ``{"study.transient": 0.5}``) change the ``[study]`` table. Scenario overrides change the
+        runs, hence their ids.
     progress
         Progress bar: None on a terminal only (else a line every 5 %), False never.
     retry_failed
@@ -134,6 +157,7 @@ def run_study(
         are results, not failures, and stay.
     """
     st = study if isinstance(study, Study) else load_study(study)
+    st, overrides = with_study_overrides(st, overrides)
     out_dir = Path(out) if out is not None else default_out(st)
     runs = spread(expand_runs(st, overrides=overrides), limit)
     cols = factor_columns(runs)
@@ -198,6 +222,7 @@ def run_sequential(study: str | Path | Study, *, limit: int | None = None,
     """The same runs one after another in this process, no Dask, nothing written (the benchmark's
     reference)."""
     st = study if isinstance(study, Study) else load_study(study)
+    st, overrides = with_study_overrides(st, overrides)
     runs = spread(expand_runs(st, overrides=overrides), limit)
     o = st.spec.study
     options = RunOptions(mode=o.mode, tol=o.tol, transient=o.transient, diverge_above=o.diverge_above)

@@ -20,21 +20,22 @@ from .conftest import ROOT, STUDIES, write_study
 
 
 def test_kappa_sweep_reduced(tmp_path: Path, client) -> None:
-    t = run_study(STUDIES / "kappa_sweep.toml", tmp_path / "k", client=client, limit=4,
-                  overrides={"run.t_end": 0.3},
+    short = {"run.t_end": 0.3, "study.transient": 0.2}
+    t = run_study(STUDIES / "kappa_sweep.toml", tmp_path / "k", client=client, limit=4, overrides=short,
                   progress=False)
     assert len(t) == 4 and set(t["law.kind"]) == {"static", "adaptive"}
     assert (t["status"] == "ok").all(), t["error"].tolist()
     assert set(t.loc[t["law"] == "static", "bound_name"]) == {"theorem2_D1"}
     assert set(t.loc[t["law"] == "adaptive", "bound_name"]) == {"theorem3_D2.rigorous"}
-    assert t["xi_final"].notna().all() and (t["wall_s"] > 0).all()
+    assert t["xi_final"].notna().all() and t["xi_ultimate"].notna().all() and (t["wall_s"] > 0).all()
+    assert (t["xi_ultimate"] >= t["xi_final"]).all()  # the post-transient max includes the last sample
     assert t.loc[t["law"] == "adaptive", "d_max"].min() >= 1.0  # d_i(0) = 1 and d' >= -phi d small
     # Theorem 2's residual set grows with kappa (sqrt(kappa) in D1)
     st = t[t["law"] == "static"].sort_values("kappa")
     assert st["kappa"].is_monotonic_increasing and st["bound_xi_norm"].is_monotonic_increasing
     # resumable: a second call runs nothing and returns the same table
-    again = run_study(STUDIES / "kappa_sweep.toml", tmp_path / "k", client=client, limit=4,
-                      overrides={"run.t_end": 0.3}, progress=False)
+    again = run_study(STUDIES / "kappa_sweep.toml", tmp_path / "k", client=client, limit=4, overrides=short,
+                      progress=False)
     pd.testing.assert_frame_equal(again, t)
 
 
