@@ -4,7 +4,8 @@
     cosim study scenario DIR RUN_ID > run.toml
     cosim study report DIR [--html FILE] [--json]
 
-Exit codes: 0 success, 1 some runs failed or diverged (``run``: their rows hold the errors), 2 error
+Exit codes: 0 success (diverged runs are results), 1 some runs failed (``run``: their rows hold the
+errors), 2 error
 (bad study file, unknown folder or run id).
 """
 

@@ -242,6 +242,7 @@ class StudyReport:
     summary: list[dict[str, Any]]
     step_map: StepMap | None
     tol: float
+    planned: int = 0  # runs of the study's last `cosim study run` (the table may still lack some)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -264,7 +265,7 @@ def build_report(directory: str | Path) -> StudyReport:
         df = df[df["run_id"].isin(ids)].reset_index(drop=True)
     factors = [f for f in man.get("factors", []) if f in df]
     return StudyReport(man.get("name", "study"), df, factors, factor_summary(df, factors), step_map(df, factors),
-                       float(man.get("tol", 0.05)))
+                       float(man.get("tol", 0.05)), len(ids) or len(df))
 
 
 def _fmt_cell(v: Any) -> str:
@@ -276,8 +277,7 @@ def _fmt_cell(v: Any) -> str:
 
 
 def format_text(r: StudyReport) -> str:
-    planned = len(r.table)
-    lines = [f"study {r.name}: {planned} runs in the table; "
+    lines = [f"study {r.name}: {len(r.table)} of {r.planned} planned runs in the table; "
              + ", ".join(f"{k} {v}" for k, v in sorted(r.counts.items()))]
     if r.summary:
         cols = ["factor", "value", "runs", "contained", "diverged", "failed", "xi_ultimate_mean", "xi_ultimate_worst",
@@ -299,7 +299,7 @@ def render_html(r: StudyReport) -> str:
         "<!DOCTYPE html><html><head><meta charset='utf-8'>",
         f"<title>cosim study {html.escape(r.name)}</title><style>{_CSS}</style></head><body>",
         f"<h1>cosim study report: <code>{html.escape(r.name)}</code></h1>",
-        f"<p>{len(r.table)} runs: " + ", ".join(f"{html.escape(k)} {v}" for k, v in sorted(r.counts.items()))
+        f"<p>{len(r.table)} of {r.planned} planned runs: " + ", ".join(f"{html.escape(k)} {v}" for k, v in sorted(r.counts.items()))
         + f"; tolerance band {r.tol:g}; factors: {html.escape(', '.join(r.factors) or 'none')}</p>",
     ]
     if r.summary:

@@ -61,6 +61,7 @@ def _wait_for(cond, what: str, timeout: float = 300.0) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_external_scheduler_gives_the_same_table(tmp_path: Path, client) -> None:
     kw = dict(limit=3, overrides={"run.t_end": 0.5}, progress=False)
     local = run_study(STUDIES / "monte_carlo.toml", tmp_path / "local", client=client, **kw)

@@ -110,3 +110,19 @@ def test_example_studies_are_valid_in_full(path: Path) -> None:
             assert len(s.followers) == 16
             edges.add(str(data["graph"]))
         assert len(edges) == len(runs)  # every seed a different graph
+
+
+def test_cli_names_the_problem(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cosim.cli import app
+
+    bad = write_study(tmp_path, '[grid]\n"law.kappa" = "0.1"\n')
+    r = CliRunner().invoke(app, ["study", "run", str(bad), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and f"{bad}: grid.law.kappa:" in r.output
+    assert not (tmp_path / "o").exists()  # nothing started
+    good = write_study(tmp_path, "", name="good.toml")
+    r = CliRunner().invoke(app, ["study", "run", str(good), "--set", "nonsense", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "--set 'nonsense': write KEY=VALUE" in r.output and not (tmp_path / "o").exists()
+    r = CliRunner().invoke(app, ["study", "report", str(tmp_path)])
+    assert r.exit_code == 2 and "not a study folder" in r.output
