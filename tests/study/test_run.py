@@ -148,3 +148,19 @@ def test_progress_lines_without_a_terminal(tmp_path: Path) -> None:
     bar.close()
     lines = buf.getvalue().splitlines()
     assert len(lines) == 20 and lines[-1] == "study x: 40/40 runs (100 %)" and "\r" not in buf.getvalue()
+
+
+def test_local_cluster_listens_on_loopback_only(client) -> None:
+    """Scheduler, nannies (this process) and workers (their own processes) listen on 127.0.0.1 only."""
+    import os
+
+    import psutil
+
+    pids = set(client.run(os.getpid).values())
+    assert len(pids) == 2 and os.getpid() not in pids
+    info = client.scheduler_info()
+    assert info["address"].startswith("tcp://127.0.0.1:")
+    assert all(w.startswith("tcp://127.0.0.1:") for w in info["workers"])
+    for pid in [*pids, os.getpid()]:
+        listening = [c.laddr for c in psutil.Process(pid).net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+        assert listening and all(a.ip == "127.0.0.1" for a in listening), (pid, listening)
