@@ -29,7 +29,9 @@ def test_kappa_sweep_reduced(tmp_path: Path, client) -> None:
     assert set(t.loc[t["law"] == "adaptive", "bound_name"]) == {"theorem3_D2.rigorous"}
     assert t["xi_final"].notna().all() and t["xi_ultimate"].notna().all() and (t["wall_s"] > 0).all()
     assert (t["xi_ultimate"] >= t["xi_final"]).all()  # the post-transient max includes the last sample
-    assert t.loc[t["law"] == "adaptive", "d_max"].min() >= 1.0  # d_i(0) = 1 and d' >= -phi d small
+    # the adaptive gains are recorded (their max includes d_i(0) = 1); the static law has none
+    ad = t.loc[t["law"] == "adaptive", "d_max"]
+    assert ad.notna().all() and (ad >= 1.0).all() and t.loc[t["law"] == "static", "d_max"].isna().all()
     # Theorem 2's residual set grows with kappa (sqrt(kappa) in D1)
     st = t[t["law"] == "static"].sort_values("kappa")
     assert st["kappa"].is_monotonic_increasing and st["bound_xi_norm"].is_monotonic_increasing
