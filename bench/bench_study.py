@@ -69,7 +69,7 @@ def main() -> None:
             rows = len(tp)
             same = same and bool((ts["xi_final"].to_numpy() == tp["xi_final"].to_numpy()).all())
     s, p = statistics.median(seq), statistics.median(par)
-    busy = tp["wall_s"].sum()
+    cpu = tp["cpu_s"].sum()
     print(f"monte_carlo: {rows} runs, t_end {args.t_end or study.spec.overrides.get('run.t_end')} s, "
           f"{n_workers} workers, {os.cpu_count()} cores, {args.repeats} repeat(s); load average "
           f"{os.getloadavg()[0]:.2f}")
@@ -77,7 +77,7 @@ def main() -> None:
     print(f"sequential (one process):   {s:8.2f} s  ({s / rows:.3f} s/run)")
     print(f"LocalCluster (Dask):        {p:8.2f} s  ({p / rows:.3f} s/run, warm cluster, Parquet rows written)")
     print(f"speed-up sequential/parallel: {s / p:.2f}x warm (ideal {n_workers}x), {s / (p + warmed):.2f}x "
-          f"counting the cluster's start-up; worker busy time / wall = {busy / p:.2f} cores in use on average")
+          f"counting the cluster's start-up; the runs' CPU time / wall = {cpu / p:.2f} cores in use on average")
     print(f"same results (final ||xi|| of every run, bitwise): {'yes' if same else 'NO'}")
 
 

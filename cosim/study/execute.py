@@ -45,6 +45,7 @@ METRIC_COLUMNS: dict[str, str] = {
     "step_advice": "str",  # ok | warn | refuse
     "steps": "int",
     "wall_s": "float",
+    "cpu_s": "float",  # CPU time of the run's process (in-process mode): wall_s / cpu_s > 1 = a busy machine
     "started_utc": "float",
     "finished_utc": "float",
     "host": "str",
@@ -152,7 +153,7 @@ def execute_run(run_id: str, scenario_toml: str, base_path: str, options: RunOpt
         tmp = tempfile.TemporaryDirectory(prefix="cosim-study-")
         log_path = Path(tmp.name) / f"{run_id}.mcap"
     try:
-        wall0 = time.perf_counter()
+        wall0, cpu0 = time.perf_counter(), time.process_time()
         try:
             _run(s, log_path, options.mode)
         except DivergenceError as exc:
@@ -162,6 +163,7 @@ def execute_run(run_id: str, scenario_toml: str, base_path: str, options: RunOpt
             # RuntimeError) a node died; PlantError an FMU failed: all a row with the cause
             row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
         row["wall_s"] = time.perf_counter() - wall0
+        row["cpu_s"] = time.process_time() - cpu0
         if log_path.is_file():
             log = read_log(log_path)
             a = analyze(log, tol=options.tol, transient=options.transient)

@@ -22,7 +22,7 @@ from .conftest import STUDIES
 
 DASK = str(Path(sys.executable).with_name("dask"))
 # what may differ between two executions of the same run: where and when it ran
-WHERE_WHEN = ["wall_s", "started_utc", "finished_utc", "host", "pid", "worker", "log_path"]
+WHERE_WHEN = ["wall_s", "cpu_s", "started_utc", "finished_utc", "host", "pid", "worker", "log_path"]
 
 
 def _start(cmd: list[str], log: Path) -> subprocess.Popen:

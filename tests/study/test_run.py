@@ -27,7 +27,8 @@ def test_kappa_sweep_reduced(tmp_path: Path, client) -> None:
     assert (t["status"] == "ok").all(), t["error"].tolist()
     assert set(t.loc[t["law"] == "static", "bound_name"]) == {"theorem2_D1"}
     assert set(t.loc[t["law"] == "adaptive", "bound_name"]) == {"theorem3_D2.rigorous"}
-    assert t["xi_final"].notna().all() and t["xi_ultimate"].notna().all() and (t["wall_s"] > 0).all()
+    assert t["xi_final"].notna().all() and t["xi_ultimate"].notna().all()
+    assert (t["wall_s"] > 0).all() and (t["cpu_s"] > 0).all()
     assert (t["xi_ultimate"] >= t["xi_final"]).all()  # the post-transient max includes the last sample
     # the adaptive gains are recorded (their max includes d_i(0) = 1); the static law has none
     ad = t.loc[t["law"] == "adaptive", "d_max"]
