@@ -200,7 +200,7 @@ def _register_groups() -> None:
     import importlib
 
     node_process = sys.argv[1:2] == ["node"] and sys.argv[2:3] in (["plant"], ["controller"], ["worker"])
-    for module in ("node_cmd",) if node_process else ("fmu_cmd", "analysis_cmd", "node_cmd", "live_cmd"):
+    for module in ("node_cmd",) if node_process else ("fmu_cmd", "analysis_cmd", "node_cmd", "live_cmd", "study_cmd"):
         try:
             mod = importlib.import_module(f"cosim.cli.{module}")
         except ModuleNotFoundError as exc:
