@@ -134,7 +134,7 @@ class RunData:
 
     @property
     def t(self) -> np.ndarray:
-        return self.t_ns * 1e-9
+        return self.t_ns / 1e9  # the nearest doubles (frames.load uses the same index)
 
     @property
     def M(self) -> int:

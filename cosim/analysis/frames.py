@@ -4,11 +4,18 @@
 ``timing``), indexed by the simulation time in seconds (index name ``t``), with columns
 ``<agent>.<signal>[<k>]`` (``1.x[0]``, ``1.x[1]``, ``2.x[0]``, ...; ``d`` has ``1.d`` ...).
 Agents that recorded different steps (a truncated log) are outer-joined (NaN where missing).
+
+The index is ``t_ns / 1e9``: the double nearest to each recorded time, so ``df.loc[0.29]`` finds the
+sample of t = 0.29 s (``t_ns * 1e-9`` is off by one ulp for a third of the values). Each frame's
+``attrs["columns"]`` describes its columns (agent, role, signal, component, unit, description); the
+export writes it as Parquet column metadata and as a ``<family>.csv.json`` sidecar next to each CSV.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+
+import json
 
 import numpy as np
 import pandas as pd
@@ -24,6 +31,46 @@ def _columns(agent: str, signal: str, dim: int) -> list[str]:
     return [f"{agent}.{signal}[{k}]" for k in range(dim)]
 
 
+# what each signal family is (ARCHITECTURE.md: the log's channels); the scenario's linear models carry
+# no physical units, so plant and controller signals are in the model's own units
+_SIGNALS = {
+    "y": "measured output y", "u": "control input u", "v": "exchanged value v (observer estimate or state)",
+    "x": "true plant state x", "d": "adaptive coupling gain d (law (acons))",
+}
+_TIMING = {
+    "step": ("macro step index k", "1"),
+    "wall": ("wall-clock time since the first step", "s"),
+    "compute": ("compute time of the step (in process: mean over the steps since the previous record)", "s"),
+    "lateness": ("real-time lateness (end of step minus its deadline; > 0 = overrun)", "s"),
+}
+INDEX_META = {"name": "t", "description": "simulation time t_k = k h", "unit": "s"}
+
+
+def _index(t_ns: np.ndarray) -> pd.Index:
+    """Simulation time [s] as the nearest doubles (``t_ns / 1e9``), so exact look-ups work."""
+    return pd.Index(np.asarray(t_ns, dtype=np.int64) / 1e9, name="t")
+
+
+def _column_meta(log: RunLog, agent: str, signal: str, dim: int) -> list[dict[str, object]]:
+    role = _roles(log).get(agent)
+    what = _SIGNALS.get(signal, f"signal {signal}")
+    out = []
+    for k, col in enumerate(_columns(agent, signal, dim)):
+        comp = None if col.endswith(".d") else k
+        desc = f"agent {agent}" + (f" ({role})" if role else "") + f": {what}"
+        if comp is not None:
+            desc += f", component {k + 1} of {dim} ({signal}_{{{agent},{k + 1}}})"
+        out.append({"name": col, "agent": agent, "role": role, "signal": signal, "component": comp,
+                    "unit": "model units" if signal != "d" else "1", "description": desc})
+    return out
+
+
+def _roles(log: RunLog) -> dict[str, str]:
+    f = (log.meta.get("followers") or "").split(",")
+    l = (log.meta.get("leaders") or "").split(",")
+    return {**{a: "follower" for a in f if a}, **{a: "leader" for a in l if a}}
+
+
 def load(source: str | Path | RunLog) -> dict[str, pd.DataFrame]:
     """One DataFrame per signal family plus ``timing`` (and ``events`` if the log has any)."""
     log = source if isinstance(source, RunLog) else read_log(source)
@@ -34,20 +81,24 @@ def load(source: str | Path | RunLog) -> dict[str, pd.DataFrame]:
         if same:
             cols = [c for a, _, v in parts for c in _columns(a, sig, v.shape[1])]
             data = np.concatenate([v for _, _, v in parts], axis=1) if parts else np.zeros((0, 0))
-            df = pd.DataFrame(data, index=pd.Index(parts[0][1] * 1e-9, name="t"), columns=cols)
+            df = pd.DataFrame(data, index=_index(parts[0][1]), columns=cols)
         else:
             frames = [
-                pd.DataFrame(v, index=pd.Index(t * 1e-9, name="t"), columns=_columns(a, sig, v.shape[1]))
+                pd.DataFrame(v, index=_index(t), columns=_columns(a, sig, v.shape[1]))
                 for a, t, v in parts
             ]
             df = pd.concat(frames, axis=1, join="outer").sort_index()
             df.index.name = "t"
+        df.attrs["index"] = dict(INDEX_META)
+        df.attrs["columns"] = [m for a, _, v in parts for m in _column_meta(log, a, sig, v.shape[1])]
         out[sig] = df
     tm = log.timing
     out["timing"] = pd.DataFrame(
         {"step": tm["step"], "wall": tm["wall"], "compute": tm["compute"], "lateness": tm["lateness"]},
-        index=pd.Index(tm["t_ns"] * 1e-9, name="t"),
+        index=_index(tm["t_ns"]),
     )
+    out["timing"].attrs["index"] = dict(INDEX_META)
+    out["timing"].attrs["columns"] = [{"name": c, "description": d, "unit": u} for c, (d, u) in _TIMING.items()]
     if log.events:
         ev = pd.DataFrame(log.events)
         out["events"] = ev.set_index("t") if "t" in ev else ev
@@ -64,14 +115,41 @@ def export(source: str | Path | RunLog, directory: str | Path, fmt: str = "csv")
     paths = []
     for name, df in frames.items():
         p = d / f"{name}.{fmt}"
+        meta = {"index": df.attrs.get("index"), "columns": df.attrs.get("columns")}
         if fmt == "csv":
+            # a sidecar, not a comment line: the CSV stays readable by every CSV reader as it is
             df.to_csv(p)
+            if meta["columns"]:
+                p.with_name(p.name + ".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
         else:
             if name == "events":  # free-form fields: keep them readable in any engine
                 df = df.astype({c: "string" for c in df.columns if df[c].dtype == object})
-            df.to_parquet(p)
+            _write_parquet(df, p, meta)
         paths.append(p)
     return paths
+
+
+def _write_parquet(df: pd.DataFrame, path: Path, meta: dict) -> None:
+    """Parquet with each column's description and unit as Arrow field metadata (``description``,
+    ``unit``, ``agent``, ``signal``, ``component``) and the whole description under ``cosim``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    df = df.copy()
+    df.attrs = {}  # pandas would serialise attrs itself; the metadata goes into the fields below
+    table = pa.Table.from_pandas(df)
+    by_name = {m["name"]: m for m in (meta.get("columns") or [])}
+    if meta.get("index"):
+        by_name["t"] = meta["index"]
+    fields = []
+    for f in table.schema:
+        m = by_name.get(f.name)
+        if m:
+            f = f.with_metadata({str(k): "" if v is None else str(v) for k, v in m.items()})
+        fields.append(f)
+    schema = pa.schema(fields, metadata={**(table.schema.metadata or {}),
+                                         b"cosim": json.dumps(meta).encode()})
+    pq.write_table(table.cast(schema), path)
 
 
 def export_csv(source: str | Path | RunLog, directory: str | Path) -> list[Path]:

@@ -49,3 +49,57 @@ def test_export_round_trip(syn, tmp_path, fmt):
 def test_export_rejects_unknown_format(syn, tmp_path):
     with pytest.raises(ValueError, match="csv"):
         frames.export(syn[0], tmp_path, "xlsx")
+
+
+def _ten_second_log(path):
+    """A 10 s log at h = 1 ms recorded every 10th step: 1001 samples per channel, like `[log] every = 10`."""
+    from cosim.log import RunLogWriter
+
+    with RunLogWriter(path, run_meta={"followers": "f", "leaders": "a"}) as w:
+        chans = {a: w.channel(a, "x") for a in ("f", "a")}
+        for k in range(0, 10_001, 10):
+            t_ns = k * 1_000_000
+            for a, c in chans.items():
+                w.write_sample(c, t_ns, np.array([k, -k], dtype=float))
+            w.write_timing(t_ns, k, wall=k * 1e-5, compute=1e-5, lateness=0.0)
+    return path
+
+
+def test_exact_time_index_lookups(tmp_path):
+    """Every index value is the double nearest to k h (t_ns / 1e9): `df.loc[0.29]` finds step 290."""
+    dfs = frames.load(_ten_second_log(tmp_path / "ten.mcap"))
+    x = dfs["x"]
+    assert x.shape == (1001, 4)
+    assert x.loc[0.29, "f.x[0]"] == 290.0 and x.loc[9.99, "a.x[1]"] == -9990.0
+    assert dfs["timing"].loc[0.29, "step"] == 290
+    expected = [round(k * 0.01, 2) for k in range(1001)]  # the literals a user types
+    assert all(x.index[i] == expected[i] for i in range(1001))
+    assert all(x.loc[v, "f.x[0]"] == 1000 * v for v in (0.01, 0.07, 0.29, 0.57, 1.15, 4.35, 10.0))
+
+
+def test_export_carries_names_and_units(tmp_path):
+    pytest.importorskip("pyarrow")
+    import json
+
+    import pyarrow.parquet as pq
+
+    log = _ten_second_log(tmp_path / "ten.mcap")
+    frames.export(log, tmp_path / "csv", "csv")
+    side = json.loads((tmp_path / "csv" / "x.csv.json").read_text())
+    assert side["index"]["unit"] == "s"
+    cols = {c["name"]: c for c in side["columns"]}
+    assert cols["f.x[1]"]["agent"] == "f" and cols["f.x[1]"]["role"] == "follower"
+    assert cols["f.x[1]"]["component"] == 1 and "component 2 of 2" in cols["f.x[1]"]["description"]
+    back = pd.read_csv(tmp_path / "csv" / "x.csv", index_col="t")  # the CSV itself stays plain
+    assert back.loc[0.29, "f.x[0]"] == 290.0
+    timing = {c["name"]: c for c in json.loads((tmp_path / "csv" / "timing.csv.json").read_text())["columns"]}
+    assert timing["compute"]["unit"] == "s" and timing["step"]["unit"] == "1"
+
+    frames.export(log, tmp_path / "pq", "parquet")
+    schema = pq.read_schema(tmp_path / "pq" / "x.parquet")
+    f = schema.field("a.x[0]")
+    assert f.metadata[b"unit"] == b"model units" and f.metadata[b"role"] == b"leader"
+    assert schema.field("t").metadata[b"unit"] == b"s"
+    assert pd.read_parquet(tmp_path / "pq" / "x.parquet").loc[0.29, "a.x[0]"] == 290.0
+    ts = pq.read_schema(tmp_path / "pq" / "timing.parquet")
+    assert ts.field("wall").metadata[b"unit"] == b"s"
