@@ -21,6 +21,7 @@ from controllers.laws import AgentLaw
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
 from cosim.log.writer import RunLogWriter
 from cosim.plants.base import Plant
+from cosim.progress import StepProgress
 from cosim.result import RunResult, final_summary
 from cosim.scenario import ADAPTIVE_LAWS, Scenario
 
@@ -112,6 +113,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                        design=design.to_dict()) if out is not None else None
     wall0 = time.perf_counter()
     k = 0
+    bar = None
     # a diverging loop is reported by _check_finite with the agent and step; numpy's overflow warnings
     # on the way there would only be noise
     errstate = np.errstate(over="ignore", invalid="ignore")
@@ -130,7 +132,8 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         V = np.zeros((len(names), n))  # exchanged values v_j(t_k), the only thing neighbours see
         Y: list[np.ndarray] = [None] * len(names)  # type: ignore[list-item]
         recorder = SignalRecorder(log, names, plants, laws) if log is not None else None
-        bar = _progress(steps, progress)
+        bar = StepProgress(steps, h, progress)
+        rec_wall, rec_k = 0.0, 0  # the previous timing record: compute = mean step time since then
         adaptive = s.spec.law.kind in ADAPTIVE_LAWS
         # bound methods hoisted out of the loop: this loop is the in-process speed
         hot = [(a.index, a.neighbors, a.plant.get_outputs, a.law.exchanged, a.law.command,
@@ -153,7 +156,12 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                     if record:
                         recorder.record(t_ns, a.name, Y[a.index], u, V[a.index], x, d)
                 if record:
-                    log.write_timing(t_ns, k, time.perf_counter() - wall0, 0.0, 0.0)
+                    # compute: mean wall time per macro step since the previous record; lateness: NaN
+                    # (not measured: this runner has no deadlines)
+                    now = time.perf_counter() - wall0
+                    log.write_timing(t_ns, k, now, (now - rec_wall) / (k - rec_k) if k > rec_k else math.nan,
+                                     math.nan)
+                    rec_wall, rec_k = now, k
                 if k == steps:
                     break
                 for (i, _, _, _, _, set_inputs, step, advance), u in zip(hot, U):
@@ -167,13 +175,12 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                     set_inputs(u)
                     step(t_ns, h_ns)
                     advance(h, y, u)
-            if bar is not None and k % 1000 == 0:
-                bar.update(min(1000, steps - bar.n))
-                bar.set_postfix_str(f"t={t:.3f}s", refresh=False)
+            if k % 1000 == 999:  # step k done: the plants are at t_{k+1}
+                bar.update(k + 1)
             if on_step is not None:
                 on_step(k)
-        if bar is not None:
-            bar.close()
+        bar.update(steps)
+        bar.close()
         wall = time.perf_counter() - wall0
         states = {a.name: (a.plant.get_state() if a.plant.n_states else Y[a.index]) for a in agents}
         gains = {a.name: float(a.law.internals()["d"]) for a in agents if "d" in a.law.internals()}
@@ -186,10 +193,25 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                              "hull_distance_final": repr(distance)})
         return result
     except BaseException as exc:
+        # steps 0 .. k-1 are done (step k was in progress): what the progress display shows
+        interrupted = isinstance(exc, KeyboardInterrupt)
+        if bar is not None:
+            bar.update(k)
+            bar.close("interrupted" if interrupted else "failed")
+        if interrupted:
+            exc.step = k  # type: ignore[attr-defined]  # for the CLI's message
         if log is not None:
             t_fail = k * h_ns
-            log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}")
-            log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc)})
+            if interrupted:  # the same event and summary as a distributed run's Ctrl-C
+                msg = "interrupted (Ctrl-C)"
+                log.event(t_fail, "stop", f"run stopped at step {k}: {msg}", reason="interrupted", step=k,
+                          last_complete_step=k - 1)
+            else:
+                msg = str(exc) or type(exc).__name__
+                log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}", step=k,
+                          last_complete_step=k - 1)
+            log.set_summary({"status": "interrupted" if interrupted else "failed", "failed_step": str(k),
+                             "error": msg, "last_complete_step": str(k - 1)})
         raise
     finally:
         errstate.__exit__(None, None, None)
@@ -209,10 +231,3 @@ def _check_finite(agent: str, k: int, t: float, y, u, x, d) -> None:
         raise DivergenceError(f"agent {agent}: adaptive gain d is not finite at step {k} (t = {t:g} s)")
 
 
-def _progress(total: int, enabled: bool | None):
-    """tqdm with ``disable=None`` turns itself off without a terminal (CI, pipes)."""
-    if enabled is False:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, unit="step", disable=None if enabled is None else not enabled, leave=False)

@@ -335,7 +335,15 @@ def _stats(a: np.ndarray) -> dict[str, float | None]:
     return {"mean": float(a.mean()), "p50": float(q[0]), "p99": float(q[1]), "max": float(a.max())}
 
 
+def measured(values: np.ndarray) -> bool:
+    """Whether a timing field holds measurements: a runner writes NaN (or, in older logs, 0) for what
+    it does not measure (the in-process runner has no deadlines, hence no lateness)."""
+    v = values[np.isfinite(values)]
+    return bool(v.size) and bool(np.any(v != 0))
+
+
 def _timing(log: RunLog) -> dict[str, Any]:
+    """Timing figures of ``/run/timing``; ``compute_s`` / ``lateness_s`` only where measured."""
     tm = log.timing
     k = tm["step"].size
     out: dict[str, Any] = {"records": int(k)}
@@ -347,11 +355,14 @@ def _timing(log: RunLog) -> dict[str, Any]:
     out["wall_s"] = float(wall[-1])
     out["steps_per_s"] = steps / dw if dw > 0 else None
     out["realtime_factor"] = float(t[-1] - t[0]) / dw if dw > 0 else None
-    out["compute_s"] = _stats(tm["compute"])
+    if measured(tm["compute"]):
+        c = tm["compute"]
+        out["compute_s"] = _stats(c[np.isfinite(c)])
     late = tm["lateness"]
-    out["lateness_s"] = _stats(late)
-    out["overruns"] = int(np.count_nonzero(late > 0))
-    out["overrun_fraction"] = float(np.count_nonzero(late > 0)) / k
+    if measured(late):
+        out["lateness_s"] = _stats(late[np.isfinite(late)])
+        out["overruns"] = int(np.count_nonzero(late > 0))
+        out["overrun_fraction"] = float(np.count_nonzero(late > 0)) / k
     if k > 1:
         per = np.diff(wall) / np.maximum(np.diff(step), 1)
         out["slowest_step_s"] = float(per.max())
@@ -363,14 +374,35 @@ def _events(log: RunLog) -> dict[str, Any]:
     for e in log.events:
         counts[str(e.get("kind"))] = counts.get(str(e.get("kind")), 0) + 1
     stop = [e for e in log.events if e.get("kind") == "stop"]
-    notable = [e for e in log.events if e.get("kind") in ("fault", "error", "warning")]
+    notable = [e for e in log.events if e.get("kind") in ("fault", "error", "warning", "interrupted")]
     return {
         "counts": counts,
         "stop_reason": (stop[-1].get("reason") or stop[-1].get("message")) if stop else None,
         "faults": [
-            {k: e.get(k) for k in ("t", "kind", "message", "agent") if k in e} for e in notable[:100]
+            {k: e.get(k) for k in ("t", "kind", "node", "message", "agent") if k in e} for e in notable[:100]
         ],
     }
+
+
+def _outcome(log: RunLog) -> dict[str, Any]:
+    """``status`` (completed | failed | interrupted | unknown: no summary, the writer did not finish)
+    and, for a run that did not complete, the ``banner`` a report puts first."""
+    summ = log.summary or {}
+    status = str(summ.get("status") or "unknown")
+    out: dict[str, Any] = {"status": status, "banner": None}
+    if status in ("failed", "interrupted"):
+        step = summ.get("failed_step")
+        err = str(summ.get("error") or "").strip()
+        last = summ.get("last_complete_step")
+        text = f"run {status}" + (f" at step {step}" if step not in (None, "") else "")
+        text += f": {err}" if err else ""
+        if last not in (None, ""):
+            text += f" (the log holds every step up to {last})"
+        out["banner"] = text
+    elif status == "unknown" and not log.complete:
+        out["banner"] = ("run did not finish: the log is incomplete (the writer was stopped); "
+                         "analysed up to its last complete record")
+    return out
 
 
 def _num(v: Any) -> float | None:
@@ -419,11 +451,28 @@ def _bound_rows(bounds: dict[str, Any]) -> list[tuple[str, str, float | None, di
                     rows.append((f"{key}.{sub}", str(key), norm_of(sub_e), ex))
             for k, v in entry.items():
                 if str(k).startswith("asymptotic_xi_norm"):
-                    rows.append((f"{key}.{str(k)[len('asymptotic_xi_norm_'):] or 'asymptotic'}", str(key), _num(v),
-                                 {"reason": entry.get("reason", "")} if entry.get("reason") else {}))
+                    sub = str(k)[len("asymptotic_xi_norm_"):] or "asymptotic"
+                    ex = {"reason": entry["reason"]} if entry.get("reason") else {}
+                    base = _THEOREM4_BASE.get(sub)
+                    if base is not None:
+                        f = _formula_of(bounds, *base)
+                        if f:
+                            ex["formula"] = f"limsup {f}  (Theorem 4 with the observer; derived)"
+                    rows.append((f"{key}.{sub}", str(key), _num(v), ex))
             if not any(r[0].startswith(f"{key}.") for r in rows) and norm_of(entry) is None:
                 rows.append((str(key), str(key), None, extra))
     return rows
+
+
+# Theorem 4's derived bounds are those of Theorem 2 (static) and Theorem 3 rigorous (adaptive)
+_THEOREM4_BASE = {"static": ("theorem2_D1",), "adaptive": ("theorem3_D2", "rigorous")}
+
+
+def _formula_of(bounds: dict[str, Any], *path: str) -> str | None:
+    e: Any = bounds
+    for k in path:
+        e = e.get(k) if isinstance(e, dict) else None
+    return e.get("formula") if isinstance(e, dict) and isinstance(e.get("formula"), str) else None
 
 
 def _bounds(design: dict[str, Any], law: str | None, xi_post_max: float | None,
@@ -481,7 +530,8 @@ def analyze(
     t0 = float(t[0]) if T else 0.0
     span = (run.horizon_ns * 1e-9) if run.horizon_ns else (float(t[-1]) - t0 if T else 0.0)
     tr = DEFAULT_TRANSIENT_FRACTION * span if transient is None else float(transient)
-    post = t >= t0 + tr
+    # in integer nanoseconds: 20 % of 3 s is 0.6000000000000001 in floats, and the sample at 0.6 s belongs in
+    post = run.t_ns >= (int(run.t_ns[0]) if T else 0) + round(tr * 1e9)
     n_post = int(post.sum())
     if T and n_post == 0:
         warns.append(f"{log.path}: no samples after the transient ({tr:g} s); post-transient figures omitted")
@@ -509,6 +559,7 @@ def analyze(
         "hull_weights_from": run.W_source or None,
         "transient_s": tr,
         "tol": tol,
+        **_outcome(log),
     }
 
     series: dict[str, np.ndarray] = {"t": t}
@@ -588,10 +639,31 @@ def _f(v: Any, fmt: str = ".3e") -> str:
     return str(v)
 
 
+TEXT_WIDTH = 100  # the text report's lines fit this many columns (long fields are wrapped)
+
+
+def _wrap(text: str, indent: str, width: int = TEXT_WIDTH) -> list[str]:
+    import textwrap
+
+    return textwrap.wrap(text, width=width, initial_indent=indent, subsequent_indent=indent + "  ",
+                         break_long_words=False, break_on_hyphens=False) or [indent]
+
+
+def _table_text(header: list[str], rows: list[list[str]], indent: str = "  ") -> list[str]:
+    """Left-aligned columns (two spaces apart), as wide as their widest cell."""
+    widths = [max(len(c) for c in col) for col in zip(header, *rows)]
+    fmt = lambda cells: (indent + "  ".join(c.ljust(w) for c, w in zip(cells, widths))).rstrip()  # noqa: E731
+    return [fmt(header)] + [fmt(r) for r in rows]
+
+
 def format_text(a: Analysis) -> str:
-    """A human-readable report of an :class:`Analysis`."""
+    """A human-readable report of an :class:`Analysis`: a failed or interrupted run's banner first,
+    left-aligned tables within :data:`TEXT_WIDTH` columns, only the bounds of the run's own law."""
     r = a.run
-    lines = [
+    lines: list[str] = []
+    if r.get("banner"):
+        lines += _wrap(f"*** {r['banner']} ***", "")
+    lines += [
         f"log {a.path}  ({'complete' if r['complete'] else 'INCOMPLETE'})",
         f"  run {r.get('run_id') or '-'}  law {r.get('law') or '-'}  mode {r.get('mode') or '-'}  "
         f"h {_f(r.get('h_s'), 'g')} s  log every {_f(r.get('log_every'))}",
@@ -611,40 +683,54 @@ def format_text(a: Analysis) -> str:
             f"post-transient max {_f(c['hull_distance_post_max'])}  all in tol since "
             f"{_f(c['all_entered_tol_at_s'], 'g')} s"
         )
-        lines.append(f"  {'follower':>8} {'dist final':>11} {'dist post':>11} {'in tol at':>10} {'|xi_i| fin':>11}")
-        for f, row in a.followers.items():
-            lines.append(
-                f"  {f:>8} {_f(row['hull_distance_final']):>11} {_f(row['hull_distance_post_max']):>11} "
-                f"{_f(row['entered_tol_at_s'], '.4g'):>10} {_f(row.get('xi_norm_final')):>11}"
-            )
+        rows = [[f, _f(row["hull_distance_final"]), _f(row["hull_distance_post_max"]),
+                 _f(row["entered_tol_at_s"], ".4g"), _f(row.get("xi_norm_final"))] for f, row in a.followers.items()]
+        lines += _table_text(["follower", "dist final", "dist post", "in tol at [s]", "|xi_i| final"], rows)
     if a.gains:
         lines.append("adaptive gains d_i")
-        for f, g in a.gains.items():
-            lines.append(f"  {f:>8} final {g['d_final']:.4g}  max {g['d_max']:.4g}  (d(0) = {g['d_initial']:.4g})")
-    if a.bounds:
-        lines.append("bounds (design) vs observed post-transient ||xi||")
-        for b in a.bounds:
-            lines.append(
-                f"  {'*' if b['applies'] else ' '} {b['name']:<22} ||xi|| <= {_f(b.get('bound_xi_norm')):>10}"
-                f"  holds: {_f(b.get('holds'))}"
-            )
-        c = a.containment
-        lines.append(f"    observed ||xi||: post-transient max {_f(c.get('xi_norm_post_max'))}, final "
-                     f"{_f(c.get('xi_norm_final'))}  (* = the bound of this run's law)")
+        rows = [[f, f"{g['d_initial']:.4g}", f"{g['d_final']:.4g}", f"{g['d_max']:.4g}"] for f, g in a.gains.items()]
+        lines += _table_text(["follower", "d(0)", "final", "max"], rows)
+    own = [b for b in a.bounds if b["applies"]]
+    other = [b for b in a.bounds if not b["applies"]]
+    if own:
+        law = r.get("law") or "this run's law"
+        lines.append(f"bound of the {law} law (design) vs observed post-transient ||xi||")
+        rows = [[b["name"], _f(b.get("bound_xi_norm")), _f(b.get("observed_post_max")), _f(b.get("holds"))]
+                for b in own]
+        lines += _table_text(["bound", "||xi|| <=", "observed", "holds"], rows)
+        for b in own:
+            if b.get("formula"):
+                lines += _wrap(f"{b['name']}: {b['formula']}", "  ")
+            if b.get("judged_by"):
+                lines += _wrap(f"judged by: {b['judged_by']}", "  ")
+    if other:
+        lines += _wrap("bounds of other laws (not this run's; --json or --html shows them): "
+                       + ", ".join(b["name"] for b in other), "")
     tm = a.timing
     if tm.get("records"):
         lines.append("timing")
-        lines.append(
-            f"  {tm['records']} records, wall {_f(tm.get('wall_s'), '.3f')} s, {_f(tm.get('steps_per_s'), ',.0f')} steps/s, "
-            f"real-time factor {_f(tm.get('realtime_factor'), '.3g')}, overruns {tm['overruns']} "
-            f"(max lateness {_f(tm['lateness_s']['max'], '.3g')} s)"
-        )
+        text = (f"{tm['records']} records, wall {_f(tm.get('wall_s'), '.3f')} s, "
+                f"{_f(tm.get('steps_per_s'), ',.0f')} steps/s, real-time factor {_f(tm.get('realtime_factor'), '.3g')}")
+        lines += _wrap(text, "  ")
+        more = []
+        if "compute_s" in tm:
+            more.append(f"compute per step: median {_f(tm['compute_s']['p50'], '.3g')} s, "
+                        f"max {_f(tm['compute_s']['max'], '.3g')} s")
+        if "lateness_s" in tm:
+            more.append(f"overruns {tm['overruns']} (max lateness {_f(tm['lateness_s']['max'], '.3g')} s)")
+        if more:
+            lines += _wrap("; ".join(more), "  ")
     ev = a.events
     if ev["counts"]:
-        lines.append("events " + ", ".join(f"{k}: {v}" for k, v in ev["counts"].items())
-                     + (f"; stop reason: {ev['stop_reason']}" if ev["stop_reason"] else ""))
+        lines += _wrap("events " + ", ".join(f"{k}: {v}" for k, v in ev["counts"].items())
+                       + (f"; stop reason: {ev['stop_reason']}" if ev["stop_reason"] else ""), "")
         for e in ev["faults"][:10]:
-            lines.append(f"  t={_f(e.get('t'), 'g')} {e.get('kind')}: {e.get('message')}")
+            who = f" [{e['node']}]" if e.get("node") else ""
+            lines += _wrap(f"t={_f(e.get('t'), 'g')} {e.get('kind')}{who}: {e.get('message')}", "  ")
     for w in a.warnings:
-        lines.append(f"warning: {w}")
-    return "\n".join(lines)
+        lines += _wrap(f"warning: {w}", "")
+    out = []
+    for line in lines:  # any line still too long (a long path, a long header) wraps at its own indent
+        ind = line[: len(line) - len(line.lstrip())]
+        out += _wrap(line.strip(), ind) if len(line) > TEXT_WIDTH else [line]
+    return "\n".join(out)

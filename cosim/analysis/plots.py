@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .containment import Analysis, RunData, analyze, load_run
+from .containment import Analysis, RunData, analyze, load_run, measured
 
 MAX_POINTS = 4000
 
@@ -175,11 +175,16 @@ def fig_containment(run: RunData, analysis: Analysis | None = None) -> Figure:
 
 
 def fig_timing(run: RunData) -> Figure:
-    """Histograms of the per-step compute time and the real-time lateness."""
+    """Histograms of the per-step compute time and the real-time lateness: only of what the run
+    measured (an in-process run has no deadlines, so no lateness panel)."""
     tm = run.log.timing
-    fig = Figure(figsize=(8.0, 3.2), layout="constrained")
-    ax1, ax2 = fig.subplots(1, 2)
-    for ax, key, label in ((ax1, "compute", "compute time per step [s]"), (ax2, "lateness", "lateness [s]")):
+    panels = [(key, label) for key, label in (("compute", "compute time per step [s]"), ("lateness", "lateness [s]"))
+              if measured(tm.get(key, np.zeros(0)))]
+    fig = Figure(figsize=(4.0 * max(len(panels), 1) + 0.5, 3.2), layout="constrained")
+    axes = fig.subplots(1, max(len(panels), 1), squeeze=False)[0]
+    if not panels:
+        axes[0].text(0.5, 0.5, "no timing measured", ha="center", va="center", transform=axes[0].transAxes)
+    for ax, (key, label) in zip(axes, panels):
         v = tm.get(key, np.zeros(0))
         v = v[np.isfinite(v)]
         if v.size and np.ptp(v) > 0:
@@ -191,7 +196,7 @@ def fig_timing(run: RunData) -> Figure:
             ax.text(0.5, 0.5, "no timing records", ha="center", va="center", transform=ax.transAxes)
         ax.set_xlabel(label)
         ax.grid(alpha=0.3)
-    ax1.set_ylabel("count")
+    axes[0].set_ylabel("count")
     fig.suptitle("timing (/run/timing)")
     return fig
 
@@ -207,7 +212,8 @@ def make_figures(source, analysis: Analysis | None = None) -> dict[str, Figure]:
     }
     if run.d:
         figs["gains"] = fig_gains(run)
-    if run.log.timing["step"].size:
+    tm = run.log.timing
+    if tm["step"].size and (measured(tm["compute"]) or measured(tm["lateness"])):
         figs["timing"] = fig_timing(run)
     return figs
 

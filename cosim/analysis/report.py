@@ -18,16 +18,23 @@ __all__ = ["render_html", "write_html"]
 _CSS = """
 body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;color:#222;padding:0 1em}
 h1{font-size:1.4em} h2{font-size:1.15em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
-table{border-collapse:collapse;margin:.5em 0;font-size:.9em} td,th{border:1px solid #ddd;padding:.25em .6em;text-align:right}
-th{background:#f4f4f4} td.l,th.l{text-align:left} .warn{color:#a40;} .bad{color:#b00;font-weight:bold} .ok{color:#070}
+table{border-collapse:collapse;margin:.5em 0;font-size:.9em;max-width:100%}
+td,th{border:1px solid #ddd;padding:.25em .6em;text-align:left;vertical-align:top;overflow-wrap:anywhere}
+th{background:#f4f4f4} td.n{text-align:right;white-space:nowrap;font-variant-numeric:tabular-nums}
+.warn{color:#a40;} .bad{color:#b00;font-weight:bold} .ok{color:#070}
+.banner{background:#fde8e8;border:2px solid #b00;color:#800;padding:.6em 1em;font-weight:bold}
+details{margin:.5em 0} summary{cursor:pointer;color:#555}
 img{max-width:100%;border:1px solid #eee;margin:.4em 0} code{background:#f6f6f6;padding:0 .2em}
 """
 
 
-def _fmt(v: Any) -> str:
+def _fmt(v: Any, judge: bool = False) -> str:
+    """A cell's HTML; booleans are coloured only where they are a verdict (``judge``)."""
     if v is None:
         return "&ndash;"
     if isinstance(v, bool):
+        if not judge:
+            return "yes" if v else "no"
         return '<span class="ok">yes</span>' if v else '<span class="bad">no</span>'
     if isinstance(v, float):
         return f"{v:.4g}"
@@ -36,18 +43,23 @@ def _fmt(v: Any) -> str:
     return html.escape(str(v))
 
 
-def _table(rows: list[dict[str, Any]], cols: list[str] | None = None, first_left: bool = True) -> str:
+def _table(rows: list[dict[str, Any]], cols: list[str] | None = None, judge: tuple[str, ...] = ()) -> str:
+    """Text left-aligned, numbers right-aligned; the columns in ``judge`` are coloured verdicts."""
     if not rows:
         return "<p>&ndash;</p>"
     cols = cols or list(dict.fromkeys(k for r in rows for k in r))
-    head = "".join(f'<th class="{"l" if (i == 0 and first_left) else ""}">{html.escape(c)}</th>' for i, c in enumerate(cols))
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
     body = []
     for r in rows:
         cells = "".join(
-            f'<td class="{"l" if (i == 0 and first_left) else ""}">{_fmt(r.get(c))}</td>' for i, c in enumerate(cols)
+            f'<td{_num_class(r.get(c))}>{_fmt(r.get(c), c in judge)}</td>' for c in cols
         )
         body.append(f"<tr>{cells}</tr>")
     return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _num_class(v: Any) -> str:
+    return ' class="n"' if isinstance(v, (int, float)) and not isinstance(v, bool) else ""
 
 
 def _kv(d: dict[str, Any]) -> str:
@@ -77,7 +89,9 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         f"<style>{_CSS}</style></head><body>",
         f"<h1>cosim run report: <code>{html.escape(Path(a.path).name)}</code></h1>",
     ]
-    if not d["run"]["complete"]:
+    if d["run"].get("banner"):  # a failed or interrupted run says so before anything else
+        parts.append(f'<p class="banner">{html.escape(d["run"]["banner"])}</p>')
+    elif not d["run"]["complete"]:
         parts.append('<p class="bad">The log is incomplete (truncated or damaged); analysed up to its last complete record.</p>')
     if d["warnings"]:
         parts.append("<ul>" + "".join(f'<li class="warn">{html.escape(w)}</li>' for w in d["warnings"]) + "</ul>")
@@ -88,16 +102,25 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         parts.append(_table(rows))
     if d["gains"]:
         parts += ["<h2>Adaptive gains d<sub>i</sub></h2>", _table([{"follower": f, **g} for f, g in d["gains"].items()])]
-    if d["bounds"]:
+    own = [b for b in d["bounds"] if b.get("applies")]
+    other = [b for b in d["bounds"] if not b.get("applies")]
+    if own:
+        law = d["run"].get("law") or "this run's"
         parts += [
-            "<h2>Residual-set bounds (design) vs observed ||&xi;||</h2>",
-            _table(d["bounds"], ["name", "applies", "bound_xi_norm", "observed_post_max", "observed_final", "holds",
-                                 "ratio", "judged_by", "formula"]),
+            f"<h2>Residual-set bound of the {html.escape(law)} law (design) vs observed ||&xi;||</h2>",
+            _table(own, ["name", "bound_xi_norm", "observed_post_max", "observed_final", "holds", "ratio",
+                         "formula", "judged_by"], judge=("holds",)),
+        ]
+    if other:
+        parts += [
+            f"<details><summary>Bounds of the other laws ({len(other)}; they do not apply to this run)</summary>",
+            _table(other, ["name", "bound_xi_norm", "formula", "reason"]),
+            "</details>",
         ]
     if d["timing"].get("records"):
         tm = dict(d["timing"])
         flat = {k: v for k, v in tm.items() if not isinstance(v, dict)}
-        for k in ("compute_s", "lateness_s"):
+        for k in ("compute_s", "lateness_s"):  # present only where the runner measured them
             for s, v in (tm.get(k) or {}).items():
                 flat[f"{k}.{s}"] = v
         parts += ["<h2>Timing</h2>", _kv(flat)]

@@ -85,8 +85,9 @@ def run(
                                      group_size=group_size, pacing=pacing, rt_factor=rt_factor)
     except StepSizeError as exc:
         fail(str(exc))
-    except KeyboardInterrupt:
-        fail(f"interrupted; the log written so far is in {out}", 130)
+    except KeyboardInterrupt as exc:
+        at = getattr(exc, "step", None)  # the in-process runner says where it stopped
+        fail(f"interrupted{'' if at is None else f' at step {at}'}; the log written so far is in {out}", 130)
     except (PlantError, RuntimeError, ValueError) as exc:
         fail(f"{exc} (the log written so far is in {out})", 1)
     for w in result.warnings:

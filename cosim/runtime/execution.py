@@ -283,7 +283,7 @@ def run_distributed(
             for c in launcher.exited():
                 tail = launcher.stderr_tail(c.name).strip().splitlines()
                 why = f": {tail[-1]}" if tail else ""
-                return f"{c.name} exited with status {c.proc.returncode}{why}"
+                return ChildExit(f"{c.name} exited with status {c.proc.returncode}{why}", c.name)
             return None
 
         sched = Scheduler(hub, keys, nodes, steps=steps, window=window, ack_every=ack_every,
@@ -309,7 +309,7 @@ def run_distributed(
                 launcher.spawn(name, node_args(name, plants, ctrls, run_id, per_proc[name], base_dir) + nice)
         t_start = time.perf_counter()
         timeout = startup_timeout or (600.0 if external else 60.0 + 0.5 * len(procs))
-        sched.wait_ready(timeout)
+        sched.wait_ready(timeout, progress)
         stats.startup_s = time.perf_counter() - t_start
         recorder.register()
         if on_started is not None:
@@ -360,8 +360,9 @@ def run_distributed(
                     k_fail = k_done + 1 if k_fail is None else k_fail
                     kind = "stop" if isinstance(failure, KeyboardInterrupt) else "fault"
                     msg = "interrupted (Ctrl-C)" if isinstance(failure, KeyboardInterrupt) else str(failure)
+                    extra = {"reason": "interrupted"} if kind == "stop" else {"node": getattr(failure, "node", None)}
                     log.event(max(k_done, 0) * h_ns, kind, f"run stopped at step {k_fail}: {msg}",
-                              node=getattr(failure, "node", None), step=k_fail, last_complete_step=k_done)
+                              step=k_fail, last_complete_step=k_done, **extra)
                     log.set_summary({"status": "interrupted" if kind == "stop" else "failed",
                                      "failed_step": str(k_fail), "error": msg,
                                      "last_complete_step": str(k_done)})
@@ -379,6 +380,17 @@ def run_distributed(
                        mode="distributed", run_id=run_id, warnings=warnings)
     result.stats = stats  # type: ignore[attr-defined]
     return result
+
+
+class ChildExit(str):
+    """A node process's exit, as the launcher saw it: the message, and ``node`` = its process name
+    (``controller 3``; ``worker 0`` in grouped mode), so the fault event names it."""
+
+    def __new__(cls, message: str, process: str) -> "ChildExit":
+        self = super().__new__(cls, message)
+        role, _, ident = process.partition(" ")
+        self.node = (role, ident)  # type: ignore[attr-defined]
+        return self
 
 
 def _final(last: dict[str, Any], s):

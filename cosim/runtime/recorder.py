@@ -3,7 +3,7 @@
 It subscribes to the nodes' ACK messages (``cosim/R/node/**``), which carry each node's recorded
 signals and per-step timing in batches, and writes the MCAP log with exactly the channels and
 message order of :func:`cosim.inprocess.run_inprocess` (per recorded step, per agent in scenario
-order: ``y u v x d``), plus one ``/run/timing`` message per macro step. A step is written once every
+order: ``y u v x d``), plus one ``/run/timing`` message per recorded step. A step is written once every
 node has acknowledged it, so the log always holds a prefix of complete steps: after a node crash it
 holds every step up to the failure, and the writer is always finished (see :meth:`close`).
 """
@@ -101,11 +101,14 @@ class Recorder:
         if upto == steps and steps % every:
             self._write_step(steps, log, last)
         if log is not None:
-            # per-step timing, every macro step (the in-process runner writes it at logging steps)
+            # timing at the recorded steps ([log] decimation), as the in-process runner writes it; the
+            # summary's lateness figures still cover every step (execution.py)
             lat = self.lateness_of
             t0 = self.t0
             wt = log.write_timing
             for k in range(first, upto + 1):
+                if k % every and k != steps:
+                    continue
                 wall = float(self.wall_end[k] - t0) if self.wall_end[k] else 0.0
                 late = float(lat(k, wall)) if lat is not None else 0.0
                 wt(k * h_ns, k, wall, float(self.compute[k]), late)

@@ -231,21 +231,33 @@ class Scheduler:
         return None
 
     # ---------------------------------------------------------------- main thread
-    def wait_ready(self, timeout_s: float) -> None:
-        """The start-up handshake: every node alive (token) and READY, bounded by ``timeout_s``."""
+    def wait_ready(self, timeout_s: float, progress: bool | None = None) -> None:
+        """The start-up handshake: every node alive (token) and READY, bounded by ``timeout_s``
+        (``progress``: show ``starting N nodes: k ready``, see :mod:`cosim.progress`)."""
+        from cosim.progress import StartupProgress
+
         deadline = time.monotonic() + timeout_s
+        shown = StartupProgress(len(self.nodes), progress)
+        try:
+            self._wait_ready(deadline, timeout_s, shown)
+        finally:
+            shown.close()
+
+    def _wait_ready(self, deadline: float, timeout_s: float, shown) -> None:
         while True:
             with self._lock:
                 missing = [n for n in self.nodes if n not in self.alive or n not in self.ready]
                 fail = self.failure
             if fail is not None:
                 raise fail
+            shown.update(len(self.nodes) - len(missing))
             if not missing:
                 return
             if self.child_check is not None:
                 msg = self.child_check()
                 if msg:
-                    raise RunFailure(f"start-up failed: {msg}")
+                    node = getattr(msg, "node", None)
+                    raise RunFailure(f"start-up failed: {msg}", P.node_name(*node) if node else None)
             if time.monotonic() > deadline:
                 names = ", ".join(P.node_name(*n) for n in missing[:8]) + (" ..." if len(missing) > 8 else "")
                 raise RunFailure(f"start-up: {len(missing)} node(s) not alive and ready after {timeout_s:g} s: {names}")
@@ -255,8 +267,10 @@ class Scheduler:
     def run(self, progress: bool | None = None, on_tick: Callable[[int], None] | None = None) -> float:
         """Grant, collect, record and watch until every node acknowledged the last step.
         Returns the wall-clock seconds from the first grant. Raises :class:`RunFailure`."""
-        bar = _progress(self.steps + 1, progress)
-        h_s = self.recorder.h_ns * 1e-9
+        from cosim.progress import StepProgress
+
+        bar = StepProgress(self.steps, self.recorder.h_ns * 1e-9, progress)
+        status = "failed"
         self.t0 = time.time()
         self.recorder.t0 = self.t0
         self.recorder.lateness_of = self.pacing.lateness
@@ -273,7 +287,6 @@ class Scheduler:
         if first is not None:
             self._grant_pub.put(P.encode_control(P.Kind.GRANT, first))
         last_progress = (-1, time.monotonic())
-        shown = 0
         try:
             while True:
                 now = time.monotonic()
@@ -288,21 +301,22 @@ class Scheduler:
                 if fail is not None:
                     raise fail
                 if m >= self.steps:
+                    bar.update(m)
+                    status = "completed"
                     return time.time() - self.t0
                 self._watch(now, m, last_progress)
                 if m > last_progress[0]:
                     last_progress = (m, now)
-                if bar is not None and m + 1 > shown:
-                    bar.update(m + 1 - shown)
-                    shown = m + 1
-                    bar.set_postfix_str(f"t={max(m, 0) * h_s:.3f}s", refresh=False)
+                bar.update(m)  # every node acknowledged step m: t_m reached (as in process)
                 if on_tick is not None:
                     on_tick(m)
                 self._wake.wait(self.pacing.sleep_hint(now, self.granted + 1))
                 self._wake.clear()
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
         finally:
-            if bar is not None:
-                bar.close()
+            bar.close(status)
 
     def _watch(self, now: float, m: int, last_progress: tuple[int, float]) -> None:
         """Hang detection (heartbeats, busy steps, stalled progress) and exited children."""
@@ -334,7 +348,10 @@ class Scheduler:
         if self.child_check is not None:
             msg = self.child_check()
             if msg:
-                self._fail(msg)
+                with self._lock:
+                    node = getattr(msg, "node", None)
+                    k = self._step_of(node, self.process_of.get(node), m) if node in self.acked else None
+                self._fail(str(msg), node, k)
 
     def _step_of(self, node: tuple[str, str] | None, proc: str | None, m: int) -> int:
         """The step a failed node was in: its last heartbeat's, at least its last ACK + 1."""
@@ -355,16 +372,6 @@ class Scheduler:
             self.t.put(self.keys.stop, P.encode_control(P.Kind.STOP, max(self.min_acked, 0), reason))
         except Exception:  # noqa: BLE001 - the launcher ends the processes anyway
             pass
-
-
-def _progress(total: int, enabled: bool | None):
-    """tqdm with ``disable=None``: off without a terminal (CI, pipes). Shows steps/s and ETA."""
-    if enabled is False:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, unit="step", disable=None if enabled is None else not enabled, leave=False,
-                mininterval=0.25, smoothing=0.1)
 
 
 __all__ = ["AsapPacing", "RealtimePacing", "RunFailure", "Scheduler", "make_pacing"]
