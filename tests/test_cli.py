@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import json
+import re
+import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
+
+import pytest
 
 from cosim.log import read_log
 
@@ -63,3 +69,77 @@ def test_too_large_step_is_refused(tmp_path: Path) -> None:
               "--t-end", "1", "--out", str(tmp_path / "x.mcap"))
     assert r.returncode == 2
     assert "run.step" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_no_terminal_progress_lines_inprocess(tmp_path: Path) -> None:
+    """Without a terminal: one line when stepping starts and one at the end (stderr; stdout stays clean)."""
+    r = cosim("run", str(EXAMPLES / "paper_observer.toml"), "--mode", "inprocess", "--t-end", "0.5",
+              "--out", str(tmp_path / "p.mcap"), "--json")
+    assert r.returncode == 0, r.stderr
+    lines = [l for l in r.stderr.splitlines() if l.startswith("cosim: stepping")]
+    assert lines[0] == "cosim: stepping: 500 steps of 0.001 s (t_end = 0.5 s)"
+    assert lines[-1].startswith("cosim: stepping: done, 500 steps in ")
+    json.loads(r.stdout)
+    r = cosim("run", str(EXAMPLES / "paper_observer.toml"), "--mode", "inprocess", "--t-end", "0.5",
+              "--out", str(tmp_path / "q.mcap"), "--no-progress")
+    assert r.returncode == 0 and "stepping" not in r.stderr
+
+
+def _interrupted_summary_and_events(path: Path):
+    log = read_log(path)
+    assert log.complete
+    kinds = [e["kind"] for e in log.events]
+    assert "fault" not in kinds, log.events
+    stops = [e for e in log.events if e["kind"] == "stop"]
+    assert stops and stops[-1]["reason"] == "interrupted" and "interrupted" in stops[-1]["message"]
+    return log
+
+
+def test_interrupt_in_process_library(tmp_path: Path) -> None:
+    """KeyboardInterrupt inside the loop: summary status = interrupted, a stop event that says so."""
+    from cosim.inprocess import run_inprocess
+    from cosim.scenario import load_scenario
+
+    def on_step(k):
+        if k == 321:
+            raise KeyboardInterrupt
+
+    s = load_scenario(EXAMPLES / "paper_observer.toml").with_overrides(t_end=1.0)
+    with pytest.raises(KeyboardInterrupt) as ei:
+        run_inprocess(s, out=tmp_path / "i.mcap", progress=False, on_step=on_step)
+    assert ei.value.step == 321  # the step the loop was in
+    log = _interrupted_summary_and_events(tmp_path / "i.mcap")
+    assert log.summary["status"] == "interrupted" and log.summary["failed_step"] == "321"
+    assert log.summary["last_complete_step"] == "320"
+
+
+def test_ctrl_c_in_process_stops_at_the_shown_step(tmp_path: Path) -> None:
+    """SIGINT to `cosim run --mode inprocess`: exit 130, the step it names is the one the progress shows
+    last, and the log says interrupted (not a fault)."""
+    out = tmp_path / "int.mcap"
+    p = subprocess.Popen([sys.executable, "-m", "cosim", "run", str(EXAMPLES / "paper_observer.toml"),
+                          "--mode", "inprocess", "--out", str(out)], cwd=ROOT, stdin=subprocess.DEVNULL,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(p.stderr.readline, "")), daemon=True)
+    reader.start()
+    deadline = time.monotonic() + 120  # hang guard only
+    while time.monotonic() < deadline and not any("stepping: 50000 steps" in l for l in lines):
+        time.sleep(0.05)
+    assert any("stepping: 50000 steps" in l for l in lines), lines
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    p.wait(timeout=60)
+    reader.join(timeout=10)
+    err = "".join(lines)
+    assert p.returncode == 130, err[-2000:]
+    named = re.search(r"interrupted at step (\d+)", err)
+    shown = re.search(r"stepping: interrupted after step (\d+)/50000", err)
+    assert named and shown, err[-2000:]
+    assert named.group(1) == shown.group(1)
+    k = int(named.group(1))
+    assert 0 < k < 50000
+    log = _interrupted_summary_and_events(out)
+    assert log.summary["status"] == "interrupted" and int(log.summary["failed_step"]) == k
+    t, _ = log.signals("1", "x")
+    assert t[-1] <= k * 1_000_000  # nothing recorded beyond the step shown

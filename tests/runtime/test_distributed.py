@@ -62,7 +62,8 @@ def test_cli_run_matches_inprocess_one_process_per_node(tmp_path, paper_observer
 
     log = read_log(out)
     assert log.complete and log.meta["mode"] == "distributed" and log.summary["status"] == "completed"
-    assert len(log.timing["step"]) == paper_observer.with_overrides(t_end=0.6).steps + 1  # per-step timing
+    # /run/timing at the recorded steps ([log] decimation), as in process
+    assert np.array_equal(log.timing["t_ns"], log.signals("1", "x")[0])
     for rid in {c[c.index("--run-id") + 1] for c in seen.values()}:
         assert_no_leftovers(rid)
 
@@ -142,6 +143,7 @@ def test_node_failure_is_detected_and_everything_shut_down(tmp_path, paper_obser
     assert last >= 0 and len(t_ns) == last // every + 1  # every recorded step up to the failure
     assert np.array_equal(t_ns, np.arange(0, last + 1, every) * s.h_ns)
     assert any(e["kind"] == "fault" and victim in e["message"] for e in log.events)
+    assert [e["node"] for e in log.events if e["kind"] == "fault"] == [victim]  # the node is named
     # the prefix equals the in-process run
     from cosim.analysis.compare import compare_logs
 
@@ -189,7 +191,7 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     out = tmp_path / "int.mcap"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "cosim", "run", str(EXAMPLES / "paper_observer.toml"),
-                          "--out", str(out), "--no-progress"], cwd=tmp_path, env=env,
+                          "--out", str(out)], cwd=tmp_path, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 90
     rid = None
@@ -213,9 +215,14 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     so, se = p.communicate(timeout=30)
     assert p.returncode == 130, se[-2000:]
     assert "interrupted" in se
+    # no terminal: a line at start-up, one when stepping starts, one at the end
+    assert "cosim: starting 16 nodes" in se and "cosim: stepping: 50000 steps" in se, se[-2000:]
+    assert "cosim: stepping: interrupted after step" in se, se[-2000:]
     assert_no_leftovers(rid)
     log = read_log(out)
     assert log.complete and log.summary["status"] == "interrupted"
+    assert not [e for e in log.events if e["kind"] == "fault"], log.events
+    assert [e["reason"] for e in log.events if e["kind"] == "stop"] == ["interrupted"]
 
 
 def test_realtime_pacing_reports_lateness(tmp_path, paper_observer):
@@ -233,7 +240,7 @@ def test_realtime_pacing_reports_lateness(tmp_path, paper_observer):
     log = read_log(tmp_path / "rt.mcap")
     assert log.meta["pacing"] == "realtime" and log.summary["status"] == "completed"
     late = log.timing["lateness"]
-    assert late.shape[0] == s.steps + 1 and np.isfinite(late).all()
+    assert np.array_equal(log.timing["t_ns"], log.signals("1", "x")[0]) and np.isfinite(late).all()
     assert "max_lateness_s" in log.summary and "overruns" in log.summary
     _assert_same(tmp_path / "rt.mcap", _inprocess_log(s, tmp_path / "ref.mcap"))
     assert_no_leftovers(res.run_id)
