@@ -69,10 +69,10 @@ class StepProgress:
         self.done = done
         if self.lines:
             now = time.monotonic()
-            t_last, k_last = self._last_line
-            if (now - t_last >= LINE_EVERY_S
-                    or (done - k_last >= LINE_EVERY_FRACTION * self.total and now - t_last >= LINE_MIN_S)):
-                self._last_line = (now, done)
+            t_last, mark_last = self._last_line
+            mark = int(done / max(self.total, 1) / LINE_EVERY_FRACTION + 1e-9)  # 10 % marks passed
+            if now - t_last >= LINE_EVERY_S or (mark > mark_last and now - t_last >= LINE_MIN_S):
+                self._last_line = (now, mark)
                 rate = done / max(now - self.t0, 1e-9)
                 self._line(f"{self.label}: step {done}/{self.total} ({100 * done / max(self.total, 1):.0f} %), "
                            f"t = {done * self.h_s:g} s, {rate:,.0f} steps/s")

@@ -143,3 +143,54 @@ def test_ctrl_c_in_process_stops_at_the_shown_step(tmp_path: Path) -> None:
     assert log.summary["status"] == "interrupted" and int(log.summary["failed_step"]) == k
     t, _ = log.signals("1", "x")
     assert t[-1] <= k * 1_000_000  # nothing recorded beyond the step shown
+
+
+# options whose values carry a unit: a time in seconds or milliseconds (by name, so options added later
+# are held to it too)
+_UNIT_RULES = [(re.compile(r"-ms$"), "[ms]"),
+               (re.compile(r"(^--t-end|(^|-)step|-timeout|^--transient)$"), "[s]")]
+
+
+def _commands(cmd, path=()):
+    yield path, cmd
+    if hasattr(cmd, "commands"):
+        for name, sub in sorted(getattr(cmd, "commands", {}).items()):
+            yield from _commands(sub, path + (name,))
+
+
+def test_every_option_has_help_with_its_unit() -> None:
+    """Walk every command (including `cosim node plant|controller|worker|scheduler`): each visible option
+    and argument has help text, a time option names its unit, and the rendered help still shows it
+    (no markup eats "[s]"); usage writes SCENARIO, flags show no value type."""
+    import typer
+    from typer.testing import CliRunner
+
+    from cosim.cli import app
+
+    root = typer.main.get_command(app)
+    runner = CliRunner()
+    seen_units = 0
+    leaves = [(p, c) for p, c in _commands(root) if p and not hasattr(c, "commands")]
+    assert {("node", r) for r in ("plant", "controller", "worker", "scheduler")} <= {p for p, _ in leaves}
+    for path, cmd in leaves:
+        r = runner.invoke(app, [*path, "--help"], env={"COLUMNS": "250"}, terminal_width=250)
+        assert r.exit_code == 0, (path, r.output)
+        out = r.output
+        for param in cmd.params:
+            if getattr(param, "hidden", False) or param.name == "help":
+                continue
+            name = max(param.opts, key=len)
+            assert (param.help or "").strip(), f"cosim {' '.join(path)} {name}: no help text"
+            for rule, unit in _UNIT_RULES:
+                if param.param_type_name == "option" and rule.search(name):
+                    assert unit in param.help, f"cosim {' '.join(path)} {name}: help lacks its unit {unit}"
+                    line = next(l for l in out.splitlines() if l.strip().startswith(name) or f", {name}" in l)
+                    assert unit in line, f"cosim {' '.join(path)} {name}: rendered help lost {unit}: {line!r}"
+                    seen_units += 1
+            if param.param_type_name == "option" and param.is_flag:
+                line = next(l for l in out.splitlines() if name in l)
+                assert "<bool>" not in line, line
+        assert "{" not in out.splitlines()[0], out.splitlines()[0]  # usage: SCENARIO, not {scenario}
+    assert seen_units >= 10  # run, node scheduler, fmu linearize, scenario generate, analyze ... have some
+    run_usage = runner.invoke(app, ["run", "--help"]).output.splitlines()[0]
+    assert run_usage.endswith("run [OPTIONS] SCENARIO"), run_usage

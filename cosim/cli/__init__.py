@@ -12,9 +12,24 @@ from typing import Optional
 import numpy as np
 import typer
 
+# Help texts are plain text (no Rich markup): units are written as "[s]", which Rich would take for a
+# markup tag and drop; plain help also shows flags without a "<bool>" value and degrades to any terminal.
+HELP_MARKUP = None
+
+
+def _usage_name(self) -> str:
+    """A positional argument in usage lines as the README writes it: ``SCENARIO``, ``[NAME]``, ``FILES...``
+    (typer 0.29 writes ``{scenario}``)."""
+    name = self.metavar if self.metavar is not None else self.name.upper()
+    name = name if self.required else f"[{name}]"
+    return name + ("..." if self.nargs != 1 else "")
+
+
+typer.core.TyperArgument._usage_display_name = _usage_name  # checked with the typer range in pyproject.toml
+
 app = typer.Typer(help="Co-simulation of multi-agent containment control: FMU plants, controllers over "
                        "Zenoh, MCAP logs.", no_args_is_help=True, add_completion=False,
-                  pretty_exceptions_enable=False)
+                  pretty_exceptions_enable=False, rich_markup_mode=HELP_MARKUP)
 
 
 class Mode(str, Enum):
@@ -59,12 +74,17 @@ def run(
     t_end: Optional[float] = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
     step: Optional[float] = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
-                                            help="progress bar (default: only on a terminal)"),
-    connect: Optional[list[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to"),
-    listen: Optional[list[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) to listen on"),
-    group_size: Optional[int] = typer.Option(None, "--group-size", help="nodes hosted per worker process"),
-    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
-    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="real-time factor for --pacing realtime"),
+                                            help="progress bar (default: only on a terminal; without one, a line "
+                                                 "at the start, every 10 % and at the end)"),
+    connect: Optional[list[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to, e.g. "
+                                                "tcp/HOST:7447"),
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) the scheduler listens "
+                                               "on (default: the scenario's [network] listen)"),
+    group_size: Optional[int] = typer.Option(None, "--group-size", help="plant and controller nodes hosted per "
+                                             "worker process (default: the scenario's, 1 = a process each)"),
+    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap (as fast as the slowest node) | realtime"),
+    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="with --pacing realtime: simulated "
+                                              "seconds per wall-clock second (2 = twice as fast)"),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.build import StepSizeError

@@ -41,9 +41,9 @@ def analyze_cmd(
     as_json: bool = typer.Option(False, "--json", help="print the analysis as JSON"),
     plots: Optional[Path] = typer.Option(None, "--plots", help="write the figures (PNG) into this directory"),
     html: Optional[Path] = typer.Option(None, "--html", help="write a self-contained HTML report"),
-    tol: float = typer.Option(DEFAULT_TOL, "--tol", help="tolerance band for the hull distance / ||xi||"),
+    tol: float = typer.Option(DEFAULT_TOL, "--tol", help="tolerance band for the hull distance and ||xi|| (in the state's units)"),
     transient: Optional[float] = typer.Option(
-        None, "--transient", help="seconds excluded from post-transient maxima (default 20% of the horizon)"
+        None, "--transient", help="time excluded from the post-transient maxima [s] (default: 20 % of the horizon)"
     ),
 ) -> None:
     """Containment error, hull distances, gains, bounds, timing and events of a run."""
@@ -96,8 +96,8 @@ def export_cmd(
 def compare_cmd(
     a: Path = typer.Argument(..., help="first MCAP log"),
     b: Path = typer.Argument(..., help="second MCAP log"),
-    atol: float = typer.Option(1e-9, "--atol", help="absolute tolerance"),
-    rtol: float = typer.Option(1e-9, "--rtol", help="relative tolerance (of max(|a|, |b|))"),
+    atol: float = typer.Option(1e-9, "--atol", help="absolute tolerance (in each signal's units)"),
+    rtol: float = typer.Option(1e-9, "--rtol", help="relative tolerance (a fraction of max(|a|, |b|))"),
     as_json: bool = typer.Option(False, "--json", help="print the comparison as JSON"),
     common_times: bool = typer.Option(
         False, "--common-times", help="compare only the common time stamps (do not fail on the others)"
@@ -117,8 +117,9 @@ def replay_cmd(
     log: Path = typer.Argument(..., help="MCAP run log"),
     agent: str = typer.Option(..., "--agent", help="the agent whose controller is replayed"),
     as_json: bool = typer.Option(False, "--json", help="print the result as JSON"),
-    mode: str = typer.Option("auto", "--mode", help="auto | free | per-step"),
-    atol: float = typer.Option(1e-9, "--atol", help="absolute tolerance for a match"),
+    mode: str = typer.Option("auto", "--mode", help="auto | free (the law runs on its own state) | per-step "
+                             "(restarted from the recorded state at every step)"),
+    atol: float = typer.Option(1e-9, "--atol", help="absolute tolerance for a match (in the command's units)"),
 ) -> None:
     """Re-run one agent's law on the recorded inputs; exit 0 match, 1 differ, 2 error."""
     from cosim.analysis.replay import ReplayError, format_text, replay

@@ -27,19 +27,25 @@ _CONNECT = typer.Option(..., "--connect", help="Zenoh endpoint of the run's sche
 _RUN_ID = typer.Option(..., "--run-id", help="the run id the scheduler printed")
 
 # options shared by every node command (one definition each)
-_LISTEN = typer.Option(None, "--listen")
-_USER = typer.Option(None, "--user")
-_PASSWORD_ENV = typer.Option(None, "--password-env")
-_TLS_ROOT_CA = typer.Option(None, "--tls-root-ca")
-_TLS_CERT = typer.Option(None, "--tls-certificate")
-_TLS_KEY = typer.Option(None, "--tls-private-key")
-_LEASE_MS = typer.Option(None, "--lease-ms")
+_LISTEN = typer.Option(None, "--listen", help="Zenoh endpoint(s) this node listens on, e.g. tcp/127.0.0.1:7448 "
+                       "(with --peer)")
+_USER = typer.Option(None, "--user", help="Zenoh user name (user/password authentication, with --password-env)")
+_PASSWORD_ENV = typer.Option(None, "--password-env", help="name of the environment variable that holds the "
+                             "Zenoh password (never given on the command line)")
+_TLS_ROOT_CA = typer.Option(None, "--tls-root-ca", help="PEM file of the CA that signed the scheduler's TLS "
+                            "certificate (for tls/ endpoints)")
+_TLS_CERT = typer.Option(None, "--tls-certificate", help="PEM certificate of this node (mutual TLS)")
+_TLS_KEY = typer.Option(None, "--tls-private-key", help="PEM private key of --tls-certificate")
+_LEASE_MS = typer.Option(None, "--lease-ms", help="Zenoh session lease [ms]: a session silent this long is "
+                         "dropped (default: the run's)")
 _PEER = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh topology, started by "
                      "the launcher) instead of a client of the hub")
-_BASE_DIR = typer.Option(None, "--base-dir")
+_BASE_DIR = typer.Option(None, "--base-dir", help="directory the scenario's relative FMU paths are resolved "
+                         "against (default: the scenario file's)")
 _PARENT_PID = typer.Option(None, "--parent-pid", hidden=True)
 _NICE = typer.Option(0, "--nice", hidden=True)
-_CONFIG_TIMEOUT = typer.Option(60.0, "--config-timeout")
+_CONFIG_TIMEOUT = typer.Option(60.0, "--config-timeout", help="how long to wait for the scheduler's run "
+                               "configuration [s]")
 
 
 def _opts(connect: list[str], listen: list[str] | None, user: str | None, password_env: str | None,
@@ -85,17 +91,17 @@ def plant(
     run_id: str = _RUN_ID,
     connect: List[str] = _CONNECT,
     listen: Optional[List[str]] = _LISTEN,
-    user: Optional[str] = typer.Option(None, "--user", help="Zenoh user name (user/password auth)"),
-    password_env: Optional[str] = typer.Option(None, "--password-env", help="environment variable holding the password"),
+    user: Optional[str] = _USER,
+    password_env: Optional[str] = _PASSWORD_ENV,
     tls_root_ca: Optional[str] = _TLS_ROOT_CA,
     tls_certificate: Optional[str] = _TLS_CERT,
     tls_private_key: Optional[str] = _TLS_KEY,
     lease_ms: Optional[int] = _LEASE_MS,
     peer: bool = _PEER,
-    base_dir: Optional[str] = typer.Option(None, "--base-dir", help="directory FMU paths are relative to"),
+    base_dir: Optional[str] = _BASE_DIR,
     parent_pid: Optional[int] = _PARENT_PID,
     nice: int = _NICE,
-    config_timeout: float = typer.Option(60.0, "--config-timeout", help="seconds to wait for the scheduler"),
+    config_timeout: float = _CONFIG_TIMEOUT,
 ) -> None:
     """One plant node: owns the agent's plant, publishes only y_i."""
     _run(f"plant {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
@@ -157,20 +163,26 @@ def worker(
 def scheduler(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="MCAP log (default logs/NAME-TIME.mcap)"),
-    listen: Optional[List[str]] = typer.Option(None, "--listen", help="endpoint(s) to listen on, e.g. tcp/0.0.0.0:7447"),
-    connect: Optional[List[str]] = typer.Option(None, "--connect", help="endpoint(s) to connect to"),
+    listen: Optional[List[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) to listen on, e.g. "
+                                               "tcp/0.0.0.0:7447 (default: the scenario's [network] listen)"),
+    connect: Optional[List[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to"),
     external: bool = typer.Option(False, "--external/--launch",
                                   help="wait for nodes started by hand instead of launching them"),
     run_id: Optional[str] = typer.Option(None, "--run-id", help="run id (default: NAME-random)"),
-    t_end: Optional[float] = typer.Option(None, "--t-end"),
-    step: Optional[float] = typer.Option(None, "--step"),
-    group_size: Optional[int] = typer.Option(None, "--group-size"),
-    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
-    rt_factor: Optional[float] = typer.Option(None, "--rt-factor"),
+    t_end: Optional[float] = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
+    step: Optional[float] = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
+    group_size: Optional[int] = typer.Option(None, "--group-size", help="plant and controller nodes hosted per "
+                                             "worker process (default: the scenario's, 1 = a process each)"),
+    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap (as fast as the slowest node) | realtime"),
+    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="with --pacing realtime: simulated "
+                                              "seconds per wall-clock second (2 = twice as fast)"),
     user: Optional[str] = _USER,
     password_env: Optional[str] = _PASSWORD_ENV,
-    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout"),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress"),
+    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="how long to wait for every "
+                                                    "node to be alive and ready [s] (default 600 with --external)"),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="progress bar (default: only "
+                                            "on a terminal; without one, a line at the start, every 10 % and at "
+                                            "the end)"),
 ) -> None:
     """The master scheduler (+ recorder) of one run; prints the run id and how to start nodes."""
     import time as _time
