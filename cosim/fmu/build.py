@@ -41,6 +41,17 @@ class FMUBuildError(RuntimeError):
     """Building an FMU failed; the message names the step (compiler, pythonfmu, sources) and the fix."""
 
 
+class CompilerNotFoundError(FMUBuildError):
+    """No C compiler (``cc`` or ``$CC``) to build the project's linear FMU with."""
+
+
+def _umask_mode(mode: int = 0o666) -> int:
+    """``mode`` under the process umask: what ``open()`` would give a new file (mkstemp gives 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mode & ~mask
+
+
 # ---------------------------------------------------------------------------------------------------------
 # locations
 
@@ -89,7 +100,8 @@ def _compiler() -> list[str]:
     cc = os.environ.get("CC", "cc")
     exe = shutil.which(cc.split()[0])
     if exe is None:
-        raise FMUBuildError(f"no C compiler: {cc!r} is not on PATH (install gcc/clang or set $CC)")
+        raise CompilerNotFoundError(f"no C compiler: {cc!r} is not on PATH; the project's linear FMU is compiled "
+                                    "on first use (install gcc or clang, or set $CC)")
     return cc.split()
 
 
@@ -405,6 +417,9 @@ def build_linear_fmu(n: int, p: int, q: int, fmi: Literal[2, 3] = 2, out: Path |
 
     lay = LinearLayout(n, p, q)
     token = _token(key)
+    # a first run stops here for a few seconds: say why (once per build; later runs use the cache)
+    print(f"cosim: compiling the linear FMU (n={n}, p={p}, q={q}, FMI {fmi}) with {' '.join(_compiler())} "
+          f"into {out}", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory(prefix="cosim_fmu_build_") as tmp:
         tmpd = Path(tmp)
         (tmpd / "linear_ss_config.h").write_text(_config_header(lay, token))
@@ -422,6 +437,7 @@ def build_linear_fmu(n: int, p: int, q: int, fmi: Literal[2, 3] = 2, out: Path |
                 zf.writestr("documentation/linear_ss_config.h", (tmpd / "linear_ss_config.h").read_text())
                 for src in _sources(fmi):
                     zf.write(src, f"documentation/{src.name}")
+            os.chmod(part, _umask_mode())
             os.replace(part, out)
         finally:
             if os.path.exists(part):
@@ -481,6 +497,7 @@ def build_vendor_fmu(script: Path | None = None, out: Path | None = None, *, for
             shutil.copyfile(built, part)
             with zipfile.ZipFile(part, "a") as zf:
                 zf.writestr(_KEY_FILE, key + "\n")
+            os.chmod(part, _umask_mode())
             os.replace(part, out)
         finally:
             if os.path.exists(part):
