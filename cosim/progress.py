@@ -63,9 +63,9 @@ class StepProgress:
         done = min(int(done), self.total)
         if done <= self.done:
             return
-        if self.bar is not None:
-            self.bar.update(done - self.done)
+        if self.bar is not None:  # postfix first: update() draws, and t= must be the step drawn
             self.bar.set_postfix_str(f"t={done * self.h_s:.3f}s", refresh=False)
+            self.bar.update(done - self.done)
         self.done = done
         if self.lines:
             now = time.monotonic()

@@ -84,3 +84,19 @@ def test_bar_on_demand_counts_steps_done():
     s.update(12)
     assert "starting 16 nodes: 12 ready" in str(s.bar)
     s.close()
+
+
+def test_bar_t_matches_the_steps_drawn():
+    """Each drawn frame's t= is the time of the step count it shows (no lag of one update)."""
+    import re
+
+    out = io.StringIO()
+    p = progress.StepProgress(3000, 1e-3, True, stream=out)
+    p.bar.mininterval = 0  # draw every update
+    p.bar.miniters = 1
+    for k in (500, 1200, 2999, 3000):
+        p.update(k)
+    p.close()
+    frames = re.findall(r"(\d+)/3000 \[[^\]]*t=([0-9.]+)s", out.getvalue())
+    assert frames, out.getvalue()
+    assert all(abs(int(n) * 1e-3 - float(t)) < 1e-9 for n, t in frames), frames
