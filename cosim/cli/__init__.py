@@ -115,8 +115,10 @@ def run(
     if as_json:
         typer.echo(json.dumps(result.to_json(), default=_jsonable))
     else:
-        typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s ({result.steps / max(result.wall_s, 1e-9):,.0f}"
-                   f" steps/s), log {result.log_path}")
+        stats = getattr(result, "stats", None)  # distributed: start-up and stepping apart
+        rate = (f"start-up {stats.startup_s:.1f} s, then {stats.steps_per_s:,.0f} steps/s" if stats is not None
+                else f"{result.steps / max(result.wall_s, 1e-9):,.0f} steps/s")
+        typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s ({rate}), log {result.log_path}")
         for name, dist in result.hull_distance_final.items():
             typer.echo(f"  follower {name}: distance to the leaders' hull at t_end = {dist:.3e}")
 
