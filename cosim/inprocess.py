@@ -24,6 +24,7 @@ from cosim.build import build_design, build_graph, build_laws, build_plants, che
 from cosim import runstop
 from cosim.log.writer import LogTap, RunLogWriter
 from cosim.plants.base import Plant, PlantTerminated
+from cosim.progress import StepProgress
 from cosim.result import RunResult, final_summary
 from cosim.scenario import ADAPTIVE_LAWS, Scenario
 
@@ -154,6 +155,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
     wall0 = time.perf_counter()
     k = 0
     finished = False
+    bar = None
     # a diverging loop is reported by _check_finite with the agent and step; numpy's overflow warnings
     # on the way there would only be noise
     errstate = np.errstate(over="ignore", invalid="ignore")
@@ -173,7 +175,8 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         V: list = [(0.0,) * n] * len(names)  # exchanged values v_j(t_k), the only thing neighbours see
         Y: list = [None] * len(names)
         recorder = SignalRecorder(log, names, plants, laws, p=s.model_matrices()["B"].shape[1]) if log is not None else None
-        bar = _progress(steps, progress)
+        bar = StepProgress(steps, h, progress)
+        rec_wall, rec_k = 0.0, 0  # the previous timing record: compute = mean step time since then
         adaptive = s.spec.law.kind in ADAPTIVE_LAWS
         # bound methods hoisted out of the loop: this loop is the in-process speed
         hot = [(a.index, _gather(a.neighbors.tolist()), _output_values(a.plant), a.law.exchanged_values,
@@ -197,7 +200,12 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                     if record:
                         recorder.record(t_ns, a.name, Y[a.index], u, V[a.index], x, d)
                 if record:
-                    log.write_timing(t_ns, k, time.perf_counter() - wall0, 0.0, 0.0)
+                    # compute: mean wall time per macro step since the previous record; lateness: NaN
+                    # (not measured: this runner has no deadlines)
+                    now = time.perf_counter() - wall0
+                    log.write_timing(t_ns, k, now, (now - rec_wall) / (k - rec_k) if k > rec_k else math.nan,
+                                     math.nan)
+                    rec_wall, rec_k = now, k
                 if k == steps:
                     break
                 for (i, _, _, _, _, set_inputs, step, advance), u in zip(hot, U):
@@ -211,13 +219,12 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                     set_inputs(u)
                     step(t_ns, h_ns)
                     advance(h, y, u)
-            if bar is not None and k % 1000 == 0:
-                bar.update(min(1000, steps - bar.n))
-                bar.set_postfix_str(f"t={t:.3f}s", refresh=False)
+            if k % 1000 == 999:  # step k done: the plants are at t_{k+1}
+                bar.update(k + 1)
             if on_step is not None:
                 on_step(k)
-        if bar is not None:
-            bar.close()
+        bar.update(steps)
+        bar.close()
         wall = time.perf_counter() - wall0
         states = {a.name: (a.plant.get_state() if a.plant.n_states else np.asarray(Y[a.index], dtype=float))
                   for a in agents}
@@ -232,6 +239,9 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         finished = True
         return result
     except PlantTerminated as exc:  # an FMU asked to end the run: not a failure; the log stays complete
+        if bar is not None:
+            bar.update(k)
+            bar.close("terminated")
         wall = time.perf_counter() - wall0
         message = f"run ended at step {k} (t = {exc.t:.9g} s): {exc}"
         states = {a.name: Y[a.index] for a in agents}
@@ -244,17 +254,28 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                          log_path=None if out is None else str(out), mode="inprocess", run_id=run_id,
                          warnings=warnings + [message])
     except BaseException as exc:
+        # steps 0 .. k-1 are done (step k was in progress): what the progress display shows
+        interrupted = isinstance(exc, KeyboardInterrupt)
+        if bar is not None:
+            bar.update(k)
+            bar.close("interrupted" if interrupted else "failed")
+        if interrupted:
+            exc.step = k  # type: ignore[attr-defined]  # for the CLI's message
         exc = runstop.as_write_error(exc, out)  # issue 9: a full disk is named, not a traceback
         if log is not None and not isinstance(exc, runstop.LogWriteError):
             t_fail = k * h_ns
             try:
-                if isinstance(exc, KeyboardInterrupt):  # Ctrl-C and SIGTERM
+                if interrupted:  # Ctrl-C and SIGTERM: the same event and summary as a distributed run's
                     why = runstop.interrupt_reason(exc)
-                    log.event(t_fail, "stop", f"run stopped at step {k}: {why}", step=k)
-                    log.set_summary({"status": "interrupted", "failed_step": str(k), "error": why})
+                    log.event(t_fail, "stop", f"run stopped at step {k}: {why}", reason="interrupted", step=k,
+                              last_complete_step=k - 1)
+                    log.set_summary({"status": "interrupted", "failed_step": str(k), "error": why,
+                                     "last_complete_step": str(k - 1)})
                 else:
-                    log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}")
-                    log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc)})
+                    log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}", step=k,
+                              last_complete_step=k - 1)
+                    log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc) or type(exc).__name__,
+                                     "last_complete_step": str(k - 1)})
             except OSError as write_exc:
                 exc = runstop.as_write_error(write_exc, out)
         if isinstance(exc, runstop.LogWriteError):
@@ -312,12 +333,3 @@ def _state_values(plant: Plant) -> Callable[[], object]:
         return None if x is None else np.asarray(x, dtype=float).tolist()
 
     return state
-
-
-def _progress(total: int, enabled: bool | None):
-    """tqdm with ``disable=None`` turns itself off without a terminal (CI, pipes)."""
-    if enabled is False:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, unit="step", disable=None if enabled is None else not enabled, leave=False)

@@ -12,9 +12,24 @@ from typing import Optional
 import numpy as np
 import typer
 
+# Help texts are plain text (no Rich markup): units are written as "[s]", which Rich would take for a
+# markup tag and drop; plain help also shows flags without a "<bool>" value and degrades to any terminal.
+HELP_MARKUP = None
+
+
+def _usage_name(self) -> str:
+    """A positional argument in usage lines as the README writes it: ``SCENARIO``, ``[NAME]``, ``FILES...``
+    (typer 0.29 writes ``{scenario}``)."""
+    name = self.metavar if self.metavar is not None else self.name.upper()
+    name = name if self.required else f"[{name}]"
+    return name + ("..." if self.nargs != 1 else "")
+
+
+typer.core.TyperArgument._usage_display_name = _usage_name  # checked with the typer range in pyproject.toml
+
 app = typer.Typer(help="Co-simulation of multi-agent containment control: FMU plants, controllers over "
                        "Zenoh, MCAP logs.", no_args_is_help=True, add_completion=False,
-                  pretty_exceptions_enable=False)
+                  pretty_exceptions_enable=False, rich_markup_mode=HELP_MARKUP)
 
 
 class Mode(str, Enum):
@@ -71,17 +86,22 @@ def run(
     t_end: Optional[float] = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
     step: Optional[float] = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
-                                            help="progress bar (default: only on a terminal)"),
-    connect: Optional[list[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to"),
-    listen: Optional[list[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) to listen on"),
-    group_size: Optional[int] = typer.Option(None, "--group-size", help="nodes hosted per worker process"),
-    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
-    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="real-time factor for --pacing realtime"),
+                                            help="progress bar (default: only on a terminal; without one, a line "
+                                                 "at the start, every 10 % and at the end)"),
+    connect: Optional[list[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to, e.g. "
+                                                "tcp/HOST:7447"),
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) the scheduler listens "
+                                               "on (default: the scenario's [network] listen)"),
+    group_size: Optional[int] = typer.Option(None, "--group-size", help="plant and controller nodes hosted per "
+                                             "worker process (default: the scenario's, 1 = a process each)"),
+    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap (as fast as the slowest node) | realtime"),
+    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="with --pacing realtime: simulated "
+                                              "seconds per wall-clock second (2 = twice as fast)"),
     heartbeat_timeout: Optional[float] = typer.Option(None, "--heartbeat-timeout", help=_node_help("HEARTBEAT")),
     lease: Optional[float] = typer.Option(None, "--lease", help=_node_help("LEASE")),
     step_timeout: Optional[float] = typer.Option(None, "--step-timeout", help=_node_help("STEP")),
     stall_timeout: Optional[float] = typer.Option(None, "--stall-timeout", help=_node_help("STALL")),
-    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="seconds for every node to be "
+    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to be "
                                                     "alive and ready (default: the scenario's network.startup_timeout, else "
                                                     "120 + 2 per process)"),
     live: Optional[str] = typer.Option(None, "--live", is_flag=False, flag_value="127.0.0.1:8765",
@@ -127,8 +147,9 @@ def run(
         fail(f"terminated (SIGTERM); the log written so far is in {out}", 143)
     except runstop.LogWriteError as exc:
         fail(str(exc), 1)
-    except KeyboardInterrupt:
-        fail(f"interrupted; {_log_kept(out)}", 130)
+    except KeyboardInterrupt as exc:
+        at = getattr(exc, "step", None)  # the in-process runner says where it stopped
+        fail(f"interrupted{'' if at is None else f' at step {at}'}; {_log_kept(out)}", 130)
     except (PlantError, RuntimeError, ValueError) as exc:
         fail(f"{exc} ({_log_kept(out)})", 1)
     finally:
@@ -139,8 +160,10 @@ def run(
     if as_json:
         typer.echo(json.dumps(result.to_json(), default=_jsonable))
     else:
-        typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s ({result.steps / max(result.wall_s, 1e-9):,.0f}"
-                   f" steps/s), log {result.log_path}")
+        stats = getattr(result, "stats", None)  # distributed: start-up and stepping apart
+        rate = (f"start-up {stats.startup_s:.1f} s, then {stats.steps_per_s:,.0f} steps/s" if stats is not None
+                else f"{result.steps / max(result.wall_s, 1e-9):,.0f} steps/s")
+        typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s ({rate}), log {result.log_path}")
         for name, dist in result.hull_distance_final.items():
             typer.echo(f"  follower {name}: distance to the leaders' hull at t_end = {dist:.3e}")
 

@@ -379,7 +379,7 @@ def run_distributed(
                 launcher.spawn(name, node_args(name, plants, ctrls, run_id, per_proc[name], base_dir,
                                                startup_timeout=tmo.startup) + nice)
         t_start = time.perf_counter()
-        sched.wait_ready(tmo.startup)
+        sched.wait_ready(tmo.startup, progress)
         stats.startup_s = time.perf_counter() - t_start
         recorder.register()
         if on_started is not None:
@@ -432,8 +432,9 @@ def run_distributed(
                     k_fail = k_done + 1 if k_fail is None else k_fail
                     kind = "stop" if isinstance(failure, KeyboardInterrupt) else "fault"
                     msg = runstop.interrupt_reason(failure) if isinstance(failure, KeyboardInterrupt) else str(failure)
+                    extra = {"reason": "interrupted"} if kind == "stop" else {"node": getattr(failure, "node", None)}
                     log.event(max(k_done, 0) * h_ns, kind, f"run stopped at step {k_fail}: {msg}",
-                              node=getattr(failure, "node", None), step=k_fail, last_complete_step=k_done)
+                              step=k_fail, last_complete_step=k_done, **extra)
                     log.set_summary({"status": "interrupted" if kind == "stop" else "failed",
                                      "failed_step": str(k_fail), "error": msg,
                                      "last_complete_step": str(k_done)})
