@@ -9,19 +9,22 @@ same operations in the same order, so the two logs agree to round-off.
 from __future__ import annotations
 
 import math
+import operator
 import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from controllers.laws import AgentLaw
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
 from cosim import runstop
-from cosim.log.writer import RunLogWriter
-from cosim.plants.base import Plant
+from cosim.log.writer import LogTap, RunLogWriter
+from cosim.plants.base import Plant, PlantTerminated
+from cosim.progress import StepProgress
 from cosim.result import RunResult, final_summary
 from cosim.scenario import ADAPTIVE_LAWS, Scenario
 
@@ -78,51 +81,81 @@ class _Agent:
 
 
 class SignalRecorder:
-    """Registers the per-agent channels and writes one recorded step (an observer: only watches)."""
+    """Registers the per-agent channels and writes one recorded step (an observer: only watches).
 
-    def __init__(self, log: RunLogWriter, names: list[str], plants: dict[str, Plant], laws: dict[str, AgentLaw]):
+    Values may be tuples or arrays of floats; each channel has a precompiled writer
+    (:meth:`RunLogWriter.sample_writer`).
+    """
+
+    def __init__(self, log: RunLogWriter, names: list[str], plants: dict[str, Plant], laws: dict[str, AgentLaw],
+                 p: int | None = None):
         self.log = log
         self.ch = {}
+        self._w = {}
         for name in names:
-            chans = {sig: log.channel(name, sig) for sig in ("y", "u", "v")}
-            if plants[name].n_states:
-                chans["x"] = log.channel(name, "x")
-            if "d" in laws[name].internals():
-                chans["d"] = log.channel(name, "d")
+            plant, law = plants[name], laws[name]
+            # u is the law's command (p values), also for an autonomous leader FMU that takes no input
+            dims = {"y": plant.n_outputs, "u": p if p is not None else plant.n_inputs, "v": law.exchange_dim}
+            if plant.n_states:
+                dims["x"] = plant.n_states
+            if "d" in law.internals():
+                dims["d"] = 1
+            chans = {sig: log.channel(name, sig) for sig in dims}
             self.ch[name] = chans
+            w = {sig: log.sample_writer(chans[sig], dim) for sig, dim in dims.items()}
+            self._w[name] = (w["y"], w["u"], w["v"], w.get("x"), w.get("d"))
 
     def record(self, t_ns: int, name: str, y, u, v, x, d) -> None:
-        c = self.ch[name]
-        w = self.log.write_sample
-        w(c["y"], t_ns, y)
-        w(c["u"], t_ns, u)
-        w(c["v"], t_ns, v)
-        if x is not None and "x" in c:
-            w(c["x"], t_ns, x)
-        if d is not None and "d" in c:
-            w(c["d"], t_ns, d)
+        wy, wu, wv, wx, wd = self._w[name]
+        wy(t_ns, y)
+        wu(t_ns, u)
+        wv(t_ns, v)
+        if x is not None and wx is not None:
+            wx(t_ns, x)
+        if d is not None and wd is not None:
+            wd(t_ns, (d,))
 
 
 def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool | None = None,
                   run_id: str | None = None,
-                  on_step: Callable[[int], None] | None = None) -> RunResult:
-    """Run scenario ``s`` to its horizon in this process; write the MCAP log to ``out`` if given."""
+                  on_step: Callable[[int], None] | None = None, live: LogTap | None = None,
+                  log_finish: Sequence[Callable[[RunLogWriter], None]] = ()) -> RunResult:
+    """Run scenario ``s`` to its horizon in this process; write the MCAP log to ``out`` if given.
+
+    ``live`` (a :class:`~cosim.log.writer.LogTap`, e.g. :class:`cosim.live.LiveView`) and
+    ``log_finish`` (callbacks run as the log is finished) are handed to the log writer; both need ``out``."""
     run_id = run_id or f"{s.name}-{uuid.uuid4().hex[:8]}"
-    graph = build_graph(s)
-    design = build_design(s, graph)
-    level, advice = check_macro_step(s, design, graph)
+    # offline design on small matrices: one BLAS thread (OpenBLAS's threads cost 100x on 4 x 4 products on a
+    # busy machine; bench/bench_inprocess.py prints the BLAS in use). The stepping loop makes no BLAS calls.
+    with threadpool_limits(limits=1, user_api="blas"):
+        graph = build_graph(s)
+        design = build_design(s, graph)
+        level, advice = check_macro_step(s, design, graph)
+        laws = build_laws(s, design, graph)
     warnings = [advice] if level != "ok" else []
-    laws = build_laws(s, design, graph)
     names = s.agent_names
     every = s.log_every()
     steps, h_ns = s.steps, s.h_ns
     h = h_ns * 1e-9
     plants = build_plants(s)
+    for p in plants.values():  # e.g. plant.internal_step overriding an FMU's declaration
+        warnings += list(getattr(p, "warnings", []))
+    # FMU plants run native code in this process: flush the log every 0.25 s so that a native crash keeps
+    # everything up to the last flush, and let faulthandler name the agent (FMUPlant.step's frame name)
+    native = any(a.plant.type == "fmu" for a in s.spec.agents)
+    if native:
+        import faulthandler
+        import sys
+
+        if not faulthandler.is_enabled():
+            faulthandler.enable(file=sys.stderr)
     log = RunLogWriter(out, run_meta=run_meta(s, "inprocess", run_id, every), scenario_text=redacted_source(s),
-                       design=design.to_dict()) if out is not None else None
+                       design=design.to_dict(), flush_every_s=0.25 if native else None, tap=live,
+                       on_finish=log_finish) if out is not None else None
     wall0 = time.perf_counter()
     k = 0
     finished = False
+    bar = None
     # a diverging loop is reported by _check_finite with the agent and step; numpy's overflow warnings
     # on the way there would only be noise
     errstate = np.errstate(over="ignore", invalid="ignore")
@@ -138,33 +171,41 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         agents = [_Agent(name, plants[name], laws[name], index[name],
                          np.array([index[j] for j in laws[name].neighbors], dtype=int)) for name in names]
         n = s.model_matrices()["A"].shape[0]
-        V = np.zeros((len(names), n))  # exchanged values v_j(t_k), the only thing neighbours see
-        Y: list[np.ndarray] = [None] * len(names)  # type: ignore[list-item]
-        recorder = SignalRecorder(log, names, plants, laws) if log is not None else None
-        bar = _progress(steps, progress)
+        # the loop passes Python floats (tuples): numpy calls on 2-vectors cost more than their arithmetic
+        V: list = [(0.0,) * n] * len(names)  # exchanged values v_j(t_k), the only thing neighbours see
+        Y: list = [None] * len(names)
+        recorder = SignalRecorder(log, names, plants, laws, p=s.model_matrices()["B"].shape[1]) if log is not None else None
+        bar = StepProgress(steps, h, progress)
+        rec_wall, rec_k = 0.0, 0  # the previous timing record: compute = mean step time since then
         adaptive = s.spec.law.kind in ADAPTIVE_LAWS
         # bound methods hoisted out of the loop: this loop is the in-process speed
-        hot = [(a.index, a.neighbors, a.plant.get_outputs, a.law.exchanged, a.law.command,
-                a.plant.set_inputs, a.plant.step, a.law.advance) for a in agents]
+        hot = [(a.index, _gather(a.neighbors.tolist()), _output_values(a.plant), a.law.exchanged_values,
+                a.law.command_values, a.plant.set_inputs, a.plant.step, a.law.advance_values) for a in agents]
+        state_of = [_state_values(a.plant) for a in agents]
         for k in range(steps + 1):
             t_ns = k * h_ns
             t = t_ns * 1e-9
-            for i, _, get_outputs, exchanged, _, _, _, _ in hot:
-                y = get_outputs()
+            for i, _, output_values, exchanged, _, _, _, _ in hot:
+                y = output_values()
                 Y[i] = y
                 V[i] = exchanged(y)
             sample = k % every == 0 or k == steps  # recorded (with a log) and checked for divergence
             record = sample and recorder is not None
             if sample:
-                U = [command(t, Y[i], V[nb]) for i, nb, _, _, command, _, _, _ in hot]
+                U = [command(t, Y[i], gather(V)) for i, gather, _, _, command, _, _, _ in hot]
                 for a, u in zip(agents, U):
-                    x = a.plant.get_state()
+                    x = state_of[a.index]()
                     d = a.law.internals().get("d") if adaptive else None
                     _check_finite(a.name, k, t, Y[a.index], u, x, d)
                     if record:
                         recorder.record(t_ns, a.name, Y[a.index], u, V[a.index], x, d)
                 if record:
-                    log.write_timing(t_ns, k, time.perf_counter() - wall0, 0.0, 0.0)
+                    # compute: mean wall time per macro step since the previous record; lateness: NaN
+                    # (not measured: this runner has no deadlines)
+                    now = time.perf_counter() - wall0
+                    log.write_timing(t_ns, k, now, (now - rec_wall) / (k - rec_k) if k > rec_k else math.nan,
+                                     math.nan)
+                    rec_wall, rec_k = now, k
                 if k == steps:
                     break
                 for (i, _, _, _, _, set_inputs, step, advance), u in zip(hot, U):
@@ -172,21 +213,21 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                     step(t_ns, h_ns)
                     advance(h, Y[i], u)
             else:
-                for i, nb, _, _, command, set_inputs, step, advance in hot:
+                for i, gather, _, _, command, set_inputs, step, advance in hot:
                     y = Y[i]
-                    u = command(t, y, V[nb])
+                    u = command(t, y, gather(V))
                     set_inputs(u)
                     step(t_ns, h_ns)
                     advance(h, y, u)
-            if bar is not None and k % 1000 == 0:
-                bar.update(min(1000, steps - bar.n))
-                bar.set_postfix_str(f"t={t:.3f}s", refresh=False)
+            if k % 1000 == 999:  # step k done: the plants are at t_{k+1}
+                bar.update(k + 1)
             if on_step is not None:
                 on_step(k)
-        if bar is not None:
-            bar.close()
+        bar.update(steps)
+        bar.close()
         wall = time.perf_counter() - wall0
-        states = {a.name: (a.plant.get_state() if a.plant.n_states else Y[a.index]) for a in agents}
+        states = {a.name: (a.plant.get_state() if a.plant.n_states else np.asarray(Y[a.index], dtype=float))
+                  for a in agents}
         gains = {a.name: float(a.law.internals()["d"]) for a in agents if "d" in a.law.internals()}
         final, distance = final_summary(states, gains, s.followers, s.leaders)
         result = RunResult(steps=steps, wall_s=wall, final=final, hull_distance_final=distance,
@@ -197,18 +238,44 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                              "hull_distance_final": repr(distance)})
         finished = True
         return result
+    except PlantTerminated as exc:  # an FMU asked to end the run: not a failure; the log stays complete
+        if bar is not None:
+            bar.update(k)
+            bar.close("terminated")
+        wall = time.perf_counter() - wall0
+        message = f"run ended at step {k} (t = {exc.t:.9g} s): {exc}"
+        states = {a.name: Y[a.index] for a in agents}
+        final, distance = final_summary(states, {}, s.followers, s.leaders)
+        if log is not None:
+            log.event(k * h_ns, "terminated", message, agent=exc.agent)
+            log.set_summary({"steps": str(k), "wall_s": repr(wall), "status": "terminated", "agent": exc.agent,
+                             "t_terminated": repr(exc.t), "hull_distance_final": repr(distance)})
+        return RunResult(steps=k, wall_s=wall, final=final, hull_distance_final=distance,
+                         log_path=None if out is None else str(out), mode="inprocess", run_id=run_id,
+                         warnings=warnings + [message])
     except BaseException as exc:
+        # steps 0 .. k-1 are done (step k was in progress): what the progress display shows
+        interrupted = isinstance(exc, KeyboardInterrupt)
+        if bar is not None:
+            bar.update(k)
+            bar.close("interrupted" if interrupted else "failed")
+        if interrupted:
+            exc.step = k  # type: ignore[attr-defined]  # for the CLI's message
         exc = runstop.as_write_error(exc, out)  # issue 9: a full disk is named, not a traceback
         if log is not None and not isinstance(exc, runstop.LogWriteError):
             t_fail = k * h_ns
             try:
-                if isinstance(exc, KeyboardInterrupt):  # Ctrl-C and SIGTERM
+                if interrupted:  # Ctrl-C and SIGTERM: the same event and summary as a distributed run's
                     why = runstop.interrupt_reason(exc)
-                    log.event(t_fail, "stop", f"run stopped at step {k}: {why}", step=k)
-                    log.set_summary({"status": "interrupted", "failed_step": str(k), "error": why})
+                    log.event(t_fail, "stop", f"run stopped at step {k}: {why}", reason="interrupted", step=k,
+                              last_complete_step=k - 1)
+                    log.set_summary({"status": "interrupted", "failed_step": str(k), "error": why,
+                                     "last_complete_step": str(k - 1)})
                 else:
-                    log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}")
-                    log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc)})
+                    log.event(t_fail, "fault", f"run stopped at step {k}: {type(exc).__name__}: {exc}", step=k,
+                              last_complete_step=k - 1)
+                    log.set_summary({"status": "failed", "failed_step": str(k), "error": str(exc) or type(exc).__name__,
+                                     "last_complete_step": str(k - 1)})
             except OSError as write_exc:
                 exc = runstop.as_write_error(write_exc, out)
         if isinstance(exc, runstop.LogWriteError):
@@ -226,17 +293,43 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
 def _check_finite(agent: str, k: int, t: float, y, u, x, d) -> None:
     # one sum per signal: it is non-finite exactly when an entry is (or the loop overflowed)
     for sig, val in (("y", y), ("u", u), ("x", x)):
-        if val is not None and not math.isfinite(val.sum()):
+        if val is not None and not math.isfinite(sum(val)):
             raise DivergenceError(f"agent {agent}: {sig} is not finite at step {k} (t = {t:g} s): the loop "
                                   "diverged (macro step too large for the law's gain?)")
     if d is not None and not math.isfinite(d):
         raise DivergenceError(f"agent {agent}: adaptive gain d is not finite at step {k} (t = {t:g} s)")
 
 
-def _progress(total: int, enabled: bool | None):
-    """tqdm with ``disable=None`` turns itself off without a terminal (CI, pipes)."""
-    if enabled is False:
-        return None
-    from tqdm.auto import tqdm
+def _gather(idx: list[int]) -> Callable[[list], tuple]:
+    """``V -> (V[j] for j in idx)`` as one C call (the neighbours' exchanged values, in law order)."""
+    if not idx:  # a leader
+        return lambda V: ()
+    if len(idx) == 1:
+        j = idx[0]
+        return lambda V: (V[j],)
+    return operator.itemgetter(*idx)
 
-    return tqdm(total=total, unit="step", disable=None if enabled is None else not enabled, leave=False)
+
+def _output_values(plant: Plant) -> Callable[[], object]:
+    """The plant's outputs as Python floats: its tuple fast path if it has one, else the Plant API's array
+    as a list (the laws' arithmetic then stays on floats, not numpy scalars)."""
+    fast = getattr(plant, "output_values", None)
+    if fast is not None:
+        return fast
+    get = plant.get_outputs
+    return lambda: get().tolist()
+
+
+def _state_values(plant: Plant) -> Callable[[], object]:
+    if not plant.n_states:
+        return lambda: None
+    fast = getattr(plant, "state_values", None)
+    if fast is not None:
+        return fast
+    get = plant.get_state
+
+    def state() -> list[float] | None:
+        x = get()
+        return None if x is None else np.asarray(x, dtype=float).tolist()
+
+    return state

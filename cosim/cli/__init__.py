@@ -12,9 +12,24 @@ from typing import Optional
 import numpy as np
 import typer
 
+# Help texts are plain text (no Rich markup): units are written as "[s]", which Rich would take for a
+# markup tag and drop; plain help also shows flags without a "<bool>" value and degrades to any terminal.
+HELP_MARKUP = None
+
+
+def _usage_name(self) -> str:
+    """A positional argument in usage lines as the README writes it: ``SCENARIO``, ``[NAME]``, ``FILES...``
+    (typer 0.29 writes ``{scenario}``)."""
+    name = self.metavar if self.metavar is not None else self.name.upper()
+    name = name if self.required else f"[{name}]"
+    return name + ("..." if self.nargs != 1 else "")
+
+
+typer.core.TyperArgument._usage_display_name = _usage_name  # checked with the typer range in pyproject.toml
+
 app = typer.Typer(help="Co-simulation of multi-agent containment control: FMU plants, controllers over "
                        "Zenoh, MCAP logs.", no_args_is_help=True, add_completion=False,
-                  pretty_exceptions_enable=False)
+                  pretty_exceptions_enable=False, rich_markup_mode=HELP_MARKUP)
 
 
 class Mode(str, Enum):
@@ -39,6 +54,11 @@ def load_or_exit(path: Path, t_end: float | None = None, step: float | None = No
 
 def default_log_path(name: str) -> Path:
     return Path("logs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+
+
+def _log_kept(out: Path) -> str:
+    """Where the log is -- only if one was written (a run can fail before its log is created)."""
+    return f"the log written so far is in {out}" if out.exists() else "no log was written"
 
 
 def _jsonable(obj):
@@ -66,73 +86,114 @@ def run(
     t_end: Optional[float] = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
     step: Optional[float] = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
-                                            help="progress bar (default: only on a terminal)"),
-    connect: Optional[list[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to"),
-    listen: Optional[list[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) to listen on"),
-    group_size: Optional[int] = typer.Option(None, "--group-size", help="nodes hosted per worker process"),
-    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
-    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="real-time factor for --pacing realtime"),
+                                            help="progress bar (default: only on a terminal; without one, a line "
+                                                 "at the start, every 10 % and at the end)"),
+    connect: Optional[list[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to, e.g. "
+                                                "tcp/HOST:7447"),
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) the scheduler listens "
+                                               "on (default: the scenario's [network] listen)"),
+    group_size: Optional[int] = typer.Option(None, "--group-size", help="plant and controller nodes hosted per "
+                                             "worker process (default: the scenario's, 1 = a process each)"),
+    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap (as fast as the slowest node) | realtime"),
+    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="with --pacing realtime: simulated "
+                                              "seconds per wall-clock second (2 = twice as fast)"),
     heartbeat_timeout: Optional[float] = typer.Option(None, "--heartbeat-timeout", help=_node_help("HEARTBEAT")),
     lease: Optional[float] = typer.Option(None, "--lease", help=_node_help("LEASE")),
     step_timeout: Optional[float] = typer.Option(None, "--step-timeout", help=_node_help("STEP")),
     stall_timeout: Optional[float] = typer.Option(None, "--stall-timeout", help=_node_help("STALL")),
-    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="seconds for every node to be "
+    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to be "
                                                     "alive and ready (default: the scenario's network.startup_timeout, else "
                                                     "120 + 2 per process)"),
+    live: Optional[str] = typer.Option(None, "--live", is_flag=False, flag_value="127.0.0.1:8765",
+                                       metavar="[HOST:PORT]",
+                                       help="serve the run to Foxglove over WebSocket while it runs "
+                                            "(default 127.0.0.1:8765; docs/FOXGLOVE.md)"),
+    live_rate: float = typer.Option(50.0, "--live-rate", help="live view: steps served per second"),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
+    from cosim.analysis.metrics import write_metrics
     from cosim.build import StepSizeError
+    from cosim.fmu.stdio import StdoutToStderr
+    from cosim.paths import OutputPathError, check_output_file
     from cosim.plants.base import PlantError
 
     s = load_or_exit(scenario, t_end, step)
     out = out or default_log_path(s.name)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        check_output_file(out, "LOG")
+    except OutputPathError as exc:
+        fail(str(exc))
     from cosim import runstop
 
     runstop.handle_sigterm()  # issue 9: SIGTERM ends the run like Ctrl-C (exit 143)
+    view = _start_live(s, live, live_rate) if live is not None else None
     try:
-        if mode is Mode.inprocess:
-            from cosim.inprocess import run_inprocess
+        with StdoutToStderr():  # what FMUs print goes to stderr: stdout is the run's summary (--json) only
+            if mode is Mode.inprocess:
+                from cosim.inprocess import run_inprocess
 
-            result = run_inprocess(s, out=out, progress=progress)
-        else:
-            from cosim.runtime import run_distributed
+                result = run_inprocess(s, out=out, progress=progress, live=view, log_finish=[write_metrics])
+            else:
+                from cosim.runtime import run_distributed
 
-            result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
-                                     group_size=group_size, pacing=pacing, rt_factor=rt_factor,
-                                     heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
-                                     stall_timeout=stall_timeout, startup_timeout=startup_timeout)
+                result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
+                                         group_size=group_size, pacing=pacing, rt_factor=rt_factor,
+                                         heartbeat_timeout=heartbeat_timeout, lease=lease,
+                                         step_timeout=step_timeout, stall_timeout=stall_timeout,
+                                         startup_timeout=startup_timeout, live=view, log_finish=[write_metrics])
     except StepSizeError as exc:
         fail(str(exc))
     except runstop.Terminated:
         fail(f"terminated (SIGTERM); the log written so far is in {out}", 143)
     except runstop.LogWriteError as exc:
         fail(str(exc), 1)
-    except KeyboardInterrupt:
-        fail(f"interrupted; the log written so far is in {out}", 130)
+    except KeyboardInterrupt as exc:
+        at = getattr(exc, "step", None)  # the in-process runner says where it stopped
+        fail(f"interrupted{'' if at is None else f' at step {at}'}; {_log_kept(out)}", 130)
     except (PlantError, RuntimeError, ValueError) as exc:
-        fail(f"{exc} (the log written so far is in {out})", 1)
+        fail(f"{exc} ({_log_kept(out)})", 1)
+    finally:
+        if view is not None:
+            view.stop()
     for w in result.warnings:
         typer.echo(f"cosim: warning: {w}", err=True)
     if as_json:
         typer.echo(json.dumps(result.to_json(), default=_jsonable))
     else:
-        typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s ({result.steps / max(result.wall_s, 1e-9):,.0f}"
-                   f" steps/s), log {result.log_path}")
+        stats = getattr(result, "stats", None)  # distributed: start-up and stepping apart
+        rate = (f"start-up {stats.startup_s:.1f} s, then {stats.steps_per_s:,.0f} steps/s" if stats is not None
+                else f"{result.steps / max(result.wall_s, 1e-9):,.0f} steps/s")
+        typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s ({rate}), log {result.log_path}")
         for name, dist in result.hull_distance_final.items():
             typer.echo(f"  follower {name}: distance to the leaders' hull at t_end = {dist:.3e}")
+
+
+def _start_live(s, address: str, rate: float):
+    """The live view of ``cosim run --live`` (cosim/live), started before the run; exit 2 if it cannot."""
+    from cosim.live import LiveView, LiveViewError, parse_address
+
+    try:
+        host, port = parse_address(address)
+        view = LiveView.for_scenario(s, host, port, rate_hz=rate)
+    except LiveViewError as exc:
+        fail(str(exc))
+    typer.echo(f"cosim: live view on {view.url} (Foxglove: Open connection > Foxglove WebSocket)", err=True)
+    return view
 
 
 @app.command()
 def design(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     as_json: bool = typer.Option(False, "--json", help="print everything as JSON"),
+    t_end: Optional[float] = typer.Option(None, "--t-end", help="override the horizon [s] (the design does not "
+                                          "depend on it: gamma_j bounds the leaders' inputs over all time)"),
+    step: Optional[float] = typer.Option(None, "--step", help="override the macro step [s] for the step check"),
 ) -> None:
     """Graph analysis (Assumption 1, L1, hull weights) and every designed quantity of a scenario."""
     from controllers.errors import ControlError
     from cosim.build import build_design, build_graph, check_macro_step
 
-    s = load_or_exit(scenario)
+    s = load_or_exit(scenario, t_end, step)
     try:
         graph = build_graph(s)
         d = build_design(s, graph)
@@ -162,7 +223,8 @@ def _register_groups() -> None:
     import importlib
 
     node_process = sys.argv[1:2] == ["node"] and sys.argv[2:3] in (["plant"], ["controller"], ["worker"])
-    for module in ("node_cmd",) if node_process else ("fmu_cmd", "analysis_cmd", "node_cmd", "protocol_cmd"):
+    for module in ("node_cmd",) if node_process else ("fmu_cmd", "analysis_cmd", "node_cmd", "live_cmd", "study_cmd",
+                                                      "protocol_cmd"):
         try:
             mod = importlib.import_module(f"cosim.cli.{module}")
         except ModuleNotFoundError as exc:

@@ -41,14 +41,26 @@ def analyze_cmd(
     as_json: bool = typer.Option(False, "--json", help="print the analysis as JSON"),
     plots: Optional[Path] = typer.Option(None, "--plots", help="write the figures (PNG) into this directory"),
     html: Optional[Path] = typer.Option(None, "--html", help="write a self-contained HTML report"),
-    tol: float = typer.Option(DEFAULT_TOL, "--tol", help="tolerance band for the hull distance / ||xi||"),
+    tol: float = typer.Option(DEFAULT_TOL, "--tol", help="tolerance band for the hull distance and ||xi|| (in the state's units)"),
     transient: Optional[float] = typer.Option(
-        None, "--transient", help="seconds excluded from post-transient maxima (default 20% of the horizon)"
+        None, "--transient", help="time excluded from the post-transient maxima [s] (default: 20 % of the horizon)"
     ),
+    write_back: bool = typer.Option(False, "--write-back",
+                                    help="add the containment metrics to the log as /metrics/... channels"),
 ) -> None:
     """Containment error, hull distances, gains, bounds, timing and events of a run."""
     from cosim.analysis.containment import analyze, format_text, load_run
+    from cosim.paths import OutputPathError, check_output_dir, check_output_file
 
+    try:
+        if plots is not None:
+            check_output_dir(plots, "PLOTS")
+        if html is not None:
+            check_output_file(html, "HTML")
+        if write_back:
+            check_output_file(log, "LOG", create_parents=False)
+    except OutputPathError as exc:
+        _fail(str(exc))
     rl = _read(log)
     try:
         run = load_run(rl)
@@ -67,6 +79,15 @@ def analyze_cmd(
             from cosim.analysis.report import write_html
 
             typer.echo(f"wrote {write_html(run, html, a, pngs)}", err=True)
+    if write_back:
+        from cosim.analysis.metrics import write_back as add_metrics
+        from cosim.log import LogError
+
+        try:
+            topics = add_metrics(log)
+        except (LogError, ValueError) as exc:
+            _fail(str(exc))
+        typer.echo(f"wrote {len(topics)} metric channels into {log}", err=True)
     if as_json:
         typer.echo(json.dumps(a.to_dict()))
     else:
@@ -83,6 +104,12 @@ def export_cmd(
 
     if (csv is None) == (parquet is None):
         _fail("give exactly one of --csv DIR or --parquet DIR")
+    from cosim.paths import OutputPathError, check_output_dir
+
+    try:
+        check_output_dir(csv if csv is not None else parquet, "CSV" if csv is not None else "PARQUET")
+    except OutputPathError as exc:
+        _fail(str(exc))
     rl = _read(log)
     _warn(rl.warnings)
     try:
@@ -96,8 +123,8 @@ def export_cmd(
 def compare_cmd(
     a: Path = typer.Argument(..., help="first MCAP log"),
     b: Path = typer.Argument(..., help="second MCAP log"),
-    atol: float = typer.Option(1e-9, "--atol", help="absolute tolerance"),
-    rtol: float = typer.Option(1e-9, "--rtol", help="relative tolerance (of max(|a|, |b|))"),
+    atol: float = typer.Option(1e-9, "--atol", help="absolute tolerance (in each signal's units)"),
+    rtol: float = typer.Option(1e-9, "--rtol", help="relative tolerance (a fraction of max(|a|, |b|))"),
     as_json: bool = typer.Option(False, "--json", help="print the comparison as JSON"),
     common_times: bool = typer.Option(
         False, "--common-times", help="compare only the common time stamps (do not fail on the others)"
@@ -117,8 +144,9 @@ def replay_cmd(
     log: Path = typer.Argument(..., help="MCAP run log"),
     agent: str = typer.Option(..., "--agent", help="the agent whose controller is replayed"),
     as_json: bool = typer.Option(False, "--json", help="print the result as JSON"),
-    mode: str = typer.Option("auto", "--mode", help="auto | free | per-step"),
-    atol: float = typer.Option(1e-9, "--atol", help="absolute tolerance for a match"),
+    mode: str = typer.Option("auto", "--mode", help="auto | free (the law runs on its own state) | per-step "
+                             "(restarted from the recorded state at every step)"),
+    atol: float = typer.Option(1e-9, "--atol", help="absolute tolerance for a match (in the command's units)"),
 ) -> None:
     """Re-run one agent's law on the recorded inputs; exit 0 match, 1 differ, 2 error."""
     from cosim.analysis.replay import ReplayError, format_text, replay

@@ -24,33 +24,38 @@ node_app = typer.Typer(help="Run one participant (plant, controller, worker, sch
 scenario_app = typer.Typer(help="Scenario tools.", no_args_is_help=True, add_completion=False)
 
 # the failure detector's knobs (docs/PROTOCOL.md, Failure semantics); shared with `cosim run`
-HELP_HEARTBEAT = ("seconds a process's heartbeats may lag behind the other processes' before it is called not "
+HELP_HEARTBEAT = ("[s] how long a process's heartbeats may lag behind the other processes' before it is called not "
                   "responding (default: the scenario's network.heartbeat_timeout, else 10)")
-HELP_LEASE = "Zenoh link lease in seconds: a link silent this long is closed (default: the scenario's network.lease, else 10)"
-HELP_STEP = ("seconds one step may compute while its process keeps responding before the node is called hung "
+HELP_LEASE = "Zenoh link lease [s]: a link silent this long is closed (default: the scenario's network.lease, else 10)"
+HELP_STEP = ("[s] how long one step may compute while its process keeps responding before the node is called hung "
              "(default: the scenario's network.step_timeout, else 2)")
-HELP_STALL = ("seconds with no node progressing and none computing before the run is called stalled "
+HELP_STALL = ("[s] how long with no node progressing and none computing before the run is called stalled "
               "(default: the scenario's network.stall_timeout, else 30)")
 
 _CONNECT = typer.Option(..., "--connect", help="Zenoh endpoint of the run's scheduler, e.g. tcp/HOST:7447")
 _RUN_ID = typer.Option(..., "--run-id", help="the run id the scheduler printed")
 
 # options shared by every node command (one definition each)
-_LISTEN = typer.Option(None, "--listen")
-_USER = typer.Option(None, "--user")
-_PASSWORD_ENV = typer.Option(None, "--password-env")
-_TLS_ROOT_CA = typer.Option(None, "--tls-root-ca")
-_TLS_CERT = typer.Option(None, "--tls-certificate")
-_TLS_KEY = typer.Option(None, "--tls-private-key")
-_LEASE_MS = typer.Option(None, "--lease-ms")
+_LISTEN = typer.Option(None, "--listen", help="Zenoh endpoint(s) this node listens on, e.g. tcp/127.0.0.1:7448 "
+                       "(with --peer)")
+_USER = typer.Option(None, "--user", help="Zenoh user name (user/password authentication, with --password-env)")
+_PASSWORD_ENV = typer.Option(None, "--password-env", help="name of the environment variable that holds the "
+                             "Zenoh password (never given on the command line)")
+_TLS_ROOT_CA = typer.Option(None, "--tls-root-ca", help="PEM file of the CA that signed the scheduler's TLS "
+                            "certificate (for tls/ endpoints)")
+_TLS_CERT = typer.Option(None, "--tls-certificate", help="PEM certificate of this node (mutual TLS)")
+_TLS_KEY = typer.Option(None, "--tls-private-key", help="PEM private key of --tls-certificate")
+_LEASE_MS = typer.Option(None, "--lease-ms", help="Zenoh session lease [ms]: a session silent this long is "
+                         "dropped (default: the run's)")
 _PEER = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh topology, started by "
                      "the launcher) instead of a client of the hub")
-_BASE_DIR = typer.Option(None, "--base-dir")
+_BASE_DIR = typer.Option(None, "--base-dir", help="directory the scenario's relative FMU paths are resolved "
+                         "against (default: the scenario file's)")
 _PARENT_PID = typer.Option(None, "--parent-pid", hidden=True)
 _NICE = typer.Option(0, "--nice", hidden=True)
 _CONFIG_TIMEOUT = typer.Option(None, "--config-timeout", hidden=True)  # old name of --startup-timeout
 _NODE_STARTUP_TIMEOUT = typer.Option(
-    None, "--startup-timeout", help="seconds to keep trying to reach the scheduler, get the run configuration "
+    None, "--startup-timeout", help="[s] how long to keep trying to reach the scheduler, get the run configuration "
     "and see the partner nodes (default 600; launched nodes get the scheduler's start-up time-out)")
 DEFAULT_NODE_STARTUP_S = 600.0
 # issue 9: the run secret (message integrity, docs/DISTRIBUTED.md); never on the command line itself
@@ -126,14 +131,14 @@ def plant(
     run_id: str = _RUN_ID,
     connect: List[str] = _CONNECT,
     listen: Optional[List[str]] = _LISTEN,
-    user: Optional[str] = typer.Option(None, "--user", help="Zenoh user name (user/password auth)"),
-    password_env: Optional[str] = typer.Option(None, "--password-env", help="environment variable holding the password"),
+    user: Optional[str] = _USER,
+    password_env: Optional[str] = _PASSWORD_ENV,
     tls_root_ca: Optional[str] = _TLS_ROOT_CA,
     tls_certificate: Optional[str] = _TLS_CERT,
     tls_private_key: Optional[str] = _TLS_KEY,
     lease_ms: Optional[int] = _LEASE_MS,
     peer: bool = _PEER,
-    base_dir: Optional[str] = typer.Option(None, "--base-dir", help="directory FMU paths are relative to"),
+    base_dir: Optional[str] = _BASE_DIR,
     parent_pid: Optional[int] = _PARENT_PID,
     nice: int = _NICE,
     secret_file: Optional[str] = _SECRET_FILE,
@@ -212,19 +217,22 @@ def worker(
 def scheduler(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="MCAP log (default logs/NAME-TIME.mcap)"),
-    listen: Optional[List[str]] = typer.Option(None, "--listen", help="endpoint(s) to listen on, e.g. tcp/0.0.0.0:7447"),
-    connect: Optional[List[str]] = typer.Option(None, "--connect", help="endpoint(s) to connect to"),
+    listen: Optional[List[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) to listen on, e.g. "
+                                               "tcp/0.0.0.0:7447 (default: the scenario's [network] listen)"),
+    connect: Optional[List[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to"),
     external: bool = typer.Option(False, "--external/--launch",
                                   help="wait for nodes started by hand instead of launching them"),
     run_id: Optional[str] = typer.Option(None, "--run-id", help="run id (default: NAME-random)"),
-    t_end: Optional[float] = typer.Option(None, "--t-end"),
-    step: Optional[float] = typer.Option(None, "--step"),
-    group_size: Optional[int] = typer.Option(None, "--group-size"),
-    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap | realtime"),
-    rt_factor: Optional[float] = typer.Option(None, "--rt-factor"),
+    t_end: Optional[float] = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
+    step: Optional[float] = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
+    group_size: Optional[int] = typer.Option(None, "--group-size", help="plant and controller nodes hosted per "
+                                             "worker process (default: the scenario's, 1 = a process each)"),
+    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap (as fast as the slowest node) | realtime"),
+    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="with --pacing realtime: simulated "
+                                              "seconds per wall-clock second (2 = twice as fast)"),
     user: Optional[str] = _USER,
     password_env: Optional[str] = _PASSWORD_ENV,
-    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="seconds for every node to "
+    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to "
                                                     "be alive and ready (default: the scenario's network.startup_timeout, else 600 "
                                                     "with --external)"),
     heartbeat_timeout: Optional[float] = typer.Option(None, "--heartbeat-timeout", help=HELP_HEARTBEAT),
@@ -253,6 +261,13 @@ def scheduler(
     password = os.environ.get(password_env) if password_env else None
     rid = run_id or _run_id(s.name)
     out = out or Path("logs") / f"{s.name}-{_time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    from cosim.paths import OutputPathError, check_output_file
+
+    try:
+        check_output_file(out, "LOG")
+    except OutputPathError as exc:
+        typer.echo(f"cosim: error: {exc}", err=True)
+        raise typer.Exit(2)
     if external and secret_file is None:
         secret_file = Path(f"{rid}.secret")
 
@@ -300,7 +315,13 @@ def generate(
 ) -> None:
     """Write a scenario of the paper's agents (A, B of the example) on a random graph satisfying Assumption 1."""
     from cosim.generate import generate_scenario
+    from cosim.paths import OutputPathError, check_output_file
 
+    try:
+        check_output_file(out, "SCENARIO")
+    except OutputPathError as exc:
+        typer.echo(f"cosim: error: {exc}", err=True)
+        raise typer.Exit(2)
     text = generate_scenario(followers, leaders, seed=seed, law=law, t_end=t_end, step=step,
                              extra_edges=extra_edges, kappa=kappa, step_check=step_check)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -78,14 +78,18 @@ def choose_kind(md, interface: Interface, owner: str) -> str:
 
 
 _ONCE_PER_PROCESS: dict[str, str] = {}  # guid -> owner, for canBeInstantiatedOnlyOncePerProcess FMUs
+# exporter runtime of the Python FMUs loaded in this process: package -> (version, first owner); kept for
+# the life of the process (a Python FMU's module is never unloaded)
+_PYTHON_RUNTIMES: dict[str, tuple[str, str]] = {}
 
 
 class FMUInstance:
     """One FMU instance with its own extracted copy. See the module docstring."""
 
     def __init__(self, path: str | Path, owner: str, interface: Interface = "auto",
-                 work_dir: str | Path | None = None, md=None) -> None:
+                 work_dir: str | Path | None = None, md=None, event_mode: bool = False) -> None:
         self.owner = str(owner)
+        self.event_mode = bool(event_mode)  # FMI 3 CS: instantiate with eventModeUsed (Event Mode after init)
         self.path = Path(path)
         self.c: int | None = None
         self.broken: str | None = None
@@ -142,6 +146,9 @@ class FMUInstance:
         cls = {(2, "CS"): fmi2.FMU2Slave, (2, "ME"): fmi2.FMU2Model,
                (3, "CS"): fmi3.FMU3Slave, (3, "ME"): fmi3.FMU3Model}[(self.fmi, self.kind)]
         self._python_fmu = (self._dir / "resources" / "slavemodule.txt").is_file()
+        runtime = self._python_runtime() if self._python_fmu else None
+        if runtime is not None:
+            self._check_python_runtime(*runtime)
         cwd = os.getcwd()
         try:
             self._lib = cls(guid=self.md.guid, unzipDirectory=str(self._dir), modelIdentifier=ident,
@@ -153,6 +160,37 @@ class FMUInstance:
         finally:
             os.chdir(cwd)  # FMPy changes into the binaries folder and does not come back when loading fails
         self.fn: dict[str, Any] = self._lib._functions
+        if runtime is not None:
+            _PYTHON_RUNTIMES.setdefault(runtime[0], (runtime[1], self.owner))
+
+    def _python_runtime(self) -> tuple[str, str] | None:
+        """(package, version) of the exporter runtime a Python FMU ships in resources/ (pythonfmu, pythonfmu3)."""
+        import re
+
+        for pkg in ("pythonfmu", "pythonfmu3"):
+            vfile = self._dir / "resources" / pkg / "_version.py"
+            if vfile.is_file():
+                m = re.search(r"__version__\s*=\s*['\"]([^'\"]+)['\"]", vfile.read_text(errors="replace"))
+                return pkg, (m.group(1) if m else "unknown")
+        return None
+
+    def _check_python_runtime(self, pkg: str, version: str) -> None:
+        """Python FMUs import their exporter's runtime package by name into the one interpreter of the
+        process: two versions of it cannot coexist (the first one imported serves both, and breaks the
+        other). Refuse the second version, naming both and the fix."""
+        have = _PYTHON_RUNTIMES.get(pkg)
+        if have is None:
+            mod = sys.modules.get(pkg)
+            loaded = getattr(mod, "__version__", None) if mod is not None else None
+            if loaded is not None:
+                have = (str(loaded), f"this process (the installed {pkg} package)")
+        if have is not None and have[0] != version:
+            owner = have[1] if " " in have[1] else f"agent {have[1]!r}'s FMU"
+            raise PlantError(f"agent {self.owner!r}: the FMU {self.path.name} was exported by {pkg} {version}, but "
+                             f"{pkg} {have[0]} is already loaded by {owner}: Python FMUs of different {pkg} "
+                             f"versions break each other in one process. Run them in separate processes: "
+                             f"--mode distributed (with group_size = 1) or plant.isolate = true for this agent "
+                             f"(or re-export the FMUs with one {pkg} version)")
 
     def _log_message(self, status: int, category: bytes | None, message: bytes | None) -> None:
         msg = (message or b"").decode("utf-8", "replace")
@@ -190,7 +228,9 @@ class FMUInstance:
             self._callbacks = cb
             uri = (self._dir / "resources").as_uri().encode()
             kind = 1 if self.kind == "CS" else 0
-            self.c = self._instantiate_call("fmi2Instantiate", name, kind, guid, uri, byref(cb), 0, 0)
+            # loggingOn until initialisation is done: many FMUs (pythonfmu among them) say why they fail
+            # only with logging on; quiet_after_init() turns it off for stepping
+            self.c = self._instantiate_call("fmi2Instantiate", name, kind, guid, uri, byref(cb), 0, 1)
         else:
             from fmpy.fmi3 import fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
 
@@ -203,11 +243,11 @@ class FMUInstance:
                 self._iu = fmi3IntermediateUpdateCallback()
                 self._req = (c_uint * 0)()
                 self.c = self._instantiate_call("fmi3InstantiateCoSimulation", name, guid, res, c_bool(False),
-                                                c_bool(False), c_bool(False), c_bool(False), self._req, 0,
+                                                c_bool(True), c_bool(self.event_mode), c_bool(False), self._req, 0,
                                                 None, self._log3, self._iu)
             else:
                 self.c = self._instantiate_call("fmi3InstantiateModelExchange", name, guid, res, c_bool(False),
-                                                c_bool(False), None, self._log3)
+                                                c_bool(True), None, self._log3)
 
     def _instantiate_call(self, fname: str, *args) -> int:
         before = len(self.messages)
@@ -317,10 +357,20 @@ class FMUInstance:
     # ---- initialisation, reset, free --------------------------------------------------------------------
 
     def initialize(self, values: Mapping[str, Any] | None = None, tolerance: float | None = None,
-                   start_time: float = 0.0) -> None:
-        """Set ``values`` (parameters, start values) before initialisation, then initialise. For ME, run the
-        initial event iteration and enter continuous-time mode."""
+                   start_time: float = 0.0, *, structural: Mapping[str, Any] | None = None,
+                   event_values: Mapping[str, Any] | None = None) -> None:
+        """Set ``structural`` parameters in Configuration Mode (FMI 3), then ``values`` (parameters, start
+        values) before initialisation, then initialise. ``event_values`` (FMI 3) are set in Event Mode right
+        after initialisation (FMUs that take their state there). For ME, run the initial event iteration
+        and enter continuous-time mode; for CS instantiated with ``event_mode``, enter Step Mode."""
         values = dict(values or {})
+        if structural:
+            if self.fmi != 3:
+                raise PlantError(f"agent {self.owner!r}: structural parameters need an FMI 3 FMU")
+            self.call("fmi3EnterConfigurationMode", self.c)
+            for k, v in structural.items():
+                self.set_value(k, v)
+            self.call("fmi3ExitConfigurationMode", self.c)
         tol_def = tolerance is not None
         tol = float(tolerance) if tol_def else 0.0
         if self.fmi == 2:
@@ -336,6 +386,20 @@ class FMUInstance:
                       c_bool(False), 0.0)
             self.call("fmi3ExitInitializationMode", self.c)
         self.initialized = True
+        self._quiet_after_init()
+        if event_values:
+            if self.fmi != 3 or not (self.kind == "ME" or self.event_mode):
+                raise PlantError(f"agent {self.owner!r}: values in Event Mode need an FMI 3 Model Exchange FMU or "
+                                 "a Co-Simulation FMU instantiated with eventModeUsed")
+            for k, v in event_values.items():
+                self.set_value(k, v)
+        if self.kind == "CS" and self.event_mode:
+            terminate, _ = self.event_iteration()
+            if terminate:
+                self.broken = "fmi3UpdateDiscreteStates requested termination"
+                raise PlantError(f"agent {self.owner!r}: the FMU requested termination in its initial Event Mode"
+                                 f"{self._fmu_says(0)}")
+            self.call("fmi3EnterStepMode", self.c)
         self.next_event_time: float | None = None
         if self.kind == "ME":
             terminate, self.next_event_time = self.event_iteration()
@@ -345,6 +409,18 @@ class FMUInstance:
                 raise PlantError(f"agent {self.owner!r}: the FMU requested termination during the initial event "
                                  f"iteration ({fname} returned terminateSimulation = true){self._fmu_says(0)}")
             self.call(f"fmi{self.fmi}EnterContinuousTimeMode", self.c)
+
+    def _quiet_after_init(self) -> None:
+        """Debug logging off once initialised (the instance was created with loggingOn so that its failures
+        say why). Python FMUs keep it: they report a step's Python exception only with logging on."""
+        if self._python_fmu:
+            return
+        try:
+            self.call(f"fmi{self.fmi}SetDebugLogging", self.c, 0 if self.fmi == 2 else c_bool(False), 0, None,
+                      allow_discard=True)
+        except PlantError as e:  # an FMU that cannot change its logging still runs; say so
+            log.debug("%s", e)
+            self.broken = None
 
     def event_iteration(self) -> tuple[bool, float | None]:
         """ME event mode: iterate discrete states until converged. Returns (terminate, next event time)."""

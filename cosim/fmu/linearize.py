@@ -104,15 +104,24 @@ def linearize_model(fmu_path: str | Path, at: Mapping[str, Any] | None = None, *
                     inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None,
                     states: Sequence[str] | None = None, state_starts: Mapping[str, str] | None = None,
                     parameters: Mapping[str, Any] | None = None, interface: Literal["auto", "cs", "me"] = "auto",
-                    method: Method = "auto", eps: float = 1e-6, cs_step: float = 1e-2) -> Linearization:
+                    method: Method = "auto", eps: float = 1e-6, cs_step: float = 1e-2,
+                    structural: Mapping[str, int] | None = None) -> Linearization:
     """Linearise an FMU; see the module docstring. ``at``: operating point (input and state values by
-    name; missing ones are the FMU's start values). Returns a ``Linearization`` (matrices + names)."""
+    name; missing ones are the FMU's start values). ``structural``: FMI 3 structural parameters, set in
+    Configuration Mode. Returns a ``Linearization`` (matrices + names)."""
     path = Path(fmu_path)
     owner = f"linearize {path.name}"
     try:
         md = read_md(path)
     except Exception as e:
         raise PlantError(f"{owner}: {e}") from None
+    structural = dict(structural or {})
+    if structural:
+        from cosim.fmu.info import apply_structural
+
+        probs = apply_structural(md, structural)
+        if probs:
+            raise PlantError(f"{owner}: " + "; ".join(probs))
     ks = []
     if md.modelExchange is not None:
         ks.append("ME")
@@ -132,12 +141,12 @@ def linearize_model(fmu_path: str | Path, at: Mapping[str, Any] | None = None, *
                 raise PlantError(f"{owner}: {missing_message(role, nm, md)}")
     flat_at = _split_at(md, at or {})
     if kind == "ME":
-        return _linearize_me(path, md, owner, flat_at, inputs, outputs, parameters or {}, method, eps)
+        return _linearize_me(path, md, owner, flat_at, inputs, outputs, parameters or {}, method, eps, structural)
     if not states:
         raise PlantError(f"{owner}: a Co-Simulation-only FMU has no declared states; name them (states=[...], "
                          "CLI --state NAME[:START]) -- each must be settable before initialisation")
     return _linearize_cs(path, md, owner, flat_at, inputs, outputs, list(states), dict(state_starts or {}),
-                         parameters or {}, eps, cs_step)
+                         parameters or {}, eps, cs_step, structural)
 
 
 def linearize(fmu_path: str | Path, at: Mapping[str, Any] | None = None, **kwargs
@@ -149,7 +158,7 @@ def linearize(fmu_path: str | Path, at: Mapping[str, Any] | None = None, **kwarg
 # ---- Model Exchange ----------------------------------------------------------------------------------------
 
 
-def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps) -> Linearization:
+def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps, structural=None) -> Linearization:
     snames = _me_states(md)
     s_el = _elements(md, snames)
     u_el = _elements(md, inputs)
@@ -164,7 +173,7 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps)
                          f"nor inputs {[e[0] for e in u_el]}")
     inst = FMUInstance(path, owner, interface="me", md=md)
     try:
-        inst.initialize(parameters)
+        inst.initialize(parameters, structural=structural)
         f = inst.fmi
         c = inst.c
         # operating point: inputs by name, states through SetContinuousStates
@@ -193,13 +202,32 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps)
             inst.call(f"fmi{f}SetContinuousStates", c, xb, nx)
 
         def eval_(x, u):
+            # outputs first, then the states set again before the derivatives: some FMUs count either
+            # read as "evaluated" and return the other one stale (an output read after fmi2GetDerivatives)
             set_x(x)
             if nu:
                 set_u(u)
+            y = np.array(inst.get_float(outputs)) if outputs else np.zeros(0)
+            set_x(x)
             dx = (c_double * max(nx, 1))()
             inst.call("fmi2GetDerivatives" if f == 2 else "fmi3GetContinuousStateDerivatives", c, dx, nx)
-            y = np.array(inst.get_float(outputs)) if outputs else np.zeros(0)
             return np.array(list(dx)[:nx]), y
+
+        def finite_differences():
+            J = np.zeros((nx + ny, nx + nu))
+            z0 = np.concatenate([x0, u0])
+            for j in range(nx + nu):
+                d = eps * max(1.0, abs(z0[j]))
+                zp, zm = z0.copy(), z0.copy()
+                zp[j] += d
+                zm[j] -= d
+                fp, yp = eval_(zp[:nx], zp[nx:])
+                fm, ym = eval_(zm[:nx], zm[nx:])
+                J[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
+            set_x(x0)
+            if nu:
+                set_u(u0)
+            return J
 
         set_x(x0)
         if nu:
@@ -214,17 +242,20 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps)
         if has_dd and method in ("auto", "directional"):
             J = _directional(inst, md, snames, inputs, outputs, nx, nu, ny)
             used = "directional derivatives (Model Exchange)"
+            if method == "auto":
+                # some FMUs' directional derivatives cover only part of the unknowns (e.g. the state
+                # derivatives, not the outputs) and return 0 for the rest: where a row is all zero but
+                # finite differences are not, take the finite differences
+                Jfd = finite_differences()
+                scale = max(1.0, float(np.abs(Jfd).max()))
+                partial = [i for i in range(nx + ny) if not np.any(J[i]) and np.abs(Jfd[i]).max() > 1e-6 * scale]
+                if partial:
+                    J[partial] = Jfd[partial]
+                    rows = [("der " + s_el[i][0]) if i < nx else y_el[i - nx][0] for i in partial]
+                    used = (f"directional derivatives (Model Exchange); rows {rows} by central finite differences "
+                            "(the FMU's directional derivatives return 0 for them)")
         else:
-            J = np.zeros((nx + ny, nx + nu))
-            z0 = np.concatenate([x0, u0])
-            for j in range(nx + nu):
-                d = eps * max(1.0, abs(z0[j]))
-                zp, zm = z0.copy(), z0.copy()
-                zp[j] += d
-                zm[j] -= d
-                fp, yp = eval_(zp[:nx], zp[nx:])
-                fm, ym = eval_(zm[:nx], zm[nx:])
-                J[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
+            J = finite_differences()
             used = "central finite differences (Model Exchange)"
     finally:
         inst.free()
@@ -266,8 +297,8 @@ def _directional(inst, md, snames, inputs, outputs, nx, nu, ny) -> np.ndarray:
 # ---- Co-Simulation -------------------------------------------------------------------------------------------
 
 
-def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, parameters, eps, cs_step
-                  ) -> Linearization:
+def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, parameters, eps, cs_step,
+                  structural=None) -> Linearization:
     from scipy.linalg import logm
 
     # each state (element) and the start variable (element) that initialises it
@@ -301,7 +332,7 @@ def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, pa
                          f"nor inputs {[e[0] for e in u_el]}")
     inst = FMUInstance(path, owner, interface="cs", md=md)
     try:
-        inst.initialize(parameters)
+        inst.initialize(parameters, structural=structural)
         x0 = np.array(inst.get_float([s.split(":")[0] for s in states]))
         u0 = np.array(inst.get_float(inputs)) if inputs else np.zeros(0)
         for i, (en, _v, _k) in enumerate(s_el):
@@ -325,7 +356,7 @@ def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, pa
             vals = dict(parameters)
             vals.update(group(starts, x))
             vals.update(group(inputs, u))
-            inst.initialize(vals)
+            inst.initialize(vals, structural=structural)
             y = np.array(inst.get_float(outputs)) if outputs else np.zeros(0)
             if inst.fmi == 2:
                 inst.call("fmi2DoStep", inst.c, 0.0, cs_step, 1)

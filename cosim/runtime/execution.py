@@ -180,6 +180,8 @@ def run_distributed(
     on_started: Callable[[dict[str, Any]], None] | None = None,
     on_tick: Callable[[int], None] | None = None,
     secret_file: str | Path | None = None,
+    live=None,
+    log_finish=(),
 ):
     """Run ``scenario`` with every plant and controller in its own process (or ``group_size`` nodes
     per worker process) over Zenoh; write the MCAP log to ``out``. Returns a
@@ -199,6 +201,8 @@ def run_distributed(
     Failure detector knobs (seconds; ``None``: the scenario's ``[network]`` value, else the
     default of :mod:`cosim.runtime.liveness`): ``heartbeat_timeout``, ``lease`` (Zenoh link lease),
     ``step_timeout``, ``stall_timeout``, ``startup_timeout``. See ``docs/PROTOCOL.md``.
+    ``live`` (a :class:`~cosim.log.writer.LogTap`: the live view, fed by the recorder's writer in
+    this process) and ``log_finish`` (callbacks run as the log is finished) go to the log writer.
     Raises :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails.
     """
     from cosim.build import build_design, build_graph, check_macro_step
@@ -307,7 +311,7 @@ def run_distributed(
                      "tls": "on" if any(e.startswith("tls/") for e in listen_eps) else "off"})
         try:
             log = RunLogWriter(out, run_meta=meta, scenario_text=redacted_source(s), design=design.to_dict(),
-                               flush_every_s=1.0)
+                               flush_every_s=1.0, tap=live, on_finish=log_finish)
         except BaseException as exc:
             tmpdir.cleanup()
             _forget_secret(secret_path, made_secret)
@@ -378,7 +382,7 @@ def run_distributed(
                 launcher.spawn(name, node_args(name, plants, ctrls, run_id, per_proc[name], base_dir,
                                                startup_timeout=tmo.startup) + nice)
         t_start = time.perf_counter()
-        sched.wait_ready(tmo.startup)
+        sched.wait_ready(tmo.startup, progress)
         stats.startup_s = time.perf_counter() - t_start
         recorder.register()
         if on_started is not None:
@@ -431,8 +435,9 @@ def run_distributed(
                     k_fail = k_done + 1 if k_fail is None else k_fail
                     kind = "stop" if isinstance(failure, KeyboardInterrupt) else "fault"
                     msg = runstop.interrupt_reason(failure) if isinstance(failure, KeyboardInterrupt) else str(failure)
+                    extra = {"reason": "interrupted"} if kind == "stop" else {"node": getattr(failure, "node", None)}
                     log.event(max(k_done, 0) * h_ns, kind, f"run stopped at step {k_fail}: {msg}",
-                              node=getattr(failure, "node", None), step=k_fail, last_complete_step=k_done)
+                              step=k_fail, last_complete_step=k_done, **extra)
                     log.set_summary({"status": "interrupted" if kind == "stop" else "failed",
                                      "failed_step": str(k_fail), "error": msg,
                                      "last_complete_step": str(k_done)})

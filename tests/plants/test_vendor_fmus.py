@@ -1,0 +1,234 @@
+"""Vendor FMUs used as they come (real FMUs through FMPy, built in the tests by pythonfmu or cc):
+the nominal model checked against the FMU, the state read back after initialisation, an FMU's request to
+terminate, an autonomous leader FMU, and a native crash in process."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.build import NominalModelError, build_design, build_plants
+from cosim.fmu.build import build_vendor_fmu, fmi_headers_dir
+from cosim.inprocess import run_inprocess
+from cosim.log import read_log
+from cosim.plants import PlantError
+from cosim.scenario import parse_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+PYFMUS = Path(__file__).resolve().parent / "pyfmus"
+CFMU = Path(__file__).resolve().parent / "cfmu"
+PAPER = (ROOT / "examples" / "paper_static.toml").read_text()
+
+
+def scenario(tmp_path: Path, agent: str, plant: str, *, t_end: float, drop_leader_law: bool = False,
+             name: str = "s.toml"):
+    """paper_static with agent ``agent``'s table followed by ``plant`` (an [agents.plant] table body)."""
+    text = PAPER.replace("t_end = 50.0", f"t_end = {t_end}")
+    m = re.search(rf'\[\[agents\]\]\nname = "{agent}"\n(role = "leader"\n)?x0 = \[[^\]]*\]\n', text)
+    block = m.group(0)
+    rest = text[m.end():]
+    if drop_leader_law:  # an autonomous leader has no K_j and no w_j
+        rest = re.sub(r"^K = .*\n^input = .*\n", "", rest, count=1, flags=re.M)
+    text = text[:m.start()] + block + "[agents.plant]\n" + plant + rest
+    path = tmp_path / name
+    path.write_text(text)
+    return parse_scenario(text, path)
+
+
+def source(name: str) -> str:
+    return f'type = "fmu"\nsource = "{PYFMUS / name}"\n'
+
+
+def test_nominal_mismatch_is_refused_with_both_models(tmp_path):
+    """A pythonfmu plant with A = [[0, 1], [-4, -2]] declared as the paper's agent: refused before the run
+    with both matrices and eigenvalues; nominal_check = "warn" runs it and the log says so."""
+    plant = source("other_plant.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=0.2)
+    with pytest.raises(NominalModelError) as e:
+        run_inprocess(s, out=tmp_path / "a.mcap", progress=False)
+    msg = str(e.value)
+    assert "agent '3'" in msg and "FMU:     A = [[" in msg and "-4, -2]]" in msg.replace("-4, -2.0000", "-4, -2")
+    assert "nominal: A = [[0, 1], [-1, 1]]" in msg and "eig(A) = [-1-1.732j, -1+1.732j]" in msg
+    assert not (tmp_path / "a.mcap").exists()
+    s = scenario(tmp_path, "3", plant + 'nominal_check = "warn"\n', t_end=0.2)
+    r = run_inprocess(s, out=tmp_path / "b.mcap", progress=False)
+    log = read_log(tmp_path / "b.mcap")
+    assert log.complete and r.steps == s.steps
+    warned = [e["message"] for e in log.events if e["kind"] == "warning"]
+    assert any("nominal_check = 'warn'" in w and "-1+1.732j" in w for w in warned), warned
+
+
+def test_state_overwritten_at_initialisation_is_refused_by_name(tmp_path):
+    plant = source("overwrite_state.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=0.1)
+    with pytest.raises(PlantError) as e:
+        build_plants(s)
+    msg = str(e.value)
+    assert "agent '3': after initialisation the FMU's state ['x1', 'x2'] = [0.0, 0.0] but x0 = [1.345416, 1.374016]" in msg
+    assert "parameters = { x1_0 = 1.345416, x2_0 = 1.374016 }, and apply_x0 = false" in msg
+    fixed = plant + "parameters = { x1_0 = 1.345416, x2_0 = 1.374016 }\napply_x0 = false\n"
+    plants = build_plants(scenario(tmp_path, "3", fixed, t_end=0.1))
+    try:
+        np.testing.assert_array_equal(plants["3"].get_state(), [1.345416, 1.374016])
+    finally:
+        for p in plants.values():
+            p.close()
+
+
+def test_fmu_termination_ends_the_run_cleanly(tmp_path):
+    """A pythonfmu FMU that asks to stop at t = 2 s: the run ends there, says who and when, log complete."""
+    plant = source("terminating.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=3.0)
+    r = run_inprocess(s, out=tmp_path / "t.mcap", progress=False)
+    assert r.steps == 2000
+    assert any("agent '3': the FMU requested termination at t = 2 s" in w for w in r.warnings)
+    log = read_log(tmp_path / "t.mcap")
+    assert log.complete and log.summary["status"] == "terminated" and log.summary["agent"] == "3"
+    t, _ = log.signals("1", "y")
+    assert t[-1] == 2_000_000_000
+
+
+@pytest.mark.slow
+def test_autonomous_leader_fmu_contains_the_followers(tmp_path):
+    """Leader 7 is a Van der Pol oscillator FMU with no inputs: its gamma is estimated from its run (said
+    so in the design), and the followers end in the hull of the leaders."""
+    from controllers.hull import distance_to_hull
+
+    plant = f'type = "fmu"\nsource = "{ROOT / "fmus" / "vendor" / "oscillator.py"}"\n' + 'inputs = []\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "7", plant, t_end=20.0, drop_leader_law=True)
+    d = build_design(s)
+    assert any(n.startswith("leader 7: plant is an autonomous FMU; gamma_7 is an ESTIMATE") for n in d.notes)
+    assert d.gammas["7"] > 0
+    r = run_inprocess(s, out=tmp_path / "l.mcap", progress=False)
+    log = read_log(tmp_path / "l.mcap")
+    assert any("ESTIMATE" in n for n in log.design["notes"])
+    t, x7 = log.signals("7", "x")
+    assert np.ptp(x7[:, 0]) > 2.0  # the leader moved on its own (no input applied)
+    V = np.stack([log.signals(j, "x")[1] for j in ("7", "8")], axis=1)
+    late = t >= 15e9
+    for i in s.followers:
+        dist = distance_to_hull(log.signals(i, "x")[1][late], V[late])
+        assert dist.max() < 0.1, (i, dist.max())
+
+
+def _segv_fmu(tmp_path: Path) -> Path:
+    lib = tmp_path / "segv_fmu.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-O0", "-I", str(fmi_headers_dir()), "-o", str(lib),
+                    str(CFMU / "segv_fmu.c")], check=True, capture_output=True)
+    fmu = tmp_path / "segv_fmu.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.write(CFMU / "modelDescription.xml", "modelDescription.xml")
+        zf.write(lib, "binaries/linux64/segv_fmu.so")
+    return fmu
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the test FMU is built for linux64")
+def test_native_crash_in_process_names_the_agent_and_keeps_the_log(tmp_path):
+    fmu = _segv_fmu(tmp_path)
+    plant = f'type = "fmu"\npath = "{fmu}"\ninputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    plant += "parameters = { crash_at = 15.0 }\n"
+    scenario(tmp_path, "3", plant, t_end=20.0)
+    out = tmp_path / "c.mcap"
+    env = dict(os.environ, CI="true")
+    res = subprocess.run([sys.executable, "-m", "cosim", "run", str(tmp_path / "s.toml"), "--mode", "inprocess",
+                          "--out", str(out), "--no-progress"], capture_output=True, text=True, timeout=600,
+                         env=env, stdin=subprocess.DEVNULL)
+    assert res.returncode == -11, (res.returncode, res.stderr[-2000:])
+    assert "Fatal Python error: Segmentation fault" in res.stderr
+    assert "in step_of_agent_3" in res.stderr
+    log = read_log(out)  # no footer: read up to the last flushed chunk
+    t, y = log.signals("1", "y")
+    assert len(t) > 0 and t[-1] < 15e9
+
+
+def test_leader_input_from_a_signal_fmu_equals_the_analytic_input(tmp_path):
+    """Leader 8's w_j(t) = 2 cos(t) from a pythonfmu signal FMU output: the run equals paper_static."""
+    text = PAPER.replace("t_end = 50.0", "t_end = 1.0")
+    ref = parse_scenario(text, tmp_path / "ref.toml")
+    fmu_term = f'input = [{{ kind = "fmu", source = "{PYFMUS / "cos_signal.py"}", output = "w" }}]'
+    text = text.replace('input = [{ kind = "cos", amplitude = 2.0, omega = 1.0 }]', fmu_term)
+    assert fmu_term in text
+    s = parse_scenario(text, tmp_path / "sig.toml")
+    run_inprocess(ref, out=tmp_path / "ref.mcap", progress=False)
+    run_inprocess(s, out=tmp_path / "sig.mcap", progress=False)
+    la, lb = read_log(tmp_path / "sig.mcap"), read_log(tmp_path / "ref.mcap")
+    for agent in ref.agent_names:
+        for sig in lb.agent_signals(agent):
+            va, vb = la.signals(agent, sig)[1], lb.signals(agent, sig)[1]
+            assert np.abs(va - vb).max() <= 1e-9 * max(np.abs(vb).max(), 1.0), (agent, sig)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the test FMU is built for linux64")
+def test_isolated_plant_crash_is_a_named_error_with_a_complete_log(tmp_path):
+    """plant.isolate = true: the same native crash kills only the plant's child process; the run stops
+    with an error naming the agent and the signal, and the log is finished (status failed)."""
+    fmu = _segv_fmu(tmp_path)
+    plant = f'type = "fmu"\npath = "{fmu}"\ninputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant + "parameters = { crash_at = 0.5 }\nisolate = true\n", t_end=1.0)
+    with pytest.raises(PlantError) as e:
+        run_inprocess(s, out=tmp_path / "i.mcap", progress=False)
+    assert "agent '3': the FMU plant's process (plant.isolate = true) was killed by SIGSEGV" in str(e.value)
+    assert "t = 0.5 s" in str(e.value)
+    log = read_log(tmp_path / "i.mcap")
+    assert log.complete and log.summary["status"] == "failed"
+    t, x = log.signals("3", "x")
+    assert t[-1] == 500_000_000 and np.all(np.isfinite(x))
+
+
+def test_instantiation_failure_carries_the_fmus_own_message(tmp_path):
+    """A pythonfmu FMU whose model raises when instantiated: the error quotes the FMU's own log."""
+    fmu = build_vendor_fmu(ROOT / "tests" / "fmu" / "pyfmus" / "bad_init.py", tmp_path / "bad_init.fmu")
+    from cosim.plants.fmu import FMUPlant
+
+    with pytest.raises(PlantError) as e:
+        FMUPlant("4", fmu, ["u"], ["y"])
+    assert "agent '4': fmi2Instantiate failed (returned NULL); the FMU says:" in str(e.value)
+    assert "license server not reachable" in str(e.value)
+
+
+def test_two_pythonfmu_versions_in_one_process_are_refused_by_name(tmp_path):
+    """A Python FMU whose shipped pythonfmu runtime is another version than the one already loaded in this
+    process (the FMU's version stamp edited to 0.6.0: the only difference between the two exports that the
+    check reads) is refused with both versions and the fix."""
+    from cosim.plants.fmu import FMUPlant
+
+    good = build_vendor_fmu(ROOT / "fmus" / "vendor" / "vendor_plant.py")
+    first = FMUPlant("1", good, ["u"], ["x1", "x2"])  # loads this process's pythonfmu runtime
+    other = tmp_path / "old_export.fmu"
+    with zipfile.ZipFile(good) as zin, zipfile.ZipFile(other, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "resources/pythonfmu/_version.py":
+                data = b'__version__ = "0.6.0"\n'
+            zout.writestr(item, data)
+    try:
+        with pytest.raises(PlantError) as e:
+            FMUPlant("2", other, ["u"], ["x1", "x2"])
+        msg = str(e.value)
+        assert "agent '2': the FMU old_export.fmu was exported by pythonfmu 0.6.0, but pythonfmu 0.7" in msg
+        assert "--mode distributed (with group_size = 1) or plant.isolate = true" in msg
+    finally:
+        first.close()
+
+
+def test_fmu_stdout_goes_to_stderr_not_into_the_json_summary(tmp_path):
+    """`cosim run --json` in process with a pythonfmu plant that prints at every step: stdout is the JSON
+    summary only, the FMU's prints are on stderr."""
+    import json
+
+    plant = source("chatty.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    scenario(tmp_path, "3", plant, t_end=0.05)
+    res = subprocess.run([sys.executable, "-m", "cosim", "run", str(tmp_path / "s.toml"), "--mode", "inprocess",
+                          "--json", "--out", str(tmp_path / "j.mcap")], capture_output=True, text=True,
+                         timeout=600, stdin=subprocess.DEVNULL, env=dict(os.environ, CI="true"))
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads(res.stdout)
+    assert summary["steps"] == 50
+    assert "chatty FMU: step at t = 0.000" in res.stderr
