@@ -700,8 +700,10 @@ class Host:
         self.transport.token(self.keys.alive("process", self.name.replace(" ", "-")))
         self.wait_partners(timeout_s)
         for n in self.nodes:
-            self.send_node(n._node_key, P.encode_json(P.Kind.READY, -1, n.ready_info()))
+            # READY in the node's own state before it goes out: the GRANT it unlocks may arrive (on a
+            # receive thread) before this loop reaches the next line
             n.life.to(P.Phase.READY)
+            self.send_node(n._node_key, P.encode_json(P.Kind.READY, -1, n.ready_info()))
 
     def _on_scheduler(self, _key: str, alive: bool) -> None:
         """A hand-started node leaves as soon as its scheduler's token is gone. A launched node

@@ -72,5 +72,7 @@ def test_example_plant_replaces_plant_3(tmp_path, short_observer):
     said = {name: p.communicate()[1][-1500:] for name, p in procs.items()}
     assert all(p.returncode == 0 for p in procs.values()), {n: (procs[n].returncode, said[n]) for n in procs}
     run_inprocess(short_observer, out=tmp_path / "ref.mcap", progress=False)
-    c = compare_logs(out, tmp_path / "ref.mcap", atol=0.0, rtol=0.0)  # bit for bit
+    # equal to round-off: the example steps x with numpy's matrix products (BLAS kernels may fuse
+    # multiply-adds), the project's plant with plain float arithmetic, so the last bit may differ
+    c = compare_logs(out, tmp_path / "ref.mcap", atol=1e-12, rtol=0.0)
     assert c.passed, (c.missing_in_a, c.missing_in_b, [(f.agent, f.signal, f.max_abs) for f in c.failures])
