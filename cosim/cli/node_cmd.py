@@ -239,7 +239,9 @@ def scheduler(
     lease: Optional[float] = typer.Option(None, "--lease", help=HELP_LEASE),
     step_timeout: Optional[float] = typer.Option(None, "--step-timeout", help=HELP_STEP),
     stall_timeout: Optional[float] = typer.Option(None, "--stall-timeout", help=HELP_STALL),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress"),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="progress bar (default: only "
+                                            "on a terminal; without one, a line at the start, every 10 % and at "
+                                            "the end)"),
     secret_file: Optional[Path] = typer.Option(None, "--secret-file", help="the run secret for hand-started nodes: "
                                                "read if the file exists, else written there (mode 0600; default "
                                                "RUN_ID.secret here, removed at the end)"),

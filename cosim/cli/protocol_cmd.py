@@ -35,7 +35,7 @@ def check(
     t_end: float = typer.Option(0.1, "--t-end", help="horizon of the check run [s]"),
     window: int = typer.Option(16, "--window", help="granted window [steps]"),
     ack_every: int = typer.Option(4, "--ack-every", help="ACK cadence [steps]"),
-    startup_timeout: float = typer.Option(60.0, "--startup-timeout", help="seconds for the node to send READY"),
+    startup_timeout: float = typer.Option(60.0, "--startup-timeout", help="[s] how long to wait for the node to send READY"),
     rtol: float = typer.Option(1e-9, "--rtol", help="relative tolerance of values against the reference"),
     atol: float = typer.Option(1e-12, "--atol", help="absolute tolerance of values against the reference"),
     as_json: bool = typer.Option(False, "--json", help="print the report as JSON"),
