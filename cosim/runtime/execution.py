@@ -30,7 +30,7 @@ from cosim.runtime.nodeconfig import node_section
 from cosim.runtime.nodes import RunConfig
 from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
-from cosim.runtime.scheduler import RunFailure, Scheduler, make_pacing
+from cosim.runtime.scheduler import RunFailure, RunTerminated, Scheduler, make_pacing
 from cosim.runtime.transport import NetworkOptions, Transport, free_tcp_port, free_tcp_ports, wait_accepting
 
 DEFAULT_WINDOW = 128
@@ -399,6 +399,10 @@ def run_distributed(
         failure = exc
         if sched is not None:
             sched.stop("interrupted")
+    except RunTerminated as exc:  # a plant's model ended the simulation: a clean end at that step
+        failure = exc
+        if sched is not None:
+            sched.stop("terminated")
     except BaseException as exc:  # noqa: BLE001 - always shut down and finish the log
         failure = runstop.as_write_error(exc, out)
         if sched is not None:
@@ -430,6 +434,15 @@ def run_distributed(
                                      "steps_per_s": repr(stats.steps_per_s), "step_latency_ms": lat,
                                      "max_lateness_s": repr(stats.max_lateness_s),
                                      "overruns": str(stats.overruns), "processes": str(stats.processes)})
+                elif isinstance(failure, RunTerminated):
+                    final, distance = _final(recorder.last, s)
+                    agent = (failure.node or "").partition(" ")[2]
+                    log.event(max(k_done, 0) * h_ns, "terminated", _terminated_message(failure, k_done),
+                              agent=agent, node=failure.node, step=failure.step, last_complete_step=k_done)
+                    log.set_summary({"steps": str(k_done), "wall_s": repr(time.perf_counter() - wall0),
+                                     "status": "terminated", "agent": agent, "t_terminated": repr(failure.t),
+                                     "hull_distance_final": repr(distance), "mode": "distributed",
+                                     "last_complete_step": str(k_done)})
                 else:
                     k_fail = getattr(failure, "step", None)
                     k_fail = k_done + 1 if k_fail is None else k_fail
@@ -455,14 +468,22 @@ def run_distributed(
                 hub.close()
             tmpdir.cleanup()
             _forget_secret(secret_path, made_secret)
-    if failure is not None:
+    done = steps
+    if isinstance(failure, RunTerminated):  # not a failure: the run ends at that step, warned
+        done = max(recorder.written, 0)
+        warnings.append(_terminated_message(failure, done))
+    elif failure is not None:
         raise failure
     final, distance = _final(recorder.last, s)
-    result = RunResult(steps=steps, wall_s=time.perf_counter() - wall0, final=final,
+    result = RunResult(steps=done, wall_s=time.perf_counter() - wall0, final=final,
                        hull_distance_final=distance, log_path=None if out is None else str(out),
                        mode="distributed", run_id=run_id, warnings=warnings)
     result.stats = stats  # type: ignore[attr-defined]
     return result
+
+
+def _terminated_message(failure: RunTerminated, k_done: int) -> str:
+    return (f"run ended at step {failure.step} (t = {failure.t:.9g} s), recorded to step {k_done}: {failure}")
 
 
 def _run_secret(external: bool, secret_file: str | Path | None, run_id: str) -> tuple[bytes, Path | None, bool]:

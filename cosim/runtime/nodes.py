@@ -429,6 +429,12 @@ def _check_finite(agent: str, k: int, t: float, **sig: Any) -> None:
 # ------------------------------------------------------------------------------------ host process
 
 
+def _is_termination(exc: BaseException) -> bool:
+    """An FMU's request to end the simulation (``cosim.plants.base.PlantTerminated``), by type name:
+    a node process need not import the plant package to tell."""
+    return any(c.__name__ == "PlantTerminated" for c in type(exc).__mro__) and hasattr(exc, "t")
+
+
 class NodeFailure(RuntimeError):
     """A node of this host failed; the message names the node and the step."""
 
@@ -586,13 +592,20 @@ class Host:
         node = self._current_node(exc)
         step = node.k if node is not None else -1
         who = node.name if node is not None else self.name
-        msg = f"{who} failed at step {step}: {type(exc).__name__}: {exc}"
+        terminated = _is_termination(exc)
+        if terminated:  # the plant's model asked to end the run (docs/PROTOCOL.md, FAIL): not an error
+            msg = f"{P.TERMINATED_PREFIX} {exc.t!r}: {exc}"  # type: ignore[attr-defined]
+        else:
+            msg = f"{who} failed at step {step}: {type(exc).__name__}: {exc}"
         try:
             key = node._node_key if node is not None else self.keys.node("process", self.name.replace(" ", "-"))
             self.transport.put(key, P.encode_control(P.Kind.FAIL, step, msg))
         except Exception:  # noqa: BLE001 - the scheduler also sees the token vanish
             pass
-        sys.stderr.write(f"cosim node: {msg}\n{''.join(traceback.format_exception(exc))[-3000:]}")
+        if terminated:
+            sys.stderr.write(f"cosim node: {who}: {exc}\n")
+        else:
+            sys.stderr.write(f"cosim node: {msg}\n{''.join(traceback.format_exception(exc))[-3000:]}")
         self.stop_event.set()
 
     def _current_node(self, exc: BaseException) -> Node | None:

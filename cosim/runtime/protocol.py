@@ -53,6 +53,11 @@ class Kind(IntEnum):
     REJECT = 9  # issue 9: messages a node dropped (integrity check), JSON [{key, sender, reason, count}]
 
 
+#: FAIL text of a plant whose model asked to end the simulation (an FMU's terminateSimulation):
+#: ``"terminated at t = " + repr(t) + ": " + message``; the scheduler ends the run cleanly at that step.
+TERMINATED_PREFIX = "terminated at t ="
+
+
 class ProtocolError(RuntimeError):
     """A message that does not follow ``docs/PROTOCOL.md`` or a lifecycle step out of order."""
 

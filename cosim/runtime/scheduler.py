@@ -51,6 +51,15 @@ class RunFailure(RuntimeError):
         self.node, self.step = node, step
 
 
+class RunTerminated(RunFailure):
+    """A plant's model asked to end the simulation at ``step`` (time ``t`` [s]): the run ends there
+    cleanly (summary ``status = terminated``), not as a failure."""
+
+    def __init__(self, message: str, node: str | None, step: int | None, t: float) -> None:
+        super().__init__(message, node, step)
+        self.t = t
+
+
 # ------------------------------------------------------------------------------------ pacing
 
 
@@ -268,6 +277,18 @@ class Scheduler:
         elif kind == P.Kind.FAIL:
             _, step, text = P.decode_text(buf)
             node = (role, agent) if role != "process" else None
+            if role == "plant" and text.startswith(P.TERMINATED_PREFIX):
+                t_text, _, message = text[len(P.TERMINATED_PREFIX):].partition(": ")
+                try:
+                    t = float(t_text)
+                except ValueError:
+                    t = math.nan
+                with self._lock:
+                    if self.failure is None:
+                        self.failure = RunTerminated(message, P.node_name(*node), step, t)
+                        self.t_detect = time.monotonic()
+                self._wake.set()
+                return
             self._fail(f"{text}", node, step)
 
     def _grant_target_locked(self, now: float) -> int | None:
@@ -529,4 +550,4 @@ class Scheduler:
             pass
 
 
-__all__ = ["AsapPacing", "RealtimePacing", "RunFailure", "Scheduler", "make_pacing"]
+__all__ = ["AsapPacing", "RealtimePacing", "RunFailure", "RunTerminated", "Scheduler", "make_pacing"]

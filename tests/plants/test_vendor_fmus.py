@@ -95,6 +95,28 @@ def test_fmu_termination_ends_the_run_cleanly(tmp_path):
     assert t[-1] == 2_000_000_000
 
 
+@pytest.mark.distributed
+def test_fmu_termination_ends_a_distributed_run_cleanly(tmp_path):
+    """The same FMU with plant 3 in its own process: the scheduler ends the run at the plant's step (not a
+    failure), the warning and the log's `terminated` event name the agent and the time, the log is complete
+    and holds every step that all nodes finished."""
+    from cosim.runtime import run_distributed
+
+    plant = source("terminating.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=3.0)
+    r = run_distributed(s, out=tmp_path / "t.mcap", progress=False)
+    assert any("the FMU requested termination at t = 2 s" in w and "agent '3'" in w for w in r.warnings), r.warnings
+    assert 1900 <= r.steps <= 2000
+    log = read_log(tmp_path / "t.mcap")
+    assert log.complete and log.summary["status"] == "terminated" and log.summary["agent"] == "3"
+    assert float(log.summary["t_terminated"]) == pytest.approx(2.0)
+    ev = [e for e in log.events if e["kind"] == "terminated"]
+    assert ev and ev[0]["agent"] == "3" and "t = 2" in ev[0]["message"]
+    assert not [e for e in log.events if e["kind"] == "fault"]
+    t, _ = log.signals("1", "y")
+    assert r.steps - s.log_every() < t[-1] // 1_000_000 <= r.steps  # recorded to the last complete step
+
+
 @pytest.mark.slow
 def test_autonomous_leader_fmu_contains_the_followers(tmp_path):
     """Leader 7 is a Van der Pol oscillator FMU with no inputs: its gamma is estimated from its run (said
