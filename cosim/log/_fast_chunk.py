@@ -16,6 +16,8 @@ from collections.abc import Callable, Sequence
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 
+from cosim.log.schema import sample_value_prefix
+
 _MSG = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _IDX = struct.Struct("<BQHI")
 
@@ -68,25 +70,9 @@ class FastChunkBuilder:
     add_schema = _record
 
     def add_message(self, message) -> None:
-        t = message.log_time
-        if self.num_messages == 0:
-            self.message_start_time = t
-            self.message_end_time = t
-        elif t < self.message_start_time:
-            self.message_start_time = t
-        elif t > self.message_end_time:
-            self.message_end_time = t
-        cid = message.channel_id
-        idx = self.message_indices.get(cid)
-        if idx is None:
-            idx = self.message_indices[cid] = _FastMessageIndex(cid)
-        buf = self._buf
-        idx.entries.append(t)
-        idx.entries.append(len(buf))
-        data = message.data
-        buf += _MSG.pack(Opcode.MESSAGE, 22 + len(data), cid, message.sequence, t, message.publish_time)
-        buf += data
-        self.num_messages += 1
+        t, cid, data = message.log_time, message.channel_id, message.data
+        self.add_record(cid, t, _MSG.pack(Opcode.MESSAGE, 22 + len(data), cid, message.sequence, t,
+                                          message.publish_time) + data)
 
     def add_record(self, cid: int, t: int, record: bytes) -> None:
         """A whole MESSAGE record packed by the caller (:func:`sample_writer`): index and times only."""
@@ -114,18 +100,6 @@ class FastChunkBuilder:
         self.num_messages = 0
 
 
-def _varint(n: int) -> bytes:
-    out = bytearray()
-    while True:
-        b = n & 0x7F
-        n >>= 7
-        if n:
-            out.append(b | 0x80)
-        else:
-            out.append(b)
-            return bytes(out)
-
-
 def sample_writer(writer, channel_id: int, dim: int) -> Callable[[int, Sequence[float]], None] | None:
     """A function ``write(t_ns, values)`` adding one ``cosim.Sample`` of ``dim`` float64 values on
     ``channel_id`` to ``writer`` (an mcap ``Writer`` with a :class:`FastChunkBuilder` installed).
@@ -141,7 +115,7 @@ def sample_writer(writer, channel_id: int, dim: int) -> Callable[[int, Sequence[
     chunk_size = getattr(writer, "_Writer__chunk_size", None)
     if not isinstance(cb, FastChunkBuilder) or stats is None or finalize is None or chunk_size is None:
         return None
-    prefix = b"\x12" + _varint(8 * dim)  # field 2 (value), packed, length-delimited
+    prefix = sample_value_prefix(dim)  # field 2 (value), packed, length-delimited
     data_len = 9 + len(prefix) + 8 * dim
     pack = struct.Struct(f"<BQHIQQBd{len(prefix)}s{dim}d").pack
     op, rec_len = Opcode.MESSAGE, 22 + data_len
