@@ -238,26 +238,8 @@ _register_groups()
 
 
 def main() -> None:
-    """Run the CLI and end the process with its exit status.
-
-    Every file (logs, FMU copies) is closed by the command itself; the process then ends without running
-    native libraries' teardown (FMU binaries, pythonfmu, Zenoh), which can crash at interpreter exit and
-    would turn a successful run into a non-zero status.
-    """
-    import os
-
-    try:
-        app()
-        code = 0
-    except SystemExit as exc:
-        if exc.code is None or isinstance(exc.code, int):
-            code = exc.code or 0
-        else:
-            print(exc.code, file=sys.stderr)
-            code = 1
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    """Run the CLI; the process ends with its exit status through the ordinary interpreter exit."""
+    app()
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ See ``docs/DISTRIBUTED.md``.
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 from typing import List, Optional
 
@@ -118,10 +117,7 @@ def _run(name: str, run_id: str, opts, plants: list[str], controllers: list[str]
     except TransportError as exc:
         typer.echo(f"cosim node: error: {exc}", err=True)
         code = 1
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # zenoh's threads may outlive close(); leave at once with the status
-    os._exit(code)
+    raise typer.Exit(code)
 
 
 

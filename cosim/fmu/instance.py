@@ -26,6 +26,7 @@ After an error the instance is broken: only ``free()`` may follow.
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import logging
 import os
@@ -50,6 +51,36 @@ Interface = Literal["auto", "cs", "me"]
 
 def status_label(st: int) -> str:
     return _LABELS[st] if 0 <= st < len(_LABELS) else f"illegal status {st}"
+
+
+# pythonfmu's export library (pythonfmu 0.6.x-0.7.0, the binary inside every FMU it builds) keeps the
+# interpreter bridge in a namespace-scope ``std::shared_ptr<PyState>`` and releases it twice when the
+# process exits: once by the C++ static destructor (run by exit()'s atexit handlers), then again by its
+# ``__attribute__((destructor)) onLibraryUnload`` (run later by the dynamic loader), which assigns nullptr
+# to the already destroyed shared_ptr and so decrements a counter inside the freed control block. That
+# write into freed heap memory corrupts malloc's free lists, and the next allocation aborts
+# ("corrupted double-linked list"; seen when the Zenoh runtime allocates in its own exit-time destructor).
+# The library exports the function its destructor calls, ``finalizePythonInterpreter`` (pyState = nullptr):
+# calling it while the process is alive releases the pointer once, so both exit-time releases see null.
+_PYTHONFMU_LIBRARIES: list[ctypes.CDLL] = []
+
+
+def release_pythonfmu_state(dll: ctypes.CDLL) -> None:
+    """Release a pythonfmu export library's global interpreter state now (instances keep their own
+    reference); a library without ``finalizePythonInterpreter`` is left alone. Idempotent."""
+    fn = getattr(dll, "finalizePythonInterpreter", None)
+    if fn is not None:
+        fn.restype = None
+        fn.argtypes = []
+        fn()
+
+
+def _release_all_pythonfmu_state() -> None:
+    for dll in _PYTHONFMU_LIBRARIES:
+        release_pythonfmu_state(dll)
+
+
+atexit.register(_release_all_pythonfmu_state)  # instances never freed: still release before exit
 
 
 def choose_kind(md, interface: Interface, owner: str) -> str:
@@ -160,6 +191,8 @@ class FMUInstance:
         finally:
             os.chdir(cwd)  # FMPy changes into the binaries folder and does not come back when loading fails
         self.fn: dict[str, Any] = self._lib._functions
+        if self._python_fmu:
+            _PYTHONFMU_LIBRARIES.append(self._lib.dll)
         if runtime is not None:
             _PYTHON_RUNTIMES.setdefault(runtime[0], (runtime[1], self.owner))
 
@@ -476,6 +509,8 @@ class FMUInstance:
         try:
             self._free_instance()
         finally:
+            if self._lib is not None and self._python_fmu_loaded():
+                release_pythonfmu_state(self._lib.dll)
             if self._lib is not None and not self._python_fmu_loaded():
                 try:
                     self._lib.freeLibrary()
