@@ -39,7 +39,7 @@ def die_with_parent(parent_pid: int | None) -> None:
     except (OSError, AttributeError):  # pragma: no cover - not Linux
         pass
     if os.getppid() != parent_pid:
-        os._exit(3)
+        sys.exit(3)
 
     def watch_stdin() -> None:
         try:
@@ -49,6 +49,9 @@ def die_with_parent(parent_pid: int | None) -> None:
                     break
         except OSError:
             pass
+        # the parent is gone: nobody is left to report to, and the main thread may be blocked in a native
+        # call (an FMU step, a Zenoh wait) that no Python exception reaches; this ends the process as the
+        # PR_SET_PDEATHSIG SIGKILL above would
         os._exit(3)
 
     if not os.isatty(0):
