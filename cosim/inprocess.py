@@ -2,14 +2,14 @@
 
 Fixed-step Jacobi lockstep (docs/ARCHITECTURE.md): at macro step k every agent reads the values of step k
 (own measurement y_i(t_k), neighbours' exchanged values v_j(t_k)), computes u_i(t_k), and then all plants
-and controller states advance to k + 1 with u held (zero-order hold). The distributed runtime performs the
-same operations in the same order, so the two logs agree to round-off.
+and controller states advance to k + 1 with u held (zero-order hold). Each agent's step is the step
+driver's (:mod:`cosim.stepping`: plant and controller participants, with the scenario's manipulators);
+the distributed nodes and replay call the same participants, so the logs agree.
 """
 
 from __future__ import annotations
 
 import math
-import operator
 import time
 import uuid
 from dataclasses import dataclass
@@ -27,10 +27,10 @@ from cosim.plants.base import Plant, PlantTerminated
 from cosim.progress import StepProgress
 from cosim.result import RunResult, final_summary
 from cosim.scenario import ADAPTIVE_LAWS, Scenario
+from cosim.stepping import DivergenceError, check_finite, make_controllers, make_plant_participant
+from cosim.stepping import gather as gather_values
 
-
-class DivergenceError(RuntimeError):
-    """A signal became non-finite: names the agent, the signal and the step."""
+__all__ = ["DivergenceError", "SignalRecorder", "redacted_source", "run_inprocess", "run_meta"]
 
 
 def redacted_source(s: Scenario) -> str:
@@ -75,9 +75,11 @@ def run_meta(s: Scenario, mode: str, run_id: str, every: int) -> dict[str, str]:
 class _Agent:
     name: str
     plant: Plant
-    law: AgentLaw
+    law: AgentLaw  # the participant's laws: ctrl.law is the active one
     index: int
     neighbors: np.ndarray  # indices into the exchanged-value table
+    ctrl: object = None  # cosim.stepping.ControllerParticipant
+    part: object = None  # cosim.stepping.PlantParticipant
 
 
 class SignalRecorder:
@@ -132,6 +134,11 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         design = build_design(s, graph)
         level, advice = check_macro_step(s, design, graph)
         laws = build_laws(s, design, graph)
+        controllers = make_controllers(s, design, graph, laws)
+    if s.spec.manipulators:
+        from cosim.manipulators import Manipulation, assumption1_warnings
+
+        Manipulation(s, {}).refuse_inprocess()
     warnings = [advice] if level != "ok" else []
     names = s.agent_names
     every = s.log_every()
@@ -165,11 +172,18 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
             log.__enter__()
             for w in warnings:
                 log.event(0, "warning", w)
+            if s.spec.manipulators:
+                from cosim.manipulators import log_windows
+
+                log_windows(log, s)
+        if s.spec.manipulators:
+            warnings += assumption1_warnings(s)
         for p in plants.values():
             p.reset()
         index = {name: i for i, name in enumerate(names)}
         agents = [_Agent(name, plants[name], laws[name], index[name],
-                         np.array([index[j] for j in laws[name].neighbors], dtype=int)) for name in names]
+                         np.array([index[j] for j in controllers[name].neighbors], dtype=int), controllers[name],
+                         make_plant_participant(s, plants[name])) for name in names]
         n = s.model_matrices()["A"].shape[0]
         # the loop passes Python floats (tuples): numpy calls on 2-vectors cost more than their arithmetic
         V: list = [(0.0,) * n] * len(names)  # exchanged values v_j(t_k), the only thing neighbours see
@@ -178,10 +192,11 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         bar = StepProgress(steps, h, progress)
         rec_wall, rec_k = 0.0, 0  # the previous timing record: compute = mean step time since then
         adaptive = s.spec.law.kind in ADAPTIVE_LAWS
-        # bound methods hoisted out of the loop: this loop is the in-process speed
-        hot = [(a.index, _gather(a.neighbors.tolist()), _output_values(a.plant), a.law.exchanged_values,
-                a.law.command_values, a.plant.set_inputs, a.plant.step, a.law.advance_values) for a in agents]
-        state_of = [_state_values(a.plant) for a in agents]
+        # the participants' methods hoisted out of the loop (without manipulators: the laws' and plants'
+        # own bound methods): this loop is the in-process speed
+        hot = [(a.index, gather_values(a.neighbors.tolist()), a.part.outputs, a.ctrl.exchanged, a.ctrl.command,
+                a.part.set_inputs, a.part.step, a.ctrl.advance) for a in agents]
+        state_of = [a.part.state for a in agents]
         for k in range(steps + 1):
             t_ns = k * h_ns
             t = t_ns * 1e-9
@@ -195,8 +210,8 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                 U = [command(t, Y[i], gather(V)) for i, gather, _, _, command, _, _, _ in hot]
                 for a, u in zip(agents, U):
                     x = state_of[a.index]()
-                    d = a.law.internals().get("d") if adaptive else None
-                    _check_finite(a.name, k, t, Y[a.index], u, x, d)
+                    d = a.ctrl.internals().get("d") if adaptive else None
+                    check_finite(a.name, k, t, Y[a.index], u, x, d)
                     if record:
                         recorder.record(t_ns, a.name, Y[a.index], u, V[a.index], x, d)
                 if record:
@@ -228,7 +243,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         wall = time.perf_counter() - wall0
         states = {a.name: (a.plant.get_state() if a.plant.n_states else np.asarray(Y[a.index], dtype=float))
                   for a in agents}
-        gains = {a.name: float(a.law.internals()["d"]) for a in agents if "d" in a.law.internals()}
+        gains = {a.name: float(a.ctrl.internals()["d"]) for a in agents if "d" in a.ctrl.internals()}
         final, distance = final_summary(states, gains, s.followers, s.leaders)
         result = RunResult(steps=steps, wall_s=wall, final=final, hull_distance_final=distance,
                            log_path=None if out is None else str(out), mode="inprocess", run_id=run_id,
@@ -288,48 +303,3 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         write_error = runstop.close_log(log)  # issue 9: after the plants, whatever happens
         if write_error is not None and finished:
             raise write_error
-
-
-def _check_finite(agent: str, k: int, t: float, y, u, x, d) -> None:
-    # one sum per signal: it is non-finite exactly when an entry is (or the loop overflowed)
-    for sig, val in (("y", y), ("u", u), ("x", x)):
-        if val is not None and not math.isfinite(sum(val)):
-            raise DivergenceError(f"agent {agent}: {sig} is not finite at step {k} (t = {t:g} s): the loop "
-                                  "diverged (macro step too large for the law's gain?)")
-    if d is not None and not math.isfinite(d):
-        raise DivergenceError(f"agent {agent}: adaptive gain d is not finite at step {k} (t = {t:g} s)")
-
-
-def _gather(idx: list[int]) -> Callable[[list], tuple]:
-    """``V -> (V[j] for j in idx)`` as one C call (the neighbours' exchanged values, in law order)."""
-    if not idx:  # a leader
-        return lambda V: ()
-    if len(idx) == 1:
-        j = idx[0]
-        return lambda V: (V[j],)
-    return operator.itemgetter(*idx)
-
-
-def _output_values(plant: Plant) -> Callable[[], object]:
-    """The plant's outputs as Python floats: its tuple fast path if it has one, else the Plant API's array
-    as a list (the laws' arithmetic then stays on floats, not numpy scalars)."""
-    fast = getattr(plant, "output_values", None)
-    if fast is not None:
-        return fast
-    get = plant.get_outputs
-    return lambda: get().tolist()
-
-
-def _state_values(plant: Plant) -> Callable[[], object]:
-    if not plant.n_states:
-        return lambda: None
-    fast = getattr(plant, "state_values", None)
-    if fast is not None:
-        return fast
-    get = plant.get_state
-
-    def state() -> list[float] | None:
-        x = get()
-        return None if x is None else np.asarray(x, dtype=float).tolist()
-
-    return state

@@ -210,6 +210,40 @@ class NetworkSpec(_Strict):
                                         "computing before the run is stalled (default 30)")
 
 
+class ManipulatorSpec(_Strict):
+    """One ``[[manipulators]]`` table (docs/MANIPULATORS.md)."""
+
+    kind: Literal["delay", "loss", "dropout", "switching", "saturation", "quantization", "noise", "fault"]
+    # target: agents, edges [from, to], or a signal (y, u, v) of the agents
+    agents: list[str] | None = None
+    edges: list[tuple[str, str]] | None = None
+    signal: Literal["y", "u", "v"] | None = None
+    # time window [t_start, t_end] in seconds (t_end may be omitted: to the end of the run)
+    window: list[float] = Field(default_factory=lambda: [0.0])
+    n: int | None = Field(None, ge=1, description="delay: macro steps")
+    p: float | None = Field(None, ge=0.0, le=1.0, description="loss: probability a message is lost")
+    sigma: float | None = Field(None, gt=0.0, description="noise: standard deviation")
+    limit: float | None = Field(None, gt=0.0, description="saturation: |u_c| <= limit")
+    quantum: float | None = Field(None, gt=0.0, description="quantization: u_c = quantum * round(u_c / quantum)")
+    graph: GraphSpec | None = None
+    action: Literal["raise", "hang", "kill"] | None = None
+    role: Literal["plant", "controller"] | None = None
+    step: int | None = Field(None, ge=0, description="fault: the macro step at which the node fails")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _names(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            data = dict(data)
+            if isinstance(data.get("agents"), list):
+                data["agents"] = [str(a) if isinstance(a, int) and not isinstance(a, bool) else a
+                                  for a in data["agents"]]
+            if isinstance(data.get("edges"), list):
+                data["edges"] = [[str(a) for a in e] if isinstance(e, list) else e for e in data["edges"]]
+        return data
+
+
+
 class ScenarioModel(_Strict):
     run: RunSpec
     log: LogSpec = Field(default_factory=LogSpec)
@@ -219,6 +253,7 @@ class ScenarioModel(_Strict):
     graph: GraphSpec
     agents: list[AgentSpec]
     network: NetworkSpec = Field(default_factory=NetworkSpec)
+    manipulators: list[ManipulatorSpec] = Field(default_factory=list)  # docs/MANIPULATORS.md
 
 
 @dataclass
@@ -427,6 +462,10 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
             ContainmentGraph(followers, leaders, edges)
         except GraphError as exc:
             p += [f"graph: {msg}" for msg in getattr(exc, "problems", [str(exc)])]
+    if spec.manipulators and not dup:
+        from cosim.manipulators import manipulator_problems
+
+        p += manipulator_problems(spec)
     return p
 
 

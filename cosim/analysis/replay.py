@@ -4,8 +4,9 @@ The law object is rebuilt exactly as the run built it -- :func:`cosim.build.buil
 scenario text and the design (``Design.from_dict``) stored in the log -- and fed, at every recorded
 step ``k``, the agent's own recorded measurement ``y_i(t_k)`` and its in-neighbours' recorded
 exchanged values ``v_j(t_k)`` (in ``law.neighbors`` order), following the lockstep of
-docs/ARCHITECTURE.md (``exchanged`` -> ``command`` -> ``advance``). Its outputs are compared with the
-recorded ``u_i``, ``v_i`` and (adaptive laws) ``d_i``.
+docs/ARCHITECTURE.md (``exchanged`` -> ``command`` -> ``advance``) through the step driver's controller
+participant (:mod:`cosim.stepping`, with the scenario's manipulators, as every runner). Its outputs are
+compared with the recorded ``u_i``, ``v_i`` and (adaptive laws) ``d_i``.
 
 Two modes:
 
@@ -127,21 +128,25 @@ def replay(
     laws, design, s, notes = rebuild_laws(log)
     if agent not in laws:
         raise ReplayError(f"{log.path}: no agent {agent!r} in the scenario (agents {list(laws)})")
-    law = laws[agent]
+    from cosim.build import build_graph
+    from cosim.stepping import make_controllers
+
+    ctrl = make_controllers(s, design, build_graph(s), laws, [agent])[agent]
+    law = ctrl.law
     notes += list(log.warnings)
     keys = [(agent, "y"), (agent, "u"), (agent, "v")]
     internals0 = law.internals()
     has_d = "d" in internals0 and log.has(agent, "d")
     if has_d:
         keys.append((agent, "d"))
-    keys += [(j, "v") for j in law.neighbors]
+    keys += [(j, "v") for j in ctrl.neighbors]
     missing = [f"/agent/{a}/{sg}" for a, sg in keys if not log.has(a, sg)]
     if missing:
         raise ReplayError(f"{log.path}: replay of agent {agent} needs channels {missing}, not in the log")
     t_ns, arrays = _aligned(log, keys)
     Y, U, Vown = arrays[0], arrays[1], arrays[2]
     D = arrays[3][:, 0] if has_d else None
-    VN = np.stack(arrays[4 if has_d else 3 :], axis=1) if law.neighbors else np.zeros((t_ns.size, 0, Y.shape[1]))
+    VN = np.stack(arrays[4 if has_d else 3 :], axis=1) if ctrl.neighbors else np.zeros((t_ns.size, 0, Y.shape[1]))
     h_ns = log.h_ns or s.h_ns
     h = h_ns * 1e-9
     every_step = t_ns.size > 0 and t_ns[0] == 0 and bool(np.all(np.diff(t_ns) == h_ns))
@@ -158,16 +163,21 @@ def replay(
         notes.append("free re-run on a log that skipped steps: NOT exact (the law advances over recorded steps only, "
                      "with h = the recorded spacing)")
     exact = mode == "free" and every_step
+    if s.spec.manipulators and mode == "per-step":
+        notes.append("per-step check of a manipulated run: manipulators with memory (delay, loss, drop-out) see "
+                     "only the recorded steps")
 
     T = t_ns.size
     u_rep = np.empty_like(U)
     v_rep = np.empty_like(Vown)
     d_rep = np.empty(T) if has_d else None
-    law.reset()
+    for each in ctrl.laws:
+        each.reset()
     int_keys = list(internals0)
     for k in range(T):
         tk = int(t_ns[k])
-        y = Y[k]
+        y = Y[k].tolist()  # the participants take Python floats, as in every runner
+        ctrl.k = tk // h_ns
         if mode == "per-step":
             parts = []
             for key in int_keys:
@@ -176,14 +186,14 @@ def replay(
                 elif key == "d" and has_d:
                     parts.append([D[k]])
             if parts:
-                law.set_state(np.concatenate([np.asarray(p, float).ravel() for p in parts]))
-        v_rep[k] = law.exchanged(y)
-        u = law.command(tk * 1e-9, y, VN[k])
+                ctrl.law.set_state(np.concatenate([np.asarray(p, float).ravel() for p in parts]))
+        v_rep[k] = ctrl.exchanged(y)
+        u = ctrl.command(tk * 1e-9, y, VN[k].tolist())
         u_rep[k] = u
         if has_d:
-            d_rep[k] = law.internals()["d"]
+            d_rep[k] = ctrl.internals()["d"]
         if mode == "free" and k + 1 < T:
-            law.advance((int(t_ns[k + 1]) - tk) * 1e-9 if not every_step else h, y, u)
+            ctrl.advance((int(t_ns[k + 1]) - tk) * 1e-9 if not every_step else h, y, u)
 
     max_abs: dict[str, float] = {}
     first: dict[str, float | None] = {}

@@ -332,6 +332,14 @@ def run_distributed(
         if log is not None:
             for w in warnings:
                 log.event(0, "warning", w)
+            if s.spec.manipulators:  # their windows (docs/MANIPULATORS.md)
+                from cosim.manipulators import log_windows
+
+                log_windows(log, s)
+        if s.spec.manipulators:
+            from cosim.manipulators import assumption1_warnings
+
+            warnings += assumption1_warnings(s)
         hub = Transport("scheduler", hub_opts, integrity=I.Integrity(secret, keys.root) if I.enabled() else None)
         hub.token(keys.alive("scheduler", "0"))
         # say "listening" only once a connection is accepted (zenoh may bind after open() returns)

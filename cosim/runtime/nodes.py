@@ -11,9 +11,10 @@
   Messages between nodes of one host are delivered in-process (a trampoline, no recursion); a
   message goes over Zenoh when a node outside the host subscribes to it.
 
-A node performs the Jacobi lockstep of ``docs/ARCHITECTURE.md`` with the same calls in the same order
-as :func:`cosim.inprocess.run_inprocess` (per agent: ``exchanged`` -> ``command`` -> record ->
-``set_inputs``/``step``/``advance``), so logs agree to round-off. Steps are data-driven: a plant
+A node performs the Jacobi lockstep of ``docs/ARCHITECTURE.md`` by calling the step driver's participants
+(:mod:`cosim.stepping`, the same objects :func:`cosim.inprocess.run_inprocess` calls, manipulators
+included: per agent ``exchanged`` -> ``command`` -> record -> ``set_inputs``/``step``/``advance``), so
+the logs agree. Steps are data-driven: a plant
 executes step k when ``u_i(t_k)`` arrives, a controller when ``y_i(t_k)`` and every ``v_j(t_k)`` have
 arrived. The scheduler only bounds the lead: a plant publishes ``y_i(t_k)`` only for granted
 ``k <= K`` (see ``docs/PROTOCOL.md``).
@@ -22,7 +23,6 @@ arrived. The scheduler only bounds the lead: a plant publishes ``y_i(t_k)`` only
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import threading
@@ -38,6 +38,7 @@ from cosim.runtime import protocol as P
 from cosim.runtime import integrity as I
 from cosim.runtime import senders as S
 from cosim.runtime.transport import NetworkOptions, Transport
+from cosim.stepping import ControllerParticipant, PlantParticipant, check_finite
 
 HEARTBEAT_S = 0.1  # heartbeat period of a host process
 #: a host whose nodes made no progress this long re-sends what it retained (docs/PROTOCOL.md,
@@ -113,7 +114,6 @@ class Node:
         self._records: list[np.ndarray] = []
         self.record_layout: list[tuple[str, int]] = []
         self._node_key = self.keys.node(self.role, agent)
-        self.fault_step, self.fault_kind = _fault_for(self.name)
 
     # subscriptions / publications are declared through the host (so they are visible per node)
     def subscribe(self, key: str, handler: Callable[[str, int, np.ndarray], None]) -> None:
@@ -163,13 +163,15 @@ class Node:
 
 
 class PlantNode(Node):
-    """Owns one plant; publishes ``y_i(t_k)``; steps when ``u_i(t_k)`` arrives."""
+    """Owns one plant (its :class:`~cosim.stepping.PlantParticipant`); publishes ``y_i(t_k)``; steps when
+    ``u_i(t_k)`` arrives."""
 
     role = "plant"
 
-    def __init__(self, host: "Host", agent: str, plant: Any) -> None:
+    def __init__(self, host: "Host", agent: str, plant: Any, part: PlantParticipant | None = None) -> None:
         super().__init__(host, agent)
         self.plant = plant
+        self.part = part if part is not None else PlantParticipant(plant)
         cfg = host.cfg
         self.steps, self.h_ns, self.every = cfg.steps, cfg.h_ns, cfg.every
         self.granted = -1
@@ -183,7 +185,7 @@ class PlantNode(Node):
         self.pub_y = self.publisher(self.keys.y(agent))
         self.pub_x = self.publisher(self.keys.x(agent)) if cfg.publish_state and plant.n_states else None
         plant.reset()
-        self.y = np.array(plant.get_outputs(), dtype=float)  # a fresh array (sent as is in-process)
+        self.y = np.array(self.part.outputs(), dtype=float)  # a fresh array (sent as is in-process)
         self.published = -1  # last k whose y was published
 
     def _record(self, k: int) -> np.ndarray | None:
@@ -191,7 +193,7 @@ class PlantNode(Node):
             return None
         y = self.y
         x = self.plant.get_state() if self.plant.n_states else None
-        _check_finite(self.agent, k, k * self.h_ns * 1e-9, y=y, x=x)
+        check_finite(self.agent, k, k * self.h_ns * 1e-9, y=y, x=x)
         return np.concatenate((y, x)) if x is not None else y.copy()
 
     def _publish(self) -> None:
@@ -226,14 +228,13 @@ class PlantNode(Node):
             S.check_step(key, f"controller {self.agent}", k, self.k, self.published)
         while True:
             t0 = self.busy_since = time.time()
-            if self.fault_step == k:
-                _inject_fault(self)
             rec = self._record(k)
             if k < self.steps:
                 h_ns = self.h_ns
-                self.plant.set_inputs(u)
-                self.plant.step(k * h_ns, h_ns)
-                self.y = np.array(self.plant.get_outputs(), dtype=float)
+                part = self.part
+                part.set_inputs(tuple(u.tolist()))  # the floats the in-process runner hands the plant
+                part.step(k * h_ns, h_ns)
+                self.y = np.array(part.outputs(), dtype=float)
             self.k = k + 1
             if k < self.steps and self.k <= self.granted:
                 self._publish()
@@ -254,11 +255,12 @@ class PlantNode(Node):
 
 
 class ControllerNode(Node):
-    """Owns one law; subscribes to ``y_i`` and the in-neighbours' ``v_j``; publishes ``v_i``, ``u_i``."""
+    """Owns one controller (its :class:`~cosim.stepping.ControllerParticipant`, named ``law`` here);
+    subscribes to ``y_i`` and the in-neighbours' ``v_j``; publishes ``v_i``, ``u_i``."""
 
     role = "controller"
 
-    def __init__(self, host: "Host", agent: str, law: Any, adaptive: bool) -> None:
+    def __init__(self, host: "Host", agent: str, law: ControllerParticipant, adaptive: bool) -> None:
         super().__init__(host, agent)
         self.law = law
         cfg = host.cfg
@@ -293,7 +295,7 @@ class ControllerNode(Node):
         if self.life.phase == P.Phase.READY:
             self.life.to(P.Phase.STEPPING)
             if self.early and self.k == 0 and 0 not in self.v_sent:
-                self._send_v(0, self.law.exchanged(None))
+                self._send_v(0, np.array(self.law.exchanged(None), dtype=float))
 
     def _slot_for(self, key: str, k: int, sender: str) -> list:
         """A new inbox slot for step k (issue 9: only within the window; a past step is a second value)."""
@@ -349,32 +351,30 @@ class ControllerNode(Node):
             s = self.inbox.get(k)
             if s is None or s[0] is None:
                 return
-            y = s[0]
+            y = s[0].tolist()  # the participants take Python floats, as in process
             if k not in self.v_sent:
                 t0 = self.busy_since = time.time()
-                self._send_v(k, law.exchanged(y))
+                self._send_v(k, np.array(law.exchanged(y), dtype=float))
             if s[2] < self.n_nbrs:
                 return
             t0 = self.busy_since = time.time()
-            if self.fault_step == k:
-                _inject_fault(self)
             del self.inbox[k]
             v = self.v_sent.pop(k)
             if self.early:
                 v_now = law.exchanged(y)
-                if v_now is not v and not np.array_equal(v_now, v):
+                if not np.array_equal(np.asarray(v_now, dtype=float), v):
                     raise P.ProtocolError(
-                        f"{self.name}: law {type(law).__name__}'s exchanged value depends on y(t_k); "
+                        f"{self.name}: law {type(law.law).__name__}'s exchanged value depends on y(t_k); "
                         "run without early exchange")
             t = k * self.h_ns * 1e-9
-            u = law.command(t, y, s[1])
-            self.pub_u(k, u)
+            u = law.command(t, y, s[1].tolist())
+            self.pub_u(k, np.array(u, dtype=float))
             rec = None
             if k % self.every == 0 or k == self.steps:
                 if self.record_layout[0][1] < 0:
                     self.set_input_dim(np.asarray(u).size)
                 d = law.internals().get("d") if self.adaptive else None
-                _check_finite(self.agent, k, t, u=np.asarray(u, dtype=float), d=d)
+                check_finite(self.agent, k, t, u=u, d=d)
                 parts = [np.asarray(u, dtype=float).ravel(), np.asarray(v, dtype=float).ravel()]
                 if self.adaptive:
                     parts.append(np.array([float(d)]))
@@ -383,47 +383,11 @@ class ControllerNode(Node):
                 law.advance(self.h, y, u)
             self.k = k + 1
             if self.early and k < self.steps:
-                self._send_v(k + 1, law.exchanged(y))
+                self._send_v(k + 1, np.array(law.exchanged(y), dtype=float))
             self.finish_step(k, t0, rec)
             if k >= self.steps:
                 self.life.to(P.Phase.DONE)
                 return
-
-
-FAULT_ENV = "COSIM_FAULT"
-
-
-def _fault_for(name: str) -> tuple[int | None, str]:
-    """Fault injection for tests of the failure detection (a *manipulator*, libcosim's word):
-    ``COSIM_FAULT="hang:controller 3:200"`` makes controller 3 compute step 200 forever (a busy
-    Python loop: its process stays alive and keeps its heartbeat); ``raise:plant 2:50`` makes plant 2
-    raise at step 50. Unset in normal runs."""
-    spec = os.environ.get(FAULT_ENV, "")
-    if not spec:
-        return None, ""
-    try:
-        kind, who, step = spec.split(":")
-    except ValueError:
-        return None, ""
-    return (int(step), kind) if who == name else (None, "")
-
-
-def _inject_fault(node: "Node") -> None:
-    if node.fault_kind == "hang":
-        t_end = time.monotonic() + 600.0  # bounded, like every loop
-        while time.monotonic() < t_end:
-            pass
-    raise RuntimeError(f"injected fault ({FAULT_ENV}) in {node.name} at step {node.k}")
-
-
-def _check_finite(agent: str, k: int, t: float, **sig: Any) -> None:
-    for name, val in sig.items():
-        if val is None:
-            continue
-        if not math.isfinite(float(np.sum(val))):
-            what = "adaptive gain d" if name == "d" else name
-            raise FloatingPointError(f"agent {agent}: {what} is not finite at step {k} (t = {t:g} s): the loop "
-                                     "diverged (macro step too large for the law's gain?)")
 
 
 # ------------------------------------------------------------------------------------ host process
@@ -647,17 +611,20 @@ class Host:
         from controllers.design import Design
         from cosim.build import build_graph, build_laws, build_plant
         from cosim.scenario import ADAPTIVE_LAWS
+        from cosim.stepping import in_neighbors, make_controllers, make_plant_participant
 
         cfg = self.cfg
         s = cfg.scenario(self.base_dir)
         hosted_p, hosted_c = set(plants), set(controllers)
-        if controllers:
-            graph = build_graph(s)
-            laws = build_laws(s, Design.from_dict(cfg.design), graph)
         graph = build_graph(s)
+        if controllers:
+            design = Design.from_dict(cfg.design)
+            laws = build_laws(s, design, graph)
+            ctrls = make_controllers(s, design, graph, laws, controllers)
+        nbrs = in_neighbors(s, graph)  # with switching graphs: the union over the graphs
         out_nbrs: dict[str, set[str]] = {}
         for i in s.agent_names:
-            for j, _w in graph.in_neighbors(i):
+            for j in nbrs[i]:
                 out_nbrs.setdefault(j, set()).add(i)
         # the nodes outside this host it exchanges data with (their tokens gate READY)
         partners: set[tuple[str, str]] = set()
@@ -665,7 +632,7 @@ class Host:
             partners.add(("controller", i))
         for i in controllers:
             partners.add(("plant", i))
-            partners.update(("controller", j) for j, _w in graph.in_neighbors(i))
+            partners.update(("controller", j) for j in nbrs[i])
             partners.update(("controller", j) for j in out_nbrs.get(i, ()))
         self.partners = {n for n in partners if n not in {("plant", a) for a in plants}
                          and n not in {("controller", a) for a in controllers}}
@@ -685,9 +652,10 @@ class Host:
         adaptive = s.spec.law.kind in ADAPTIVE_LAWS
         # controllers first: their subscriptions exist before any local plant can publish
         for i in controllers:
-            self.nodes.append(ControllerNode(self, i, laws[i], adaptive))
+            self.nodes.append(ControllerNode(self, i, ctrls[i], adaptive))
         for i in plants:
-            self.nodes.append(PlantNode(self, i, build_plant(s, i)))
+            plant = build_plant(s, i)
+            self.nodes.append(PlantNode(self, i, plant, make_plant_participant(s, plant)))
         # the controller's u dimension: from its plant when hosted, else from the model's B
         p = int(np.asarray(s.model_matrices()["B"]).shape[1])
         for n in self.nodes:

@@ -52,3 +52,11 @@ def assert_no_leftovers(run_id: str, timeout_s: float = 3.0) -> None:
     assert not left, f"processes left behind for run {run_id}: {[cmdline(p) for p in left]}"
 
 
+
+
+def with_manipulators(s, tables: str):
+    """Scenario ``s`` with ``[[manipulators]]`` tables (TOML text) appended to its source: the manipulators
+    reach the nodes and the log's scenario attachment like a file's would."""
+    from cosim.scenario import parse_scenario
+
+    return parse_scenario(s.source_text.rstrip() + "\n\n" + tables.strip() + "\n", s.path)

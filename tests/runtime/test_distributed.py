@@ -251,12 +251,23 @@ def test_realtime_pacing_reports_lateness(tmp_path, paper_observer):
 
 @pytest.mark.parametrize("fault,expect", [("hang:controller 3:400", "controller 3 hung at step 400"),
                                           ("raise:plant 2:300", "plant 2 failed at step 300")])
-def test_hung_or_failing_node_is_reported(tmp_path, paper_observer, monkeypatch, fault, expect):
-    """A node stuck computing one step (alive, heartbeating) and a node whose plant raises."""
+def test_hung_or_failing_node_is_reported(tmp_path, paper_observer, fault, expect):
+    """A node stuck computing one step (alive, heartbeating) and a node whose plant raises: a ``fault``
+    manipulator in the scenario (docs/MANIPULATORS.md) acting in the real node process."""
     from cosim.log import read_log
     from cosim.runtime import RunFailure, run_distributed
+    from runtime_helpers import with_manipulators
 
-    monkeypatch.setenv("COSIM_FAULT", fault)
+    action, who, step = fault.split(":")
+    role, agent = who.split()
+    paper_observer = with_manipulators(paper_observer, f"""
+[[manipulators]]
+kind = "fault"
+action = "{action}"
+role = "{role}"
+agents = ["{agent}"]
+step = {step}
+""")
     s = paper_observer.with_overrides(t_end=50.0)
     info: dict = {}
     t_seen: dict = {}
