@@ -27,7 +27,7 @@ import numpy as np
 from controllers.laws import AgentLaw
 
 __all__ = ["ControllerParticipant", "DivergenceError", "PlantParticipant", "check_finite", "gather",
-           "in_neighbors", "make_controllers", "make_plant_participant"]
+           "in_neighbors", "make_controllers", "make_plant_participant", "union_graph"]
 
 
 class DivergenceError(RuntimeError):
@@ -221,6 +221,16 @@ def in_neighbors(s: Any, graph: Any) -> dict[str, tuple[str, ...]]:
             if a not in out[b]:
                 out[b] = out[b] + (a,)
     return out
+
+
+def union_graph(s: Any, graph: Any) -> Any:
+    """The scenario graph with every switching graph's edges added (who may ever send to whom)."""
+    if not any(m.kind == "switching" for m in s.spec.manipulators):
+        return graph
+    from controllers.graph import ContainmentGraph
+
+    edges = [(j, i) for i, nb in in_neighbors(s, graph).items() for j in nb]
+    return ContainmentGraph(s.followers, s.leaders, edges, check=False)
 
 
 def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],

@@ -370,7 +370,9 @@ def run_distributed(
         if not external:
             per_proc = {name: node_opts for name, _, _ in procs}
             if topology == "mesh":
-                partners = mesh_partners(procs, graph)
+                from cosim.stepping import union_graph
+
+                partners = mesh_partners(procs, union_graph(s, graph))  # switching graphs' edges too
                 ports = free_tcp_ports(len(procs))
                 if mesh_link == "unixsock":  # Zenoh Unix-socket links (one host): no TCP/IP stack
                     own = {name: f"unixsock-stream/{tmpdir.name}/n{i}.sock" for i, (name, _, _) in enumerate(procs)}
