@@ -127,7 +127,8 @@ def assumption1_warnings(s) -> list[str]:
         try:
             ContainmentGraph(s.followers, s.leaders, m.graph.directed_edges())
         except GraphError as exc:
-            why = "; ".join(getattr(exc, "problems", [str(exc)]))
+            probs = list(getattr(exc, "problems", [str(exc)]))
+            why = probs[0] + (f"; {len(probs) - 1} more problem(s)" if len(probs) > 1 else "")
             out.append(f"manipulators[{i}] (switching): the graph over {window_text(m)} does not satisfy "
                        f"Assumption 1 ({why}): containment is not guaranteed there")
     return out
@@ -145,7 +146,8 @@ def window_text(m: ManipulatorSpec) -> str:
 
 def target_text(m: ManipulatorSpec) -> str:
     if m.kind == "switching":
-        return "graph"
+        edges = m.graph.directed_edges()
+        return f"a graph of {len(edges)} edges"
     if m.kind == "fault":
         return f"{m.role} {m.agents[0]}"
     if m.edges is not None:
@@ -159,6 +161,8 @@ def describe(m: ManipulatorSpec) -> str:
     par = {"delay": f"n = {m.n}", "loss": f"p = {m.p}", "noise": f"sigma = {m.sigma}",
            "saturation": f"limit = {m.limit}", "quantization": f"quantum = {m.quantum}",
            "fault": f"action = {m.action}, step = {m.step}", "dropout": "", "switching": ""}[m.kind]
+    if m.kind == "switching":
+        return f"switching to {target_text(m)}"
     return f"{m.kind} on {target_text(m)}" + (f" ({par})" if par else "")
 
 

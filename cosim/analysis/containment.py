@@ -291,6 +291,8 @@ class Analysis:
     warnings: list[str]
     # arrays for plots/reports (not in to_dict)
     series: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    # containment per manipulation window (cosim.analysis.manipulation; empty for an unmanipulated run)
+    manipulation: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return _clean(
@@ -305,6 +307,7 @@ class Analysis:
                 "events": self.events,
                 "summary": self.summary,
                 "warnings": self.warnings,
+                "manipulation": self.manipulation,
             }
         )
 
@@ -616,6 +619,11 @@ def analyze(
             }
             series[f"d:{f}"] = dv
     bounds = _bounds(run.design, run_info["law"], cont.get("xi_norm_post_max"), cont.get("xi_norm_final"), tol)
+    from cosim.analysis.manipulation import log_windows, per_window
+
+    windows = log_windows(log.events)
+    manipulation = per_window(t, series["hull_distance"], series.get("xi_norm_i"), run.followers, windows, tol) \
+        if windows and "hull_distance" in series else []
     return Analysis(
         path=str(log.path),
         run=run_info,
@@ -628,6 +636,7 @@ def analyze(
         summary=log.summary,
         warnings=warns,
         series=series,
+        manipulation=manipulation,
     )
 
 
@@ -726,6 +735,12 @@ def format_text(a: Analysis) -> str:
             more.append(f"overruns {tm['overruns']} (max lateness {_f(tm['lateness_s']['max'], '.3g')} s)")
         if more:
             lines += _wrap("; ".join(more), "  ")
+    if a.manipulation:
+        from cosim.analysis.manipulation import format_rows
+
+        lines.append(f"containment per manipulation window (worst concerned follower; tol {r['tol']:g})")
+        header, rows = format_rows(a.manipulation, _f)
+        lines += _table_text(header, rows)
     ev = a.events
     if ev["counts"]:
         lines += _wrap("events " + ", ".join(f"{k}: {v}" for k, v in ev["counts"].items())

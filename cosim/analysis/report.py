@@ -124,6 +124,11 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
             for s, v in (tm.get(k) or {}).items():
                 flat[f"{k}.{s}"] = v
         parts += ["<h2>Timing</h2>", _kv(flat)]
+    if d.get("manipulation"):
+        parts += ["<h2>Containment per manipulation window</h2>",
+                  _table(d["manipulation"], ["index", "description", "t_start_s", "t_end_s", "followers",
+                                             "hull_distance_max", "xi_norm_max", "hull_distance_end",
+                                             "reentered_tol_after_s"])]
     ev = d["events"]
     parts += ["<h2>Events</h2>", _kv({**ev["counts"], "stop reason": ev["stop_reason"]})]
     if ev["faults"]:

@@ -77,7 +77,7 @@ def metric_topic(agent: str | None, name: str) -> str:
 
 # event kind -> foxglove.LogLevel member (values: Unknown 0, Debug 1, Info 2, Warning 3, Error 4, Fatal 5)
 _LOG_LEVELS = {"debug": "Debug", "info": "Info", "stop": "Info", "warning": "Warning", "fault": "Error",
-               "error": "Error"}
+               "error": "Error", "manipulator": "Info"}
 
 
 @dataclass(frozen=True)
@@ -347,7 +347,8 @@ class RunLogWriter:
         same event as a ``foxglove.Log`` on ``/run/log`` (level from the kind: info/stop INFO,
         warning WARNING, fault/error ERROR; name = the node, the agent, else ``cosim``).
 
-        Kinds used by cosim: ``fault``, ``warning``, ``error``, ``stop`` (field ``reason``), ``info``.
+        Kinds used by cosim: ``fault``, ``warning``, ``error``, ``stop`` (field ``reason``), ``info``,
+        ``manipulator`` (a manipulator's window starts or ends: fields ``index``, ``phase``, ...).
         """
         self._check_open()
         payload = {"t": t_ns / 1e9, "t_ns": int(t_ns), "kind": str(kind), "message": str(message)}
