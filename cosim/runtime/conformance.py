@@ -133,22 +133,26 @@ class Report:
 
 class Reference:
     """Every agent's y, v, u, x (and d) at every step 0..N, with the project's plants and laws in
-    the in-process order (``docs/ARCHITECTURE.md``, steps 1-5)."""
+    the in-process order (``docs/ARCHITECTURE.md``, steps 1-5), through the step driver's participants
+    (:mod:`cosim.stepping`)."""
 
     def __init__(self, s) -> None:
         from cosim.build import build_design, build_graph, build_laws, build_plants
         from cosim.scenario import ADAPTIVE_LAWS
+        from cosim.stepping import make_controllers, make_plant_participant
 
         self.s = s
         self.graph = build_graph(s)
         self.design = build_design(s, self.graph)
         laws = build_laws(s, self.design, self.graph)
-        self.neighbors = {a: tuple(laws[a].neighbors) for a in s.agent_names}
+        ctrls = make_controllers(s, self.design, self.graph, laws)
+        self.neighbors = {a: tuple(ctrls[a].neighbors) for a in s.agent_names}
         self.adaptive = {a: s.spec.law.kind in ADAPTIVE_LAWS and "d" in laws[a].internals() for a in s.agent_names}
         names = s.agent_names
         N, h_ns = s.steps, s.h_ns
         self.N, self.h_ns = N, h_ns
         plants = build_plants(s)
+        parts = {a: make_plant_participant(s, plants[a]) for a in names}
         self.y: dict[str, list[np.ndarray]] = {a: [] for a in names}
         self.v: dict[str, list[np.ndarray]] = {a: [] for a in names}
         self.u: dict[str, list[np.ndarray]] = {a: [] for a in names}
@@ -159,24 +163,24 @@ class Reference:
                 p.reset()
             for k in range(N + 1):
                 t = k * h_ns * 1e-9
+                Y, V, U = {}, {}, {}
                 for a in names:
-                    y = np.array(plants[a].get_outputs(), dtype=float)
-                    self.y[a].append(y)
-                    self.v[a].append(np.array(laws[a].exchanged(y), dtype=float))
+                    Y[a] = parts[a].outputs()
+                    V[a] = ctrls[a].exchanged(Y[a])
+                    self.y[a].append(np.array(Y[a], dtype=float))
+                    self.v[a].append(np.array(V[a], dtype=float))
                 for a in names:
-                    nb = self.neighbors[a]
-                    V = np.array([self.v[j][k] for j in nb]) if nb else np.zeros((0, self.v[a][k].shape[0]))
-                    u = np.array(laws[a].command(t, self.y[a][k], V), dtype=float).ravel()
-                    self.u[a].append(u)
+                    U[a] = ctrls[a].command(t, Y[a], [V[j] for j in self.neighbors[a]])
+                    self.u[a].append(np.array(U[a], dtype=float).ravel())
                     st = plants[a].get_state() if plants[a].n_states else None
                     self.x[a].append(None if st is None else np.array(st, dtype=float))
-                    self.d[a].append(float(laws[a].internals()["d"]) if self.adaptive[a] else 0.0)
+                    self.d[a].append(float(ctrls[a].internals()["d"]) if self.adaptive[a] else 0.0)
                 if k == N:
                     break
                 for a in names:
-                    plants[a].set_inputs(self.u[a][k])
-                    plants[a].step(k * h_ns, h_ns)
-                    laws[a].advance(h_ns * 1e-9, self.y[a][k], self.u[a][k])
+                    parts[a].set_inputs(U[a])
+                    parts[a].step(k * h_ns, h_ns)
+                    ctrls[a].advance(h_ns * 1e-9, Y[a], U[a])
         finally:
             for p in plants.values():
                 p.close()

@@ -95,3 +95,43 @@ def test_replay_errors(adaptive_log, tmp_path):
         w.write_sample(w.channel("1", "y"), 0, np.zeros(2))
     with pytest.raises(ReplayError, match="no scenario.toml"):
         replay(bare, "1")
+
+
+MANIPULATED = """
+[[manipulators]]
+kind = "delay"
+edges = [[7, 1]]
+n = 7
+[[manipulators]]
+kind = "noise"
+agents = ["1"]
+sigma = 0.01
+[[manipulators]]
+kind = "loss"
+signal = "v"
+p = 0.3
+[[manipulators]]
+kind = "saturation"
+limit = 0.8
+[[manipulators]]
+kind = "switching"
+window = [0.05, 0.12]
+graph = { undirected = [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6]], edges = [[7, 1], [8, 6], [7, 3]] }
+"""
+
+
+@pytest.mark.parametrize("kind", ["adaptive", "observer_adaptive"])
+def test_free_replay_of_a_manipulated_run_is_exact(tmp_path, kind):
+    """Replay runs the step driver's controller with the scenario's manipulators: a manipulated run's
+    controller is reproduced bit for bit (and the manipulators did change it)."""
+    from cosim.inprocess import run_inprocess
+    from cosim.scenario import parse_scenario
+
+    s = parse_scenario(_scenario_text(kind, 1, 0.2) + MANIPULATED)
+    out = tmp_path / "manip.mcap"
+    run_inprocess(s, out=out, progress=False)
+    plain = _run(tmp_path, kind, 1)
+    for agent in ("1", "3", "6"):
+        r = replay(out, agent)
+        assert r.mode == "free" and r.exact and r.passed and max(r.max_abs.values()) == 0.0, format_text(r)
+    assert not np.array_equal(read_log(out).signals("1", "u")[1], read_log(plain).signals("1", "u")[1])
