@@ -183,9 +183,11 @@ def windows(s) -> list[dict[str, Any]]:
 def log_windows(log, s) -> None:
     """Write the manipulators' windows to the log: one ``manipulator`` event at each window's start and end
     (``/run/events`` and Foxglove's ``/run/log``), plus a ``warning`` per switching graph failing Assumption 1."""
+    horizon = s.steps * s.h_ns
     for w in windows(s):
-        if w["manipulator"] == "fault":
-            continue  # a fault names itself when it fires (the run's fault event)
+        if w["manipulator"] == "fault" or w["t_start_ns"] > horizon:
+            continue  # a fault names itself when it fires (the run's fault event); a window after the end
+        w["t_end_ns"] = min(w["t_end_ns"], horizon)
         fields = {k: v for k, v in w.items() if v is not None}
         log.event(w["t_start_ns"], "manipulator", f"manipulators[{w['index']}] {w['description']}: active",
                   phase="start", **fields)

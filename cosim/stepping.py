@@ -158,10 +158,6 @@ class ControllerParticipant:
             self.command = self._command
             self.advance = self._advance
 
-    @property
-    def manipulated(self) -> bool:
-        return self.command != self.law.command_values
-
     def internals(self) -> dict[str, Any]:
         return self.law.internals()
 
@@ -254,7 +250,8 @@ def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],
         per_graph.append(build_laws(s, design, g))
     out = {}
     for i in agents:
-        chain = [per_graph[g][i] if laws[i].role == "follower" else laws[i] for g in range(len(per_graph))]
+        # a leader receives from no one: one law whatever the graph
+        chain = [graph_laws[i] for graph_laws in per_graph] if laws[i].role == "follower" else [laws[i]]
         out[i] = ControllerParticipant(chain, h, manip.for_agent(i), schedule, nbrs[i])
     return out
 

@@ -53,6 +53,9 @@ def test_robust_example_and_its_analysis(tmp_path: Path, name: str) -> None:
     text = format_text(a)
     assert "containment per manipulation window" in text and (f"{kind} on" in text or f"{kind} to" in text)
     assert a.to_dict()["manipulation"][0]["t_start_s"] == s.spec.manipulators[0].window[0]
+    from cosim.analysis.report import render_html
+
+    assert "Containment per manipulation window" in render_html(out, a, figures={})
     # against the same scenario without its manipulators
     plain = tmp_path / "plain.mcap"
     text_plain = s.source_text[: s.source_text.index("[[manipulators]]")]
