@@ -26,14 +26,11 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Literal, Sequence
+from typing import Any, Callable, Sequence
 
 from cosim.scenario import ManipulatorSpec
 
 NS_PER_S = 1_000_000_000
-WIRE_KINDS = ("delay", "loss", "dropout", "noise")
-KINDS = ("delay", "loss", "dropout", "switching", "saturation", "quantization", "noise", "fault")
-FAULT_ACTIONS = ("raise", "hang", "kill")
 
 
 # parameters each kind requires / accepts (validation names the key)
@@ -442,6 +439,6 @@ class Manipulation:
                                      "run it distributed (in process only 'raise' applies)"])
 
 
-__all__ = ["AgentManipulation", "FAULT_ACTIONS", "Fault", "KINDS", "Manipulation", "ManipulatorSpec",
+__all__ = ["AgentManipulation", "Fault", "Manipulation", "ManipulatorSpec",
            "assumption1_warnings", "describe", "gaussian", "log_windows", "manipulator_problems", "uniform",
            "windows"]

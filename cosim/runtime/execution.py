@@ -31,6 +31,7 @@ from cosim.runtime.nodes import RunConfig
 from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.scheduler import RunFailure, RunTerminated, Scheduler, make_pacing
+from cosim.stepping import DivergenceError
 from cosim.runtime.transport import NetworkOptions, Transport, free_tcp_port, free_tcp_ports, wait_accepting
 
 DEFAULT_WINDOW = 128
@@ -50,6 +51,11 @@ class DistributedStats:
     overruns: int = 0
     scheduler_delay_max_s: float = 0.0  # the scheduler loop's worst scheduling delay
     first_step_s: float = 0.0  # from the call of run_distributed to the first GRANT
+
+
+class NodeDivergence(RunFailure, DivergenceError):
+    """A node's signal became non-finite: a :class:`RunFailure` naming the node and the step, and the
+    :class:`~cosim.stepping.DivergenceError` every runner raises for a diverging loop."""
 
 
 def _run_id(name: str) -> str:
@@ -203,7 +209,8 @@ def run_distributed(
     ``step_timeout``, ``stall_timeout``, ``startup_timeout``. See ``docs/PROTOCOL.md``.
     ``live`` (a :class:`~cosim.log.writer.LogTap`: the live view, fed by the recorder's writer in
     this process) and ``log_finish`` (callbacks run as the log is finished) go to the log writer.
-    Raises :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails.
+    Raises :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails
+    (:class:`NodeDivergence`, also a :class:`~cosim.stepping.DivergenceError`, when its loop diverged).
     """
     from cosim.build import build_design, build_graph, check_macro_step
     from cosim.inprocess import redacted_source, run_meta
@@ -483,6 +490,9 @@ def run_distributed(
         done = max(recorder.written, 0)
         warnings.append(_terminated_message(failure, done))
     elif failure is not None:
+        if type(failure) is RunFailure and ": DivergenceError: " in str(failure):
+            # a node's loop diverged: the exception type of every runner (cosim.stepping.DivergenceError)
+            raise NodeDivergence(str(failure), failure.node, failure.step) from None
         raise failure
     final, distance = _final(recorder.last, s)
     result = RunResult(steps=done, wall_s=time.perf_counter() - wall0, final=final,
@@ -561,4 +571,4 @@ def _latency(rec: Recorder) -> dict[str, float]:
             "max": float(d.max())}
 
 
-__all__ = ["DistributedStats", "RunFailure", "node_args", "plan_processes", "run_distributed"]
+__all__ = ["DistributedStats", "NodeDivergence", "RunFailure", "node_args", "plan_processes", "run_distributed"]

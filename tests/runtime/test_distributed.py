@@ -287,3 +287,25 @@ step = {step}
     log = read_log(tmp_path / "f.mcap")
     assert log.complete and log.summary["status"] == "failed" and expect.split(" at")[0] in log.summary["error"]
     assert int(log.summary["last_complete_step"]) < fault_step and ei.value.step == fault_step
+
+
+def test_divergence_raises_the_same_exception_type_as_in_process(tmp_path):
+    """A diverging loop (the adaptive law at a step the advisor refuses) raises cosim.stepping.DivergenceError
+    distributed too (a RunFailure naming the node and step), as in process."""
+    from cosim.inprocess import run_inprocess
+    from cosim.runtime import RunFailure, run_distributed
+    from cosim.scenario import load_scenario, parse_scenario
+    from cosim.stepping import DivergenceError
+
+    text = load_scenario(EXAMPLES / "paper_adaptive.toml").source_text
+    s = parse_scenario(text.replace("d0 = 1.0", 'd0 = 1.0\nstep_check = "warn"'), EXAMPLES / "x.toml")
+    s = s.with_overrides(t_end=20.0, step=1e-2)
+    with pytest.raises(DivergenceError, match="not finite at step") as ref:
+        run_inprocess(s, out=None, progress=False)
+    info: dict = {}
+    with pytest.raises(DivergenceError, match="not finite at step") as ei:
+        run_distributed(s, out=tmp_path / "d.mcap", progress=False, group_size=16,
+                        on_started=lambda i: info.update(i))
+    assert isinstance(ei.value, RunFailure) and ei.value.node and ei.value.step is not None
+    assert f"at step {ei.value.step} " in str(ref.value)  # the same step: the same values
+    assert_no_leftovers(info["run_id"])
