@@ -435,7 +435,8 @@ class Manipulation:
             if m.kind == "fault" and m.action != "raise":
                 from cosim.scenario import ScenarioError
 
-                raise ScenarioError([f"manipulators[{idx}].action: {m.action!r} acts on a node process; "
+                where = str(self.s.path) if self.s.path is not None else "<scenario>"
+                raise ScenarioError([f"{where}: manipulators[{idx}].action: {m.action!r} acts on a node process; "
                                      "run it distributed (in process only 'raise' applies)"])
 
 

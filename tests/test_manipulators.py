@@ -191,5 +191,6 @@ def test_fault_raise_in_process(observer, tmp_path):
     assert log.summary["status"] == "failed" and log.summary["failed_step"] == "120"
     hang = with_manipulators(observer, '[[manipulators]]\nkind = "fault"\naction = "hang"\nrole = "plant"\n'
                                        'agents = ["4"]\nstep = 1')
-    with pytest.raises(ScenarioError, match="run it distributed"):
+    named = r"paper_observer.toml: manipulators\[0\].action: 'hang' acts on a node process; run it distributed"
+    with pytest.raises(ScenarioError, match=named):
         run_inprocess(hang.with_overrides(t_end=1.0), progress=False)
