@@ -166,6 +166,9 @@ def fig_containment(run: RunData, analysis: Analysis | None = None) -> Figure:
     tr = a.run.get("transient_s")
     if tr and t.size:
         ax.axvline(float(t[0]) + tr, color="0.5", ls=":", lw=1, label="end of transient")
+    for k, w in enumerate(a.manipulation):  # the manipulators' windows (docs/MANIPULATORS.md)
+        ax.axvspan(w["t_start_s"], w["t_end_s"], color="tab:orange", alpha=0.12,
+                   label="manipulator window" if k == 0 else None)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("containment error")
     ax.set_title(r"containment error $\|\xi\|$ and distance to the leaders' hull (gaps: inside)")
