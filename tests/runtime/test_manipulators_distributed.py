@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime_helpers import assert_no_leftovers, with_manipulators
+from runtime_helpers import EXAMPLES, assert_no_leftovers, with_manipulators
 
 WIRES = """
 [[manipulators]]
@@ -71,23 +71,29 @@ p = 0.5
 """
 
 
-@pytest.mark.parametrize("tables,group_size", [(WIRES, 3), (SWITCHING, 4)], ids=["wires", "switching"])
-def test_manipulated_run_equals_inprocess_bit_for_bit(tmp_path, paper_observer, tables, group_size):
+@pytest.mark.parametrize("example,tables,group_size", [("paper_observer", WIRES, 3), ("paper_adaptive", WIRES, 4),
+                                                       ("paper_observer", SWITCHING, 4)],
+                         ids=["observer-wires", "adaptive-wires", "observer-switching"])
+def test_manipulated_run_equals_inprocess_bit_for_bit(tmp_path, example, tables, group_size):
+    """Observer law (early exchange: v_i does not depend on y_i) and a state-feedback adaptive law
+    (v_i = y_i as the controller sees it: noisy, delayed)."""
     from cosim.inprocess import run_inprocess
     from cosim.log import read_log
     from cosim.runtime import run_distributed
+    from cosim.scenario import load_scenario
 
-    s = with_manipulators(paper_observer, tables).with_overrides(t_end=1.2)
+    base = load_scenario(EXAMPLES / f"{example}.toml")
+    s = with_manipulators(base, tables).with_overrides(t_end=1.2)
     res = run_distributed(s, out=tmp_path / "dist.mcap", progress=False, group_size=group_size)
     assert_no_leftovers(res.run_id)
     run_inprocess(s, out=tmp_path / "ref.mcap", progress=False)
     plain = tmp_path / "plain.mcap"
-    run_inprocess(paper_observer.with_overrides(t_end=1.2), out=plain, progress=False)
+    run_inprocess(base.with_overrides(t_end=1.2), out=plain, progress=False)
     a, b, p = read_log(tmp_path / "dist.mcap"), read_log(tmp_path / "ref.mcap"), read_log(plain)
     assert a.summary["status"] == "completed"
     changed = 0
     for agent in s.agent_names:
-        for sig in ("x", "y", "u", "v"):
+        for sig in ("x", "y", "u", "v") + (("d",) if b.has(agent, "d") else ()):
             ta, va = a.signals(agent, sig)
             tb, vb = b.signals(agent, sig)
             assert np.array_equal(ta, tb) and np.array_equal(va, vb), (agent, sig, np.abs(va - vb).max())
