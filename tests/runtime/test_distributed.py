@@ -251,12 +251,23 @@ def test_realtime_pacing_reports_lateness(tmp_path, paper_observer):
 
 @pytest.mark.parametrize("fault,expect", [("hang:controller 3:400", "controller 3 hung at step 400"),
                                           ("raise:plant 2:300", "plant 2 failed at step 300")])
-def test_hung_or_failing_node_is_reported(tmp_path, paper_observer, monkeypatch, fault, expect):
-    """A node stuck computing one step (alive, heartbeating) and a node whose plant raises."""
+def test_hung_or_failing_node_is_reported(tmp_path, paper_observer, fault, expect):
+    """A node stuck computing one step (alive, heartbeating) and a node whose plant raises: a ``fault``
+    manipulator in the scenario (docs/MANIPULATORS.md) acting in the real node process."""
     from cosim.log import read_log
     from cosim.runtime import RunFailure, run_distributed
+    from runtime_helpers import with_manipulators
 
-    monkeypatch.setenv("COSIM_FAULT", fault)
+    action, who, step = fault.split(":")
+    role, agent = who.split()
+    paper_observer = with_manipulators(paper_observer, f"""
+[[manipulators]]
+kind = "fault"
+action = "{action}"
+role = "{role}"
+agents = ["{agent}"]
+step = {step}
+""")
     s = paper_observer.with_overrides(t_end=50.0)
     info: dict = {}
     t_seen: dict = {}
@@ -276,3 +287,25 @@ def test_hung_or_failing_node_is_reported(tmp_path, paper_observer, monkeypatch,
     log = read_log(tmp_path / "f.mcap")
     assert log.complete and log.summary["status"] == "failed" and expect.split(" at")[0] in log.summary["error"]
     assert int(log.summary["last_complete_step"]) < fault_step and ei.value.step == fault_step
+
+
+def test_divergence_raises_the_same_exception_type_as_in_process(tmp_path):
+    """A diverging loop (the adaptive law at a step the advisor refuses) raises cosim.stepping.DivergenceError
+    distributed too (a RunFailure naming the node and step), as in process."""
+    from cosim.inprocess import run_inprocess
+    from cosim.runtime import RunFailure, run_distributed
+    from cosim.scenario import load_scenario, parse_scenario
+    from cosim.stepping import DivergenceError
+
+    text = load_scenario(EXAMPLES / "paper_adaptive.toml").source_text
+    s = parse_scenario(text.replace("d0 = 1.0", 'd0 = 1.0\nstep_check = "warn"'), EXAMPLES / "x.toml")
+    s = s.with_overrides(t_end=20.0, step=1e-2)
+    with pytest.raises(DivergenceError, match="not finite at step") as ref:
+        run_inprocess(s, out=None, progress=False)
+    info: dict = {}
+    with pytest.raises(DivergenceError, match="not finite at step") as ei:
+        run_distributed(s, out=tmp_path / "d.mcap", progress=False, group_size=16,
+                        on_started=lambda i: info.update(i))
+    assert isinstance(ei.value, RunFailure) and ei.value.node and ei.value.step is not None
+    assert f"at step {ei.value.step} " in str(ref.value)  # the same step: the same values
+    assert_no_leftovers(info["run_id"])
