@@ -6,6 +6,7 @@ of Bounded Inputs Using Distributed Continuous Controllers" (equation labels as 
 """
 from .errors import (
     ControlError,
+    CosimError,
     DesignError,
     DesignWarning,
     GraphError,
@@ -13,36 +14,31 @@ from .errors import (
     UndetectableError,
     UnstabilizableError,
 )
-from .graph import ContainmentGraph
-from .signals import LeaderSignal, SignalTerm, leader_input_bound
-from .design import (
-    LAW_KINDS,
-    Design,
-    P_from_K,
-    alpha_of,
-    check_detectable,
-    check_stabilizable,
-    design_containment,
-    design_observer,
-    gains_from_P,
-    lmi_margin,
-    solve_lmi,
-)
-from .laws import (
-    AdaptiveLaw,
-    AgentLaw,
-    DiscontinuousLaw,
-    LeaderLaw,
-    ObserverAdaptiveLaw,
-    ObserverLaw,
-    ObserverLeaderLaw,
-    StaticLaw,
-    make_laws,
-)
-from .advisor import StepAdvice, advise_step, check_step
+
+# the rest is resolved on first use (PEP 562): ``controllers.errors`` (the root of every cosim error,
+# imported by every part of the framework, node processes included) must not load scipy and cvxpy
+_EXPORTS = {
+    "ContainmentGraph": "graph", "LeaderSignal": "signals", "SignalTerm": "signals",
+    "leader_input_bound": "signals", "StepAdvice": "advisor", "advise_step": "advisor", "check_step": "advisor",
+    **{name: "design" for name in ("LAW_KINDS", "Design", "P_from_K", "alpha_of", "check_detectable",
+                                   "check_stabilizable", "design_containment", "design_observer", "gains_from_P",
+                                   "lmi_margin", "solve_lmi")},
+    **{name: "laws" for name in ("AdaptiveLaw", "AgentLaw", "DiscontinuousLaw", "LeaderLaw", "ObserverAdaptiveLaw",
+                                 "ObserverLaw", "ObserverLeaderLaw", "StaticLaw", "make_laws")},
+}
+
+
+def __getattr__(name: str):
+    mod = _EXPORTS.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'controllers' has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(f"controllers.{mod}"), name)
+
 
 __all__ = [
-    "ControlError", "DesignError", "DesignWarning", "GraphError", "InfeasibleLMIError", "UndetectableError",
+    "ControlError", "CosimError", "DesignError", "DesignWarning", "GraphError", "InfeasibleLMIError", "UndetectableError",
     "UnstabilizableError", "ContainmentGraph", "LeaderSignal", "SignalTerm", "leader_input_bound", "LAW_KINDS",
     "Design", "P_from_K", "alpha_of", "check_detectable", "check_stabilizable", "design_containment",
     "design_observer", "gains_from_P", "lmi_margin", "solve_lmi", "AdaptiveLaw", "AgentLaw", "DiscontinuousLaw",

@@ -2,12 +2,19 @@
 
 Every message names the thing that is wrong, where it is, and how to fix it. All classes subclass
 ``ValueError`` (through :class:`ControlError`) so callers that only know built-ins still catch them.
+
+:class:`CosimError` is the root of every error of the project, this package's and the framework's
+(``cosim.errors`` re-exports it and roots the framework's classes on it). It is defined here because
+``controllers`` imports nothing from ``cosim``, and ``except`` matches on a class's real bases only (an
+ABC's ``register`` makes ``issubclass`` true but is not seen by ``except``), so the root must be a real
+base class that both packages can import.
 """
 from __future__ import annotations
 
 from collections.abc import Iterable
 
 __all__ = [
+    "CosimError",
     "ControlError",
     "GraphError",
     "DesignError",
@@ -18,7 +25,12 @@ __all__ = [
 ]
 
 
-class ControlError(ValueError):
+class CosimError(Exception):
+    """The root of every error raised by cosim and its control core: ``except CosimError`` catches them all
+    (each class also subclasses the built-in it is, e.g. ``ValueError`` for bad input)."""
+
+
+class ControlError(CosimError, ValueError):
     """Base class of every error raised by :mod:`controllers`."""
 
 

@@ -12,6 +12,7 @@ from controllers.design import Design, design_containment
 from controllers.graph import ContainmentGraph
 from controllers.laws import AgentLaw, make_laws
 from controllers.signals import LeaderSignal, SignalTerm
+from cosim.errors import CosimError
 from cosim.plants.base import Plant
 from cosim.scenario import OBSERVER_LAWS, Scenario
 
@@ -183,11 +184,11 @@ def _check_step(s: Scenario, design: Design, graph: ContainmentGraph) -> tuple[s
     return level, message
 
 
-class StepSizeError(ValueError):
+class StepSizeError(CosimError, ValueError):
     """The macro step is too large for the sampled loop to be faithful (PAPER_NOTES, sampled-data)."""
 
 
-class NominalModelError(ValueError):
+class NominalModelError(CosimError, ValueError):
     """An FMU plant's linearisation at its initial point differs from the nominal model the design uses."""
 
 

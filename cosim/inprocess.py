@@ -20,6 +20,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from controllers.laws import AgentLaw
+from cosim.errors import CosimError
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
 from cosim import runstop
 from cosim.log.writer import LogTap, RunLogWriter
@@ -29,7 +30,7 @@ from cosim.result import RunResult, final_summary
 from cosim.scenario import ADAPTIVE_LAWS, Scenario
 
 
-class DivergenceError(RuntimeError):
+class DivergenceError(CosimError, RuntimeError):
     """A signal became non-finite: names the agent, the signal and the step."""
 
 

@@ -18,10 +18,12 @@ import os
 import tempfile
 from pathlib import Path
 
+from cosim.errors import CosimError
+
 __all__ = ["OutputPathError", "check_output_dir", "check_output_file"]
 
 
-class OutputPathError(ValueError):
+class OutputPathError(CosimError, ValueError):
     """An output path that cannot be written; the message is ``cannot write WHAT: reason``."""
 
     def __init__(self, what: str, path: Path, reason: str) -> None:

@@ -19,6 +19,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
+from cosim.errors import CosimError
+
 #: errno values that mean "the log cannot be written", whatever the call that hit them
 WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.EROFS}
 
@@ -29,7 +31,7 @@ class Terminated(KeyboardInterrupt):
     signum = signal.SIGTERM
 
 
-class LogWriteError(OSError):
+class LogWriteError(CosimError, OSError):
     """The run log cannot be written (disk full, quota, I/O error); names the file and the cause."""
 
     def __init__(self, path: str | Path | None, cause: OSError) -> None:

@@ -15,6 +15,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
+from cosim.errors import CosimError
 from cosim.plants.spec import Matrix, PlantSpec, reject_booleans
 LawKind = Literal["discontinuous", "static", "adaptive", "observer", "observer_adaptive"]
 OBSERVER_LAWS = ("observer", "observer_adaptive")
@@ -23,7 +24,7 @@ NS_PER_S = 1_000_000_000
 MAX_STATE = 1e150  # largest |x0| entry: its square (in x^T P x) still fits a float64
 
 
-class ScenarioError(ValueError):
+class ScenarioError(CosimError, ValueError):
     """A scenario is malformed; ``problems`` lists every ``<file>: <key>: <reason>``."""
 
     def __init__(self, problems: list[str]) -> None:

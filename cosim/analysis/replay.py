@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.errors import CosimError
 from cosim.log import RunLog, read_log
 
 DEFAULT_ATOL = 1e-9
@@ -35,7 +36,7 @@ DEFAULT_ATOL = 1e-9
 __all__ = ["DEFAULT_ATOL", "ReplayError", "ReplayResult", "format_text", "rebuild_laws", "replay"]
 
 
-class ReplayError(ValueError):
+class ReplayError(CosimError, ValueError):
     """The log lacks what a replay needs (scenario, design, channels)."""
 
 

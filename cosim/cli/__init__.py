@@ -114,8 +114,8 @@ def run(
     from cosim.analysis.metrics import write_metrics
     from cosim.build import StepSizeError
     from cosim.fmu.stdio import StdoutToStderr
+    from cosim.errors import CosimError
     from cosim.paths import OutputPathError, check_output_file
-    from cosim.plants.base import PlantError
 
     s = load_or_exit(scenario, t_end, step)
     out = out or default_log_path(s.name)
@@ -150,7 +150,7 @@ def run(
     except KeyboardInterrupt as exc:
         at = getattr(exc, "step", None)  # the in-process runner says where it stopped
         fail(f"interrupted{'' if at is None else f' at step {at}'}; {_log_kept(out)}", 130)
-    except (PlantError, RuntimeError, ValueError) as exc:
+    except CosimError as exc:  # every error of the framework: a scenario, a plant, a node, the log
         fail(f"{exc} ({_log_kept(out)})", 1)
     finally:
         if view is not None:
@@ -190,18 +190,18 @@ def design(
     step: Optional[float] = typer.Option(None, "--step", help="override the macro step [s] for the step check"),
 ) -> None:
     """Graph analysis (Assumption 1, L1, hull weights) and every designed quantity of a scenario."""
-    from controllers.errors import ControlError
-    from cosim.build import build_design, build_graph, check_macro_step
+    from cosim.build import NominalModelError, StepSizeError, build_design, build_graph, check_macro_step
+    from cosim.errors import CosimError
 
     s = load_or_exit(scenario, t_end, step)
     try:
         graph = build_graph(s)
         d = build_design(s, graph)
         level, advice = check_macro_step(s.with_overrides(), d, graph) if s.spec.law.step_check != "off" else ("ok", "")
-    except ControlError as exc:
-        fail(f"{scenario}: {exc}")
-    except ValueError as exc:  # StepSizeError: still show the design
+    except (StepSizeError, NominalModelError) as exc:  # the step check refuses: still show the design
         level, advice = "refuse", str(exc)
+    except CosimError as exc:  # the graph (Assumption 1), the design, a plant's nominal model
+        fail(f"{scenario}: {exc}")
     info = d.to_dict()
     info["graph"] = {"followers": s.followers, "leaders": s.leaders,
                      "laplacian": np.asarray(graph.laplacian).tolist(),

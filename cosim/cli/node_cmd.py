@@ -249,7 +249,8 @@ def scheduler(
     """The master scheduler (+ recorder) of one run; prints the run id and how to start nodes."""
     import time as _time
 
-    from cosim.runtime import RunFailure, run_distributed
+    from cosim.errors import CosimError
+    from cosim.runtime import run_distributed
     from cosim.runtime.execution import _run_id
     from cosim.scenario import ScenarioError, load_scenario
 
@@ -290,7 +291,7 @@ def scheduler(
                                  password=password, startup_timeout=startup_timeout, progress=progress,
                                  heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
                                  stall_timeout=stall_timeout, on_listening=on_listening, secret_file=secret_file)
-    except (RunFailure, ValueError, OSError) as exc:
+    except (CosimError, OSError) as exc:
         typer.echo(f"cosim: error: {exc} (the log written so far is in {out})", err=True)
         raise typer.Exit(1)
     except Terminated:  # issue 9: SIGTERM like Ctrl-C

@@ -36,6 +36,8 @@ from pathlib import Path
 from typing import Literal
 from xml.sax.saxutils import quoteattr
 
+from cosim.errors import CosimError
+
 BUILDER_VERSION = "3"  # bump when the generated description or the compile flags change
 MODEL_IDENTIFIER = "linear_ss"
 ARRAYS_CAP = 16  # largest n, m, r the structural (--arrays) variant accepts
@@ -44,7 +46,7 @@ LINEAR_SS_SOURCES = _REPO / "fmus" / "linear_ss"
 VENDOR_SOURCES = _REPO / "fmus" / "vendor"
 
 
-class FMUBuildError(RuntimeError):
+class FMUBuildError(CosimError, RuntimeError):
     """Building an FMU failed; the message names the step (compiler, pythonfmu, sources) and the fix."""
 
 

@@ -16,10 +16,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from cosim.errors import CosimError
+
 FLOAT_TYPES = ("Real", "Float64")  # what plant inputs, outputs and states must be
 
 
-class FMUReadError(ValueError):
+class FMUReadError(CosimError, ValueError):
     """The file is not a readable FMU (missing, not a zip, no/invalid modelDescription.xml)."""
 
 
@@ -114,7 +116,7 @@ def find_variable(md, name: str):
 _ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<idx>\s*\d+\s*(?:,\s*\d+\s*)*)\]$")
 
 
-class ElementError(ValueError):
+class ElementError(CosimError, ValueError):
     """``a[i, j]`` names an array but the index does not fit its shape."""
 
 

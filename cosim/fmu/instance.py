@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any, Literal, Mapping
 
 from cosim.fmu.info import FMUReadError, element_count, find_variable, flatten, kinds, read_md
-from cosim.plants.base import PlantError
+from cosim.errors import PlantError
 
 log = logging.getLogger("cosim.fmu")
 
@@ -254,9 +254,11 @@ class FMUInstance:
         try:
             c = self.fn[fname](*args)
         except Exception as e:
-            raise PlantError(f"agent {self.owner!r}: {fname} raised {type(e).__name__}: {e}") from None
+            raise PlantError(f"agent {self.owner!r}: {fname} raised {type(e).__name__}: {e}", agent=self.owner,
+                             function=fname) from None
         if not c:
-            raise PlantError(f"agent {self.owner!r}: {fname} failed (returned NULL){self._fmu_says(before)}")
+            raise PlantError(f"agent {self.owner!r}: {fname} failed (returned NULL){self._fmu_says(before)}",
+                             agent=self.owner, function=fname, status="NULL")
         return c
 
     # ---- the choke point --------------------------------------------------------------------------------
@@ -275,10 +277,12 @@ class FMUInstance:
         try:
             st = self.fn[fname](*args)
         except KeyError:
-            raise PlantError(f"agent {self.owner!r}: the FMU does not export {fname}") from None
+            raise PlantError(f"agent {self.owner!r}: the FMU does not export {fname}", agent=self.owner,
+                             function=fname) from None
         except Exception as e:
             self.broken = f"{fname} raised {type(e).__name__}"
-            raise PlantError(f"agent {self.owner!r}: {fname} raised {type(e).__name__}: {e}") from None
+            raise PlantError(f"agent {self.owner!r}: {fname} raised {type(e).__name__}: {e}", agent=self.owner,
+                             function=fname) from None
         if st is None or st <= WARNING or (st == DISCARD and allow_discard):
             return st or 0
         self.fail(fname, st, before)
@@ -291,7 +295,8 @@ class FMUInstance:
         self.broken = f"{fname} returned {status_label(st)}"
         says = self._fmu_says(before if before is not None else len(self.messages))
         raise PlantError(f"agent {self.owner!r}: {fname} returned {status_label(st)} (status {st})"
-                         f"{': ' + detail if detail else ''}{says}")
+                         f"{': ' + detail if detail else ''}{says}", agent=self.owner, function=fname,
+                         status=status_label(st))
 
     # ---- typed access by name ---------------------------------------------------------------------------
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from cosim.fmu.info import FLOAT_TYPES, element_count, find_variable, read_md, settable_before_init
 from cosim.fmu.instance import FMUInstance, choose_kind
-from cosim.plants.base import PlantError
+from cosim.errors import PlantError
 
 Method = Literal["auto", "directional", "fd", "cs"]
 

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from cosim.errors import CosimError
 from cosim.analysis.metrics import HULL_DISTANCE, HULL_DISTANCE_MAX, XI_NORM, containment_metrics
 from cosim.log.schema import SAMPLE_SCHEMA_NAME, decode_sample, encode_sample, file_descriptor_set
 from cosim.log.writer import ChannelInfo, metric_topic
@@ -38,7 +39,7 @@ DEFAULT_BACKLOG = 256
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "DEFAULT_RATE_HZ", "LiveView", "LiveViewError", "parse_address"]
 
 
-class LiveViewError(RuntimeError):
+class LiveViewError(CosimError, RuntimeError):
     """The live view's server could not start (address in use, bad address)."""
 
 

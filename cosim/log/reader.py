@@ -47,12 +47,14 @@ from .writer import (
     TIMING_TOPIC,
 )
 
+from cosim.errors import CosimError
+
 MAGIC = b"\x89MCAP0\r\n"
 SIGNAL_ORDER = ("y", "u", "v", "x", "d")
 _MSG_HEADER = 9 + 2 + 4 + 8 + 8  # opcode, length, channel, sequence, log_time, publish_time
 
 
-class LogError(ValueError):
+class LogError(CosimError, ValueError):
     """A file that is not a readable cosim run log."""
 
 

@@ -32,6 +32,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from cosim.errors import CosimError
+
 SAMPLE_SCHEMA_NAME = "cosim.Sample"
 TIMING_SCHEMA_NAME = "cosim.Timing"
 EVENT_SCHEMA_NAME = "cosim.Event"
@@ -52,7 +54,7 @@ EVENT_JSON_SCHEMA: dict = {
 }
 
 
-class SchemaDecodeError(ValueError):
+class SchemaDecodeError(CosimError, ValueError):
     """A payload that is not a valid encoding of the expected cosim message."""
 
 

@@ -13,19 +13,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from cosim.errors import PlantError, PlantTerminated  # defined with the root exception (no plants <-> fmu cycle)
 
-class PlantError(RuntimeError):
-    """A plant failed; the message names the agent, the backend call and the reason."""
-
-
-class PlantTerminated(PlantError):
-    """The plant asked to end the simulation (an FMU's ``terminateSimulation``): not a failure. The
-    runner stops at the step that was asked for, keeps the log and reports ``agent`` and ``t``."""
-
-    def __init__(self, message: str, agent: str, t: float) -> None:
-        super().__init__(message)
-        self.agent = agent
-        self.t = t
+__all__ = ["Plant", "PlantError", "PlantTerminated"]
 
 
 @runtime_checkable

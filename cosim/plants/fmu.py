@@ -430,9 +430,11 @@ class FMUPlant:
         if st == 0 and term.value:
             raise PlantTerminated(f"agent {self.name!r}: the FMU requested termination{at} (fmi2DoStep returned "
                                   f"Discard and fmi2Terminated = true) during the step [{t:.9g}, {t + h:.9g}] s"
-                                  f"{inst._fmu_says(0)}", self.name, last.value if st2 == 0 else t)
+                                  f"{inst._fmu_says(0)}", self.name, last.value if st2 == 0 else t,
+                                  function="fmi2DoStep", status="Discard")
         raise PlantError(f"agent {self.name!r}: fmi2DoStep returned Discard: the FMU could not complete the step "
-                         f"[{t:.9g}, {t + h:.9g}] s{at}{inst._fmu_says(0)}")
+                         f"[{t:.9g}, {t + h:.9g}] s{at}{inst._fmu_says(0)}", agent=self.name, function="fmi2DoStep",
+                         status="Discard")
 
     def _early3(self, t: float, h: float) -> None:
         inst = self._inst
@@ -440,10 +442,12 @@ class FMUPlant:
         if self._term.value:
             raise PlantTerminated(f"agent {self.name!r}: the FMU requested termination at t = {self._last.value:.9g} s "
                                   f"(fmi3DoStep returned terminateSimulation = true) during the step "
-                                  f"[{t:.9g}, {t + h:.9g}] s{inst._fmu_says(0)}", self.name, self._last.value)
+                                  f"[{t:.9g}, {t + h:.9g}] s{inst._fmu_says(0)}", self.name, self._last.value,
+                                  function="fmi3DoStep", status="OK")
         raise PlantError(f"agent {self.name!r}: fmi3DoStep returned early at t = {self._last.value:.9g} s "
                          f"(earlyReturn = true) instead of completing [{t:.9g}, {t + h:.9g}] s; cosim does not "
-                         f"allow early return{inst._fmu_says(0)}")
+                         f"allow early return{inst._fmu_says(0)}", agent=self.name, function="fmi3DoStep",
+                         status="OK")
 
     def __repr__(self) -> str:
         return (f"FMUPlant({self.name!r}, {self.path.name}, FMI {self.fmi} {self.kind}, u={self._u.names}, "

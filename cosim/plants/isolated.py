@@ -60,9 +60,14 @@ def _child(conn, agent: str, spec_json: str, model: dict, x0: list, base_dir: st
                 return
             conn.send(("ok", None, plant.get_outputs(), plant.get_state()))
         except PlantTerminated as e:
-            conn.send(("terminated", e.agent, str(e), e.t))
+            conn.send(("terminated", e.agent, str(e), (e.t, e.function, e.status)))
         except BaseException as e:
-            conn.send(("error", type(e).__name__, str(e), None))
+            conn.send(("error", type(e).__name__, str(e), _fields(e)))
+
+
+def _fields(e: BaseException) -> tuple | None:
+    """What a PlantError carries besides its message (the FMI function and status), for the parent."""
+    return (e.agent, e.function, e.status) if isinstance(e, PlantError) else None
 
 
 class IsolatedPlant:
@@ -98,9 +103,10 @@ class IsolatedPlant:
             raise PlantError(f"agent {self.name!r}: the FMU plant's process (plant.isolate = true) {how} during "
                              f"{what} at t = {self._t_ns * 1e-9:.9g} s") from None
         if kind == "terminated":
-            raise PlantTerminated(b, a, c)
-        if kind == "error":
-            raise PlantError(b)
+            t, function, status = c
+            raise PlantTerminated(b, a, t, function=function, status=status)
+        if kind == "error":  # c: (agent, FMI function, status) of a PlantError, else None
+            raise PlantError(b) if c is None else PlantError(b, agent=c[0], function=c[1], status=c[2])
         return a, b, c
 
     # ---- Plant protocol --------------------------------------------------------------------------------

@@ -38,6 +38,8 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cosim.errors import CosimError
+
 SECRET_ENV = "COSIM_RUN_SECRET"
 #: ``COSIM_INTEGRITY=off`` (measurements only: ``bench/bench_integrity.py``) runs without tags; the
 #: log's ``integrity`` metadata then says ``off``
@@ -51,7 +53,7 @@ SCHEDULER = "scheduler"
 REDACTED = "<redacted>"
 
 
-class IntegrityError(ValueError):
+class IntegrityError(CosimError, ValueError):
     """A run secret that cannot be read or used (names the file or variable and why)."""
 
 

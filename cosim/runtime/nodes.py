@@ -34,6 +34,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from cosim.errors import CosimError
 from cosim.runtime import protocol as P
 from cosim.runtime import integrity as I
 from cosim.runtime import senders as S
@@ -435,7 +436,7 @@ def _is_termination(exc: BaseException) -> bool:
     return any(c.__name__ == "PlantTerminated" for c in type(exc).__mro__) and hasattr(exc, "t")
 
 
-class NodeFailure(RuntimeError):
+class NodeFailure(CosimError, RuntimeError):
     """A node of this host failed; the message names the node and the step."""
 
 

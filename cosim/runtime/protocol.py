@@ -33,6 +33,8 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from cosim.errors import CosimError
+
 VERSION = 1
 MAGIC = b"cz"
 HEADER = struct.Struct("<2sBBIq")
@@ -58,7 +60,7 @@ class Kind(IntEnum):
 TERMINATED_PREFIX = "terminated at t ="
 
 
-class ProtocolError(RuntimeError):
+class ProtocolError(CosimError, RuntimeError):
     """A message that does not follow ``docs/PROTOCOL.md`` or a lifecycle step out of order."""
 
 

@@ -32,6 +32,7 @@ import time
 from collections import deque
 from typing import Any, Callable
 
+from cosim.errors import CosimError
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
@@ -43,7 +44,7 @@ POLL_S = 0.02
 RESEND_AFTER_S = 1.0
 
 
-class RunFailure(RuntimeError):
+class RunFailure(CosimError, RuntimeError):
     """The distributed run stopped early; names the node and the step."""
 
     def __init__(self, message: str, node: str | None = None, step: int | None = None) -> None:

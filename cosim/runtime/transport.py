@@ -23,6 +23,8 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterable
 
+from cosim.errors import CosimError
+
 #: Small thread pools per process: the defaults start 8+ threads per session; a 2-core machine
 #: running 17 sessions does better with few. Every Zenoh runtime is handed over to one 2-thread pool:
 #: a message then crosses no thread boundary inside a process (round trip 150 -> 75 us measured).
@@ -39,7 +41,7 @@ DEFAULT_LEASE_MS = 10_000
 DEFAULT_CONNECT_TIMEOUT_MS = 60_000
 
 
-class TransportError(RuntimeError):
+class TransportError(CosimError, RuntimeError):
     """A Zenoh call failed. The message names the node, the call and the key expression."""
 
     def __init__(self, node: str, call: str, key: str | None, reason: object) -> None:

@@ -18,13 +18,14 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from cosim.errors import CosimError
 from cosim.analysis.containment import DEFAULT_TOL
 
 # scenario tables a factor may change (the agents are varied by [initial_states] and [graphs])
 SCENARIO_TABLES = ("run", "log", "model", "law", "design", "graph", "network")
 
 
-class StudyError(ValueError):
+class StudyError(CosimError, ValueError):
     """A study file is malformed; ``problems`` lists every ``<file>: <key>: <reason>``."""
 
     def __init__(self, problems: list[str]) -> None:

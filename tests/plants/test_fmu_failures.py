@@ -71,8 +71,9 @@ def test_wrong_causality_type_variability(lin_fmu, test_fmus):
 
 
 def test_fmu_that_fails_to_instantiate(test_fmus):
-    with pytest.raises(PlantError, match=r"agent 'agent7': fmi2Instantiate failed \(returned NULL\)"):
+    with pytest.raises(PlantError, match=r"agent 'agent7': fmi2Instantiate failed \(returned NULL\)") as info:
         FMUPlant("agent7", test_fmus["bad_init"], ["u"], ["y"])
+    assert (info.value.agent, info.value.function, info.value.status) == ("agent7", "fmi2Instantiate", "NULL")
 
 
 def test_wrong_guid_is_reported_with_the_fmu_message(tmp_path, lin_fmu):
@@ -86,8 +87,10 @@ def test_fmu_error_status_names_function_and_status(lin_fmu, fmi):
     params = linear_params(A_PAPER * np.nan, B_PAPER, np.eye(2), None, X0_1, fmi)
     fp = _linear(lin_fmu, fmi, parameters=params)
     with pytest.raises(PlantError, match=rf"agent 'agent7': fmi{fmi}DoStep returned Error \(status 3\).*"
-                                         "matrix exponential failed"):
+                                         "matrix exponential failed") as info:
         fp.step(0, H_NS)
+    # the FMI function and status are fields too (a program need not parse the message)
+    assert (info.value.agent, info.value.function, info.value.status) == ("agent7", f"fmi{fmi}DoStep", "Error")
     with pytest.raises(PlantError, match="broken FMU instance"):
         fp.step(0, H_NS)
     fp.close()
@@ -121,8 +124,9 @@ def test_fmu_requests_termination(test_fmus):
     fp.step(0, H_NS)
     fp.step(H_NS, H_NS)
     with pytest.raises(PlantError, match=r"agent 'agent7': the FMU requested termination at t = 0.002 s "
-                                         r"\(fmi2DoStep returned Discard and fmi2Terminated = true\)"):
+                                         r"\(fmi2DoStep returned Discard and fmi2Terminated = true\)") as info:
         fp.step(2 * H_NS, H_NS)
+    assert (info.value.function, info.value.status, info.value.t) == ("fmi2DoStep", "Discard", pytest.approx(0.002))
     fp.close()
 
 
