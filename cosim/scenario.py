@@ -281,7 +281,12 @@ class Scenario:
             data["run"]["t_end"] = t_end
         if step is not None:
             data["run"]["step"] = step
-        return Scenario(ScenarioModel.model_validate(data), self.source_text, self.path)
+        spec = ScenarioModel.model_validate(data)
+        problems = _time_problems(spec.run)
+        if problems:  # --t-end / --step give the same named error as the file would
+            where = str(self.path) if self.path is not None else "<scenario>"
+            raise ScenarioError([f"{where}: {msg} (with the overrides --t-end/--step)" for msg in problems])
+        return Scenario(spec, self.source_text, self.path)
 
     def model_matrices(self, agent: str | None = None) -> dict[str, np.ndarray]:
         """A, B, C, D of the scenario's ``[model]`` (C defaults to the identity: state feedback)."""
@@ -330,12 +335,27 @@ def _shape(x: Any) -> tuple[int, ...]:
     return np.asarray(x, dtype=float).shape
 
 
+def _time_problems(run: RunSpec) -> list[str]:
+    """Time is integer nanoseconds (t_k = k h_ns): h must be at least 1 ns and t_end a whole number of steps."""
+    h_ns = round(run.step * NS_PER_S)
+    if h_ns == 0:
+        return [f"run.step: {run.step:g} s rounds to 0 ns (time is counted in whole nanoseconds); "
+                "give a step of at least 1e-9 s"]
+    t_ns = round(run.t_end * NS_PER_S)
+    if t_ns % h_ns:
+        k = t_ns // h_ns
+        near = [f"{v * h_ns / NS_PER_S:.9g}" for v in (k, k + 1) if v > 0]
+        return [f"run.t_end: {run.t_end:.9g} s is not a whole number of macro steps of {h_ns / NS_PER_S:.9g} s "
+                f"({t_ns} ns / {h_ns} ns = {t_ns / h_ns:.9g}); use t_end = {' or '.join(near)}"]
+    return []
+
+
 def _semantic_problems(spec: ScenarioModel) -> list[str]:
-    """Checks across tables: matrix shapes, roles, graph names, law requirements, Assumption 1."""
+    """Checks across tables: time grid, matrix shapes, roles, graph names, law requirements, Assumption 1."""
     from controllers.errors import GraphError
     from controllers.graph import ContainmentGraph
 
-    p: list[str] = []
+    p: list[str] = _time_problems(spec.run)
     A, B = spec.model.A, spec.model.B
     try:
         n = _shape(A)[0]

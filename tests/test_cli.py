@@ -210,3 +210,13 @@ def test_every_option_has_help_with_its_unit() -> None:
     assert seen_units >= 10  # run, node scheduler, fmu linearize, scenario generate, analyze ... have some
     run_usage = runner.invoke(app, ["run", "--help"]).output.splitlines()[0]
     assert run_usage.endswith("run [OPTIONS] SCENARIO"), run_usage
+
+
+def test_horizon_between_two_steps_is_refused_before_running(tmp_path: Path) -> None:
+    out = tmp_path / "never.mcap"
+    r = cosim("run", str(EXAMPLES / "paper_observer.toml"), "--mode", "inprocess", "--t-end", "0.0015",
+              "--out", str(out))
+    assert r.returncode == 2
+    assert re.search(r"paper_observer.toml: run.t_end: 0.0015 s is not a whole number of macro steps of 0.001 s",
+                     r.stderr), r.stderr
+    assert not out.exists()

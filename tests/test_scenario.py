@@ -95,3 +95,23 @@ def test_default_log_decimation_bounds_a_long_run() -> None:
     assert s.steps == 500_000
     assert s.log_every() == 25 and s.steps // s.log_every() <= 20_000
     assert parse_scenario(PAPER.replace("every = 10", "interval = 0.005")).log_every() == 50
+
+
+def test_t_end_not_a_whole_number_of_steps_is_named() -> None:
+    """t_k = k h_ns in integer nanoseconds: a horizon between two steps would silently end early."""
+    [msg] = problems_of(PAPER.replace("t_end = 50.0", "t_end = 1.00005"))
+    assert msg == ("broken.toml: run.t_end: 1.00005 s is not a whole number of macro steps of 0.0001 s "
+                   "(1000050000 ns / 100000 ns = 10000.5); use t_end = 1 or 1.0001")
+
+
+def test_step_rounding_to_zero_ns_is_named() -> None:
+    [msg] = problems_of(PAPER.replace("step = 1e-4", "step = 4e-10"))
+    assert msg.startswith("broken.toml: run.step: 4e-10 s rounds to 0 ns")
+
+
+def test_overrides_get_the_same_named_error() -> None:
+    s = parse_scenario(PAPER, Path("paper.toml"))
+    with pytest.raises(ScenarioError, match=r"paper.toml: run.t_end: 0.5 s is not a whole number of macro steps "
+                                            r"of 0.003 s .*\(with the overrides --t-end/--step\)"):
+        s.with_overrides(t_end=0.5, step=3e-3)
+    assert s.with_overrides(t_end=0.6, step=3e-3).steps == 200
