@@ -346,7 +346,7 @@ class Session:
         spec = s.spec.model_dump(mode="json")
         source_text = s.source_text
         # no password in CONFIG, as in a run
-        from cosim.inprocess import redacted_source
+        from cosim.runinfo import redacted_source
         from cosim.runtime.integrity import REDACTED
 
         source_text = redacted_source(s)

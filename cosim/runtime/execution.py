@@ -206,7 +206,7 @@ def run_distributed(
     Raises :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails.
     """
     from cosim.build import build_design, build_graph, check_macro_step
-    from cosim.inprocess import redacted_source, run_meta
+    from cosim.runinfo import redacted_source, run_meta
     from cosim.log.writer import RunLogWriter
     from cosim.result import RunResult
     from cosim.scenario import OBSERVER_LAWS

@@ -1,0 +1,72 @@
+"""Import structure: no plants <-> fmu cycle, the runtime does not import the in-process runner, and a node
+process loads neither the scheduler nor the MCAP writer (16 node processes start per run)."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _imports(package: str) -> dict[str, set[str]]:
+    """module file -> every cosim module it imports (top level or inside functions)."""
+    out: dict[str, set[str]] = {}
+    for path in (ROOT / "cosim" / package).rglob("*.py"):
+        mods: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                mods |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                mods.add(node.module)
+                mods |= {f"{node.module}.{a.name}" for a in node.names}
+        out[str(path.relative_to(ROOT))] = {m for m in mods if m.startswith("cosim")}
+    return out
+
+
+def test_fmu_package_does_not_import_plants():
+    """cosim.plants uses cosim.fmu (FMU files, instances); the other way round would be a cycle."""
+    bad = {f: sorted(m for m in mods if m.startswith("cosim.plants")) for f, mods in _imports("fmu").items()}
+    assert not {f: m for f, m in bad.items() if m}
+
+
+def test_runtime_does_not_import_the_inprocess_runner():
+    bad = {f: sorted(m for m in mods if m.startswith("cosim.inprocess")) for f, mods in _imports("runtime").items()}
+    assert not {f: m for f, m in bad.items() if m}
+
+
+NODE_PROCESS = r"""
+import json, sys
+sys.argv = ["cosim", "node", "worker", "--name", "0"]
+import cosim.cli                      # the entry point, as `python -m cosim node ...` loads it
+import cosim.runtime.nodes            # run_host
+from controllers.design import Design
+from cosim.build import build_graph, build_laws, build_plant
+from cosim.scenario import load_scenario
+
+# what Host.build does with the CONFIG reply: every plant and law of the run
+s = load_scenario(PATH)
+graph = build_graph(s)
+laws = build_laws(s, Design.from_dict(json.loads(DESIGN)), graph)
+plants = [build_plant(s, a) for a in s.agent_names]
+print(json.dumps(sorted(sys.modules)))
+"""
+
+
+def test_a_node_process_loads_no_scheduler_and_no_log_writer(tmp_path):
+    from cosim.build import build_design
+    from cosim.scenario import load_scenario
+
+    path = ROOT / "examples" / "paper_observer.toml"
+    design = build_design(load_scenario(path)).to_dict()
+    code = NODE_PROCESS.replace("PATH", repr(str(path))).replace("DESIGN", repr(json.dumps(design)))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    loaded = set(json.loads(r.stdout.strip().splitlines()[-1]))
+    assert {"cosim.runtime.nodes", "cosim.build", "controllers.laws"} <= loaded  # the test did load a node's code
+    heavy = {"cosim.runtime.scheduler", "cosim.runtime.recorder", "cosim.runtime.execution", "cosim.log.writer",
+             "cosim.log.reader", "mcap", "cosim.inprocess", "cosim.analysis", "pandas"}
+    assert not heavy & loaded, sorted(heavy & loaded)
