@@ -24,7 +24,8 @@ _EXPORTS = {
                                    "check_stabilizable", "design_containment", "design_observer", "gains_from_P",
                                    "lmi_margin", "solve_lmi")},
     **{name: "laws" for name in ("AdaptiveLaw", "AgentLaw", "DiscontinuousLaw", "LeaderLaw", "ObserverAdaptiveLaw",
-                                 "ObserverLaw", "ObserverLeaderLaw", "StaticLaw", "make_laws")},
+                                 "ObserverLaw", "ObserverLeaderLaw", "StateObserverLeaderLaw", "StaticLaw",
+                                 "make_laws")},
 }
 
 
@@ -42,6 +43,6 @@ __all__ = [
     "UnstabilizableError", "ContainmentGraph", "LeaderSignal", "SignalTerm", "leader_input_bound", "LAW_KINDS",
     "Design", "P_from_K", "alpha_of", "check_detectable", "check_stabilizable", "design_containment",
     "design_observer", "gains_from_P", "lmi_margin", "solve_lmi", "AdaptiveLaw", "AgentLaw", "DiscontinuousLaw",
-    "LeaderLaw", "ObserverAdaptiveLaw", "ObserverLaw", "ObserverLeaderLaw", "StaticLaw", "make_laws",
+    "LeaderLaw", "ObserverAdaptiveLaw", "ObserverLaw", "ObserverLeaderLaw", "StateObserverLeaderLaw", "StaticLaw", "make_laws",
     "StepAdvice", "advise_step", "check_step",
 ]

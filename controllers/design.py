@@ -56,6 +56,7 @@ __all__ = [
     "LAW_KINDS",
     "STATE_FEEDBACK_KINDS",
     "OBSERVER_KINDS",
+    "LEADER_FEEDBACK",
     "Design",
     "design_containment",
     "solve_lmi",
@@ -75,6 +76,9 @@ __all__ = [
 LAW_KINDS = ("discontinuous", "static", "adaptive", "observer", "observer_adaptive")
 STATE_FEEDBACK_KINDS = ("discontinuous", "static", "adaptive")
 OBSERVER_KINDS = ("observer", "observer_adaptive")
+#: what a leader feeds back under the observer laws: its state (u_j = K_j x_j + w_j, the paper's Section 6
+#: example) or its own observer estimate (u_j = K_j v_j + w_j); state-feedback laws always use the state
+LEADER_FEEDBACK = ("state", "estimate")
 FIXED_GAIN_KINDS = ("discontinuous", "static", "observer")
 ADAPTIVE_KINDS = ("adaptive", "observer_adaptive")
 P_FOR_K = ("min_bound", "centre")
@@ -576,6 +580,7 @@ class Design:
     notes: list[str] = field(default_factory=list)
     gammas_state: dict[str, float] = field(default_factory=dict)
     gamma_margin: float = GAMMA_MARGIN
+    leader_feedback: str = "state"  # LEADER_FEEDBACK: what the leaders' u_j feed back (gammas are for it)
 
     @property
     def n(self) -> int:
@@ -612,6 +617,9 @@ class Design:
             notes=list(d.get("notes", [])),
             gammas_state={str(k): float(v) for k, v in d.get("gammas_state", {}).items()},
             gamma_margin=float(d.get("gamma_margin", GAMMA_MARGIN)),
+            # designs stored before the choice existed: the observer laws' leaders fed back their estimate
+            leader_feedback=str(d.get("leader_feedback",
+                                      "estimate" if str(d["law_kind"]) in OBSERVER_KINDS else "state")),
         )
 
 
@@ -734,11 +742,12 @@ def _observer_gain(A, C, L, observer: bool, observer_poles, notes: list[str]) ->
     return None
 
 
-def _leader_bounds(A, B, C, L, leaders: Mapping[str, tuple], leader_names: list[str], observer: bool
+def _leader_bounds(A, B, C, L, leaders: Mapping[str, tuple], leader_names: list[str], estimate: bool
                    ) -> tuple[dict[str, float], dict[str, float], dict[str, Any]]:
-    """gamma_j of Assumption 2 over all time (:func:`controllers.signals.leader_input_analysis`):
-    ``(gammas, gammas_state, details)``; ``gammas_state`` are the state-feedback bounds (no observer
-    transient), which the macro-step advisor uses."""
+    """gamma_j of Assumption 2 over all time (:func:`controllers.signals.leader_input_analysis`) for the
+    leaders' feedback: ``u_j = K_j x_j + w_j``, or with ``estimate`` ``u_j = K_j v_j + w_j`` (the leader's
+    own observer, eq. (observer)). Returns ``(gammas, gammas_state, details)``; ``gammas_state`` are the
+    state-feedback bounds (no observer transient), which the macro-step advisor uses."""
     n, p = B.shape
     unknown = [k for k in leaders if k not in leader_names]
     if unknown:
@@ -758,7 +767,7 @@ def _leader_bounds(A, B, C, L, leaders: Mapping[str, tuple], leader_names: list[
         state = leader_input_analysis(A, B, Kj, x0, sig, name=name)
         gammas_state[name] = state.gamma
         details[name] = {"state_feedback": state.to_dict()}
-        if observer:
+        if estimate:
             est = leader_input_analysis(A, B, Kj, x0, sig, C=C, L=L, v0=v0, name=name)
             gammas[name] = est.gamma
             details[name]["observer"] = est.to_dict()
@@ -799,7 +808,8 @@ def _coupling_gains(law_kind: str, lam: float, gamma_max: float | None, c1, c2, 
 
 
 def _residual_bounds(law_kind: str, P, alpha: float, M: int, kappa: float, gamma_max: float | None,
-                     lam: float, phi: list[float], tau: list[float], observer: bool) -> dict[str, Any]:
+                     lam: float, phi: list[float], tau: list[float], observer: bool,
+                     leader_feedback: str = "estimate") -> dict[str, Any]:
     """The residual sets of Theorems 1-4 as numbers (bounds on ``||xi||``)."""
     bounds: dict[str, Any] = {
         "note": "bounds on ||xi|| (xi = x_f + (L1^-1 L2 (x) I) x_l, eq. (change)); the distance of follower i "
@@ -818,8 +828,9 @@ def _residual_bounds(law_kind: str, P, alpha: float, M: int, kappa: float, gamma
             "reason": "Theorem 4 proves uniform ultimate boundedness only. Derived here: the estimation "
             "error e = v - x obeys e' = (A + L C) e -> 0, so the estimates follow the Theorem 2 (resp. 3) "
             "network plus an exponentially vanishing input (I (x) L C) e; with V1 (resp. V2) this gives "
-            "limsup ||xi|| <= the D1 (resp. D2 rigorous) bound, with gamma_j computed for the observer-based "
-            f"leader inputs u_j = K_j v_j + w_j ({obs}).",
+            "limsup ||xi|| <= the D1 (resp. D2 rigorous) bound, with gamma_j computed for the leader inputs "
+            + ("u_j = K_j v_j + w_j (law.leader_feedback = 'estimate')" if leader_feedback == "estimate"
+               else "u_j = K_j x_j + w_j (law.leader_feedback = 'state')") + f" ({obs}).",
             "asymptotic_xi_norm_static": bounds["theorem2_D1"]["xi_norm"],
             "asymptotic_xi_norm_adaptive": bounds["theorem3_D2"]["rigorous"]["xi_norm"],
         }
@@ -855,6 +866,7 @@ def design_containment(
     observer_poles: Sequence[complex] | None = None,
     lmi_margin_min: float = 1e-6,
     d0: float | Mapping[str, float] = 1.0,
+    leader_feedback: str = "state",
 ) -> Design:
     """Design a containment law of the paper (Theorems 1-4) and its residual-set bounds.
 
@@ -871,7 +883,7 @@ def design_containment(
         per follower) of eq. (acons).
     leaders:
         ``{name: (K_j, signal, x0)}`` or ``(K_j, signal, x0, v0)``: leader ``u_j = K_j x_j + w_j(t)``
-        (or ``K_j v_j + w_j`` for the observer kinds). Used for ``gamma_j`` (Assumption 2, bounded over
+        (or ``K_j v_j + w_j`` for the observer kinds with ``leader_feedback = "estimate"``). Used for ``gamma_j`` (Assumption 2, bounded over
         all ``t >= 0``: no horizon), ``c2 = "auto"`` and the bounds. May be omitted for the adaptive
         kinds with ``c2`` unused.
     K, Gamma, P, L:
@@ -890,6 +902,12 @@ def design_containment(
         Poles of ``A + L C`` for :func:`design_observer` (default there).
     d0:
         Initial adaptive gains (only used by the advisor's a-priori estimate; stored in the bounds).
+    leader_feedback:
+        Observer kinds only: ``"state"`` (default; the paper's Section 6 example): a leader, which is not
+        part of the containment protocol and knows its own state, applies ``u_j = K_j x_j + w_j`` (it still
+        runs its observer and exchanges ``v_j``); ``"estimate"``: ``u_j = K_j v_j + w_j`` with its own
+        observer estimate. ``gamma_j`` (hence ``c2 = "auto"`` and the bounds) is computed for the choice.
+        State-feedback kinds always feed back the state.
     """
     A, B, C = _check_model(A, B, C, law_kind)
     if not kappa > 0:
@@ -898,6 +916,11 @@ def design_containment(
         raise DesignError(f"gamma_margin = {gamma_margin} must be >= 1 (c2 = gamma_margin max_j gamma_j, Theorem 1)")
     notes: list[str] = []
     observer = law_kind in OBSERVER_KINDS
+    if leader_feedback not in LEADER_FEEDBACK:
+        raise DesignError(f"leader_feedback = {leader_feedback!r}; use one of {LEADER_FEEDBACK}")
+    if leader_feedback == "estimate" and not observer:
+        raise DesignError(f"leader_feedback = 'estimate' needs an observer law; law {law_kind!r} is state feedback "
+                          "(its leaders feed back x_j). Fix: leader_feedback = 'state'")
     followers = list(graph.followers); leader_names = list(graph.leaders)
     phi_d = _per_follower(phi, followers, "phi")
     tau_d = _per_follower(tau, followers, "tau")
@@ -907,14 +930,19 @@ def design_containment(
     alpha = alpha_of(A, B, P)
     L = _observer_gain(A, C, L, observer, observer_poles, notes)
     leaders = dict(leaders or {})
-    gammas, gammas_state, gamma_details = _leader_bounds(A, B, C, L, leaders, leader_names, observer)
+    estimate = leader_feedback == "estimate"
+    gammas, gammas_state, gamma_details = _leader_bounds(A, B, C, L, leaders, leader_names, estimate)
+    if observer:
+        notes.append("leaders feed back " + ("their observer estimate: u_j = K_j v_j + w_j" if estimate else
+                                             "their state: u_j = K_j x_j + w_j") + "; gamma_j for that input")
     gamma_max = max(gammas.values()) if len(gammas) == len(leader_names) and leader_names else None
     lam = graph.lambda_min_L1
     c1_v, c2_v = _coupling_gains(law_kind, lam, gamma_max, c1, c2, c1_factor, gamma_margin, leader_names, leaders)
     if c2 == "auto" and c2_v is not None:
         notes.append(f"c2 = gamma_margin * max_j gamma_j = {gamma_margin:g} * {gamma_max:.6g}")
     bounds = _residual_bounds(law_kind, P, alpha, graph.M, kappa, gamma_max, lam,
-                              [phi_d[f] for f in followers], [tau_d[f] for f in followers], observer)
+                              [phi_d[f] for f in followers], [tau_d[f] for f in followers], observer,
+                              leader_feedback)
     if gamma_details:
         bounds["leader_inputs"] = {
             "method": "sup over all t >= 0 of ||u_j(t)||: closed-form steady state plus the decaying transient, "
@@ -929,4 +957,5 @@ def design_containment(
         c1=c1_v, c2=c2_v, gammas=gammas, lambda_min_L1=lam, hull_weights=graph.hull_weights,
         followers=followers, leaders=leader_names, kappa=float(kappa), phi=phi_d, tau=tau_d,
         bounds=bounds, notes=notes, gammas_state=gammas_state, gamma_margin=float(gamma_margin),
+        leader_feedback=leader_feedback if observer else "state",
     )

@@ -16,8 +16,10 @@ Laws (``u_i`` of follower i):
   ``d' = tau (-phi d + e^T Gamma e + ||K e||)``.
 * :class:`ObserverLaw` -- eq. (sdc) + (observer), Theorem 4 (``F = K``).
 * :class:`ObserverAdaptiveLaw` -- (acons) on observer estimates (PAPER_NOTES note 7; derived below).
-* Leaders: :class:`LeaderLaw` ``u_j = K_j x_j + w_j(t)``; :class:`ObserverLeaderLaw`
-  ``u_j = K_j v_j + w_j(t)`` with the leader's own observer (eq. (observer)).
+* Leaders: :class:`LeaderLaw` ``u_j = K_j x_j + w_j(t)``; under the observer laws
+  :class:`StateObserverLeaderLaw` ``u_j = K_j x_j + w_j(t)`` (``leader_feedback = "state"``, the paper's
+  example: its measurement is its full state) or :class:`ObserverLeaderLaw` ``u_j = K_j v_j + w_j(t)``
+  (``"estimate"``), both running the leader's own observer (eq. (observer)) and exchanging ``v_j``.
 
 Exact zero-order-hold advance. The lockstep holds ``u_i`` and ``y_i`` constant over the macro step
 ``h`` (ARCHITECTURE: step 5). Internal states are then advanced *exactly* for those held inputs:
@@ -64,6 +66,7 @@ __all__ = [
     "AgentLaw",
     "LeaderLaw",
     "ObserverLeaderLaw",
+    "StateObserverLeaderLaw",
     "DiscontinuousLaw",
     "StaticLaw",
     "AdaptiveLaw",
@@ -290,6 +293,31 @@ class ObserverLeaderLaw(_ObserverMixin, LeaderLaw):
 
     def reset(self) -> None:
         self._v = self._v0
+
+
+class StateObserverLeaderLaw(ObserverLeaderLaw):
+    """Leader under an observer law feeding back its own state (``leader_feedback = "state"``; the paper's
+    Section 6 example): ``u_j = K_j x_j + w_j(t)``.
+
+    A leader is not part of the containment protocol and knows its state: its measurement is the full
+    state ``x_j`` (``n`` values). It still runs its observer (eq. (observer)) on ``y_j = C x_j`` and
+    exchanges the estimate ``v_j``, like every agent of the observer laws (eq. (sdc) uses ``v_j``).
+    """
+
+    __slots__ = ()
+
+    def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
+        return self._u(t, y)
+
+    def _set_h(self, h: float) -> None:
+        f = self._zoh_cache.get(h)
+        if f is None:  # v_{k+1} = Phi v_k + Gamma_u u_k + (Gamma_y C) x_k: the output term of the state
+            n, p = self._A.shape[0], self._B.shape[1]
+            M = observer_zoh(self._A, self._B, self._C, self._L, h)
+            M = np.hstack([M[:, : n + p], M[:, n + p :] @ self._C])
+            f = self._zoh_cache[h] = affine(M, (("v", n), ("u", p), ("x", n)))
+        self._zoh = f
+        self._h = h
 
 
 # ---------------------------------------------------------------------------- followers
@@ -574,12 +602,15 @@ def make_laws(
     d0: float | Mapping[str, float] = 1.0,
     v0: Mapping[str, np.ndarray] | None = None,
     leaders: Mapping[str, tuple] | None = None,
+    leader_feedback: str | None = None,
 ) -> dict[str, AgentLaw]:
     """One :class:`AgentLaw` per agent of ``graph`` (followers then leaders) for law ``kind``.
 
     ``kappa``/``phi``/``tau`` default to the design's values; ``phi``, ``tau``, ``d0`` may be a scalar or a
     dict per follower. ``v0`` gives observer initial states (default 0). ``leaders`` maps each leader to
-    ``(K_j, signal, ...)`` (extra entries such as x0 are ignored).
+    ``(K_j, signal, ...)`` (extra entries such as x0 are ignored). ``leader_feedback`` (observer kinds;
+    default: the design's, for which its gamma_j were computed): ``"state"`` -> :class:`StateObserverLeaderLaw`
+    (measurement = the leader's state), ``"estimate"`` -> :class:`ObserverLeaderLaw`.
     """
     if kind not in LAW_KINDS:
         raise DesignError(f"law kind {kind!r} is unknown; use one of {LAW_KINDS}")
@@ -596,6 +627,9 @@ def make_laws(
     if kind in FIXED_GAIN_KINDS and (design.c1 is None or design.c2 is None):
         raise DesignError(f"law {kind!r} needs c1, c2 in the design (design kind {design.law_kind!r}); redesign with it")
     kappa = design.kappa if kappa is None else float(kappa)
+    feedback = design.leader_feedback if leader_feedback is None else leader_feedback
+    if observer and feedback not in ("state", "estimate"):
+        raise DesignError(f"leader_feedback = {feedback!r}; use 'state' or 'estimate'")
     v0 = dict(v0 or {})
     leaders = dict(leaders or {})
     missing = [j for j in graph.leaders if j not in leaders]
@@ -626,7 +660,8 @@ def make_laws(
         Kj = np.asarray(spec[0], float).reshape(p, n)
         sig = spec[1] if isinstance(spec[1], LeaderSignal) else LeaderSignal.from_spec(spec[1], p=p)
         if observer:
-            laws[j] = ObserverLeaderLaw(j, Kj, sig, A, B, C, L, v0.get(j))
+            cls = StateObserverLeaderLaw if feedback == "state" else ObserverLeaderLaw
+            laws[j] = cls(j, Kj, sig, A, B, C, L, v0.get(j))
         else:
             laws[j] = LeaderLaw(j, Kj, sig, n)
     return laws

@@ -217,8 +217,9 @@ def leader_input_analysis(
 ) -> InputBound:
     """A bound ``gamma_j`` of ``||u_j(t)||`` over all ``t >= 0`` (Assumption 2), independent of any horizon.
 
-    The leader applies ``u_j = K_j x_j + w_j(t)`` (with ``C`` and ``L``: ``K_j v_j + w_j`` with its own
-    observer, eq. (observer)), so ``z' = Acl z + Bw w``, ``u = Ku z + w`` is linear and its solution is
+    The leader applies ``u_j = K_j x_j + w_j(t)`` (scenario ``law.leader_feedback = "state"``, and every
+    leader of the state-feedback laws); with ``C`` and ``L`` given, ``u_j = K_j v_j + w_j`` with its own
+    observer, eq. (observer) (``"estimate"``): the design calls this for the feedback chosen. So ``z' = Acl z + Bw w``, ``u = Ku z + w`` is linear and its solution is
     known in closed form: ``u(t) = u_ss(t) + Ku e^{Acl t} (z0 - z_ss(0))``, where the steady state of each
     term ``a sin(omega t + phi)`` of ``w`` is ``Im(H(i omega) a e^{i(omega t + phi)})`` with
     ``H(s) = I + Ku (s I - Acl)^{-1} Bw`` (only the part of the loop observable from ``u`` is used; it
@@ -243,7 +244,8 @@ def leader_input_analysis(
     if r and np.linalg.eigvals(Ar).real.max() >= 0:
         eig = np.linalg.eigvals(Ar)
         raise DesignError(
-            f"{who}the input u_j = K_j x_j + w_j(t) grows without bound: its closed loop has the mode(s) "
+            f"{who}the input u_j = K_j {'v' if C is not None and L is not None else 'x'}_j + w_j(t) grows without "
+            "bound: its closed loop has the mode(s) "
             f"{[complex(e) for e in eig[eig.real >= 0]]} seen by u_j, so no bound gamma_j over all time exists "
             "(Assumption 2). Fix: choose K_j with A + B K_j Hurwitz.")
     # steady state: constant terms add up to one vector, each sinusoid contributes its amplitude

@@ -126,7 +126,7 @@ def build_design(s: Scenario, graph: ContainmentGraph | None = None) -> Design:
         kappa=law.kappa, phi=law.phi, tau=law.tau, leaders=leaders,
         P=_matrix_or_none(d.P), K=_matrix_or_none(d.K), Gamma=_matrix_or_none(d.Gamma),
         L=_matrix_or_none(d.L), c1=law.c1, c2=law.c2, observer_poles=d.observer_poles, d0=law.d0,
-        gamma_margin=d.gamma_margin, P_for_K=d.P_for_K,
+        gamma_margin=d.gamma_margin, P_for_K=d.P_for_K, leader_feedback=law.leader_feedback,
     )
     for name in autonomous_leaders(s):  # stated in `cosim design` and in the log's design record
         design.notes.append(leader_run(s, name).note(name))
@@ -150,8 +150,24 @@ def build_plant(s: Scenario, name: str) -> Plant:
     from cosim.plants.factory import make_plant
 
     a = s.agent(name)
-    return make_plant(name, a.plant, s.model_matrices(), np.asarray(a.x0, dtype=float), s.base_dir,
-                      leader=a.role == "leader")
+    plant = make_plant(name, a.plant, s.model_matrices(), np.asarray(a.x0, dtype=float), s.base_dir,
+                       leader=a.role == "leader")
+    if measures_state(s, name):
+        from cosim.plants.measured import StateOutputPlant
+
+        try:
+            return StateOutputPlant(plant)
+        except BaseException:
+            plant.close()
+            raise
+    return plant
+
+
+def measures_state(s: Scenario, name: str) -> bool:
+    """Whether agent ``name``'s measurement is its full state: a leader under an observer law with
+    ``law.leader_feedback = "state"`` (its controller applies u_j = K_j x_j + w_j; cosim.plants.measured)."""
+    law = s.spec.law
+    return law.kind in OBSERVER_LAWS and law.leader_feedback == "state" and s.agent(name).role == "leader"
 
 
 def check_macro_step(s: Scenario, design: Design, graph: ContainmentGraph | None = None) -> tuple[str, str]:

@@ -86,6 +86,8 @@ class LawSpec(_Strict):
     c1: float | Literal["auto"] = "auto"
     c2: float | Literal["auto"] = "auto"
     step_check: Literal["refuse", "warn", "off"] = "refuse"
+    # observer laws: a leader feeds back its state (u_j = K_j x_j + w_j) or its own estimate (K_j v_j + w_j)
+    leader_feedback: Literal["state", "estimate"] = "state"
 
     @field_validator("c1", "c2")
     @classmethod
@@ -356,6 +358,9 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
     from controllers.graph import ContainmentGraph
 
     p: list[str] = _time_problems(spec.run)
+    if spec.law.leader_feedback == "estimate" and spec.law.kind not in OBSERVER_LAWS:
+        p.append(f"law.leader_feedback: 'estimate' needs an observer law (law.kind = {spec.law.kind!r} is state "
+                 "feedback: its leaders feed back their state x_j); remove it or use 'state'")
     A, B = spec.model.A, spec.model.B
     try:
         n = _shape(A)[0]

@@ -26,9 +26,15 @@ def advice_for(s):
 
 
 def round_down(h: float) -> float:
-    """A step of at most h with two significant digits (so that t_end / h stays an integer count)."""
+    """A step of at most h with two significant digits."""
     e = 10 ** math.floor(math.log10(h))
     return math.floor(h / e * 10) / 10 * e
+
+
+def whole(t_end: float, h: float) -> float:
+    """The horizon nearest t_end that is a whole number of steps h (a scenario must end on a step)."""
+    h_ns = round(h * 1e9)
+    return round(t_end * 1e9 / h_ns) * h_ns / 1e9
 
 
 @pytest.mark.parametrize("example", ["paper_static.toml", "paper_adaptive.toml", "paper_observer.toml"])
@@ -37,7 +43,7 @@ def test_just_below_the_advice_stays_bounded(example: str) -> None:
     advice = advice_for(s)
     h = round_down(0.9 * advice.h_faithful)
     assert check_step(h, advice)[0] == "ok"
-    result = run_inprocess(s.with_overrides(t_end=15.0, step=h), out=None, progress=False)
+    result = run_inprocess(s.with_overrides(t_end=whole(15.0, h), step=h), out=None, progress=False)
     assert max(result.hull_distance_final.values()) < 0.5
     for name in s.followers:
         assert np.all(np.abs(result.final[name]["x"]) < 50)
@@ -53,7 +59,7 @@ def test_well_above_the_advice_is_refused(example: str) -> None:
     level, message = check_step(h, advice)
     assert level == "refuse", message
     with pytest.raises(StepSizeError, match="run.step"):
-        run_inprocess(s.with_overrides(t_end=1.0, step=h), out=None, progress=False)
+        run_inprocess(s.with_overrides(t_end=whole(1.0, h), step=h), out=None, progress=False)
 
 
 PAPER_GAINS = ('K = [[-1.6203, -4.7567]]', "Gamma = [[2.6255, 7.7075], [7.7075, 22.6266]]")
@@ -70,4 +76,4 @@ def test_forcing_a_refused_step_really_breaks_the_adaptive_loop(paper_gains: boo
     assert check_step(h, advice_for(s))[0] == "refuse"
     forced = parse_scenario(text.replace("d0 = 1.0", 'd0 = 1.0\nstep_check = "warn"'), EXAMPLES / "x.toml")
     with pytest.raises(DivergenceError, match="agent .*not finite at step"):
-        run_inprocess(forced.with_overrides(t_end=20.0, step=h), out=None, progress=False)
+        run_inprocess(forced.with_overrides(t_end=whole(20.0, h), step=h), out=None, progress=False)

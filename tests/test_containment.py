@@ -33,10 +33,17 @@ CASES = [  # horizons from measured 50 s runs: every law has settled by then
     ("paper_static.toml", 25.0, 15.0),
     ("paper_adaptive.toml", 25.0, 20.0),
     ("paper_observer.toml", 25.0, 18.0),
+    ("paper_observer.toml:estimate", 25.0, 18.0),  # law.leader_feedback = "estimate"
     ("paper_observer_adaptive.toml", 25.0, 20.0),
 ]
 # a practical tolerance on top of the theorem's (much looser) residual bound, from the same measurements
 PRACTICAL = {"discontinuous": 1e-2, "static": 0.1, "adaptive": 0.05, "observer": 0.06, "observer_adaptive": 0.05}
+# The observer law with leaders feeding back their state (law.leader_feedback = "state", the default since
+# issue 12; the 0.06 above was measured with leaders feeding back their estimate, kept for that case): the
+# leaders' inputs carry no observer transient, so gamma_7 is 4.71 instead of 8.74 and c2 = 1.05 max gamma_j
+# halves (4.94 vs 9.17); the boundary-layer residual grows accordingly. Measured over 50 s: the largest
+# post-transient hull distance is 0.0700 (follower 6; 0.0379 with "estimate"), steady from 18 s on.
+PRACTICAL_STATE_LEADERS = {"observer": 0.08}
 
 
 def theorem_bound(design: dict, kind: str) -> float:
@@ -53,7 +60,14 @@ def theorem_bound(design: dict, kind: str) -> float:
 
 @pytest.mark.parametrize("example,t_end,t_settle", CASES, ids=[c[0] for c in CASES])
 def test_every_law_reaches_the_hull(tmp_path: Path, example: str, t_end: float, t_settle: float) -> None:
-    s = load_scenario(EXAMPLES / example).with_overrides(t_end=t_end)
+    example, _, feedback = example.partition(":")
+    s = load_scenario(EXAMPLES / example)
+    if feedback:
+        s = parse_scenario(s.source_text.replace(f'kind = "{s.spec.law.kind}"\n',
+                                                 f'kind = "{s.spec.law.kind}"\nleader_feedback = "{feedback}"\n', 1),
+                           s.path)
+        assert s.spec.law.leader_feedback == feedback
+    s = s.with_overrides(t_end=t_end)
     out = tmp_path / "run.mcap"
     result = run_inprocess(s, out=out, progress=False)
     t, D = hull_distances(out, s.followers, s.leaders)
@@ -67,7 +81,9 @@ def test_every_law_reaches_the_hull(tmp_path: Path, example: str, t_end: float, 
         tol = theorem_bound(design, kind)
         assert np.isfinite(tol) and tol > 0
     assert np.all(worst <= tol), f"{kind}: post-transient hull distance {worst} exceeds the bound {tol}"
-    assert np.all(worst <= PRACTICAL[kind]), f"{kind}: post-transient hull distance {worst}"
+    practical = PRACTICAL_STATE_LEADERS.get(kind, PRACTICAL[kind]) if s.spec.law.leader_feedback == "state" \
+        else PRACTICAL[kind]
+    assert np.all(worst <= practical), f"{kind}: post-transient hull distance {worst}"
     # the summary agrees with the log
     last = D[-1]
     for i, name in enumerate(s.followers):
@@ -119,7 +135,8 @@ def test_paper_gains_given_by_hand(tmp_path: Path) -> None:
     advice = advise_step(design, graph, "adaptive", kappa=0.1, d0=1.0)
     h = float(f"{advice.h_faithful:.1e}")
     h = h if h <= advice.h_faithful else float(f"{advice.h_faithful * 0.9:.1e}")
-    s = s.with_overrides(t_end=20.0, step=h)
+    h_ns = round(h * 1e9)  # a horizon of whole steps near 20 s
+    s = s.with_overrides(t_end=round(20e9 / h_ns) * h_ns / 1e9, step=h)
     out = tmp_path / "hand.mcap"
     run_inprocess(s, out=out, progress=False)
     t, D = hull_distances(out, s.followers, s.leaders)

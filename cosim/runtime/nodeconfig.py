@@ -19,11 +19,15 @@ NODE_SECTION_FORMAT = 1
 
 
 def _plant_entry(s, name: str) -> dict[str, Any]:
+    from cosim.build import measures_state
     from cosim.plants.factory import effective_model
 
     a = s.agent(name)
     spec = a.plant
     m = effective_model(spec, s.model_matrices())
+    if measures_state(s, name):  # a leader measuring its own state (law.leader_feedback = "state"): y = x
+        n, p = np.asarray(m["B"]).shape
+        m = {**m, "C": np.eye(n), "D": np.zeros((n, p))}
     entry: dict[str, Any] = {"type": spec.type}
     if spec.type == "statespace":
         entry.update({k: np.asarray(m[k], dtype=float).tolist() for k in ("A", "B", "C", "D")})
@@ -46,9 +50,12 @@ def node_section(s, graph, *, steps: int, h_ns: int, every: int, window: int, ac
     for i in s.agent_names:
         for j, _w in graph.in_neighbors(i):
             out_nbrs[str(j)].append(i)
+    from cosim.build import measures_state
+
     for i in s.agent_names:
         plant = _plant_entry(s, i)
-        q = len(plant["C"]) if "C" in plant else int(np.asarray(m["C"]).shape[0])
+        state_out = measures_state(s, i)
+        q = n if state_out else len(plant["C"]) if "C" in plant else int(np.asarray(m["C"]).shape[0])
         ctl_rec = [["u", int(p)], ["v", int(n)]] + ([["d", 1]] if adaptive and i in s.followers else [])
         agents[i] = {
             "role": "follower" if i in s.followers else "leader",
@@ -57,6 +64,8 @@ def node_section(s, graph, *, steps: int, h_ns: int, every: int, window: int, ac
             "in_neighbors": [[str(j), float(w)] for j, w in graph.in_neighbors(i)],
             "out_neighbors": out_nbrs[i],
             "records": {"plant": [["y", int(q)], ["x", int(n)]], "controller": ctl_rec},
+            # "state": the plant node publishes its state x_i as y_i (a leader with law.leader_feedback = "state")
+            "measurement": "state" if state_out else "output",
         }
     return {"format": NODE_SECTION_FORMAT, "steps": int(steps), "h_ns": int(h_ns), "every": int(every),
             "window": int(window), "ack_every": int(ack_every), "early_exchange": bool(early_exchange),

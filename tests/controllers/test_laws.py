@@ -172,16 +172,21 @@ def test_make_laws_api(kind, designs, graph):
         assert isinstance(laws["7"], LeaderLaw)
 
 
-@pytest.mark.parametrize("kind", ["discontinuous", "static", "adaptive", "observer", "observer_adaptive"])
-def test_float_and_array_api_compute_the_same_bits(kind, designs, graph):
+@pytest.mark.parametrize("kind,feedback", [("discontinuous", None), ("static", None), ("adaptive", None),
+                                           ("observer", "state"), ("observer", "estimate"),
+                                           ("observer_adaptive", "state"), ("observer_adaptive", "estimate")])
+def test_float_and_array_api_compute_the_same_bits(kind, feedback, designs, graph):
     """The in-process runner calls the *_values methods on tuples, the nodes and replay the array methods:
     one implementation, so the numbers are identical (not merely close)."""
-    a = make_laws(kind, designs[kind], graph, leaders=pp.leaders(False))
-    b = make_laws(kind, designs[kind], graph, leaders=pp.leaders(False))
+    a = make_laws(kind, designs[kind], graph, leaders=pp.leaders(False), leader_feedback=feedback)
+    b = make_laws(kind, designs[kind], graph, leaders=pp.leaders(False), leader_feedback=feedback)
     rng = np.random.default_rng(7)
+    # the measurement: y = C x (1 value) under the observer laws, except a leader feeding back its state (x)
+    dim = {n: 1 if kind.startswith("observer") and not (n in graph.leaders and feedback == "state") else 2
+           for n in graph.names}
     for k in range(50):
         t = 0.01 * k
-        Y = {n: rng.normal(size=1 if kind.startswith("observer") else 2) for n in graph.names}
+        Y = {n: rng.normal(size=dim[n]) for n in graph.names}
         Va = {n: a[n].exchanged(Y[n]) for n in graph.names}
         Vb = {n: b[n].exchanged_values(tuple(Y[n].tolist())) for n in graph.names}
         for n in graph.names:

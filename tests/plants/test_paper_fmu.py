@@ -130,10 +130,15 @@ def test_fmu_plants_are_fmuplants():
     s = load_scenario(EXAMPLES / "paper_observer_fmu.toml")
     from cosim.build import build_plants
 
+    from cosim.plants.measured import StateOutputPlant
+
     plants = build_plants(s)
     try:
-        assert all(isinstance(p, FMUPlant) for p in plants.values())
-        handles = {p._inst._lib.dll._handle for p in plants.values()}
+        # the leaders measure their own state (law.leader_feedback = "state", the default): wrapped FMU plants
+        assert {n for n, p in plants.items() if isinstance(p, StateOutputPlant)} == set(s.leaders)
+        inner = {n: p.plant if isinstance(p, StateOutputPlant) else p for n, p in plants.items()}
+        assert all(isinstance(p, FMUPlant) for p in inner.values())
+        handles = {p._inst._lib.dll._handle for p in inner.values()}
         assert len(handles) == len(plants)  # one library copy per agent
     finally:
         for p in plants.values():
