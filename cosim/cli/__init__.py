@@ -134,13 +134,13 @@ def run(
 
                 result = run_inprocess(s, out=out, progress=progress, live=view, log_finish=[write_metrics])
             else:
-                from cosim.runtime import run_distributed
+                from cosim.runtime.execution import DistributedOptions, run_distributed
 
-                result = run_distributed(s, out=out, progress=progress, connect=connect, listen=listen,
-                                         group_size=group_size, pacing=pacing, rt_factor=rt_factor,
-                                         heartbeat_timeout=heartbeat_timeout, lease=lease,
-                                         step_timeout=step_timeout, stall_timeout=stall_timeout,
-                                         startup_timeout=startup_timeout, live=view, log_finish=[write_metrics])
+                result = run_distributed(s, DistributedOptions(
+                    out=out, progress=progress, connect=connect, listen=listen, group_size=group_size, pacing=pacing,
+                    rt_factor=rt_factor, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
+                    stall_timeout=stall_timeout, startup_timeout=startup_timeout, live=view,
+                    log_finish=[write_metrics]))
     except StepSizeError as exc:
         fail(str(exc))
     except runstop.Terminated:

@@ -17,10 +17,10 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from cosim.runtime.execution import DistributedStats, run_distributed
+    from cosim.runtime.execution import DistributedOptions, DistributedStats, run_distributed
     from cosim.runtime.scheduler import RunFailure
 
-_EXPORTS = {"DistributedStats": "cosim.runtime.execution",
+_EXPORTS = {"DistributedOptions": "cosim.runtime.execution", "DistributedStats": "cosim.runtime.execution",
             "run_distributed": "cosim.runtime.execution", "RunFailure": "cosim.runtime.scheduler"}
 
 
@@ -33,4 +33,4 @@ def __getattr__(name: str) -> Any:
     return getattr(importlib.import_module(mod), name)
 
 
-__all__ = ["DistributedStats", "RunFailure", "run_distributed"]
+__all__ = ["DistributedOptions", "DistributedStats", "RunFailure", "run_distributed"]

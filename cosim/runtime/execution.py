@@ -15,13 +15,14 @@ import re
 import tempfile
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from cosim import runstop
+from cosim.errors import CosimError
 from cosim.runtime import integrity as I
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
@@ -150,336 +151,411 @@ def node_args(proc: str, plants: list[str], controllers: list[str], run_id: str,
     return args
 
 
-def run_distributed(
-    scenario,
-    *,
-    out: str | Path | None = None,
-    progress: bool | None = None,
-    connect: list[str] | None = None,
-    listen: list[str] | None = None,
-    group_size: int | None = None,
-    pacing: str | None = None,
-    rt_factor: float | None = None,
-    run_id: str | None = None,
-    external: bool = False,
-    window: int | None = None,
-    ack_every: int | None = None,
-    early_exchange: bool | None = None,
-    user: str | None = None,
-    password: str | None = None,
-    step_timeout: float | None = None,
-    heartbeat_timeout: float | None = None,
-    startup_timeout: float | None = None,
-    lease: float | None = None,
-    stall_timeout: float | None = None,
-    on_listening: Callable[[list[str]], None] | None = None,
-    mesh_link: str = "tcp",
-    node_log_dir: str | Path | None = None,
-    publish_state: bool = False,
-    topology: str | None = None,
-    on_started: Callable[[dict[str, Any]], None] | None = None,
-    on_tick: Callable[[int], None] | None = None,
-    secret_file: str | Path | None = None,
-    live=None,
-    log_finish=(),
-):
+@dataclass
+class DistributedOptions:
+    """How a distributed run is carried out: everything :func:`run_distributed` takes besides the scenario.
+
+    ``None`` means the scenario's value (``[network]``, ``[run]``), else the default of this module or of
+    :mod:`cosim.runtime.liveness`.
+
+    * ``out``: the MCAP log (``None``: no log); ``progress``: the progress display (``None``: on a terminal).
+    * ``connect``, ``listen``: Zenoh endpoints of the hub; ``group_size``: nodes per worker process (1: a
+      process each); ``topology``: ``"mesh"`` (default for launched runs without authentication or TLS:
+      every node process is a Zenoh peer linked directly to the processes it exchanges data with;
+      ``mesh_link="unixsock"`` uses Unix-socket links instead of loopback TCP) or ``"hub"`` (nodes are
+      clients of the scheduler's session, which routes everything: always for external nodes, auth and TLS).
+    * ``external=True`` launches nothing: the scheduler waits (``startup_timeout``, default 600 s) for nodes
+      started by hand (``cosim node plant|controller --run-id ID --connect ...``); ``run_id`` names the run;
+      ``secret_file`` holds the run secret for them (issue 9).
+    * ``pacing`` (``asap`` | ``realtime``), ``rt_factor``; ``window``, ``ack_every`` (flow control),
+      ``early_exchange`` (default: the observer laws), ``publish_state`` (plants publish ``analysis/i/x``).
+    * ``user``, ``password``: Zenoh user/password authentication.
+    * Failure-detector knobs [s] (``docs/PROTOCOL.md``): ``heartbeat_timeout``, ``lease`` (Zenoh link lease),
+      ``step_timeout``, ``stall_timeout``, ``startup_timeout``.
+    * Callbacks: ``on_listening(endpoints)`` once the hub accepts connections, ``on_started(info)`` once every
+      node is ready (run id, pids, endpoints, keys, processes, READY messages), ``on_tick(step)`` while
+      stepping; ``live`` (a :class:`~cosim.log.writer.LogTap`, the live view) and ``log_finish`` (callbacks
+      run as the log is finished) go to the log writer; ``node_log_dir`` keeps the nodes' stderr files.
+    """
+
+    out: str | Path | None = None
+    progress: bool | None = None
+    connect: list[str] | None = None
+    listen: list[str] | None = None
+    group_size: int | None = None
+    pacing: str | None = None
+    rt_factor: float | None = None
+    run_id: str | None = None
+    external: bool = False
+    window: int | None = None
+    ack_every: int | None = None
+    early_exchange: bool | None = None
+    user: str | None = None
+    password: str | None = None
+    step_timeout: float | None = None
+    heartbeat_timeout: float | None = None
+    startup_timeout: float | None = None
+    lease: float | None = None
+    stall_timeout: float | None = None
+    on_listening: Callable[[list[str]], None] | None = None
+    mesh_link: str = "tcp"
+    node_log_dir: str | Path | None = None
+    publish_state: bool = False
+    topology: str | None = None
+    on_started: Callable[[dict[str, Any]], None] | None = None
+    on_tick: Callable[[int], None] | None = None
+    secret_file: str | Path | None = None
+    live: Any = None
+    log_finish: Any = ()
+
+
+def run_distributed(scenario, options: DistributedOptions | None = None, /, **overrides: Any):
     """Run ``scenario`` with every plant and controller in its own process (or ``group_size`` nodes
-    per worker process) over Zenoh; write the MCAP log to ``out``. Returns a
+    per worker process) over Zenoh; write the MCAP log to ``options.out``. Returns a
     :class:`~cosim.result.RunResult` (with ``.stats``: :class:`DistributedStats`).
 
-    ``topology``: ``"mesh"`` (default for launched runs without authentication or TLS): every node
-    process is a Zenoh peer listening on its own loopback port and linked directly to the processes
-    it exchanges data with, so data never passes through the hub (``mesh_link="unixsock"``: Zenoh
-    Unix-socket links between the node processes instead of loopback TCP); ``"hub"``: nodes are clients of the
-    scheduler's session, which routes everything (always used for external nodes, auth and TLS).
-
-    ``external=True`` launches nothing: the scheduler waits (``startup_timeout``, default 600 s) for
-    nodes started by hand (``cosim node plant|controller --run-id ID --connect ...``).
-    ``on_started(info)`` is called once every node is ready (info: run id, pids, endpoints);
-    ``on_listening(endpoints)`` once the hub accepts connections on its listen endpoints.
-
-    Failure detector knobs (seconds; ``None``: the scenario's ``[network]`` value, else the
-    default of :mod:`cosim.runtime.liveness`): ``heartbeat_timeout``, ``lease`` (Zenoh link lease),
-    ``step_timeout``, ``stall_timeout``, ``startup_timeout``. See ``docs/PROTOCOL.md``.
-    ``live`` (a :class:`~cosim.log.writer.LogTap`: the live view, fed by the recorder's writer in
-    this process) and ``log_finish`` (callbacks run as the log is finished) go to the log writer.
-    Raises :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails.
+    ``options`` (:class:`DistributedOptions`) says how; keyword ``overrides`` replace single fields
+    (``run_distributed(s, out=path, progress=False)``). Raises
+    :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails, and
+    :class:`~cosim.errors.OptionsError` for options that do not fit together.
     """
-    from cosim.build import build_design, build_graph, check_macro_step
-    from cosim.runinfo import redacted_source, run_meta
-    from cosim.log.writer import RunLogWriter
-    from cosim.result import RunResult
-    from cosim.scenario import OBSERVER_LAWS
+    opts = replace(options or DistributedOptions(), **overrides)
+    return _DistributedRun(scenario, opts).run()
 
-    t_call = time.perf_counter()
-    s = scenario
-    net = s.spec.network
-    run_id = run_id or _run_id(s.name)
-    keys = P.Keys(run_id)
-    graph = build_graph(s)
-    design = build_design(s, graph)
-    level, advice = check_macro_step(s, design, graph)
-    warnings = [advice] if level != "ok" else []
-    names = s.agent_names
-    every = s.log_every()
-    steps, h_ns = s.steps, s.h_ns
-    group_size = int(group_size or net.group_size or 1)
-    # grouped workers host many nodes: acknowledge less often (one ACK per node per ack_every steps)
-    window = int(window or (DEFAULT_WINDOW if group_size <= 1 else 2 * DEFAULT_WINDOW))
-    ack_every = int(ack_every or min(DEFAULT_ACK_EVERY if group_size <= 1 else 2 * DEFAULT_ACK_EVERY,
-                                     max(1, window // 4)))
-    if ack_every > window:
-        raise ValueError(f"ack_every {ack_every} must not exceed the window {window}")
-    if early_exchange is None:
-        early_exchange = s.spec.law.kind in OBSERVER_LAWS
-    pacing_kind = pacing or s.spec.run.pacing
-    factor = float(rt_factor or s.spec.run.realtime_factor)
-    pace = make_pacing(pacing_kind, h_ns * 1e-9, factor)
-    # the detector needs no short time-out to be quick: death is the OS's word (waitpid), a stopped
-    # process is /proc's; the heartbeat time-out is relative to the other processes and the lease
-    # only guards links to other hosts. So the defaults are long and hold on a busy machine.
-    n_procs = len(plan_processes(s.agent_names, group_size))
-    load = n_procs / max(1, os.cpu_count() or 1)
-    default_startup = L.STARTUP_EXTERNAL_S if external else L.STARTUP_BASE_S + L.STARTUP_PER_PROCESS_S * n_procs
-    tmo = L.Timeouts(
-        heartbeat=float(heartbeat_timeout or net.heartbeat_timeout or L.DEFAULT_HEARTBEAT_TIMEOUT_S),
-        lease=float(lease or net.lease or L.DEFAULT_LEASE_S),
-        step=float(step_timeout or net.step_timeout or L.DEFAULT_STEP_TIMEOUT_S),
-        stall=float(stall_timeout or net.stall_timeout or L.DEFAULT_STALL_TIMEOUT_S),
-        startup=float(startup_timeout or net.startup_timeout or default_startup))
-    lease_ms = max(1, int(round(tmo.lease * 1000)))
-    user = user if user is not None else net.username
-    password = password if password is not None else net.password
-    _prebuild_fmus(s)
 
-    listen_eps, connect_eps = _hub_endpoints(list(listen or net.listen))
-    tmpdir = tempfile.TemporaryDirectory(prefix="cosim-run-")
-    auth_dict = None
-    if user is not None or password is not None:
-        if not (user and password):
-            tmpdir.cleanup()  # issue 9: temporary folders go on every exit path
-            raise ValueError("Zenoh user/password authentication needs both a user name and a password")
-        auth_dict = os.path.join(tmpdir.name, "users.txt")
-        with open(os.open(auth_dict, os.O_WRONLY | os.O_CREAT, 0o600), "w") as f:
-            f.write(f"{user}:{password}\n")
-    tls = dict(tls_root_ca=net.tls_root_ca, tls_certificate=net.tls_cert, tls_private_key=net.tls_key)
-    hub_opts = NetworkOptions(mode="peer", listen=tuple(listen_eps), connect=tuple(connect or net.connect),
-                              user=user, password=password, auth_dictionary=auth_dict, lease_ms=lease_ms, **tls)
-    node_opts = NetworkOptions(mode="client", connect=tuple(connect_eps), user=user, password=password,
-                               tls_root_ca=net.tls_root_ca, lease_ms=lease_ms)
-    secured = bool(user or password or net.tls_root_ca or net.tls_cert or any(e.startswith("tls/") for e in listen_eps))
-    if topology is None:
-        topology = "hub" if (external or secured) else "mesh"
-    if topology not in ("hub", "mesh") or (topology == "mesh" and (external or secured)):
-        tmpdir.cleanup()
-    if topology not in ("hub", "mesh"):
-        raise ValueError(f"topology {topology!r}: use 'hub' or 'mesh'")
-    if topology == "mesh" and (external or secured):
-        raise ValueError("the mesh topology is for launched runs without authentication or TLS; use 'hub'")
+class OptionsError(CosimError, ValueError):
+    """Options of a distributed run that do not fit together (named, with the fix)."""
 
-    # issue 9: the run secret (fresh per run; a file for hand-started nodes) and no password in CONFIG
-    try:
-        secret, secret_path, made_secret = _run_secret(external, secret_file, run_id)
-    except BaseException:
-        tmpdir.cleanup()
-        raise
-    spec = s.spec.model_dump(mode="json")
-    if spec["network"].get("password") is not None:
-        spec["network"]["password"] = I.REDACTED
-    cfg = RunConfig(run_id=run_id, spec=spec, source_text=redacted_source(s),
-                    path=str(s.path.resolve()) if s.path is not None else None, design=design.to_dict(),
-                    steps=steps, h_ns=h_ns, every=every, window=window, ack_every=ack_every,
-                    early_exchange=bool(early_exchange), publish_state=publish_state,
-                    node=node_section(s, graph, steps=steps, h_ns=h_ns, every=every, window=window,
-                                      ack_every=ack_every, early_exchange=bool(early_exchange)),
-                    liveness={"heartbeat_period_s": 0.1, "heartbeat_timeout_s": tmo.heartbeat,
-                              "lease_ms": lease_ms, "step_timeout_s": tmo.step, "stall_timeout_s": tmo.stall,
-                              "startup_timeout_s": tmo.startup})
-    config_payload = P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
 
-    nodes = [(role, a) for a in names for role in ("plant", "controller")]
-    procs = plan_processes(names, group_size)
+class _DistributedRun:
+    """One distributed run, in the order it happens: resolve the options, set up the network, write the
+    CONFIG, open the log, launch, step, finish the log. Each method is one of those steps."""
 
-    log = None
-    if out is not None:
-        meta = run_meta(s, "distributed", run_id, every)
-        meta.update({"window": str(window), "ack_every": str(ack_every), "group_size": str(group_size),
-                     "pacing": pacing_kind, "processes": str(0 if external else len(procs)),
-                     "topology": topology,
+    def __init__(self, s, opts: DistributedOptions) -> None:
+        from cosim.build import build_design, build_graph, check_macro_step
+
+        self.t_call = time.perf_counter()
+        self.s, self.opts = s, opts
+        self.run_id = opts.run_id or _run_id(s.name)
+        self.keys = P.Keys(self.run_id)
+        self.graph = build_graph(s)
+        self.design = build_design(s, self.graph)
+        level, advice = check_macro_step(s, self.design, self.graph)
+        self.warnings = [advice] if level != "ok" else []
+        self.steps, self.h_ns, self.every = s.steps, s.h_ns, s.log_every()
+        self._flow_control()
+        self.procs = plan_processes(s.agent_names, self.group_size)
+        self.tmo = self._timeouts()
+        self.lease_ms = max(1, int(round(self.tmo.lease * 1000)))
+        net = s.spec.network
+        self.user = opts.user if opts.user is not None else net.username
+        self.password = opts.password if opts.password is not None else net.password
+        self.log = self.hub = self.sched = None
+        self.stats = DistributedStats(processes=0 if opts.external else len(self.procs))
+        self.status = "failed"
+        self.failure: BaseException | None = None
+
+    def _flow_control(self) -> None:
+        from cosim.scenario import OBSERVER_LAWS
+
+        s, o = self.s, self.opts
+        self.group_size = int(o.group_size or s.spec.network.group_size or 1)
+        # grouped workers host many nodes: acknowledge less often (one ACK per node per ack_every steps)
+        self.window = int(o.window or (DEFAULT_WINDOW if self.group_size <= 1 else 2 * DEFAULT_WINDOW))
+        self.ack_every = int(o.ack_every or min(DEFAULT_ACK_EVERY if self.group_size <= 1 else 2 * DEFAULT_ACK_EVERY,
+                                                max(1, self.window // 4)))
+        if self.ack_every > self.window:
+            raise OptionsError(f"ack_every {self.ack_every} must not exceed the window {self.window}")
+        self.early = bool(s.spec.law.kind in OBSERVER_LAWS if o.early_exchange is None else o.early_exchange)
+        self.pacing_kind = o.pacing or s.spec.run.pacing
+        self.pace = make_pacing(self.pacing_kind, self.h_ns * 1e-9, float(o.rt_factor or s.spec.run.realtime_factor))
+
+    def _timeouts(self) -> L.Timeouts:
+        # the detector needs no short time-out to be quick: death is the OS's word (waitpid), a stopped
+        # process is /proc's; the heartbeat time-out is relative to the other processes and the lease
+        # only guards links to other hosts. So the defaults are long and hold on a busy machine.
+        o, net, n = self.opts, self.s.spec.network, len(self.procs)
+        default_startup = L.STARTUP_EXTERNAL_S if o.external else L.STARTUP_BASE_S + L.STARTUP_PER_PROCESS_S * n
+        return L.Timeouts(
+            heartbeat=float(o.heartbeat_timeout or net.heartbeat_timeout or L.DEFAULT_HEARTBEAT_TIMEOUT_S),
+            lease=float(o.lease or net.lease or L.DEFAULT_LEASE_S),
+            step=float(o.step_timeout or net.step_timeout or L.DEFAULT_STEP_TIMEOUT_S),
+            stall=float(o.stall_timeout or net.stall_timeout or L.DEFAULT_STALL_TIMEOUT_S),
+            startup=float(o.startup_timeout or net.startup_timeout or default_startup))
+
+    # ---- set-up (before anything is started; every failure here cleans up what it made)
+
+    def _network(self) -> None:
+        """Hub and node Zenoh options, the topology, the authentication dictionary (in ``self.tmpdir``)."""
+        o, net = self.opts, self.s.spec.network
+        self.listen_eps, self.connect_eps = _hub_endpoints(list(o.listen or net.listen))
+        auth_dict = None
+        user, password = self.user, self.password
+        if user is not None or password is not None:
+            if not (user and password):
+                raise OptionsError("Zenoh user/password authentication needs both a user name and a password")
+            auth_dict = os.path.join(self.tmpdir.name, "users.txt")
+            with open(os.open(auth_dict, os.O_WRONLY | os.O_CREAT, 0o600), "w") as f:
+                f.write(f"{user}:{password}\n")
+        tls = dict(tls_root_ca=net.tls_root_ca, tls_certificate=net.tls_cert, tls_private_key=net.tls_key)
+        self.hub_opts = NetworkOptions(mode="peer", listen=tuple(self.listen_eps), connect=tuple(o.connect or net.connect),
+                                       user=user, password=password, auth_dictionary=auth_dict, lease_ms=self.lease_ms,
+                                       **tls)
+        self.node_opts = NetworkOptions(mode="client", connect=tuple(self.connect_eps), user=user, password=password,
+                                        tls_root_ca=net.tls_root_ca, lease_ms=self.lease_ms)
+        self.tls_on = any(e.startswith("tls/") for e in self.listen_eps)
+        secured = bool(user or password or net.tls_root_ca or net.tls_cert or self.tls_on)
+        topology = o.topology or ("hub" if (o.external or secured) else "mesh")
+        if topology not in ("hub", "mesh"):
+            raise OptionsError(f"topology {topology!r}: use 'hub' or 'mesh'")
+        if topology == "mesh" and (o.external or secured):
+            raise OptionsError("the mesh topology is for launched runs without authentication or TLS; use 'hub'")
+        if o.mesh_link not in ("tcp", "unixsock"):
+            raise OptionsError(f"mesh_link {o.mesh_link!r}: use 'tcp' or 'unixsock'")
+        self.topology = topology
+
+    def _config_payload(self) -> bytes:
+        """The CONFIG reply (docs/PROTOCOL.md): the scenario, the design and the node section."""
+        from cosim.runinfo import redacted_source
+
+        s = self.s
+        spec = s.spec.model_dump(mode="json")
+        if spec["network"].get("password") is not None:
+            spec["network"]["password"] = I.REDACTED
+        flow = dict(steps=self.steps, h_ns=self.h_ns, every=self.every, window=self.window,
+                    ack_every=self.ack_every, early_exchange=self.early)
+        tmo = self.tmo
+        cfg = RunConfig(run_id=self.run_id, spec=spec, source_text=redacted_source(s),
+                        path=str(s.path.resolve()) if s.path is not None else None, design=self.design.to_dict(),
+                        publish_state=self.opts.publish_state, node=node_section(s, self.graph, **flow),
+                        liveness={"heartbeat_period_s": 0.1, "heartbeat_timeout_s": tmo.heartbeat,
+                                  "lease_ms": self.lease_ms, "step_timeout_s": tmo.step,
+                                  "stall_timeout_s": tmo.stall, "startup_timeout_s": tmo.startup}, **flow)
+        return P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
+
+    def _open_log(self):
+        from cosim.log.writer import RunLogWriter
+        from cosim.runinfo import redacted_source, run_meta
+
+        o, s = self.opts, self.s
+        if o.out is None:
+            return None
+        meta = run_meta(s, "distributed", self.run_id, self.every)
+        meta.update({"window": str(self.window), "ack_every": str(self.ack_every), "group_size": str(self.group_size),
+                     "pacing": self.pacing_kind, "processes": str(0 if o.external else len(self.procs)),
+                     "topology": self.topology,
                      # issue 9: what protected the run (never the secrets themselves)
-                     "integrity": "blake2b-mac16 per-sender keys" if I.enabled() else "off", "zenoh_auth": "usrpwd" if user else "none",
-                     "tls": "on" if any(e.startswith("tls/") for e in listen_eps) else "off"})
+                     "integrity": "blake2b-mac16 per-sender keys" if I.enabled() else "off",
+                     "zenoh_auth": "usrpwd" if self.user else "none", "tls": "on" if self.tls_on else "off"})
         try:
-            log = RunLogWriter(out, run_meta=meta, scenario_text=redacted_source(s), design=design.to_dict(),
-                               flush_every_s=1.0, tap=live, on_finish=log_finish)
+            return RunLogWriter(o.out, run_meta=meta, scenario_text=redacted_source(s), design=self.design.to_dict(),
+                                flush_every_s=1.0, tap=o.live, on_finish=o.log_finish)
         except BaseException as exc:
-            tmpdir.cleanup()
-            _forget_secret(secret_path, made_secret)
-            raise runstop.as_write_error(exc, out) from None
-    recorder = Recorder(log, names, steps, h_ns, every)
-    # node stderr goes to files (in the run's temporary directory unless node_log_dir is given), so
-    # that a node that fails at start-up is reported with its own last words
-    launcher = Launcher(Path(node_log_dir) if node_log_dir else Path(tmpdir.name) / "nodes",
-                        env={PASSWORD_ENV: password, I.SECRET_ENV: I.encode_secret(secret)} if password
-                        else {I.SECRET_ENV: I.encode_secret(secret)})
-    hub = None
-    sched = None
-    stats = DistributedStats(processes=0 if external else len(procs))
-    wall0 = time.perf_counter()
-    status = "failed"
-    failure: BaseException | None = None
-    try:
+            raise runstop.as_write_error(exc, o.out) from None
+
+    def _set_up(self) -> None:
+        """Everything before the hub opens; on failure the temporary folder and the secret file go."""
+        o = self.opts
+        _prebuild_fmus(self.s)
+        self.tmpdir = tempfile.TemporaryDirectory(prefix="cosim-run-")
+        self.secret_path, self.made_secret = None, False
+        try:
+            self._network()
+            # issue 9: the run secret (fresh per run; a file for hand-started nodes) and no password in CONFIG
+            self.secret, self.secret_path, self.made_secret = _run_secret(o.external, o.secret_file, self.run_id)
+            self.config_payload = self._config_payload()
+            self.log = self._open_log()
+        except BaseException:
+            self.tmpdir.cleanup()  # issue 9: temporary folders go on every exit path
+            _forget_secret(self.secret_path, self.made_secret)
+            raise
+        self.recorder = Recorder(self.log, self.s.agent_names, self.steps, self.h_ns, self.every)
+        # node stderr goes to files (in the run's temporary directory unless node_log_dir is given), so
+        # that a node that fails at start-up is reported with its own last words
+        env = {I.SECRET_ENV: I.encode_secret(self.secret)}
+        if self.password:
+            env[PASSWORD_ENV] = self.password
+        self.launcher = Launcher(Path(o.node_log_dir) if o.node_log_dir else Path(self.tmpdir.name) / "nodes", env=env)
+
+    # ---- the run
+
+    def run(self):
+        from cosim.result import RunResult
+
+        self._set_up()
+        self.wall0 = time.perf_counter()
+        try:
+            self._step()
+        except KeyboardInterrupt as exc:  # Ctrl-C and SIGTERM (cosim.runstop)
+            self.failure = exc
+            if self.sched is not None:
+                self.sched.stop("interrupted")
+        except RunTerminated as exc:  # a plant's model ended the simulation: a clean end at that step
+            self.failure = exc
+            if self.sched is not None:
+                self.sched.stop("terminated")
+        except BaseException as exc:  # noqa: BLE001 - always shut down and finish the log
+            self.failure = runstop.as_write_error(exc, self.opts.out)
+            if self.sched is not None:
+                self.sched.stop(f"failed: {self.failure}")
+        finally:
+            self._shut_down()
+        done, failure = self.steps, self.failure
+        if isinstance(failure, RunTerminated):  # not a failure: the run ends at that step, warned
+            done = max(self.recorder.written, 0)
+            self.warnings.append(_terminated_message(failure, done))
+        elif failure is not None:
+            raise failure
+        final, distance = _final(self.recorder.last, self.s)
+        o = self.opts
+        result = RunResult(steps=done, wall_s=time.perf_counter() - self.wall0, final=final,
+                           hull_distance_final=distance, log_path=None if o.out is None else str(o.out),
+                           mode="distributed", run_id=self.run_id, warnings=self.warnings)
+        result.stats = self.stats  # type: ignore[attr-defined]
+        return result
+
+    def _step(self) -> None:
+        """Open the hub, launch (or wait for) the nodes, run the scheduler to the last step."""
+        o, log, h_ns = self.opts, self.log, self.h_ns
         if log is not None:
-            for w in warnings:
+            for w in self.warnings:
                 log.event(0, "warning", w)
-        hub = Transport("scheduler", hub_opts, integrity=I.Integrity(secret, keys.root) if I.enabled() else None)
-        hub.token(keys.alive("scheduler", "0"))
+        self.hub = Transport("scheduler", self.hub_opts,
+                             integrity=I.Integrity(self.secret, self.keys.root) if I.enabled() else None)
+        self.hub.token(self.keys.alive("scheduler", "0"))
         # say "listening" only once a connection is accepted (zenoh may bind after open() returns)
-        wait_accepting(listen_eps, timeout_s=min(30.0, tmo.startup))
-        if on_listening is not None:
-            on_listening(list(listen_eps))
+        wait_accepting(self.listen_eps, timeout_s=min(30.0, self.tmo.startup))
+        if o.on_listening is not None:
+            o.on_listening(list(self.listen_eps))
 
         def on_event(kind: str, message: str, node: str | None) -> None:
             if log is not None:
-                log.event(max(recorder.written, 0) * h_ns, kind, message, node=node)
+                log.event(max(self.recorder.written, 0) * h_ns, kind, message, node=node)
 
-        def child_check() -> tuple[str, tuple[str, str] | None] | None:
-            for c in launcher.exited():
-                tail = launcher.stderr_tail(c.name).strip().splitlines()
-                why = f": {tail[-1]}" if tail else ""
-                role, _, agent = c.name.partition(" ")
-                node = (role, agent) if role in ("plant", "controller") else None
-                return f"{c.name} died {{at}}({L.exit_detail(c.proc.returncode)}){why}", node
-            return None
-
-        sched = Scheduler(hub, keys, nodes, steps=steps, window=window, ack_every=ack_every,
-                          config_payload=config_payload, recorder=recorder, pacing=pace,
-                          step_timeout=tmo.step, heartbeat_timeout=tmo.heartbeat, stall_timeout=tmo.stall,
-                          child_check=None if external else child_check,
-                          probe=None if external else (lambda proc: launcher.state(proc.replace("-", " ", 1))),
-                          on_event=on_event)
-        base_dir = None
-        if not external:
-            per_proc = {name: node_opts for name, _, _ in procs}
-            if topology == "mesh":
-                partners = mesh_partners(procs, graph)
-                ports = free_tcp_ports(len(procs))
-                if mesh_link == "unixsock":  # Zenoh Unix-socket links (one host): no TCP/IP stack
-                    own = {name: f"unixsock-stream/{tmpdir.name}/n{i}.sock" for i, (name, _, _) in enumerate(procs)}
-                elif mesh_link == "tcp":
-                    own = {name: f"tcp/127.0.0.1:{port}" for (name, _, _), port in zip(procs, ports)}
-                else:
-                    raise ValueError(f"mesh_link {mesh_link!r}: use 'tcp' or 'unixsock'")
-                order = {name: i for i, (name, _, _) in enumerate(procs)}
-                for name, _, _ in procs:  # each pair linked once: the later process connects
-                    earlier = sorted((p for p in partners[name] if order[p] < order[name]), key=order.get)
-                    per_proc[name] = NetworkOptions(mode="peer", listen=(own[name],), lease_ms=lease_ms,
-                                                    connect=tuple(connect_eps) + tuple(own[p] for p in earlier))
-            # many processes per CPU: lower the nodes' priority a little so that the scheduler (one
-            # process among hundreds) still gets the CPU it needs to grant windows and record
-            nice = ["--nice", "5"] if load > 8 else []
-            for name, plants, ctrls in procs:
-                launcher.spawn(name, node_args(name, plants, ctrls, run_id, per_proc[name], base_dir,
-                                               startup_timeout=tmo.startup) + nice)
+        nodes = [(role, a) for a in self.s.agent_names for role in ("plant", "controller")]
+        tmo, launcher = self.tmo, self.launcher
+        self.sched = sched = Scheduler(
+            self.hub, self.keys, nodes, steps=self.steps, window=self.window, ack_every=self.ack_every,
+            config_payload=self.config_payload, recorder=self.recorder, pacing=self.pace, step_timeout=tmo.step,
+            heartbeat_timeout=tmo.heartbeat, stall_timeout=tmo.stall,
+            child_check=None if o.external else self._child_check,
+            probe=None if o.external else (lambda proc: launcher.state(proc.replace("-", " ", 1))), on_event=on_event)
+        if not o.external:
+            self._launch()
         t_start = time.perf_counter()
-        sched.wait_ready(tmo.startup, progress)
-        stats.startup_s = time.perf_counter() - t_start
-        recorder.register()
-        if on_started is not None:
-            on_started({"run_id": run_id, "pids": launcher.pids(), "connect": connect_eps,
-                        "listen": listen_eps, "keys": keys, "processes": [p[0] for p in procs],
-                        "ready": dict(sched.ready)})
-        stats.first_step_s = time.perf_counter() - t_call
-        wall = sched.run(progress, on_tick)
-        status = "completed"
+        sched.wait_ready(tmo.startup, o.progress)
+        self.stats.startup_s = time.perf_counter() - t_start
+        self.recorder.register()
+        if o.on_started is not None:
+            o.on_started({"run_id": self.run_id, "pids": launcher.pids(), "connect": self.connect_eps,
+                          "listen": self.listen_eps, "keys": self.keys, "processes": [p[0] for p in self.procs],
+                          "ready": dict(sched.ready)})
+        self.stats.first_step_s = time.perf_counter() - self.t_call
+        wall = sched.run(o.progress, o.on_tick)
+        self.status = "completed"
         sched.stop("completed")
-        stats.steps_per_s = (steps + 1) / max(wall, 1e-9)
-        stats.scheduler_delay_max_s = sched.own_delay_max
-    except KeyboardInterrupt as exc:  # Ctrl-C and SIGTERM (cosim.runstop)
-        failure = exc
-        if sched is not None:
-            sched.stop("interrupted")
-    except RunTerminated as exc:  # a plant's model ended the simulation: a clean end at that step
-        failure = exc
-        if sched is not None:
-            sched.stop("terminated")
-    except BaseException as exc:  # noqa: BLE001 - always shut down and finish the log
-        failure = runstop.as_write_error(exc, out)
-        if sched is not None:
-            sched.stop(f"failed: {failure}")
-    finally:
-        if not external:
-            launcher.wait_all(0.5 if status == "completed" else 0.1)
-            launcher.shutdown(grace_s=0.5)
+        self.stats.steps_per_s = (self.steps + 1) / max(wall, 1e-9)
+        self.stats.scheduler_delay_max_s = sched.own_delay_max
+
+    def _child_check(self) -> tuple[str, tuple[str, str] | None] | None:
+        for c in self.launcher.exited():
+            tail = self.launcher.stderr_tail(c.name).strip().splitlines()
+            why = f": {tail[-1]}" if tail else ""
+            role, _, agent = c.name.partition(" ")
+            node = (role, agent) if role in ("plant", "controller") else None
+            return f"{c.name} died {{at}}({L.exit_detail(c.proc.returncode)}){why}", node
+        return None
+
+    def _launch(self) -> None:
+        """Start one process per entry of the process plan (mesh: each a peer linked to its partners)."""
+        procs, lease_ms = self.procs, self.lease_ms
+        per_proc = {name: self.node_opts for name, _, _ in procs}
+        if self.topology == "mesh":
+            partners = mesh_partners(procs, self.graph)
+            if self.opts.mesh_link == "unixsock":  # Zenoh Unix-socket links (one host): no TCP/IP stack
+                own = {name: f"unixsock-stream/{self.tmpdir.name}/n{i}.sock" for i, (name, _, _) in enumerate(procs)}
+            else:
+                own = {name: f"tcp/127.0.0.1:{port}" for (name, _, _), port in zip(procs, free_tcp_ports(len(procs)))}
+            order = {name: i for i, (name, _, _) in enumerate(procs)}
+            for name, _, _ in procs:  # each pair linked once: the later process connects
+                earlier = sorted((p for p in partners[name] if order[p] < order[name]), key=order.get)
+                per_proc[name] = NetworkOptions(mode="peer", listen=(own[name],), lease_ms=lease_ms,
+                                                connect=tuple(self.connect_eps) + tuple(own[p] for p in earlier))
+        # many processes per CPU: lower the nodes' priority a little so that the scheduler (one
+        # process among hundreds) still gets the CPU it needs to grant windows and record
+        load = len(procs) / max(1, os.cpu_count() or 1)
+        nice = ["--nice", "5"] if load > 8 else []
+        for name, plants, ctrls in procs:
+            self.launcher.spawn(name, node_args(name, plants, ctrls, self.run_id, per_proc[name], None,
+                                                startup_timeout=self.tmo.startup) + nice)
+
+    # ---- the end (always)
+
+    def _shut_down(self) -> None:
+        """Stop every process, finish the log (each step on its own), close the hub, remove temporaries."""
+        out = self.opts.out
+        if not self.opts.external:
+            self.launcher.wait_all(0.5 if self.status == "completed" else 0.1)
+            self.launcher.shutdown(grace_s=0.5)
         try:
-            if sched is not None:
+            if self.sched is not None:
                 try:
-                    recorder.drain(sched.min_acked)
+                    self.recorder.drain(self.sched.min_acked)
                 except Exception as exc:  # noqa: BLE001
-                    if failure is None:
-                        failure = runstop.as_write_error(exc, out)
-            if log is not None and not runstop.is_write_error(failure):
-                k_done = recorder.written
-                wall_total = time.perf_counter() - wall0
-                if failure is None:
-                    final, distance = _final(recorder.last, s)
-                    lat = _latency(recorder)
-                    stats.step_latency_ms = lat
-                    if pacing_kind == "realtime":
-                        late = [pace.lateness(k, recorder.wall_end[k] - recorder.t0) for k in range(steps + 1)]
-                        stats.max_lateness_s = float(max(late)) if late else 0.0
-                        stats.overruns = int(sum(1 for x in late if x > 0))
-                    log.set_summary({"steps": str(steps), "wall_s": repr(wall_total), "status": "completed",
-                                     "hull_distance_final": repr(distance), "mode": "distributed",
-                                     "steps_per_s": repr(stats.steps_per_s), "step_latency_ms": lat,
-                                     "max_lateness_s": repr(stats.max_lateness_s),
-                                     "overruns": str(stats.overruns), "processes": str(stats.processes)})
-                elif isinstance(failure, RunTerminated):
-                    final, distance = _final(recorder.last, s)
-                    agent = (failure.node or "").partition(" ")[2]
-                    log.event(max(k_done, 0) * h_ns, "terminated", _terminated_message(failure, k_done),
-                              agent=agent, node=failure.node, step=failure.step, last_complete_step=k_done)
-                    log.set_summary({"steps": str(k_done), "wall_s": repr(time.perf_counter() - wall0),
-                                     "status": "terminated", "agent": agent, "t_terminated": repr(failure.t),
-                                     "hull_distance_final": repr(distance), "mode": "distributed",
-                                     "last_complete_step": str(k_done)})
-                else:
-                    k_fail = getattr(failure, "step", None)
-                    k_fail = k_done + 1 if k_fail is None else k_fail
-                    kind = "stop" if isinstance(failure, KeyboardInterrupt) else "fault"
-                    msg = runstop.interrupt_reason(failure) if isinstance(failure, KeyboardInterrupt) else str(failure)
-                    extra = {"reason": "interrupted"} if kind == "stop" else {"node": getattr(failure, "node", None)}
-                    log.event(max(k_done, 0) * h_ns, kind, f"run stopped at step {k_fail}: {msg}",
-                              step=k_fail, last_complete_step=k_done, **extra)
-                    log.set_summary({"status": "interrupted" if kind == "stop" else "failed",
-                                     "failed_step": str(k_fail), "error": msg,
-                                     "last_complete_step": str(k_done)})
-                _log_rejections(log, hub, sched, h_ns, recorder, warnings)  # issue 9
+                    if self.failure is None:
+                        self.failure = runstop.as_write_error(exc, out)
+            if self.log is not None and not runstop.is_write_error(self.failure):
+                self._finish_log()
+                _log_rejections(self.log, self.hub, self.sched, self.h_ns, self.recorder, self.warnings)  # issue 9
         except OSError as exc:  # issue 9: a full disk while finishing the log
             if not runstop.is_write_error(exc):
                 raise
-            failure = runstop.as_write_error(exc, out)
+            self.failure = runstop.as_write_error(exc, out)
         finally:
             # issue 9: each step on its own, so a failing one (a full disk) skips none of the others
-            write_error = runstop.close_log(log)
-            if write_error is not None and not runstop.is_write_error(failure):
-                failure = write_error
-            if hub is not None:
-                hub.close()
-            tmpdir.cleanup()
-            _forget_secret(secret_path, made_secret)
-    done = steps
-    if isinstance(failure, RunTerminated):  # not a failure: the run ends at that step, warned
-        done = max(recorder.written, 0)
-        warnings.append(_terminated_message(failure, done))
-    elif failure is not None:
-        raise failure
-    final, distance = _final(recorder.last, s)
-    result = RunResult(steps=done, wall_s=time.perf_counter() - wall0, final=final,
-                       hull_distance_final=distance, log_path=None if out is None else str(out),
-                       mode="distributed", run_id=run_id, warnings=warnings)
-    result.stats = stats  # type: ignore[attr-defined]
-    return result
+            write_error = runstop.close_log(self.log)
+            if write_error is not None and not runstop.is_write_error(self.failure):
+                self.failure = write_error
+            if self.hub is not None:
+                self.hub.close()
+            self.tmpdir.cleanup()
+            _forget_secret(self.secret_path, self.made_secret)
+
+    def _finish_log(self) -> None:
+        """The end of the log: summary (completed, terminated or failed) and the stop event."""
+        log, rec, s, failure, stats = self.log, self.recorder, self.s, self.failure, self.stats
+        k_done, h_ns = rec.written, self.h_ns
+        if failure is None:
+            _, distance = _final(rec.last, s)
+            lat = stats.step_latency_ms = _latency(rec)
+            if self.pacing_kind == "realtime":
+                late = [self.pace.lateness(k, rec.wall_end[k] - rec.t0) for k in range(self.steps + 1)]
+                stats.max_lateness_s = float(max(late)) if late else 0.0
+                stats.overruns = int(sum(1 for x in late if x > 0))
+            log.set_summary({"steps": str(self.steps), "wall_s": repr(time.perf_counter() - self.wall0),
+                             "status": "completed", "hull_distance_final": repr(distance), "mode": "distributed",
+                             "steps_per_s": repr(stats.steps_per_s), "step_latency_ms": lat,
+                             "max_lateness_s": repr(stats.max_lateness_s), "overruns": str(stats.overruns),
+                             "processes": str(stats.processes)})
+        elif isinstance(failure, RunTerminated):
+            _, distance = _final(rec.last, s)
+            agent = (failure.node or "").partition(" ")[2]
+            log.event(max(k_done, 0) * h_ns, "terminated", _terminated_message(failure, k_done),
+                      agent=agent, node=failure.node, step=failure.step, last_complete_step=k_done)
+            log.set_summary({"steps": str(k_done), "wall_s": repr(time.perf_counter() - self.wall0),
+                             "status": "terminated", "agent": agent, "t_terminated": repr(failure.t),
+                             "hull_distance_final": repr(distance), "mode": "distributed",
+                             "last_complete_step": str(k_done)})
+        else:
+            k_fail = getattr(failure, "step", None)
+            k_fail = k_done + 1 if k_fail is None else k_fail
+            stop = isinstance(failure, KeyboardInterrupt)
+            msg = runstop.interrupt_reason(failure) if stop else str(failure)
+            extra = {"reason": "interrupted"} if stop else {"node": getattr(failure, "node", None)}
+            log.event(max(k_done, 0) * h_ns, "stop" if stop else "fault", f"run stopped at step {k_fail}: {msg}",
+                      step=k_fail, last_complete_step=k_done, **extra)
+            log.set_summary({"status": "interrupted" if stop else "failed", "failed_step": str(k_fail),
+                             "error": msg, "last_complete_step": str(k_done)})
 
 
 def _terminated_message(failure: RunTerminated, k_done: int) -> str:
@@ -551,4 +627,5 @@ def _latency(rec: Recorder) -> dict[str, float]:
             "max": float(d.max())}
 
 
-__all__ = ["DistributedStats", "RunFailure", "node_args", "plan_processes", "run_distributed"]
+__all__ = ["DistributedOptions", "DistributedStats", "OptionsError", "RunFailure", "node_args", "plan_processes",
+           "run_distributed"]

@@ -81,9 +81,9 @@ def _finite(v: Any) -> float:
 
 def _run(scenario, out: Path, mode: str):
     if mode == "distributed":
-        from cosim.runtime import run_distributed
+        from cosim.runtime.execution import DistributedOptions, run_distributed
 
-        return run_distributed(scenario, out=out, progress=False)
+        return run_distributed(scenario, DistributedOptions(out=out, progress=False))
     from cosim.inprocess import run_inprocess
 
     return run_inprocess(scenario, out=out, progress=False, run_id=scenario.name)
