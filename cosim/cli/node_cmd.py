@@ -12,10 +12,13 @@ See ``docs/DISTRIBUTED.md``.
 
 from __future__ import annotations
 
+import functools
+import inspect
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Optional
+from typing import Any, Callable, List, Optional
 
 import typer
 
@@ -85,35 +88,89 @@ def _secret(secret_file: str | None, secret_env: str | None) -> bytes | None:
     return secret
 
 
-def _opts(connect: list[str], listen: list[str] | None, user: str | None, password_env: str | None,
-          tls_root_ca: str | None, tls_certificate: str | None, tls_private_key: str | None,
-          lease_ms: int | None, peer: bool = False, connect_timeout_s: float | None = None):
+@dataclass
+class NodeArgs:
+    """The options every ``cosim node plant|controller|worker`` command shares (defined once, in
+    :data:`_SHARED`); each command gets them as one ``shared`` argument."""
+
+    run_id: str
+    connect: list[str]
+    listen: list[str] | None
+    user: str | None
+    password_env: str | None
+    tls_root_ca: str | None
+    tls_certificate: str | None
+    tls_private_key: str | None
+    lease_ms: int | None
+    peer: bool
+    base_dir: str | None
+    parent_pid: int | None
+    nice: int
+    secret_file: str | None
+    secret_env: str | None
+    config_timeout: float | None
+    startup_timeout: float | None
+
+
+#: NodeArgs field -> (type, typer option): the command-line definition of each shared option
+_SHARED: dict[str, tuple[Any, Any]] = {
+    "run_id": (str, _RUN_ID), "connect": (List[str], _CONNECT), "listen": (Optional[List[str]], _LISTEN),
+    "user": (Optional[str], _USER), "password_env": (Optional[str], _PASSWORD_ENV),
+    "tls_root_ca": (Optional[str], _TLS_ROOT_CA), "tls_certificate": (Optional[str], _TLS_CERT),
+    "tls_private_key": (Optional[str], _TLS_KEY), "lease_ms": (Optional[int], _LEASE_MS), "peer": (bool, _PEER),
+    "base_dir": (Optional[str], _BASE_DIR), "parent_pid": (Optional[int], _PARENT_PID), "nice": (int, _NICE),
+    "secret_file": (Optional[str], _SECRET_FILE), "secret_env": (Optional[str], _SECRET_ENV),
+    "config_timeout": (Optional[float], _CONFIG_TIMEOUT), "startup_timeout": (Optional[float], _NODE_STARTUP_TIMEOUT),
+}
+
+
+def _node_command(func: Callable[..., None]) -> Callable[..., None]:
+    """``func(own options..., shared: NodeArgs)`` as a typer command whose signature lists its own options
+    and then every shared option of :data:`_SHARED`."""
+    own = [prm for prm in inspect.signature(func).parameters.values() if prm.name != "shared"]
+    shared = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=opt, annotation=typ)
+              for name, (typ, opt) in _SHARED.items()]
+
+    @functools.wraps(func)
+    def command(**kwargs: Any) -> None:
+        args = NodeArgs(**{name: kwargs.pop(name) for name in _SHARED})
+        func(**kwargs, shared=args)
+
+    command.__signature__ = inspect.Signature(own + shared)  # type: ignore[attr-defined]
+    command.__annotations__ = {**{k: v for k, v in func.__annotations__.items() if k != "shared"},
+                               **{name: typ for name, (typ, _) in _SHARED.items()}}
+    del command.__wrapped__  # typer must read the signature above, not func's
+    return command
+
+
+def _opts(a: NodeArgs):
     from cosim.runtime.transport import network_options_from
 
     password = None
-    if password_env:
-        password = os.environ.get(password_env)
+    if a.password_env:
+        password = os.environ.get(a.password_env)
         if password is None:
-            typer.echo(f"cosim node: error: --password-env {password_env}: the variable is not set", err=True)
+            typer.echo(f"cosim node: error: --password-env {a.password_env}: the variable is not set", err=True)
             raise typer.Exit(2)
-    return network_options_from(mode="peer" if peer else "client", connect=connect, listen=listen, user=user, password=password,
-                                tls_root_ca=tls_root_ca, tls_certificate=tls_certificate,
-                                tls_private_key=tls_private_key, lease_ms=lease_ms,
-                                connect_timeout_s=connect_timeout_s or DEFAULT_NODE_STARTUP_S)
+    return network_options_from(mode="peer" if a.peer else "client", connect=a.connect, listen=a.listen, user=a.user,
+                                password=password, tls_root_ca=a.tls_root_ca, tls_certificate=a.tls_certificate,
+                                tls_private_key=a.tls_private_key, lease_ms=a.lease_ms,
+                                connect_timeout_s=(a.startup_timeout or a.config_timeout) or DEFAULT_NODE_STARTUP_S)
 
 
-def _run(name: str, run_id: str, opts, plants: list[str], controllers: list[str], parent_pid: int | None,
-         base_dir: str | None, config_timeout: float | None, nice: int = 0, secret: bytes | None = None) -> None:
+def _run(name: str, a: NodeArgs, plants: list[str], controllers: list[str]) -> None:
     from cosim.runtime.launch import die_with_parent
     from cosim.runtime.nodes import run_host
     from cosim.runtime.transport import TransportError
 
-    die_with_parent(parent_pid)
-    if nice:
-        os.nice(nice)
+    opts, secret = _opts(a), _secret(a.secret_file, a.secret_env)
+    config_timeout = a.startup_timeout or a.config_timeout
+    die_with_parent(a.parent_pid)
+    if a.nice:
+        os.nice(a.nice)
     try:
-        code = run_host(name, run_id, opts, plants, controllers, base_dir=base_dir,
-                        config_timeout_s=config_timeout or DEFAULT_NODE_STARTUP_S, launched=parent_pid is not None,
+        code = run_host(name, a.run_id, opts, plants, controllers, base_dir=a.base_dir,
+                        config_timeout_s=config_timeout or DEFAULT_NODE_STARTUP_S, launched=a.parent_pid is not None,
                         secret=secret)
     except TransportError as exc:
         typer.echo(f"cosim node: error: {exc}", err=True)
@@ -124,93 +181,31 @@ def _run(name: str, run_id: str, opts, plants: list[str], controllers: list[str]
     os._exit(code)
 
 
-
 @node_app.command()
-def plant(
-    agent: str = typer.Option(..., "--agent", help="agent name"),
-    run_id: str = _RUN_ID,
-    connect: List[str] = _CONNECT,
-    listen: Optional[List[str]] = _LISTEN,
-    user: Optional[str] = _USER,
-    password_env: Optional[str] = _PASSWORD_ENV,
-    tls_root_ca: Optional[str] = _TLS_ROOT_CA,
-    tls_certificate: Optional[str] = _TLS_CERT,
-    tls_private_key: Optional[str] = _TLS_KEY,
-    lease_ms: Optional[int] = _LEASE_MS,
-    peer: bool = _PEER,
-    base_dir: Optional[str] = _BASE_DIR,
-    parent_pid: Optional[int] = _PARENT_PID,
-    nice: int = _NICE,
-    secret_file: Optional[str] = _SECRET_FILE,
-    secret_env: Optional[str] = _SECRET_ENV,
-    config_timeout: Optional[float] = _CONFIG_TIMEOUT,
-    startup_timeout: Optional[float] = _NODE_STARTUP_TIMEOUT,
-) -> None:
+@_node_command
+def plant(agent: str = typer.Option(..., "--agent", help="agent name"), *, shared: NodeArgs) -> None:
     """One plant node: owns the agent's plant, publishes only y_i."""
-    tmo = startup_timeout or config_timeout
-    _run(f"plant {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms, peer, tmo), [agent], [], parent_pid, base_dir, tmo, nice,
-         _secret(secret_file, secret_env))
+    _run(f"plant {agent}", shared, [agent], [])
 
 
 @node_app.command()
-def controller(
-    agent: str = typer.Option(..., "--agent", help="agent name"),
-    run_id: str = _RUN_ID,
-    connect: List[str] = _CONNECT,
-    listen: Optional[List[str]] = _LISTEN,
-    user: Optional[str] = _USER,
-    password_env: Optional[str] = _PASSWORD_ENV,
-    tls_root_ca: Optional[str] = _TLS_ROOT_CA,
-    tls_certificate: Optional[str] = _TLS_CERT,
-    tls_private_key: Optional[str] = _TLS_KEY,
-    lease_ms: Optional[int] = _LEASE_MS,
-    peer: bool = _PEER,
-    base_dir: Optional[str] = _BASE_DIR,
-    parent_pid: Optional[int] = _PARENT_PID,
-    nice: int = _NICE,
-    secret_file: Optional[str] = _SECRET_FILE,
-    secret_env: Optional[str] = _SECRET_ENV,
-    config_timeout: Optional[float] = _CONFIG_TIMEOUT,
-    startup_timeout: Optional[float] = _NODE_STARTUP_TIMEOUT,
-) -> None:
+@_node_command
+def controller(agent: str = typer.Option(..., "--agent", help="agent name"), *, shared: NodeArgs) -> None:
     """One controller node: owns the agent's law; hears only y_i and its neighbours' v_j."""
-    tmo = startup_timeout or config_timeout
-    _run(f"controller {agent}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                              tls_private_key, lease_ms, peer, tmo), [], [agent], parent_pid, base_dir,
-         tmo, nice, _secret(secret_file, secret_env))
+    _run(f"controller {agent}", shared, [], [agent])
 
 
 @node_app.command()
+@_node_command
 def worker(
     name: str = typer.Option(..., "--name", help="worker name (unique in the run)"),
     plants: str = typer.Option("", "--plants", help="comma-separated agents whose plants this worker hosts"),
     controllers: str = typer.Option("", "--controllers", help="comma-separated agents whose controllers it hosts"),
-    run_id: str = _RUN_ID,
-    connect: List[str] = _CONNECT,
-    listen: Optional[List[str]] = _LISTEN,
-    user: Optional[str] = _USER,
-    password_env: Optional[str] = _PASSWORD_ENV,
-    tls_root_ca: Optional[str] = _TLS_ROOT_CA,
-    tls_certificate: Optional[str] = _TLS_CERT,
-    tls_private_key: Optional[str] = _TLS_KEY,
-    lease_ms: Optional[int] = _LEASE_MS,
-    peer: bool = _PEER,
-    base_dir: Optional[str] = _BASE_DIR,
-    parent_pid: Optional[int] = _PARENT_PID,
-    nice: int = _NICE,
-    secret_file: Optional[str] = _SECRET_FILE,
-    secret_env: Optional[str] = _SECRET_ENV,
-    config_timeout: Optional[float] = _CONFIG_TIMEOUT,
-    startup_timeout: Optional[float] = _NODE_STARTUP_TIMEOUT,
+    *,
+    shared: NodeArgs,
 ) -> None:
     """Several plant and controller nodes in one process (same keys and messages)."""
-    ps = [a for a in plants.split(",") if a]
-    cs = [a for a in controllers.split(",") if a]
-    tmo = startup_timeout or config_timeout
-    _run(f"worker {name}", run_id, _opts(connect, listen, user, password_env, tls_root_ca, tls_certificate,
-                                         tls_private_key, lease_ms, peer, tmo), ps, cs, parent_pid, base_dir, tmo, nice,
-         _secret(secret_file, secret_env))
+    _run(f"worker {name}", shared, [a for a in plants.split(",") if a], [a for a in controllers.split(",") if a])
 
 
 @node_app.command()
@@ -250,8 +245,7 @@ def scheduler(
     import time as _time
 
     from cosim.errors import CosimError
-    from cosim.runtime import run_distributed
-    from cosim.runtime.execution import _run_id
+    from cosim.runtime.execution import DistributedOptions, _run_id, run_distributed
     from cosim.scenario import ScenarioError, load_scenario
 
     try:
@@ -286,11 +280,11 @@ def scheduler(
 
     handle_sigterm()
     try:
-        result = run_distributed(s, out=out, listen=listen, connect=connect, external=external, run_id=rid,
-                                 group_size=group_size, pacing=pacing, rt_factor=rt_factor, user=user,
-                                 password=password, startup_timeout=startup_timeout, progress=progress,
-                                 heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
-                                 stall_timeout=stall_timeout, on_listening=on_listening, secret_file=secret_file)
+        result = run_distributed(s, DistributedOptions(
+            out=out, listen=listen, connect=connect, external=external, run_id=rid, group_size=group_size,
+            pacing=pacing, rt_factor=rt_factor, user=user, password=password, startup_timeout=startup_timeout,
+            progress=progress, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
+            stall_timeout=stall_timeout, on_listening=on_listening, secret_file=secret_file))
     except (CosimError, OSError) as exc:
         typer.echo(f"cosim: error: {exc} (the log written so far is in {out})", err=True)
         raise typer.Exit(1)

@@ -29,7 +29,7 @@ import json
 import re
 import struct
 from enum import IntEnum
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +39,6 @@ VERSION = 1
 MAGIC = b"cz"
 HEADER = struct.Struct("<2sBBIq")
 HEADER_SIZE = HEADER.size  # 16
-ROLES = ("plant", "controller", "worker", "scheduler")
 _SAFE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
@@ -128,11 +127,6 @@ _unpack_from = HEADER.unpack_from
 def encode_data(step: int, values: np.ndarray) -> bytes:
     """DATA: the float64 vector ``values`` valid at t_k = k * h (``step`` = k)."""
     return _pack(MAGIC, VERSION, 1, values.shape[0], step) + values.tobytes()
-
-
-def encode_data_list(step: int, values: Iterable[float]) -> bytes:
-    arr = np.asarray(list(values), dtype="<f8")
-    return _pack(MAGIC, VERSION, 1, arr.shape[0], step) + arr.tobytes()
 
 
 def decode_header(buf: bytes) -> tuple[int, int, int]:
@@ -283,11 +277,6 @@ class Lifecycle:
             return
         raise ProtocolError(f"node {self.name}: lifecycle step {phase.name} not allowed in {cur.name}")
 
-    def require(self, *phases: Phase) -> None:
-        if self.phase not in phases:
-            want = " or ".join(p.name for p in phases)
-            raise ProtocolError(f"node {self.name}: in {self.phase.name}, expected {want}")
-
 
 __all__ = [
     "HEADER",
@@ -298,7 +287,6 @@ __all__ = [
     "MAGIC",
     "Phase",
     "ProtocolError",
-    "ROLES",
     "VERSION",
     "ack_timing_count",
     "check_name",
@@ -310,7 +298,6 @@ __all__ = [
     "encode_ack",
     "encode_control",
     "encode_data",
-    "encode_data_list",
     "encode_heartbeat",
     "encode_json",
     "node_name",

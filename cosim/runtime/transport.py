@@ -20,7 +20,7 @@ import re
 import socket
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
 from cosim.errors import CosimError
@@ -76,9 +76,6 @@ class NetworkOptions:
     connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS
     lowlatency: bool = os.environ.get("COSIM_ZENOH_LOWLATENCY", "1") != "0"
     extra: dict[str, Any] = field(default_factory=dict)  # raw "a/b/c": value config insertions
-
-    def with_(self, **kw: Any) -> "NetworkOptions":
-        return replace(self, **kw)
 
     def to_args(self) -> list[str]:
         """Command-line flags of ``cosim node ...`` that reproduce these options."""
@@ -394,18 +391,6 @@ class Transport:
         self._entities.append(sub)
         self.subscriptions.append(key)
         return sub
-
-    def alive_tokens(self, key: str, timeout_s: float = 1.0) -> list[str]:
-        """The key expressions of the liveliness tokens matching ``key`` now."""
-        try:
-            replies = self.session.liveliness().get(key, timeout=timeout_s)
-            out = []
-            for r in replies:
-                if r.ok is not None:
-                    out.append(str(r.ok.key_expr))
-            return out
-        except Exception as exc:  # noqa: BLE001
-            raise TransportError(self.node, "liveliness.get", key, exc) from exc
 
     def queryable(self, key: str, reply: Callable[[str], bytes]) -> Any:
         """Answer ``get(key)`` with ``reply(selector_key)`` (the configure step)."""
