@@ -23,8 +23,13 @@ from controllers.errors import (
     UnstabilizableError,
 )
 
-__all__ = ["ControlError", "CosimError", "DesignError", "GraphError", "InfeasibleLMIError", "PlantError",
-           "PlantTerminated", "UndetectableError", "UnstabilizableError"]
+__all__ = ["ControlError", "CosimError", "DesignError", "GraphError", "InfeasibleLMIError", "OptionsError",
+           "PlantError", "PlantTerminated", "UndetectableError", "UnstabilizableError"]
+
+
+class OptionsError(CosimError, ValueError):
+    """Options of a run (command-line flags, library arguments) that are invalid or do not fit together;
+    the message names the option and the fix."""
 
 
 class PlantError(CosimError, RuntimeError):

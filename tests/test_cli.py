@@ -220,3 +220,14 @@ def test_horizon_between_two_steps_is_refused_before_running(tmp_path: Path) -> 
     assert re.search(r"paper_observer.toml: run.t_end: 0.0015 s is not a whole number of macro steps of 0.001 s",
                      r.stderr), r.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("flag,value,message", [("--pacing", "bogus", "pacing 'bogus': use 'asap' or 'realtime'"),
+                                                ("--step-timeout", "-1", "step_timeout: -1.0: must be a number of "
+                                                                         "seconds > 0")])
+def test_bad_run_option_is_a_named_error_not_a_traceback(tmp_path: Path, flag: str, value: str, message: str) -> None:
+    """Bad options are CosimErrors (OptionsError), which the CLI reports in one line (exit 1)."""
+    r = cosim("run", str(EXAMPLES / "paper_observer.toml"), "--t-end", "0.01", "--out", str(tmp_path / "x.mcap"),
+              "--no-progress", flag, value)
+    assert r.returncode == 1, r.stderr
+    assert message in r.stderr and "Traceback" not in r.stderr

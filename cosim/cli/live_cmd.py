@@ -56,8 +56,8 @@ def serve_cmd(
     wait: float = typer.Option(60.0, "--wait", help="seconds to wait for a viewer to subscribe before playing"),
 ) -> None:
     """Play a finished log to Foxglove over WebSocket at a chosen speed."""
-    from cosim.live import LiveViewError, parse_address, serve_log
-    from cosim.log import LogError
+    from cosim.errors import CosimError
+    from cosim.live import parse_address, serve_log
 
     if not log.is_file():
         _fail(f"{log}: no such file")
@@ -65,7 +65,7 @@ def serve_cmd(
         host, port = parse_address(address)
         stats = serve_log(log, host=host, port=port, speed=speed, rate_hz=rate, wait_s=wait,
                           on_ready=lambda v: typer.echo(f"cosim: serving {log} on {v.url}", err=True))
-    except (LiveViewError, LogError) as exc:
+    except CosimError as exc:  # the live view (address, port) or the log
         _fail(str(exc))
     except KeyboardInterrupt:
         _fail("interrupted", 130)

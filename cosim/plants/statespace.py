@@ -6,6 +6,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from controllers.floatops import affine
+from cosim.errors import PlantError
 
 
 def zoh_discretize(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -64,7 +65,8 @@ class StateSpacePlant:
         if type(u) is not tuple:  # the laws hand tuples; anything else goes through numpy once
             u = tuple(np.asarray(u, dtype=float).ravel().tolist())
         if len(u) != self.n_inputs:
-            raise ValueError(f"agent {self.name!r}: set_inputs got {len(u)} values for {self.n_inputs} input(s)")
+            raise PlantError(f"agent {self.name!r}: set_inputs got {len(u)} values for {self.n_inputs} input(s)",
+                             agent=self.name)
         self._u = u
 
     def output_values(self) -> tuple[float, ...]:

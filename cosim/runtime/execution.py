@@ -22,7 +22,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cosim import runstop
-from cosim.errors import CosimError
+from cosim.errors import OptionsError
 from cosim.runtime import integrity as I
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
@@ -221,10 +221,6 @@ def run_distributed(scenario, options: DistributedOptions | None = None, /, **ov
     """
     opts = replace(options or DistributedOptions(), **overrides)
     return _DistributedRun(scenario, opts).run()
-
-
-class OptionsError(CosimError, ValueError):
-    """Options of a distributed run that do not fit together (named, with the fix)."""
 
 
 class _DistributedRun:

@@ -25,6 +25,8 @@ import os
 import signal
 from dataclasses import dataclass
 
+from cosim.errors import OptionsError
+
 #: heartbeats of a local process missing this long: ask the OS whether it is stopped [s]
 STOP_PROBE_S = 1.0
 #: heartbeats that must arrive while a step runs past ``step_timeout`` before it is called hung
@@ -55,7 +57,7 @@ class Timeouts:
         for name in ("heartbeat", "lease", "step", "stall", "startup"):
             val = getattr(self, name)
             if not (isinstance(val, (int, float)) and val > 0):
-                raise ValueError(f"{KNOBS[name][0]}: {val!r}: must be a number of seconds > 0")
+                raise OptionsError(f"{KNOBS[name][0]}: {val!r}: must be a number of seconds > 0")
 
 
 #: knob -> (scenario key, command-line option), named in every error the knob governs

@@ -32,7 +32,7 @@ import time
 from collections import deque
 from typing import Any, Callable
 
-from cosim.errors import CosimError
+from cosim.errors import CosimError, OptionsError
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
@@ -91,7 +91,7 @@ class RealtimePacing:
 
     def __init__(self, h_s: float, factor: float = 1.0) -> None:
         if not factor > 0:
-            raise ValueError(f"real-time factor {factor!r}: must be > 0")
+            raise OptionsError(f"real-time factor {factor!r}: must be > 0")
         self.h, self.rtf = h_s, float(factor)
         self.dt = h_s / self.rtf  # wall seconds per step
 
@@ -113,7 +113,7 @@ def make_pacing(kind: str, h_s: float, factor: float = 1.0):
         return AsapPacing()
     if kind == "realtime":
         return RealtimePacing(h_s, factor)
-    raise ValueError(f"pacing {kind!r}: use 'asap' or 'realtime'")
+    raise OptionsError(f"pacing {kind!r}: use 'asap' or 'realtime'")
 
 
 # ------------------------------------------------------------------------------------ scheduler
