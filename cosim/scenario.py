@@ -15,6 +15,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
+from cosim.errors import CosimError
 from cosim.plants.spec import Matrix, PlantSpec, reject_booleans
 LawKind = Literal["discontinuous", "static", "adaptive", "observer", "observer_adaptive"]
 OBSERVER_LAWS = ("observer", "observer_adaptive")
@@ -23,7 +24,7 @@ NS_PER_S = 1_000_000_000
 MAX_STATE = 1e150  # largest |x0| entry: its square (in x^T P x) still fits a float64
 
 
-class ScenarioError(ValueError):
+class ScenarioError(CosimError, ValueError):
     """A scenario is malformed; ``problems`` lists every ``<file>: <key>: <reason>``."""
 
     def __init__(self, problems: list[str]) -> None:
@@ -85,6 +86,8 @@ class LawSpec(_Strict):
     c1: float | Literal["auto"] = "auto"
     c2: float | Literal["auto"] = "auto"
     step_check: Literal["refuse", "warn", "off"] = "refuse"
+    # observer laws: a leader feeds back its state (u_j = K_j x_j + w_j) or its own estimate (K_j v_j + w_j)
+    leader_feedback: Literal["state", "estimate"] = "state"
 
     @field_validator("c1", "c2")
     @classmethod
@@ -315,7 +318,12 @@ class Scenario:
             data["run"]["t_end"] = t_end
         if step is not None:
             data["run"]["step"] = step
-        return Scenario(ScenarioModel.model_validate(data), self.source_text, self.path)
+        spec = ScenarioModel.model_validate(data)
+        problems = _time_problems(spec.run)
+        if problems:  # --t-end / --step give the same named error as the file would
+            where = str(self.path) if self.path is not None else "<scenario>"
+            raise ScenarioError([f"{where}: {msg} (with the overrides --t-end/--step)" for msg in problems])
+        return Scenario(spec, self.source_text, self.path)
 
     def model_matrices(self, agent: str | None = None) -> dict[str, np.ndarray]:
         """A, B, C, D of the scenario's ``[model]`` (C defaults to the identity: state feedback)."""
@@ -364,12 +372,30 @@ def _shape(x: Any) -> tuple[int, ...]:
     return np.asarray(x, dtype=float).shape
 
 
+def _time_problems(run: RunSpec) -> list[str]:
+    """Time is integer nanoseconds (t_k = k h_ns): h must be at least 1 ns and t_end a whole number of steps."""
+    h_ns = round(run.step * NS_PER_S)
+    if h_ns == 0:
+        return [f"run.step: {run.step:g} s rounds to 0 ns (time is counted in whole nanoseconds); "
+                "give a step of at least 1e-9 s"]
+    t_ns = round(run.t_end * NS_PER_S)
+    if t_ns % h_ns:
+        k = t_ns // h_ns
+        near = [f"{v * h_ns / NS_PER_S:.9g}" for v in (k, k + 1) if v > 0]
+        return [f"run.t_end: {run.t_end:.9g} s is not a whole number of macro steps of {h_ns / NS_PER_S:.9g} s "
+                f"({t_ns} ns / {h_ns} ns = {t_ns / h_ns:.9g}); use t_end = {' or '.join(near)}"]
+    return []
+
+
 def _semantic_problems(spec: ScenarioModel) -> list[str]:
-    """Checks across tables: matrix shapes, roles, graph names, law requirements, Assumption 1."""
+    """Checks across tables: time grid, matrix shapes, roles, graph names, law requirements, Assumption 1."""
     from controllers.errors import GraphError
     from controllers.graph import ContainmentGraph
 
-    p: list[str] = []
+    p: list[str] = _time_problems(spec.run)
+    if spec.law.leader_feedback == "estimate" and spec.law.kind not in OBSERVER_LAWS:
+        p.append(f"law.leader_feedback: 'estimate' needs an observer law (law.kind = {spec.law.kind!r} is state "
+                 "feedback: its leaders feed back their state x_j); remove it or use 'state'")
     A, B = spec.model.A, spec.model.B
     try:
         n = _shape(A)[0]

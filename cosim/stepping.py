@@ -25,12 +25,13 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from controllers.laws import AgentLaw
+from cosim.errors import CosimError
 
 __all__ = ["ControllerParticipant", "DivergenceError", "PlantParticipant", "check_finite", "gather",
            "in_neighbors", "make_controllers", "make_plant_participant", "union_graph"]
 
 
-class DivergenceError(RuntimeError):
+class DivergenceError(CosimError, RuntimeError):
     """A signal became non-finite: names the agent, the signal and the step (every runner raises it)."""
 
 
