@@ -27,18 +27,36 @@ def observer_run(tmp_path_factory) -> tuple[Path, dict]:
     return out, json.loads(r.stdout)
 
 
-def test_report_shows_followers_inside_hull_and_agrees_with_run(observer_run) -> None:
-    out, summary = observer_run
-    r = cosim("analyze", str(out), "--json", "--transient", "18", "--tol", "0.06")
+def _check_report(out: Path, summary: dict, tol: float) -> None:
+    r = cosim("analyze", str(out), "--json", "--transient", "18", "--tol", f"{tol:g}")
     assert r.returncode == 0, r.stderr
     a = json.loads(r.stdout)
     assert a["run"]["complete"]
     for name, f in a["followers"].items():
-        assert f["hull_distance_post_max"] <= 0.06, (name, f)
+        assert f["hull_distance_post_max"] <= tol, (name, f)
         assert f["entered_tol_at_s"] is not None and f["entered_tol_at_s"] <= 18.0
         assert abs(f["hull_distance_final"] - summary["hull_distance_final"][name]) < 1e-9
     applied = [b for b in a["bounds"] if b["applies"]]
     assert applied and all(b["holds"] for b in applied)
+
+
+def test_report_shows_followers_inside_hull_and_agrees_with_run(observer_run) -> None:
+    """The example as shipped: leaders feed back their state (law.leader_feedback = "state", the default
+    since issue 12). Its post-transient hull distance is 0.0700 at most (measured; c2 is half the
+    estimate-feedback c2, see tests/test_containment.py), so its band is 0.08."""
+    out, summary = observer_run
+    _check_report(out, summary, 0.08)
+
+
+def test_report_of_estimate_feedback_leaders(tmp_path: Path) -> None:
+    """Leaders feeding back their observer estimate (the behaviour before issue 12): the 0.06 band."""
+    scenario = tmp_path / "observer_estimate.toml"
+    scenario.write_text((EXAMPLES / "paper_observer.toml").read_text().replace(
+        'kind = "observer"\n', 'kind = "observer"\nleader_feedback = "estimate"\n', 1))
+    out = tmp_path / "estimate.mcap"
+    r = cosim("run", str(scenario), "--mode", "inprocess", "--t-end", "25", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    _check_report(out, json.loads(r.stdout), 0.06)
 
 
 def test_paper_figures_and_html(tmp_path: Path) -> None:
