@@ -17,7 +17,7 @@ import time
 import uuid
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -33,6 +33,9 @@ from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.scheduler import RunFailure, RunTerminated, Scheduler, make_pacing
 from cosim.runtime.transport import NetworkOptions, Transport, free_tcp_port, free_tcp_ports, wait_accepting
+
+if TYPE_CHECKING:
+    from cosim.result import RunResult
 
 DEFAULT_WINDOW = 128
 DEFAULT_ACK_EVERY = 32
@@ -209,7 +212,7 @@ class DistributedOptions:
     log_finish: Any = ()
 
 
-def run_distributed(scenario, options: DistributedOptions | None = None, /, **overrides: Any):
+def run_distributed(scenario, options: DistributedOptions | None = None, /, **overrides: Any) -> "RunResult":
     """Run ``scenario`` with every plant and controller in its own process (or ``group_size`` nodes
     per worker process) over Zenoh; write the MCAP log to ``options.out``. Returns a
     :class:`~cosim.result.RunResult` (with ``.stats``: :class:`DistributedStats`).
