@@ -513,10 +513,18 @@ class _DistributedRun:
     def _shut_down(self) -> None:
         """Stop every process, finish the log (each step on its own), close the hub, remove temporaries."""
         out = self.opts.out
+        exit_faults: list[str] = []
         if not self.opts.external:
-            self.launcher.wait_all(0.5 if self.status == "completed" else 0.1)
+            # completed: every node ends by itself at once; the bound only matters for one that does not
+            self.launcher.wait_all(10.0 if self.status == "completed" else 0.1)
+            if self.status == "completed":
+                exit_faults = self._exit_faults()
             self.launcher.shutdown(grace_s=0.5)
         try:
+            for msg in exit_faults:  # the run's data is complete; a crash on the way out is still shown
+                self.warnings.append(msg)
+                if self.log is not None:
+                    self.log.event(self.steps * self.h_ns, "warning", msg)
             if self.sched is not None:
                 try:
                     self.recorder.drain(self.sched.min_acked)
@@ -539,6 +547,17 @@ class _DistributedRun:
                 self.hub.close()
             self.tmpdir.cleanup()
             _forget_secret(self.secret_path, self.made_secret)
+
+    def _exit_faults(self) -> list[str]:
+        """Node processes that ended on their own with a failure status after the last step: every value
+        is in the log already, but a process that crashes at exit is a fault to report, not to hide."""
+        faults = []
+        for c in self.launcher.exited():
+            if c.proc.returncode != 0:
+                tail = self.launcher.stderr_tail(c.name, 400).strip().splitlines()
+                last = f": {tail[-1]}" if tail else ""
+                faults.append(f"{c.name} ended with {L.exit_detail(c.proc.returncode)} after the run completed{last}")
+        return faults
 
     def _finish_log(self) -> None:
         """The end of the log: summary (completed, terminated or failed) and the stop event."""

@@ -117,6 +117,23 @@ def test_fmu_termination_ends_a_distributed_run_cleanly(tmp_path):
     assert r.steps - s.log_every() < t[-1] // 1_000_000 <= r.steps  # recorded to the last complete step
 
 
+@pytest.mark.distributed
+def test_node_crashing_at_exit_after_a_complete_run_is_reported(tmp_path):
+    """Plant 3's process ends with status 7 at exit (as a library crashing in its teardown would): every
+    step is in the log, and the run says which process ended how, in the result and as a log event."""
+    from cosim.runtime import run_distributed
+
+    plant = source("exit_status.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=0.2)
+    r = run_distributed(s, out=tmp_path / "e.mcap", progress=False)
+    assert r.steps == s.steps
+    said = [w for w in r.warnings if "plant 3 ended with exit status 7 after the run completed" in w]
+    assert said, r.warnings
+    log = read_log(tmp_path / "e.mcap")
+    assert log.complete and log.summary["status"] == "completed"
+    assert any(e["kind"] == "warning" and said[0] in e["message"] for e in log.events)
+
+
 @pytest.mark.slow
 def test_autonomous_leader_fmu_contains_the_followers(tmp_path):
     """Leader 7 is a Van der Pol oscillator FMU with no inputs: its gamma is estimated from its run (said
