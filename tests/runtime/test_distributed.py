@@ -49,7 +49,9 @@ def test_cli_run_matches_inprocess_one_process_per_node(tmp_path, paper_observer
     t_end = time.monotonic() + 180
     while proc.poll() is None and time.monotonic() < t_end:  # the node processes' command lines
         for pid in procs_with(f"--parent-pid {proc.pid}"):
-            seen[str(pid)] = cmdline(pid).split()
+            argv = cmdline(pid).split()
+            if "node" in argv:  # an exiting (zombie) process reads as an empty command line
+                seen[str(pid)] = argv
         time.sleep(0.1)
     so, se = proc.communicate(timeout=60)
     assert proc.returncode == 0, se[-3000:]
