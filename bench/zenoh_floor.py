@@ -18,6 +18,7 @@ import os
 import struct
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -53,6 +54,16 @@ def node_main(a: argparse.Namespace) -> None:
     go = threading.Event()
     payload = b"\0" * 8 * a.dim
 
+    import queue as _queue
+
+    inq = _queue.SimpleQueue() if os.environ.get("FLOOR_DISPATCH") == "queue" else None
+
+    def handler(fn):
+        if inq is None:
+            return z.handlers.Callback(fn, indirect=False)
+        put = inq.put
+        return z.handlers.Callback(lambda smp: put((fn, smp)), indirect=False)
+
     def pub(key):
         p = ses.declare_publisher(key, congestion_control=cc, reliability=z.Reliability.RELIABLE, express=False)
         pubs[key] = p
@@ -71,7 +82,7 @@ def node_main(a: argparse.Namespace) -> None:
             state["k"] = k + 1
             put_y(HDR.pack(b"cz", 1, 1, a.dim, k + 1) + payload)
 
-        subs = [ses.declare_subscriber(f"{root}/{agent}/u", z.handlers.Callback(on_u, indirect=False))]
+        subs = [ses.declare_subscriber(f"{root}/{agent}/u", handler(on_u))]
 
         def start():
             put_y(HDR.pack(b"cz", 1, 1, a.dim, 0) + payload)
@@ -112,8 +123,8 @@ def node_main(a: argparse.Namespace) -> None:
                 inbox.setdefault(k, [False, 0])[1] += 1
                 try_step()
 
-        subs = [ses.declare_subscriber(f"{root}/{agent}/y", z.handlers.Callback(on_y, indirect=False))]
-        subs += [ses.declare_subscriber(f"{root}/{j}/v", z.handlers.Callback(on_v, indirect=False)) for j in nbrs]
+        subs = [ses.declare_subscriber(f"{root}/{agent}/y", handler(on_y))]
+        subs += [ses.declare_subscriber(f"{root}/{j}/v", handler(on_v)) for j in nbrs]
 
         def start():
             put_v(HDR.pack(b"cz", 1, 1, a.dim, 0) + payload)
@@ -137,7 +148,16 @@ def node_main(a: argparse.Namespace) -> None:
     go.wait(600)
     c0 = time.process_time()
     start()
-    done.wait(600)
+    if inq is None:
+        done.wait(600)
+    else:
+        t_end = time.monotonic() + 600
+        while not done.is_set() and time.monotonic() < t_end:
+            try:
+                fn, smp = inq.get(timeout=0.5)
+            except _queue.Empty:
+                continue
+            fn(smp)
     cpu = time.process_time() - c0
     ses.put(f"{root}/done/{role}/{agent}", json.dumps({"cpu": cpu}).encode())
     time.sleep(0.5)
@@ -145,9 +165,10 @@ def node_main(a: argparse.Namespace) -> None:
     os._exit(0)  # bench child: zenoh's threads need no orderly teardown here
 
 
-def run_floor(scenario, steps: int, dim: int = 2) -> dict:
+def run_floor(scenario, steps: int, dim: int = 2, link: str = "tcp") -> dict:
     """Run the floor pattern on ``scenario``'s graph for ``steps`` steps; returns steps/s, start-up
-    time and CPU per node-step."""
+    time and CPU per node-step. ``link``: the mesh links between node processes, as cosim's
+    ``run_distributed(mesh_link=...)``: ``"tcp"`` (loopback) or ``"unixsock"`` (Unix sockets)."""
     from cosim.build import build_graph
     from cosim.runtime.execution import mesh_partners, plan_processes
     from cosim.runtime.transport import free_tcp_ports
@@ -158,7 +179,13 @@ def run_floor(scenario, steps: int, dim: int = 2) -> dict:
     partners = mesh_partners(procs, graph)
     ports = free_tcp_ports(len(procs) + 1)
     hub_ep = f"tcp/127.0.0.1:{ports[0]}"
-    own = {name: f"tcp/127.0.0.1:{p}" for (name, _, _), p in zip(procs, ports[1:])}
+    sock_dir = tempfile.TemporaryDirectory(prefix="cosim-floor-")
+    if link == "unixsock":
+        own = {name: f"unixsock-stream/{sock_dir.name}/n{i}.sock" for i, (name, _, _) in enumerate(procs)}
+    elif link == "tcp":
+        own = {name: f"tcp/127.0.0.1:{p}" for (name, _, _), p in zip(procs, ports[1:])}
+    else:
+        raise ValueError(f"link {link!r}: use 'tcp' or 'unixsock'")
     order = {name: i for i, (name, _, _) in enumerate(procs)}
     run = f"r{os.getpid()}"
     t0 = time.perf_counter()
@@ -217,6 +244,7 @@ def run_floor(scenario, steps: int, dim: int = 2) -> dict:
                 c.wait(30)
         del keep
         hub.close()
+        sock_dir.cleanup()
     cpu = sum(d["cpu"] for d in done.values())
     return {"steps_per_s": (steps + 1) / wall, "startup_s": startup, "procs": len(procs),
             "cpu_per_node_step_us": 1e6 * cpu / (len(procs) * (steps + 1))}

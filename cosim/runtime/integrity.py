@@ -202,6 +202,11 @@ class Integrity:
         h.update(message)
         return h.digest()
 
+    def template(self, key: str):
+        """The keyed BLAKE2b state of ``key`` after ``key || 0x00`` (None: no cosim node publishes on
+        ``key``). The hot paths copy it per message (``.copy()``: no key set-up, no look-up)."""
+        return self._state(key)
+
     def tagger(self, key: str):
         """``tag(message)`` for one key expression (the hot path of a publisher: no look-up)."""
         h0 = self._state(key)
@@ -221,15 +226,16 @@ class Integrity:
         h0 = self._state(key)
         if h0 is None:
             return lambda sealed: self.open(key, sealed)
-        copy, eq, n = h0.copy, hmac.compare_digest, TAG_BYTES
+        copy, eq, n, slow = h0.copy, hmac.compare_digest, TAG_BYTES, self.open
 
         def open_(sealed: bytes) -> bytes | None:
             msg = sealed[:-n]
             h = copy()
             h.update(msg)
-            if len(sealed) >= n and eq(h.digest(), sealed[-n:]):
+            # a sealed message shorter than a tag leaves a shorter "tag": compare_digest is False
+            if eq(h.digest(), sealed[-n:]):
                 return msg
-            return self.open(key, sealed)  # counts it with its reason
+            return slow(key, sealed)  # counts it with its reason
 
         return open_
 

@@ -145,14 +145,20 @@ def decode_header(buf: bytes) -> tuple[int, int, int]:
     return kind, count, step
 
 
+_DATA = int(Kind.DATA)
+
+
 def decode_data(buf: bytes) -> tuple[int, np.ndarray]:
     """``(step, values)`` of a DATA message."""
-    kind, count, step = decode_header(buf)
+    n = len(buf)
+    if n >= HEADER_SIZE:  # the hot path: one unpack, plain int comparisons
+        magic, version, kind, count, step = _unpack_from(buf)
+        if kind == _DATA and magic == MAGIC and version == VERSION and n == HEADER_SIZE + 8 * count:
+            return step, np.frombuffer(buf, "<f8", count, HEADER_SIZE)
+    kind, count, step = decode_header(buf)  # raises for a short, foreign or newer message
     if kind != Kind.DATA:
         raise ProtocolError(f"expected a DATA message, got kind {kind}")
-    if len(buf) != HEADER_SIZE + 8 * count:
-        raise ProtocolError(f"DATA message of {len(buf)} bytes for {count} values")
-    return step, np.frombuffer(buf, "<f8", count, HEADER_SIZE)
+    raise ProtocolError(f"DATA message of {len(buf)} bytes for {count} values")
 
 
 def encode_control(kind: Kind, step: int, text: str = "") -> bytes:

@@ -14,6 +14,7 @@ The measurements behind these choices are in ``docs/DISTRIBUTED.md`` (section Pe
 
 from __future__ import annotations
 
+import hmac
 import json
 import os
 import re
@@ -22,6 +23,8 @@ import threading
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterable
+
+from cosim.runtime.integrity import TAG_BYTES as I_TAG_BYTES
 
 #: Small thread pools per process: the defaults start 8+ threads per session; a 2-core machine
 #: running 17 sessions does better with few. Every Zenoh runtime is handed over to one 2-thread pool:
@@ -313,26 +316,49 @@ class Transport:
 
         fixed = None if ("*" in key or "$" in key) else key  # a plain key: no per-sample key string
         integ, rejected = self.integrity, self._rejected
-        open_fixed = integ.opener(fixed) if (integ is not None and fixed) else None
+        h0 = integ.template(fixed) if (integ is not None and fixed) else None
 
-        def _cb(sample: Any) -> None:
-            pin()
-            try:
-                k = fixed or str(sample.key_expr)
-                payload = sample.payload.to_bytes()
-                if integ is not None:  # issue 9: drop what the key's one sender did not seal
-                    payload = open_fixed(payload) if open_fixed is not None else integ.open(k, payload)
-                    if payload is None:
-                        rejected(k)
-                        return
-                callback(k, payload)
-            except BaseException as exc:  # noqa: BLE001 - never unwind into zenoh's thread
-                if on_error is not None:
-                    on_error(exc)
-                else:  # pragma: no cover
-                    import traceback
+        def report(exc: BaseException) -> None:
+            if on_error is not None:
+                on_error(exc)
+            else:  # pragma: no cover
+                import traceback
 
-                    traceback.print_exc()
+                traceback.print_exc()
+
+        if h0 is not None:
+            # the hot path of a plain key (issue 9): the check inline, on the key's precomputed
+            # keyed state; anything that fails goes to Integrity.open, which counts it with its reason
+            copy, eq, n, slow = h0.copy, hmac.compare_digest, I_TAG_BYTES, integ.open
+
+            def _cb(sample: Any) -> None:
+                pin()
+                try:
+                    sealed = sample.payload.to_bytes()
+                    payload = sealed[:-n]
+                    h = copy()
+                    h.update(payload)
+                    if not eq(h.digest(), sealed[-n:]):  # a too short message fails here too
+                        if slow(fixed, sealed) is None:
+                            rejected(fixed)
+                            return
+                    callback(fixed, payload)
+                except BaseException as exc:  # noqa: BLE001 - never unwind into zenoh's thread
+                    report(exc)
+        else:
+            def _cb(sample: Any) -> None:
+                pin()
+                try:
+                    k = fixed or str(sample.key_expr)
+                    payload = sample.payload.to_bytes()
+                    if integ is not None:  # issue 9: drop what the key's one sender did not seal
+                        payload = integ.open(k, payload)
+                        if payload is None:
+                            rejected(k)
+                            return
+                    callback(k, payload)
+                except BaseException as exc:  # noqa: BLE001 - never unwind into zenoh's thread
+                    report(exc)
 
         try:
             # indirect=False: run on Zenoh's receive thread. The default (a hand-off to a separate
@@ -481,15 +507,23 @@ class Publisher:
         self._pub = pub
         raw = pub.put
         integ = transport.integrity
-        tag = integ.tagger(key) if integ is not None else None
+        if integ is not None:
+            integ.tagger(key)  # raises for a key no cosim node publishes on
+            copy = integ.template(key).copy
 
-        def put(payload: bytes, _raw=raw) -> None:
-            if tag is not None:  # issue 9: sealed with the key's sender's key
-                payload += tag(payload)
-            try:
-                _raw(payload)
-            except Exception as exc:  # noqa: BLE001
-                raise TransportError(transport.node, "Publisher.put", key, exc) from exc
+            def put(payload: bytes, _raw=raw, _copy=copy) -> None:
+                h = _copy()  # issue 9: sealed with the key's sender's key (precomputed keyed state)
+                h.update(payload)
+                try:
+                    _raw(payload + h.digest())
+                except Exception as exc:  # noqa: BLE001
+                    raise TransportError(transport.node, "Publisher.put", key, exc) from exc
+        else:
+            def put(payload: bytes, _raw=raw) -> None:
+                try:
+                    _raw(payload)
+                except Exception as exc:  # noqa: BLE001
+                    raise TransportError(transport.node, "Publisher.put", key, exc) from exc
 
         self.put = put
 
