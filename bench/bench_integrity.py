@@ -4,9 +4,10 @@
     python bench/bench_integrity.py --t-end 1 --repeat 1
 
 Prints (1) the CPU time of sealing and of checking one message (a y/u/v DATA message of the
-example and an ACK of 32 steps), and (2) the distributed steps/s of the example with integrity on
-(the default) and off (``COSIM_INTEGRITY=off``, measurements only), runs interleaved on/off, the
-medians and their ratio. Target: on within 5 % of off.
+example and an ACK of 32 steps), and (2) the distributed steps/s and CPU per node-step of the example
+with integrity on (the default) and off (``COSIM_INTEGRITY=off``, measurements only), runs
+interleaved on/off, the medians and their ratios (CPU per node-step is the steadier figure on a busy
+machine). Target: on within 5 % of off.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
 
 
 def per_message() -> None:
@@ -43,11 +45,12 @@ def per_message() -> None:
 
 
 def distributed(t_end: float, repeat: int) -> None:
-    from cosim.runtime import run_distributed
+    from bench_distributed import run_one
     from cosim.scenario import load_scenario
 
     s = load_scenario(ROOT / "examples" / "paper_observer.toml").with_overrides(t_end=t_end)
     rates: dict[str, list[float]] = {"on": [], "off": []}
+    cpus: dict[str, list[float]] = {"on": [], "off": []}
     with tempfile.TemporaryDirectory() as d:
         for i in range(repeat):
             for mode in ("on", "off") if i % 2 == 0 else ("off", "on"):
@@ -55,13 +58,21 @@ def distributed(t_end: float, repeat: int) -> None:
                     os.environ["COSIM_INTEGRITY"] = "off"
                 else:
                     os.environ.pop("COSIM_INTEGRITY", None)
-                r = run_distributed(s, out=Path(d) / f"{mode}{i}.mcap", progress=False)
-                rates[mode].append(r.stats.steps_per_s)
-                print(f"  run {i + 1} integrity {mode:3s}: {r.stats.steps_per_s:8.0f} steps/s")
+                r = run_one(s, Path(d) / f"{mode}{i}.mcap")
+                rates[mode].append(r["steps_per_s"])
+                cpus[mode].append(r["cpu_per_node_step_us"])
+                print(f"  run {i + 1} integrity {mode:3s}: {r['steps_per_s']:8.0f} steps/s, "
+                      f"CPU {r['cpu_per_node_step_us']:5.0f} us per node-step (load {os.getloadavg()[0]:.1f})",
+                      flush=True)
     os.environ.pop("COSIM_INTEGRITY", None)
     on, off = statistics.median(rates["on"]), statistics.median(rates["off"])
+    con, coff = statistics.median(cpus["on"]), statistics.median(cpus["off"])
+    pairs = [a / b for a, b in zip(rates["on"], rates["off"])]
     print(f"  median: on {on:.0f} steps/s, off {off:.0f} steps/s, on/off = {on / off:.3f} "
-          f"({(1 - on / off) * 100:+.1f} % cost; target < 5 %)")
+          f"({(1 - on / off) * 100:+.1f} % cost; target < 5 %); median of the pairs' ratios "
+          f"{statistics.median(pairs):.3f}")
+    print(f"  CPU per node-step (less sensitive to a busy machine): on {con:.0f} us, off {coff:.0f} us, "
+          f"on/off = {con / coff:.3f} ({(con / coff - 1) * 100:+.1f} %)")
 
 
 def main() -> None:

@@ -550,7 +550,12 @@ class Host:
             try:
                 if prof is not None:
                     prof.enable()
-                self._drain()
+                # _drain, inlined (the hot path: once per message received)
+                popleft, local = queue.popleft, self._local
+                while queue:
+                    k, st, d = popleft()
+                    for h in local.get(k, ()):
+                        h(k, st, d)
             except BaseException as exc:  # noqa: BLE001
                 queue.clear()
                 self._fail(exc)
