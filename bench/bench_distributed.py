@@ -48,7 +48,7 @@ def cpu_s(pid: int) -> float:
         return float("nan")
 
 
-def run_one(s, out: Path, *, group_size: int = 1, topology: str | None = None) -> dict:
+def run_one(s, out: Path, *, group_size: int = 1, topology: str | None = None, mesh_link: str = "tcp") -> dict:
     from cosim.runtime import run_distributed
 
     info: dict = {}
@@ -68,7 +68,7 @@ def run_one(s, out: Path, *, group_size: int = 1, topology: str | None = None) -
 
     t0 = time.perf_counter()
     r = run_distributed(s, out=out, progress=False, group_size=group_size, topology=topology,
-                        on_started=lambda i: info.update(i), on_tick=on_tick)
+                        mesh_link=mesh_link, on_started=lambda i: info.update(i), on_tick=on_tick)
     total = time.perf_counter() - t0
     st = r.stats
     n_nodes = 2 * len(s.agent_names)
@@ -128,6 +128,8 @@ def main() -> None:
     ap.add_argument("--group-size", type=int, default=256, help="nodes per worker process in the grouped run")
     ap.add_argument("--grouped-t-end", type=float, default=1.0)
     ap.add_argument("--topology", default=None, help="mesh (default) or hub")
+    ap.add_argument("--mesh-link", default="tcp", choices=("tcp", "unixsock"),
+                    help="links between node processes in the paper run and its floor (same endpoints)")
     ap.add_argument("--quick", action="store_true", help="short horizons (smoke test of the benchmark)")
     ap.add_argument("--hogs", type=int, default=0, help="also run the paper example with this many CPU hogs "
                     "beside it and print the slowdown (e.g. 4)")
@@ -147,8 +149,8 @@ def main() -> None:
     from zenoh_floor import run_floor
 
     ip = run_inproc(s, tmp / "paper_inproc.mcap")
-    d = run_one(s, tmp / "paper_dist.mcap", topology=a.topology)
-    fl = run_floor(s, s.steps)
+    d = run_one(s, tmp / "paper_dist.mcap", topology=a.topology, mesh_link=a.mesh_link)
+    fl = run_floor(s, s.steps, link=a.mesh_link)
     first_cli = cli_to_first_step(ROOT / "examples" / "paper_observer.toml", tmp)
     print(fmt_row(f"paper_observer 8 agents ({s.steps} st)", d, ip), flush=True)
     from cosim.analysis.compare import compare_logs
@@ -157,7 +159,7 @@ def main() -> None:
     print(f"  log equal to in-process: {c.passed} (max |diff| {c.max_abs()})  "
           f"50 s at h = 1 ms would take {50_001 / d['steps_per_s']:.1f} s distributed, "
           f"{50_001 / ip['steps_per_s']:.1f} s in-process", flush=True)
-    print(f"  floor (bare Zenoh, trivial nodes, same graph and endpoints): {fl['steps_per_s']:,.0f} steps/s; "
+    print(f"  floor (bare Zenoh, trivial nodes, same graph and endpoints, {a.mesh_link} links): {fl['steps_per_s']:,.0f} steps/s; "
           f"cosim / floor = {d['steps_per_s'] / fl['steps_per_s']:.2f}; target 1,000 steps/s: "
           f"{'met' if d['steps_per_s'] >= 1000 else 'not met'}", flush=True)
     print(f"  CPU per node-step: cosim {d['cpu_per_node_step_us']:.0f} us, floor {fl['cpu_per_node_step_us']:.0f} us",
@@ -171,7 +173,7 @@ def main() -> None:
 
         hogs = [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(a.hogs)]
         try:
-            dh = run_one(s, tmp / "paper_dist_hogs.mcap", topology=a.topology)
+            dh = run_one(s, tmp / "paper_dist_hogs.mcap", topology=a.topology, mesh_link=a.mesh_link)
         finally:
             for p in hogs:
                 p.kill()
