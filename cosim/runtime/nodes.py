@@ -386,6 +386,8 @@ class ControllerNode(Node):
                 self._send_v(k + 1, law.exchanged(y))
             self.finish_step(k, t0, rec)
             if k >= self.steps:
+                if self.life.phase == P.Phase.READY:  # every input came before this node's own GRANT
+                    self.life.to(P.Phase.STEPPING)
                 self.life.to(P.Phase.DONE)
                 return
 
