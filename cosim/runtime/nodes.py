@@ -387,6 +387,8 @@ class ControllerNode(Node):
                 self._send_v(k + 1, np.array(law.exchanged(y), dtype=float))
             self.finish_step(k, t0, rec)
             if k >= self.steps:
+                if self.life.phase == P.Phase.READY:  # every input came before this node's own GRANT
+                    self.life.to(P.Phase.STEPPING)
                 self.life.to(P.Phase.DONE)
                 return
 
@@ -515,7 +517,12 @@ class Host:
             try:
                 if prof is not None:
                     prof.enable()
-                self._drain()
+                # _drain, inlined (the hot path: once per message received)
+                popleft, local = queue.popleft, self._local
+                while queue:
+                    k, st, d = popleft()
+                    for h in local.get(k, ()):
+                        h(k, st, d)
             except BaseException as exc:  # noqa: BLE001
                 queue.clear()
                 self._fail(exc)
