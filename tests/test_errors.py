@@ -22,10 +22,10 @@ def _framework_error_classes() -> list[type]:
     from cosim.fmu import build as fbuild, info
     from cosim.live import server
     from cosim.log import reader, schema
-    from cosim.runtime import execution, integrity, nodes, protocol, scheduler, senders, transport
+    from cosim.runtime import execution, host, integrity, protocol, scheduler, senders, transport
     from cosim.study import spec
 
-    return [scenario.ScenarioError, E.PlantError, E.PlantTerminated, replay.ReplayError, nodes.NodeFailure,
+    return [scenario.ScenarioError, E.PlantError, E.PlantTerminated, replay.ReplayError, host.NodeFailure,
             inprocess.DivergenceError, reader.LogError, schema.SchemaDecodeError, runstop.LogWriteError,
             paths.OutputPathError, protocol.ProtocolError, senders.SenderError, integrity.IntegrityError,
             transport.TransportError, execution.OptionsError, scheduler.RunFailure, scheduler.RunTerminated, fbuild.FMUBuildError,

@@ -159,7 +159,7 @@ def _opts(a: NodeArgs):
 
 def _run(name: str, a: NodeArgs, plants: list[str], controllers: list[str]) -> None:
     from cosim.runtime.launch import die_with_parent
-    from cosim.runtime.nodes import run_host
+    from cosim.runtime.host import run_host
     from cosim.runtime.transport import TransportError
 
     opts, secret = _opts(a), _secret(a.secret_file, a.secret_env)

@@ -3,12 +3,12 @@
 Pieces (libcosim's nouns): :mod:`~cosim.runtime.execution` (``run_distributed``, owns the
 participants), :mod:`~cosim.runtime.scheduler` (the algorithm: handshake, granted windows, pacing,
 failure detection), :mod:`~cosim.runtime.recorder` (the observer: the MCAP log),
-:mod:`~cosim.runtime.nodes` (plant and controller nodes, host processes),
+:mod:`~cosim.runtime.nodes` (plant and controller nodes), :mod:`~cosim.runtime.host` (the process running them),
 :mod:`~cosim.runtime.protocol` (keys, messages, lifecycle; ``docs/PROTOCOL.md``),
 :mod:`~cosim.runtime.transport` (the one place that calls zenoh), :mod:`~cosim.runtime.launch`
 (processes), :mod:`~cosim.runtime.liveness` (the failure detector's rules). See ``docs/DISTRIBUTED.md``.
 
-The exports are resolved on first use (PEP 562): a node process imports ``cosim.runtime.nodes``
+The exports are resolved on first use (PEP 562): a node process imports ``cosim.runtime.host``
 and must not pay for the scheduler and the MCAP writer.
 """
 

@@ -54,7 +54,7 @@ RULES: dict[str, str] = {
     "fail": "FAIL: UTF-8 text naming the node and the step, on the node's key",
 }
 
-from cosim.runtime.nodes import HEARTBEAT_S as HEARTBEAT_PERIOD_S  # noqa: E402
+from cosim.runtime.host import HEARTBEAT_S as HEARTBEAT_PERIOD_S  # noqa: E402
 
 
 # ------------------------------------------------------------------------------------ report

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.runtime.nodes import HEARTBEAT_S  # the heartbeat period of every host process
+from cosim.runtime.host import HEARTBEAT_S  # the heartbeat period of every host process
 
 NODE_SECTION_FORMAT = 1
 

@@ -42,7 +42,7 @@ NODE_PROCESS = r"""
 import json, sys
 sys.argv = ["cosim", "node", "worker", "--name", "0"]
 import cosim.cli                      # the entry point, as `python -m cosim node ...` loads it
-import cosim.runtime.nodes            # run_host
+import cosim.runtime.host             # run_host
 from controllers.design import Design
 from cosim.build import build_graph, build_laws, build_plant
 from cosim.scenario import load_scenario
