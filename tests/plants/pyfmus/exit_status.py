@@ -1,7 +1,9 @@
-"""Test FMU: the paper's agent (Euler) whose host process ends with exit status 7 when it exits, as a
-native library that crashes in its exit-time teardown would: the run's data is complete by then."""
+"""Test FMU: the paper's agent (Euler) whose node process (`cosim node ...`) ends with exit status 7 when
+it exits, as a native library that crashes in its exit-time teardown would: the run's data is complete
+by then. Any other process that loads it (the scheduler checks the plant's model) exits normally."""
 import atexit
 import os
+import sys
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
@@ -17,7 +19,8 @@ class ExitStatus(Fmi2Slave):
         for nm in ("x1", "x2"):
             self.register_variable(Real(nm, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                                         initial=Fmi2Initial.exact, start=0.0))
-        atexit.register(os._exit, 7)
+        if sys.argv[1:2] == ["node"]:
+            atexit.register(os._exit, 7)
 
     def do_step(self, current_time, step_size):
         x1, x2 = self.x1, self.x2
