@@ -54,10 +54,10 @@ from collections.abc import Mapping
 from operator import mul
 
 import numpy as np
-import scipy.linalg as sla
 
 from .design import FIXED_GAIN_KINDS, LAW_KINDS, OBSERVER_KINDS, Design
 from .errors import DesignError
+from .expm import expm
 from .floatops import affine
 from .graph import ContainmentGraph
 from .signals import LeaderSignal
@@ -115,7 +115,7 @@ def observer_zoh(A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray, h: 
     Z[:n, :n] = A + L @ C
     Z[:n, n : n + p] = B
     Z[:n, n + p :] = -L
-    return np.ascontiguousarray(sla.expm(Z * h)[:n, :])
+    return np.ascontiguousarray(expm(Z * h)[:n, :])
 
 
 def adaptive_zoh(phi: float, tau: float, h: float) -> tuple[float, float]:

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
+from controllers.expm import expm
 from controllers.floatops import affine
 from cosim.errors import PlantError
 

@@ -68,5 +68,7 @@ def test_a_node_process_loads_no_scheduler_and_no_log_writer(tmp_path):
     loaded = set(json.loads(r.stdout.strip().splitlines()[-1]))
     assert {"cosim.runtime.nodes", "cosim.build", "controllers.laws"} <= loaded  # the test did load a node's code
     heavy = {"cosim.runtime.scheduler", "cosim.runtime.recorder", "cosim.runtime.execution", "cosim.log.writer",
-             "cosim.log.reader", "mcap", "cosim.inprocess", "cosim.analysis", "pandas"}
+             "cosim.log.reader", "mcap", "cosim.inprocess", "cosim.analysis", "pandas", "cvxpy",
+             # ~0.2 s of CPU each per process; the node's matrix exponential is controllers.expm
+             "scipy", "scipy.linalg"}
     assert not heavy & loaded, sorted(heavy & loaded)
