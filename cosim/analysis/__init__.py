@@ -10,7 +10,28 @@ log comparison and controller replay. Everything reads only the MCAP log (see ``
     r = compare.compare_logs("a.mcap", "b.mcap", atol=1e-9, rtol=1e-6); r.passed
 """
 
-from .containment import Analysis, RunData, analyze, format_text, hull_distance, load_run
-from .frames import export, load
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .containment import Analysis, RunData, analyze, format_text, hull_distance, load_run
+    from .frames import export, load
+
+# resolved on first use (PEP 562): `cosim run` writes metrics with cosim.analysis.metrics at the end of a
+# run and must not load pandas (cosim.analysis.frames, ~0.5 s of CPU) before the run starts
+_EXPORTS = {"Analysis": "containment", "RunData": "containment", "analyze": "containment",
+            "format_text": "containment", "hull_distance": "containment", "load_run": "containment",
+            "export": "frames", "load": "frames"}
+
+
+def __getattr__(name: str) -> Any:
+    mod = _EXPORTS.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'cosim.analysis' has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(f"{__name__}.{mod}"), name)
+
 
 __all__ = ["Analysis", "RunData", "analyze", "export", "format_text", "hull_distance", "load", "load_run"]

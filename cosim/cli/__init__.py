@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from enum import Enum
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
-import typer
+from cosim.runtime.launch import BLAS_THREAD_VARS
+
+for _var in BLAS_THREAD_VARS:  # before numpy loads (cosim.runtime.launch says why)
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import typer  # noqa: E402
 
 # Help texts are plain text (no Rich markup): units are written as "[s]", which Rich would take for a
 # markup tag and drop; plain help also shows flags without a "<bool>" value and degrades to any terminal.
@@ -161,8 +167,12 @@ def run(
         typer.echo(json.dumps(result.to_json(), default=_jsonable))
     else:
         stats = getattr(result, "stats", None)  # distributed: start-up and stepping apart
-        rate = (f"start-up {stats.startup_s:.1f} s, then {stats.steps_per_s:,.0f} steps/s" if stats is not None
-                else f"{result.steps / max(result.wall_s, 1e-9):,.0f} steps/s")
+        if stats is not None:
+            first = stats.first_step_since_process_start_s
+            since = f"first step {first:.1f} s after the command started, " if first == first else ""
+            rate = f"{since}nodes ready in {stats.startup_s:.1f} s, then {stats.steps_per_s:,.0f} steps/s"
+        else:
+            rate = f"{result.steps / max(result.wall_s, 1e-9):,.0f} steps/s"
         typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s ({rate}), log {result.log_path}")
         for name, dist in result.hull_distance_final.items():
             typer.echo(f"  follower {name}: distance to the leaders' hull at t_end = {dist:.3e}")
@@ -216,15 +226,32 @@ def design(
         typer.echo(f"{key}: {json.dumps(val, default=_jsonable)}")
 
 
-def _register_groups() -> None:
-    """Command groups live in their own modules; each adds itself to ``app``. A node process
-    (``cosim node plant|controller|worker``, started 16 times per run) loads only the node group:
-    the others import pandas and the analysis (~1 s of CPU per process on start-up)."""
+#: the first word of a command line -> the module that defines that command (or group)
+COMMAND_MODULES: dict[str, str] = {
+    "fmu": "fmu_cmd", "analyze": "analysis_cmd", "export": "analysis_cmd", "compare": "analysis_cmd",
+    "replay": "analysis_cmd", "node": "node_cmd", "scenario": "node_cmd", "layout": "live_cmd",
+    "serve": "live_cmd", "study": "study_cmd", "protocol": "protocol_cmd",
+}
+OWN_COMMANDS = ("run", "design")  # defined in this module
+
+
+def _register_groups(argv: list[str]) -> None:
+    """Command groups live in their own modules; each adds itself to ``app``. When this process is the ``cosim``
+    program, only the module of the command being run is loaded (all of them for ``--help`` or an unknown
+    command): ``cosim run`` starts a scheduler and ``cosim node ...`` a node, and neither should pay for pandas
+    and the analysis (~0.5 s of CPU). Imported by anything else (a test, a notebook), ``app`` has every command."""
     import importlib
 
-    node_process = sys.argv[1:2] == ["node"] and sys.argv[2:3] in (["plant"], ["controller"], ["worker"])
-    for module in ("node_cmd",) if node_process else ("fmu_cmd", "analysis_cmd", "node_cmd", "live_cmd", "study_cmd",
-                                                      "protocol_cmd"):
+    program = Path(argv[0]) if argv else Path()
+    is_cosim = program.name == "cosim" or program.parts[-2:] == ("cosim", "__main__.py")
+    first = next((a for a in argv[1:] if not a.startswith("-")), None) if is_cosim else None
+    if first in OWN_COMMANDS:
+        modules: tuple[str, ...] = ()
+    elif first in COMMAND_MODULES:
+        modules = (COMMAND_MODULES[first],)
+    else:
+        modules = tuple(dict.fromkeys(COMMAND_MODULES.values()))
+    for module in modules:
         try:
             mod = importlib.import_module(f"cosim.cli.{module}")
         except ModuleNotFoundError as exc:
@@ -234,7 +261,7 @@ def _register_groups() -> None:
         mod.register(app)
 
 
-_register_groups()
+_register_groups(sys.argv)
 
 
 def main() -> None:

@@ -15,11 +15,12 @@ from __future__ import annotations
 import functools
 import inspect
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, List, Optional
 
 import typer
+
+from cosim.runtime.node_main import SHARED_FLAGS, Flag, NodeArgs, run_node
 
 node_app = typer.Typer(help="Run one participant (plant, controller, worker, scheduler) of a distributed run.",
                        no_args_is_help=True, add_completion=False)
@@ -34,93 +35,38 @@ HELP_STEP = ("[s] how long one step may compute while its process keeps respondi
 HELP_STALL = ("[s] how long with no node progressing and none computing before the run is called stalled "
               "(default: the scenario's network.stall_timeout, else 30)")
 
-_CONNECT = typer.Option(..., "--connect", help="Zenoh endpoint of the run's scheduler, e.g. tcp/HOST:7447")
-_RUN_ID = typer.Option(..., "--run-id", help="the run id the scheduler printed")
-
-# options shared by every node command (one definition each)
-_LISTEN = typer.Option(None, "--listen", help="Zenoh endpoint(s) this node listens on, e.g. tcp/127.0.0.1:7448 "
-                       "(with --peer)")
-_USER = typer.Option(None, "--user", help="Zenoh user name (user/password authentication, with --password-env)")
-_PASSWORD_ENV = typer.Option(None, "--password-env", help="name of the environment variable that holds the "
-                             "Zenoh password (never given on the command line)")
-_TLS_ROOT_CA = typer.Option(None, "--tls-root-ca", help="PEM file of the CA that signed the scheduler's TLS "
-                            "certificate (for tls/ endpoints)")
-_TLS_CERT = typer.Option(None, "--tls-certificate", help="PEM certificate of this node (mutual TLS)")
-_TLS_KEY = typer.Option(None, "--tls-private-key", help="PEM private key of --tls-certificate")
-_LEASE_MS = typer.Option(None, "--lease-ms", help="Zenoh session lease [ms]: a session silent this long is "
-                         "dropped (default: the run's)")
-_PEER = typer.Option(False, "--peer", help="join as a Zenoh peer listening on --listen (mesh topology, started by "
-                     "the launcher) instead of a client of the hub")
-_BASE_DIR = typer.Option(None, "--base-dir", help="directory the scenario's relative FMU paths are resolved "
-                         "against (default: the scenario file's)")
-_PARENT_PID = typer.Option(None, "--parent-pid", hidden=True)
-_NICE = typer.Option(0, "--nice", hidden=True)
-_CONFIG_TIMEOUT = typer.Option(None, "--config-timeout", hidden=True)  # old name of --startup-timeout
-_NODE_STARTUP_TIMEOUT = typer.Option(
-    None, "--startup-timeout", help="[s] how long to keep trying to reach the scheduler, get the run configuration "
-    "and see the partner nodes (default 600; launched nodes get the scheduler's start-up time-out)")
-DEFAULT_NODE_STARTUP_S = 600.0
-# issue 9: the run secret (message integrity, docs/DISTRIBUTED.md); never on the command line itself
-_SECRET_FILE = typer.Option(None, "--secret-file", help="file holding the run secret (64 hex digits, mode 0600) "
-                            "that the scheduler wrote")
-_SECRET_ENV = typer.Option(None, "--secret-env", help="environment variable holding the run secret "
-                           "(default: COSIM_RUN_SECRET, which the launcher sets)")
+# the help texts of the options every node command shares; their flags, types and defaults are
+# cosim.runtime.node_main.SHARED_FLAGS (which a launched node's fast parser reads too)
+SHARED_HELP: dict[str, str] = {
+    "run_id": "the run id the scheduler printed",
+    "connect": "Zenoh endpoint of the run's scheduler, e.g. tcp/HOST:7447",
+    "listen": "Zenoh endpoint(s) this node listens on, e.g. tcp/127.0.0.1:7448 (with --peer)",
+    "user": "Zenoh user name (user/password authentication, with --password-env)",
+    "password_env": "name of the environment variable that holds the Zenoh password (never given on the command "
+                    "line)",
+    "tls_root_ca": "PEM file of the CA that signed the scheduler's TLS certificate (for tls/ endpoints)",
+    "tls_certificate": "PEM certificate of this node (mutual TLS)",
+    "tls_private_key": "PEM private key of --tls-certificate",
+    "lease_ms": "Zenoh session lease [ms]: a session silent this long is dropped (default: the run's)",
+    "peer": "join as a Zenoh peer listening on --listen (mesh topology, started by the launcher) instead of a "
+            "client of the hub",
+    "base_dir": "directory the scenario's relative FMU paths are resolved against (default: the scenario file's)",
+    "startup_timeout": "[s] how long to keep trying to reach the scheduler, get the run configuration and see the "
+                       "partner nodes (default 600; launched nodes get the scheduler's start-up time-out)",
+    # issue 9: the run secret (message integrity, docs/DISTRIBUTED.md); never on the command line itself
+    "secret_file": "file holding the run secret (64 hex digits, mode 0600) that the scheduler wrote",
+    "secret_env": "environment variable holding the run secret (default: COSIM_RUN_SECRET, which the launcher sets)",
+}
 
 
-def _secret(secret_file: str | None, secret_env: str | None) -> bytes | None:
-    """The run secret of a node (issue 9), or exit 2 naming what is missing."""
-    from cosim.runtime.integrity import SECRET_ENV, IntegrityError, enabled, read_secret_file, secret_from_env
-
-    if not enabled():  # COSIM_INTEGRITY=off: measurements only
-        return None
-    try:
-        if secret_file:
-            return read_secret_file(secret_file)
-        secret = secret_from_env(secret_env or SECRET_ENV)
-    except IntegrityError as exc:
-        typer.echo(f"cosim node: error: {exc}", err=True)
-        raise typer.Exit(2)
-    if secret is None:
-        typer.echo(f"cosim node: error: no run secret: give --secret-file FILE (the file the scheduler wrote) or "
-                   f"--secret-env VAR (environment variable {secret_env or SECRET_ENV} is not set)", err=True)
-        raise typer.Exit(2)
-    return secret
+def _option(f: Flag) -> Any:
+    return typer.Option(f.default, f.flag, help=SHARED_HELP.get(f.field), hidden=f.hidden)
 
 
-@dataclass
-class NodeArgs:
-    """The options every ``cosim node plant|controller|worker`` command shares (defined once, in
-    :data:`_SHARED`); each command gets them as one ``shared`` argument."""
-
-    run_id: str
-    connect: list[str]
-    listen: list[str] | None
-    user: str | None
-    password_env: str | None
-    tls_root_ca: str | None
-    tls_certificate: str | None
-    tls_private_key: str | None
-    lease_ms: int | None
-    peer: bool
-    base_dir: str | None
-    parent_pid: int | None
-    nice: int
-    secret_file: str | None
-    secret_env: str | None
-    config_timeout: float | None
-    startup_timeout: float | None
-
+_USER, _PASSWORD_ENV = (_option(f) for f in SHARED_FLAGS if f.field in ("user", "password_env"))
 
 #: NodeArgs field -> (type, typer option): the command-line definition of each shared option
-_SHARED: dict[str, tuple[Any, Any]] = {
-    "run_id": (str, _RUN_ID), "connect": (List[str], _CONNECT), "listen": (Optional[List[str]], _LISTEN),
-    "user": (Optional[str], _USER), "password_env": (Optional[str], _PASSWORD_ENV),
-    "tls_root_ca": (Optional[str], _TLS_ROOT_CA), "tls_certificate": (Optional[str], _TLS_CERT),
-    "tls_private_key": (Optional[str], _TLS_KEY), "lease_ms": (Optional[int], _LEASE_MS), "peer": (bool, _PEER),
-    "base_dir": (Optional[str], _BASE_DIR), "parent_pid": (Optional[int], _PARENT_PID), "nice": (int, _NICE),
-    "secret_file": (Optional[str], _SECRET_FILE), "secret_env": (Optional[str], _SECRET_ENV),
-    "config_timeout": (Optional[float], _CONFIG_TIMEOUT), "startup_timeout": (Optional[float], _NODE_STARTUP_TIMEOUT),
-}
+_SHARED: dict[str, tuple[Any, Any]] = {f.field: (f.annotation, _option(f)) for f in SHARED_FLAGS}
 
 
 def _node_command(func: Callable[..., None]) -> Callable[..., None]:
@@ -142,39 +88,8 @@ def _node_command(func: Callable[..., None]) -> Callable[..., None]:
     return command
 
 
-def _opts(a: NodeArgs):
-    from cosim.runtime.transport import network_options_from
-
-    password = None
-    if a.password_env:
-        password = os.environ.get(a.password_env)
-        if password is None:
-            typer.echo(f"cosim node: error: --password-env {a.password_env}: the variable is not set", err=True)
-            raise typer.Exit(2)
-    return network_options_from(mode="peer" if a.peer else "client", connect=a.connect, listen=a.listen, user=a.user,
-                                password=password, tls_root_ca=a.tls_root_ca, tls_certificate=a.tls_certificate,
-                                tls_private_key=a.tls_private_key, lease_ms=a.lease_ms,
-                                connect_timeout_s=(a.startup_timeout or a.config_timeout) or DEFAULT_NODE_STARTUP_S)
-
-
 def _run(name: str, a: NodeArgs, plants: list[str], controllers: list[str]) -> None:
-    from cosim.runtime.launch import die_with_parent
-    from cosim.runtime.host import run_host
-    from cosim.runtime.transport import TransportError
-
-    opts, secret = _opts(a), _secret(a.secret_file, a.secret_env)
-    config_timeout = a.startup_timeout or a.config_timeout
-    die_with_parent(a.parent_pid)
-    if a.nice:
-        os.nice(a.nice)
-    try:
-        code = run_host(name, a.run_id, opts, plants, controllers, base_dir=a.base_dir,
-                        config_timeout_s=config_timeout or DEFAULT_NODE_STARTUP_S, launched=a.parent_pid is not None,
-                        secret=secret)
-    except TransportError as exc:
-        typer.echo(f"cosim node: error: {exc}", err=True)
-        code = 1
-    raise typer.Exit(code)
+    raise typer.Exit(run_node(name, a, plants, controllers))
 
 
 @node_app.command()

@@ -26,7 +26,7 @@ from cosim.errors import OptionsError
 from cosim.runtime import integrity as I
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
-from cosim.runtime.launch import Launcher
+from cosim.runtime.launch import Launcher, process_age_s
 from cosim.runtime.nodeconfig import node_section
 from cosim.runtime.nodes import RunConfig
 from cosim.runtime import senders as S
@@ -55,6 +55,8 @@ class DistributedStats:
     overruns: int = 0
     scheduler_delay_max_s: float = 0.0  # the scheduler loop's worst scheduling delay
     first_step_s: float = 0.0  # from the call of run_distributed to the first GRANT
+    # from the start of this process (e.g. `cosim run`, interpreter included) to the first GRANT; nan if unknown
+    first_step_since_process_start_s: float = float("nan")
 
 
 class NodeDivergence(RunFailure, DivergenceError):
@@ -468,6 +470,9 @@ class _DistributedRun:
                           "listen": self.listen_eps, "keys": self.keys, "processes": [p[0] for p in self.procs],
                           "ready": dict(sched.ready)})
         self.stats.first_step_s = time.perf_counter() - self.t_call
+        age = process_age_s()
+        if age is not None:
+            self.stats.first_step_since_process_start_s = age
         wall = sched.run(o.progress, o.on_tick)
         self.status = "completed"
         sched.stop("completed")
@@ -574,7 +579,9 @@ class _DistributedRun:
                              "status": "completed", "hull_distance_final": repr(distance), "mode": "distributed",
                              "steps_per_s": repr(stats.steps_per_s), "step_latency_ms": lat,
                              "max_lateness_s": repr(stats.max_lateness_s), "overruns": str(stats.overruns),
-                             "processes": str(stats.processes)})
+                             "processes": str(stats.processes), "startup_s": repr(stats.startup_s),
+                             "first_step_s": repr(stats.first_step_s),
+                             "first_step_since_process_start_s": repr(stats.first_step_since_process_start_s)})
         elif isinstance(failure, RunTerminated):
             _, distance = _final(rec.last, s)
             agent = (failure.node or "").partition(" ")[2]

@@ -58,6 +58,25 @@ def die_with_parent(parent_pid: int | None) -> None:
         threading.Thread(target=watch_stdin, name="cosim-stdin-watchdog", daemon=True).start()
 
 
+#: the BLAS libraries' thread counts. cosim's matrices are tiny (n <= 10) and a run's processes share the CPUs;
+#: idle OpenBLAS threads alone cost ~0.1 s of CPU per process at start-up. Node processes get 1 (child_env),
+#: and so does the ``cosim`` command itself (cosim.cli, before numpy loads) unless the user set them.
+BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def process_age_s() -> float | None:
+    """Seconds since this process started (Linux ``/proc``, 10 ms resolution), else ``None``: the start-up a
+    user of ``cosim run`` waits through, interpreter start included."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+    return max(0.0, uptime - start_ticks / os.sysconf("SC_CLK_TCK"))
+
+
 def cosim_command() -> list[str]:
     """``[python, -m, cosim]``: the interpreter running now, the package of this checkout."""
     return [sys.executable, "-m", "cosim"]
@@ -70,8 +89,7 @@ def child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
     if root not in pp.split(os.pathsep):
         env["PYTHONPATH"] = root + (os.pathsep + pp if pp else "")
     env.setdefault("PYTHONUNBUFFERED", "1")
-    # one numpy thread per process: 17 processes on 2 cores
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    for var in BLAS_THREAD_VARS:  # one numpy thread per process: 17 processes on 2 cores
         env.setdefault(var, "1")
     if extra:
         env.update(extra)
@@ -190,4 +208,4 @@ class Launcher:
                     pass
 
 
-__all__ = ["Child", "Launcher", "child_env", "cosim_command", "die_with_parent"]
+__all__ = ["BLAS_THREAD_VARS", "Child", "Launcher", "child_env", "cosim_command", "die_with_parent", "process_age_s"]

@@ -72,3 +72,57 @@ def test_a_node_process_loads_no_scheduler_and_no_log_writer(tmp_path):
              # ~0.2 s of CPU each per process; the node's matrix exponential is controllers.expm
              "scipy", "scipy.linalg"}
     assert not heavy & loaded, sorted(heavy & loaded)
+
+
+def test_command_modules_name_every_command_of_their_module():
+    """cosim.cli loads only the module of the command being run: its table must match what each module adds."""
+    import typer
+    from typer.main import get_command
+
+    from cosim import cli
+
+    for module in set(cli.COMMAND_MODULES.values()):
+        app = typer.Typer(add_completion=False)
+        __import__(f"cosim.cli.{module}", fromlist=["register"]).register(app)
+        names = {c.name for c in app.registered_commands} | {g.name for g in app.registered_groups}
+        assert names == {k for k, v in cli.COMMAND_MODULES.items() if v == module}, module
+    assert set(cli.OWN_COMMANDS) | set(cli.COMMAND_MODULES) == set(get_command(cli.app).commands)
+
+
+SCHEDULER_CLI = r"""
+import json, sys
+sys.argv = ["cosim", "run", "--help"]
+import cosim.cli
+print(json.dumps(sorted(sys.modules)))
+"""
+
+# `python -m cosim ARGV` with the node's body replaced by a report of what the process has loaded by then
+LAUNCHED_NODE = r"""
+import json, runpy, sys
+import cosim.runtime.node_main as node_main
+node_main.run_node = lambda *args: print(json.dumps(sorted(sys.modules))) or 0
+sys.argv = ["cosim"] + ARGV
+runpy.run_module("cosim", run_name="__main__")
+"""
+
+
+def _loaded(code: str) -> set[str]:
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return set(json.loads(r.stdout.strip().splitlines()[-1]))
+
+
+def test_cosim_run_loads_no_analysis():
+    loaded = _loaded(SCHEDULER_CLI)
+    assert "cosim.cli" in loaded and not {"pandas", "cosim.analysis", "cosim.cli.analysis_cmd"} & loaded
+
+
+def test_a_launched_node_is_started_without_the_cli_framework():
+    """The launcher's command line (cosim.runtime.execution.node_args) goes to cosim.runtime.node_main."""
+    from cosim.runtime.execution import node_args
+    from cosim.runtime.transport import NetworkOptions
+
+    argv = ["node"] + node_args("plant 3", ["3"], [], "R1", NetworkOptions(mode="peer", connect=("tcp/127.0.0.1:1",),
+                                listen=("tcp/127.0.0.1:2",)), startup_timeout=5) + ["--parent-pid", "1"]
+    loaded = _loaded(LAUNCHED_NODE.replace("ARGV", repr(argv)))
+    assert "cosim.runtime.node_main" in loaded and not {"typer", "click", "cosim.cli"} & loaded
