@@ -106,17 +106,21 @@ def fmt_row(name: str, d: dict, inproc: dict | None) -> str:
             f"{d['startup_s']:>7.1f} {d['procs']:>5} {d['rss_mean']:>7.0f} {d['rss_max']:>7.0f} {ip}")
 
 
-def cli_to_first_step(path: Path, tmp: Path) -> float:
-    """Wall time of ``cosim run PATH --t-end 0.002`` (3 steps): interpreter start, design, 16 node
-    processes started and ready, the first steps, shutdown -- an upper bound of ``cosim run`` to
-    first step."""
+def cli_to_first_step(path: Path, tmp: Path) -> tuple[float, float]:
+    """``cosim run PATH --t-end 0.002`` (3 steps) as a user runs it: ``(first step, whole command)`` [s].
+    The first is the run's own figure (log summary ``first_step_since_process_start_s``: from the start of
+    the ``cosim`` process, interpreter included, to the first GRANT); the second adds shutdown and the summary."""
     import subprocess
 
+    from cosim.log import read_log
+
+    out = tmp / "first.mcap"
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "cosim", "run", str(path), "--t-end", "0.002", "--out",
-                    str(tmp / "first.mcap"), "--no-progress"], check=True, capture_output=True,
-                   env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=900)
-    return time.perf_counter() - t0
+    subprocess.run([sys.executable, "-m", "cosim", "run", str(path), "--t-end", "0.002", "--out", str(out),
+                    "--no-progress"], check=True, capture_output=True, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                   timeout=900)
+    whole = time.perf_counter() - t0
+    return float(read_log(out).summary["first_step_since_process_start_s"]), whole
 
 
 def main() -> None:
@@ -133,6 +137,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="short horizons (smoke test of the benchmark)")
     ap.add_argument("--hogs", type=int, default=0, help="also run the paper example with this many CPU hogs "
                     "beside it and print the slowdown (e.g. 4)")
+    ap.add_argument("--startup-repeats", type=int, default=3, help="runs of `cosim run` measured for start-up")
     a = ap.parse_args()
     if a.quick:
         a.t_end, a.scale_t_end, a.grouped_t_end = 2.0, 0.5, 0.3
@@ -151,7 +156,9 @@ def main() -> None:
     ip = run_inproc(s, tmp / "paper_inproc.mcap")
     d = run_one(s, tmp / "paper_dist.mcap", topology=a.topology, mesh_link=a.mesh_link)
     fl = run_floor(s, s.steps, link=a.mesh_link)
-    first_cli = cli_to_first_step(ROOT / "examples" / "paper_observer.toml", tmp)
+    cli = sorted(cli_to_first_step(ROOT / "examples" / "paper_observer.toml", tmp) for _ in range(a.startup_repeats))
+    first_cli, whole_cli = cli[len(cli) // 2]
+    firsts = ", ".join(f"{f:.1f}" for f, _ in cli)
     print(fmt_row(f"paper_observer 8 agents ({s.steps} st)", d, ip), flush=True)
     from cosim.analysis.compare import compare_logs
 
@@ -164,8 +171,10 @@ def main() -> None:
           f"{'met' if d['steps_per_s'] >= 1000 else 'not met'}", flush=True)
     print(f"  CPU per node-step: cosim {d['cpu_per_node_step_us']:.0f} us, floor {fl['cpu_per_node_step_us']:.0f} us",
           flush=True)
-    print(f"  start-up, 17 processes: run_distributed to first step {d['first_step_s']:.1f} s (nodes ready "
-          f"{d['startup_s']:.1f} s), `cosim run --t-end 0.002` in all {first_cli:.1f} s; floor ready "
+    print(f"  start-up, 17 processes: `cosim run` to first step, median of {len(cli)}: {first_cli:.1f} s "
+          f"({firsts}; target < 5 s; the command "
+          f"in all {whole_cli:.1f} s), run_distributed to first step {d['first_step_s']:.1f} s (nodes ready "
+          f"{d['startup_s']:.1f} s); floor ready "
           f"{fl['startup_s']:.1f} s; scheduler's worst scheduling delay {d['sched_delay_max_s'] * 1e3:.0f} ms",
           flush=True)
     if a.hogs:

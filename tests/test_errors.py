@@ -22,11 +22,11 @@ def _framework_error_classes() -> list[type]:
     from cosim.fmu import build as fbuild, info
     from cosim.live import server
     from cosim.log import reader, schema
-    from cosim.runtime import execution, host, integrity, protocol, scheduler, senders, transport
+    from cosim.runtime import execution, host, integrity, node_main, protocol, scheduler, senders, transport
     from cosim.study import spec
 
     return [scenario.ScenarioError, E.PlantError, E.PlantTerminated, replay.ReplayError, host.NodeFailure,
-            inprocess.DivergenceError, reader.LogError, schema.SchemaDecodeError, runstop.LogWriteError,
+            node_main.NodeUsageError, inprocess.DivergenceError, reader.LogError, schema.SchemaDecodeError, runstop.LogWriteError,
             paths.OutputPathError, protocol.ProtocolError, senders.SenderError, integrity.IntegrityError,
             transport.TransportError, execution.OptionsError, scheduler.RunFailure, scheduler.RunTerminated, fbuild.FMUBuildError,
             fbuild.CompilerNotFoundError, info.FMUReadError, info.ElementError, build.StepSizeError,

@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 
 DEFAULT_WINDOW = 128
 DEFAULT_ACK_EVERY = 32
+STOP_GRACE_S = 2.0  # how long the hub of a run with hand-started nodes waits for them to leave after STOP
 PASSWORD_ENV = "COSIM_ZENOH_PASSWORD"
 
 
@@ -549,6 +550,9 @@ class _DistributedRun:
             if write_error is not None and not runstop.is_write_error(self.failure):
                 self.failure = write_error
             if self.hub is not None:
+                if self.sched is not None and self.opts.external:
+                    # hand-started nodes: the hub stays until they have seen STOP (launched ones have exited)
+                    self.sched.wait_gone(STOP_GRACE_S)
                 self.hub.close()
             self.tmpdir.cleanup()
             _forget_secret(self.secret_path, self.made_secret)

@@ -18,6 +18,8 @@ import sys
 from dataclasses import dataclass
 from typing import Any, List, Optional, Union, get_args, get_origin
 
+from cosim.errors import CosimError
+
 DEFAULT_NODE_STARTUP_S = 600.0
 NODE_ROLES = ("plant", "controller", "worker")
 
@@ -138,7 +140,7 @@ def parse_launched(argv: list[str]) -> tuple[str, dict[str, Any], NodeArgs] | No
     return role, own, NodeArgs(**values)
 
 
-class NodeUsageError(Exception):
+class NodeUsageError(CosimError, ValueError):
     """A node command that cannot start as given (exit status 2)."""
 
 

@@ -550,5 +550,22 @@ class Scheduler:
         except Exception:  # noqa: BLE001 - the launcher ends the processes anyway
             pass
 
+    def wait_gone(self, timeout_s: float) -> bool:
+        """After :meth:`stop`: wait (bounded) until no node's liveliness token is left, i.e. every node has
+        seen STOP and closed its session. Closing the hub before that could drop a STOP still queued in the
+        transport, and a node started by hand would see the scheduler vanish instead of the end of the run
+        (PROTOCOL.md, section 6)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                left = bool(self.alive & self.node_set)
+            if not left:
+                return True
+            wait = deadline - time.monotonic()
+            if wait <= 0:
+                return False
+            self._wake.wait(min(wait, 0.05))
+            self._wake.clear()
+
 
 __all__ = ["AsapPacing", "RealtimePacing", "RunFailure", "RunTerminated", "Scheduler", "make_pacing"]
