@@ -3,9 +3,9 @@
 Every ``zenoh`` call of the distributed runtime goes through this module, so that
 
 * every session is configured the same way (see :class:`NetworkOptions` and :func:`session_config`):
-  explicit listen/connect endpoints, multicast scouting off, BLOCK congestion control, the
-  low-latency unicast transport with QoS off (it only takes effect when *both* ends set it, so
-  every cosim session sets it), a 2 s lease (a frozen peer's link is dropped after it), small
+  explicit listen/connect endpoints, multicast scouting off, BLOCK congestion control, Zenoh's
+  default (batching) unicast transport (``COSIM_ZENOH_LOWLATENCY=1``: the low-latency one with QoS
+  off, on every process: it only takes effect when *both* ends set it), the run's link lease, small
   ``ZENOH_RUNTIME`` thread pools, optional user/password authentication and TLS;
 * every failure raises :class:`TransportError` naming the node, the key expression and the call.
 
@@ -76,7 +76,8 @@ class NetworkOptions:
     tls_verify_name: bool = False
     lease_ms: int = DEFAULT_LEASE_MS
     connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS
-    lowlatency: bool = os.environ.get("COSIM_ZENOH_LOWLATENCY", "1") != "0"
+    # batching: fewer syscalls and wake-ups per message than the low-latency transport (DISTRIBUTED.md)
+    lowlatency: bool = os.environ.get("COSIM_ZENOH_LOWLATENCY", "0") == "1"
     extra: dict[str, Any] = field(default_factory=dict)  # raw "a/b/c": value config insertions
 
     def to_args(self) -> list[str]:

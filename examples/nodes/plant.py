@@ -52,8 +52,7 @@ def header(kind, count, step):
 conf = zenoh.Config()
 for k, v in {"mode": "client", "connect/endpoints": [args.connect], "scouting/multicast/enabled": False,
              "connect/timeout_ms": int(args.timeout * 1000), "connect/exit_on_failure": True,
-             "connect/retry": {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2.0},
-             "transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}.items():
+             "connect/retry": {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2.0}}.items():
     conf.insert_json5(k, json.dumps(v))
 z = zenoh.open(conf)
 BLOCK = dict(congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)

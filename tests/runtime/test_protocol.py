@@ -90,5 +90,8 @@ def test_session_config_is_locked_down():
 
     cfg = session_config(NetworkOptions(mode="client", connect=("tcp/127.0.0.1:7000",)))
     assert cfg["scouting/multicast/enabled"] is False
-    assert cfg["transport/unicast/lowlatency"] is True and cfg["transport/unicast/qos/enabled"] is False
+    # Zenoh's batching transport (its defaults), unless COSIM_ZENOH_LOWLATENCY=1 asks for the low-latency one
+    assert cfg["transport/unicast/lowlatency"] is False and cfg["transport/unicast/qos/enabled"] is True
+    low = session_config(NetworkOptions(mode="client", connect=("tcp/127.0.0.1:7000",), lowlatency=True))
+    assert low["transport/unicast/lowlatency"] is True and low["transport/unicast/qos/enabled"] is False
     assert cfg["connect/endpoints"] == ["tcp/127.0.0.1:7000"] and cfg["listen/endpoints"] == []
