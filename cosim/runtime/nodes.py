@@ -264,6 +264,7 @@ class ControllerNode(Node):
         # inbox[k] = [y or None, V (n_nbrs, dim), count of v received, seen flags]
         self.inbox: dict[int, list] = {}
         self.v_sent: dict[int, np.ndarray] = {}
+        self.v_values: dict[int, Any] = {}  # the law's own value behind v_sent[k] (early-exchange check)
         self.life.to(P.Phase.CONFIGURED)
         self.subscribe(self.keys.y(agent), self.on_y)
         self._slot_of = {}
@@ -284,7 +285,7 @@ class ControllerNode(Node):
         if self.life.phase == P.Phase.READY:
             self.life.to(P.Phase.STEPPING)
             if self.early and self.k == 0 and 0 not in self.v_sent:
-                self._send_v(0, np.array(self.law.exchanged(None), dtype=float))
+                self._send_v(0, self.law.exchanged(None))
 
     def _slot_for(self, key: str, k: int, sender: str) -> list:
         """A new inbox slot for step k (issue 9: only within the window; a past step is a second value)."""
@@ -297,8 +298,16 @@ class ControllerNode(Node):
             s = self.inbox[k] = [None, np.empty((self.n_nbrs, self.dim)), 0, 0]  # y, V, count, slot bits
         return s
 
-    def _send_v(self, k: int, v: np.ndarray) -> None:
-        self.v_sent[k] = v
+    def _early_refused(self) -> P.ProtocolError:
+        return P.ProtocolError(f"{self.name}: law {type(self.law.law).__name__}'s exchanged value depends on y(t_k); "
+                               "run without early exchange")
+
+    def _send_v(self, k: int, values: Any) -> None:
+        """Send the law's exchanged value of step k (kept as given, for the early-exchange check)."""
+        if values is None:  # asked before y(t_k) is known (early exchange), and the law needs it
+            raise self._early_refused()
+        self.v_values[k] = values
+        v = self.v_sent[k] = np.array(values, dtype=float)
         self.pub_v(k, v)
 
     def on_y(self, key: str, k: int, y: np.ndarray) -> None:
@@ -343,18 +352,19 @@ class ControllerNode(Node):
             y = s[0].tolist()  # the participants take Python floats, as in process
             if k not in self.v_sent:
                 t0 = self.busy_since = time.time()
-                self._send_v(k, np.array(law.exchanged(y), dtype=float))
+                self._send_v(k, law.exchanged(y))
             if s[2] < self.n_nbrs:
                 return
             t0 = self.busy_since = time.time()
             del self.inbox[k]
             v = self.v_sent.pop(k)
+            v_was = self.v_values.pop(k)
             if self.early:
+                # sent one step early: the value must not depend on y(t_k). The observer laws hand out the
+                # same (immutable) tuple until they advance, so this is an identity test on the hot path.
                 v_now = law.exchanged(y)
-                if not np.array_equal(np.asarray(v_now, dtype=float), v):
-                    raise P.ProtocolError(
-                        f"{self.name}: law {type(law.law).__name__}'s exchanged value depends on y(t_k); "
-                        "run without early exchange")
+                if v_now is not v_was and list(v_now) != list(v_was):
+                    raise self._early_refused()
             t = k * self.h_ns * 1e-9
             u = law.command(t, y, s[1].tolist())
             self.pub_u(k, np.array(u, dtype=float))
@@ -372,7 +382,7 @@ class ControllerNode(Node):
                 law.advance(self.h, y, u)
             self.k = k + 1
             if self.early and k < self.steps:
-                self._send_v(k + 1, np.array(law.exchanged(y), dtype=float))
+                self._send_v(k + 1, law.exchanged(y))
             self.finish_step(k, t0, rec)
             if k >= self.steps:
                 if self.life.phase == P.Phase.READY:  # every input came before this node's own GRANT

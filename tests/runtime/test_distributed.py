@@ -311,3 +311,22 @@ def test_divergence_raises_the_same_exception_type_as_in_process(tmp_path):
     assert isinstance(ei.value, RunFailure) and ei.value.node and ei.value.step is not None
     assert f"at step {ei.value.step} " in str(ref.value)  # the same step: the same values
     assert_no_leftovers(info["run_id"])
+
+
+def test_early_exchange_of_a_law_whose_value_depends_on_y_is_refused(tmp_path):
+    """early_exchange sends v_i(t_{k+1}) before y_i(t_{k+1}) is known: right for the observer laws only. Forced
+    on the static law (it exchanges y itself), the controller names the cause instead of logging wrong values."""
+    from cosim.runtime import RunFailure, run_distributed
+    from cosim.scenario import load_scenario
+
+    s = load_scenario(EXAMPLES / "paper_static.toml").with_overrides(t_end=0.05)
+    info: dict = {}
+    with pytest.raises(RunFailure, match=r"controller \S+.*exchanged value depends on y\(t_k\); run without early "
+                                         r"exchange") as ei:
+        run_distributed(s, out=tmp_path / "e.mcap", progress=False, group_size=16, early_exchange=True,
+                        on_started=lambda i: info.update(i))
+    assert ei.value.node and ei.value.node.startswith("controller ")
+    from cosim.log import read_log
+
+    assert read_log(tmp_path / "e.mcap").summary["status"] == "failed"  # the log written so far stays readable
+    assert_no_leftovers(info["run_id"])
