@@ -384,7 +384,10 @@ class _DistributedRun:
         env = {I.SECRET_ENV: I.encode_secret(self.secret)}
         if self.password:
             env[PASSWORD_ENV] = self.password
-        self.launcher = Launcher(Path(o.node_log_dir) if o.node_log_dir else Path(self.tmpdir.name) / "nodes", env=env)
+        self.launcher = Launcher(Path(o.node_log_dir) if o.node_log_dir else Path(self.tmpdir.name) / "nodes", env=env,
+                                 label=self.run_id)
+        if not o.external:
+            self.launcher.start()  # the fork server imports the node code while the hub opens
 
     # ---- the run
 
@@ -460,9 +463,9 @@ class _DistributedRun:
             heartbeat_timeout=tmo.heartbeat, stall_timeout=tmo.stall,
             child_check=None if o.external else self._child_check,
             probe=None if o.external else (lambda proc: launcher.state(proc.replace("-", " ", 1))), on_event=on_event)
+        t_start = time.perf_counter()
         if not o.external:
             self._launch()
-        t_start = time.perf_counter()
         sched.wait_ready(tmo.startup, o.progress)
         self.stats.startup_s = time.perf_counter() - t_start
         self.recorder.register()

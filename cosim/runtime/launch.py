@@ -1,16 +1,23 @@
 """Starting and stopping the node processes of a run.
 
 Each process is ``cosim node plant|controller|worker ...`` (``python -m cosim node ...``), so its
-command line names its role and agent(s). Children cannot outlive the parent: each one
+command line names its role and agent(s). How it starts (:func:`launch_method`, ``COSIM_LAUNCH``):
+
+* ``fork`` (default on Linux): forked from the run's fork server (:mod:`cosim.runtime.forkserver`),
+  which has imported the node code once; the child takes the same command line as its process title;
+* ``exec``: a new interpreter per node (``subprocess.Popen``).
+
+Either way, children cannot outlive the parent: each one
 
 * is started in its own process group (Ctrl-C in a terminal reaches only the scheduler, which then
   stops the run cleanly),
-* sets ``PR_SET_PDEATHSIG`` (SIGKILL when the launching process dies) -- see
-  :func:`die_with_parent`, called by ``cosim node`` when given ``--parent-pid``,
-* watches its stdin, a pipe from the parent: EOF (the parent is gone) ends it.
+* sets ``PR_SET_PDEATHSIG`` (SIGKILL when its parent dies: the launching process, or the fork server,
+  which has it to the launching process) -- see :func:`die_with_parent`, called by ``cosim node`` when
+  given ``--parent-pid`` (always the launching process),
+* watches its stdin, a pipe from the launching process: EOF (the parent is gone) ends it.
 
 :meth:`Launcher.shutdown` is bounded in time: SIGCONT (a stopped child cannot handle SIGTERM),
-SIGTERM, and SIGKILL after a grace period, then it reaps every child.
+SIGTERM, and SIGKILL after a grace period, then it reaps every child and ends the fork server.
 """
 
 from __future__ import annotations
@@ -24,22 +31,39 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 PR_SET_PDEATHSIG = 1
 
 
-def die_with_parent(parent_pid: int | None) -> None:
-    """In a child: get SIGKILL when the parent dies; exit now if it is already gone; and exit when
-    stdin (a pipe from the parent) reaches EOF."""
-    if parent_pid is None:
-        return
+def _parent_of(pid: int) -> int | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def die_with_parent_signal(parent_pid: int) -> None:
+    """In a child: get SIGKILL when its parent dies; exit now if the launching process ``parent_pid`` is
+    already gone. That process is the parent (exec launch) or the parent's parent (a node forked by the
+    run's fork server, which itself dies with the launching process)."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     except (OSError, AttributeError):  # pragma: no cover - not Linux
         pass
-    if os.getppid() != parent_pid:
+    ppid = os.getppid()
+    if ppid != parent_pid and _parent_of(ppid) != parent_pid:
         sys.exit(3)
+
+
+def die_with_parent(parent_pid: int | None) -> None:
+    """In a child: get SIGKILL when the parent dies; exit now if it is already gone; and exit when
+    stdin (a pipe from the launching process) reaches EOF."""
+    if parent_pid is None:
+        return
+    die_with_parent_signal(parent_pid)
 
     def watch_stdin() -> None:
         try:
@@ -99,31 +123,65 @@ def child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
 @dataclass
 class Child:
     name: str  # "plant 3", "controller 3", "worker 0"
-    proc: subprocess.Popen
+    proc: Any  # subprocess.Popen, or a ForkedProcess (pid, returncode, poll, wait)
     argv: list[str]
+
+
+LAUNCH_ENV = "COSIM_LAUNCH"  # "fork" (default on Linux): from cosim.runtime.forkserver; "exec": a new interpreter each
+
+
+def launch_method() -> str:
+    """How node processes start: ``fork`` from a per-run fork server (imports done once; Linux) or ``exec``."""
+    method = os.environ.get(LAUNCH_ENV, "fork" if sys.platform.startswith("linux") else "exec")
+    if method not in ("fork", "exec"):
+        from cosim.errors import OptionsError
+
+        raise OptionsError(f"{LAUNCH_ENV}={method!r}: use 'fork' or 'exec'")
+    return method
 
 
 class Launcher:
     """Spawns node processes and guarantees their end (bounded in count and time)."""
 
-    def __init__(self, log_dir: Path | None = None, env: dict[str, str] | None = None) -> None:
+    def __init__(self, log_dir: Path | None = None, env: dict[str, str] | None = None, label: str = "") -> None:
+        self.label = label  # names the fork server's process (the run id)
         self.children: list[Child] = []
         self.env = child_env(env)
         self.log_dir = log_dir
         self._lock = threading.Lock()
+        self.method = launch_method()
+        self._server = None
 
-    def spawn(self, name: str, args: list[str], prefix: list[str] | None = None) -> Child:
-        argv = (prefix or []) + cosim_command() + ["node"] + args + ["--parent-pid", str(os.getpid())]
-        stderr = subprocess.DEVNULL
-        if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-            stderr = open(self.log_dir / f"{name.replace(' ', '-')}.log", "wb")  # noqa: SIM115
-        proc = subprocess.Popen(
-            argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=stderr, env=self.env,
-            start_new_session=True, close_fds=True,
-        )
-        if stderr is not subprocess.DEVNULL:
-            stderr.close()
+    def _log_path(self, name: str) -> Path | None:
+        if self.log_dir is None:
+            return None
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        return self.log_dir / f"{name.replace(' ', '-')}.log"
+
+    def start(self) -> None:
+        """Start the fork server now (its imports overlap whatever the caller does next); no-op for exec."""
+        if self.method == "fork" and self._server is None:
+            from cosim.runtime.forkserver import ForkServerClient
+
+            self._server = ForkServerClient(self.env, self._log_path("forkserver"), self.label)
+
+    def spawn(self, name: str, args: list[str]) -> Child:
+        """Start node process ``name``: ``cosim node ARGS --parent-pid P`` (P: the process that starts it)."""
+        if self.method == "fork":
+            self.start()
+            node_argv = ["node"] + args + ["--parent-pid", str(os.getpid())]
+            proc: Any = self._server.spawn(node_argv, self._log_path(name))
+            argv = cosim_command() + node_argv
+        else:
+            argv = cosim_command() + ["node"] + args + ["--parent-pid", str(os.getpid())]
+            path = self._log_path(name)
+            stderr = open(path, "wb") if path is not None else subprocess.DEVNULL  # noqa: SIM115
+            proc = subprocess.Popen(
+                argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=stderr, env=self.env,
+                start_new_session=True, close_fds=True,
+            )
+            if stderr is not subprocess.DEVNULL:
+                stderr.close()
         child = Child(name, proc, argv)
         with self._lock:
             self.children.append(child)
@@ -206,6 +264,10 @@ class Launcher:
                         f.close()
                 except OSError:
                     pass
+        if self._server is not None:
+            self._server.close()
+            self._server = None
 
 
-__all__ = ["BLAS_THREAD_VARS", "Child", "Launcher", "child_env", "cosim_command", "die_with_parent", "process_age_s"]
+__all__ = ["BLAS_THREAD_VARS", "LAUNCH_ENV", "Child", "Launcher", "child_env", "cosim_command", "die_with_parent",
+           "die_with_parent_signal", "launch_method", "process_age_s"]

@@ -126,3 +126,21 @@ def test_a_launched_node_is_started_without_the_cli_framework():
                                 listen=("tcp/127.0.0.1:2",)), startup_timeout=5) + ["--parent-pid", "1"]
     loaded = _loaded(LAUNCHED_NODE.replace("ARGV", repr(argv)))
     assert "cosim.runtime.node_main" in loaded and not {"typer", "click", "cosim.cli"} & loaded
+
+
+FORK_SERVER_PRELOAD = r"""
+import importlib, json, sys
+from cosim.runtime.forkserver import PRELOAD
+for name in PRELOAD:
+    importlib.import_module(name)
+print(json.dumps(sorted(sys.modules)))
+"""
+
+
+def test_the_fork_server_preloads_no_scheduler_and_no_log_writer():
+    """What the fork server imports once is in every node it forks: the same lean set as an exec'd node."""
+    loaded = _loaded(FORK_SERVER_PRELOAD)
+    assert {"cosim.runtime.host", "cosim.scenario", "controllers.laws", "fmpy"} <= loaded
+    heavy = {"cosim.runtime.scheduler", "cosim.runtime.recorder", "cosim.runtime.execution", "cosim.log.writer",
+             "mcap", "cosim.inprocess", "cosim.analysis", "pandas", "cvxpy", "scipy", "typer"}
+    assert not heavy & loaded, sorted(heavy & loaded)
