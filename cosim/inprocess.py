@@ -130,6 +130,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
     # on the way there would only be noise
     errstate = np.errstate(over="ignore", invalid="ignore")
     errstate.__enter__()
+    stop = runstop.StopBetweenSteps().__enter__()  # Ctrl-C / SIGTERM end the run between steps
     try:
         if log is not None:
             log.__enter__()
@@ -161,6 +162,8 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
                 a.part.set_inputs, a.part.step, a.ctrl.advance) for a in agents]
         state_of = [a.part.state for a in agents]
         for k in range(steps + 1):
+            if stop.pending is not None:
+                stop.check()
             t_ns = k * h_ns
             t = t_ns * 1e-9
             for i, _, output_values, exchanged, _, _, _, _ in hot:
@@ -260,6 +263,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
             raise exc from None
         raise
     finally:
+        stop.__exit__(None, None, None)
         errstate.__exit__(None, None, None)
         for p in plants.values():
             p.close()

@@ -81,6 +81,50 @@ def handle_sigterm() -> None:
         signal.signal(signal.SIGTERM, _raise_terminated)
 
 
+class StopBetweenSteps:
+    """Ctrl-C and SIGTERM while a runner steps, honoured between steps.
+
+    Within the block (main thread only), the signal only records itself; the runner calls :meth:`check`
+    once per step, which raises ``KeyboardInterrupt`` (:class:`Terminated` for SIGTERM) there. An
+    exception raised at an arbitrary bytecode could land inside a log write and leave a half-written
+    record for the file's end to build on. A second signal raises at once (a step that never returns
+    can still be interrupted). Only signals that would raise anyway are taken over: the default SIGINT
+    handler, and SIGTERM after :func:`handle_sigterm`.
+    """
+
+    def __init__(self) -> None:
+        self.pending: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> "StopBetweenSteps":
+        if threading.current_thread() is threading.main_thread():
+            for sig, raising in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, _raise_terminated)):
+                old = signal.getsignal(sig)
+                if old is raising:
+                    self._old[sig] = old
+                    signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        if self.pending is not None:
+            raise self._exception(signum)
+        self.pending = signum
+
+    @staticmethod
+    def _exception(signum: int) -> KeyboardInterrupt:
+        return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    def check(self) -> None:
+        """Raise the stop requested since the last step, if any."""
+        if self.pending is not None:
+            raise self._exception(self.pending)
+
+
 def close_log(log: Any) -> LogWriteError | None:
     """Finish and close ``log`` (a :class:`~cosim.log.writer.RunLogWriter`); on a write error, make
     sure the file descriptor is closed anyway and return the error (the caller reports it)."""
@@ -99,5 +143,5 @@ def close_log(log: Any) -> LogWriteError | None:
         return LogWriteError(getattr(log, "path", None), exc)
 
 
-__all__ = ["LogWriteError", "Terminated", "WRITE_ERRNOS", "as_write_error", "close_log", "handle_sigterm", "interrupt_reason",
+__all__ = ["LogWriteError", "StopBetweenSteps", "Terminated", "WRITE_ERRNOS", "as_write_error", "close_log", "handle_sigterm", "interrupt_reason",
            "is_write_error", "sigterm_as_interrupt"]

@@ -231,3 +231,34 @@ def test_bad_run_option_is_a_named_error_not_a_traceback(tmp_path: Path, flag: s
               "--no-progress", flag, value)
     assert r.returncode == 1, r.stderr
     assert message in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_stop_signal_waits_for_the_step_boundary():
+    """runstop.StopBetweenSteps: Ctrl-C (and SIGTERM after handle_sigterm) only raise where the runner checks,
+    between steps -- never inside a log write; a second signal raises at once; the handlers come back."""
+    import os
+    import signal as sg
+
+    from cosim.runstop import StopBetweenSteps, Terminated, handle_sigterm
+
+    before_int, before_term = sg.getsignal(sg.SIGINT), sg.getsignal(sg.SIGTERM)
+    handle_sigterm()
+    try:
+        with StopBetweenSteps() as stop:
+            os.kill(os.getpid(), sg.SIGINT)
+            time.sleep(0.05)  # the handler has run: nothing raised yet
+            assert stop.pending == sg.SIGINT
+            with pytest.raises(KeyboardInterrupt):
+                stop.check()
+            with pytest.raises(KeyboardInterrupt):  # the second one does not wait
+                os.kill(os.getpid(), sg.SIGINT)
+                time.sleep(1.0)
+        with StopBetweenSteps() as stop:
+            os.kill(os.getpid(), sg.SIGTERM)
+            time.sleep(0.05)
+            with pytest.raises(Terminated):
+                stop.check()
+        assert sg.getsignal(sg.SIGINT) is sg.default_int_handler
+    finally:
+        sg.signal(sg.SIGINT, before_int)
+        sg.signal(sg.SIGTERM, before_term)

@@ -344,7 +344,8 @@ class _Reader:
             if op == Opcode.MESSAGE_INDEX:
                 if pending is not None:
                     (cid, rlen) = unpack("<HI", content, 0)
-                    entries = np.frombuffer(content, "<u8", count=(min(rlen, ln - 6)) // 8, offset=6)
+                    # whole (time, offset) pairs only: a damaged index is checked against the chunk later
+                    entries = np.frombuffer(content, "<u8", count=(min(rlen, ln - 6) // 16) * 2, offset=6)
                     pending[1][cid] = entries.reshape(-1, 2)
                 pos = end
                 continue
