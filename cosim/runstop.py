@@ -4,6 +4,9 @@
   ``KeyboardInterrupt``) in the main thread, so the runners' Ctrl-C path runs: every process and
   thread ended, the log finished with ``status = interrupted``, temporary folders removed; the CLI
   then exits 143 (128 + SIGTERM) with one line.
+* **Between steps**: while a runner steps (the in-process loop, the scheduler's loop),
+  :class:`StopBetweenSteps` holds Ctrl-C and SIGTERM until the loop checks, so the exception never
+  lands inside a log write.
 * **A full disk** (or another write error of the log) is a :class:`LogWriteError`
   (``cannot write LOG: No space left on device``): the runner stops, ends everything it started and
   closes what it can of the log; the file stays readable to its last complete chunk

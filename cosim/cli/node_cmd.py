@@ -20,7 +20,7 @@ from typing import Any, Callable, List, Optional
 
 import typer
 
-from cosim.runtime.node_main import SHARED_FLAGS, Flag, NodeArgs, run_node
+from cosim.runtime.node_main import SHARED_FLAGS, NodeArgs, run_node
 
 node_app = typer.Typer(help="Run one participant (plant, controller, worker, scheduler) of a distributed run.",
                        no_args_is_help=True, add_completion=False)
@@ -59,14 +59,12 @@ SHARED_HELP: dict[str, str] = {
 }
 
 
-def _option(f: Flag) -> Any:
-    return typer.Option(f.default, f.flag, help=SHARED_HELP.get(f.field), hidden=f.hidden)
-
-
-_USER, _PASSWORD_ENV = (_option(f) for f in SHARED_FLAGS if f.field in ("user", "password_env"))
+_OPTIONS = {f.field: typer.Option(f.default, f.flag, help=SHARED_HELP.get(f.field), hidden=f.hidden)
+            for f in SHARED_FLAGS}
+_USER, _PASSWORD_ENV = _OPTIONS["user"], _OPTIONS["password_env"]  # `cosim node scheduler` offers these too
 
 #: NodeArgs field -> (type, typer option): the command-line definition of each shared option
-_SHARED: dict[str, tuple[Any, Any]] = {f.field: (f.annotation, _option(f)) for f in SHARED_FLAGS}
+_SHARED: dict[str, tuple[Any, Any]] = {f.field: (f.annotation, _OPTIONS[f.field]) for f in SHARED_FLAGS}
 
 
 def _node_command(func: Callable[..., None]) -> Callable[..., None]:

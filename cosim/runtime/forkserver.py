@@ -42,7 +42,7 @@ from pathlib import Path
 PRELOAD = ("numpy", "zenoh", "fmpy", "cosim.runtime.node_main", "cosim.runtime.host", "cosim.runtime.nodes",
            "cosim.runtime.transport", "cosim.scenario", "cosim.build", "cosim.stepping", "cosim.manipulators",
            "controllers.laws", "controllers.design", "cosim.plants.factory", "cosim.plants.statespace",
-           "cosim.plants.measured", "cosim.plants.leader", "cosim.fmu.instance")
+           "cosim.plants.measured", "cosim.plants.leader", "cosim.fmu.instance", "setproctitle")
 
 
 def _report(obj: dict) -> None:
@@ -190,11 +190,11 @@ class ForkServerClient:
                     child._exited(msg["code"])
             else:
                 self._replies.put(msg)
-        self._replies.put({"error": "the fork server ended"})  # its children die with it (PDEATHSIG)
+        self._replies.put({"error": "the fork server ended"})
         with self._lock:
             orphans = [c for c in self._children.values() if c.returncode is None]
-        for c in orphans:
-            _reap_orphan(c)
+        for c in orphans:  # nobody reports their statuses now: they died with the server (PDEATHSIG, SIGKILL)
+            c._exited(-9)
 
     def _reply(self, what: str) -> dict:
         try:
@@ -241,11 +241,6 @@ class ForkServerClient:
             os.close(self._alive_w)
         except OSError:  # closed already
             pass
-
-
-def _reap_orphan(child: ForkedProcess) -> None:
-    """The server is gone, so nobody reports this child's status: it died with it (SIGKILL)."""
-    child._exited(-9)
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ import time
 from collections import deque
 from typing import Any, Callable
 
+from cosim import runstop
 from cosim.errors import CosimError, OptionsError
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
@@ -371,8 +372,11 @@ class Scheduler:
         self._run_progress = (-1, time.monotonic())
         t_regrant = time.monotonic()
         wake_at = time.monotonic()
+        stop = runstop.StopBetweenSteps().__enter__()  # Ctrl-C / SIGTERM between iterations, not mid-write
         try:
             while True:
+                if stop.pending is not None:
+                    stop.check()
                 now = time.monotonic()
                 self._note_delay(now, now - wake_at)
                 with self._lock:
@@ -408,6 +412,7 @@ class Scheduler:
             status = "interrupted"
             raise
         finally:
+            stop.__exit__(None, None, None)
             bar.close(status)
 
     def _note_delay(self, now: float, delay: float) -> None:
