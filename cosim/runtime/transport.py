@@ -520,6 +520,19 @@ class Publisher:
         except Exception as exc:  # noqa: BLE001
             raise TransportError(self._t.node, "Publisher.matching_status", self.key, exc) from exc
 
+    def on_matching(self, callback: Callable[[bool], None]) -> Any:
+        """``callback(matching)`` each time subscribers matching this key appear (True) or all go
+        (False); with ``remote_only`` only other sessions' subscribers count."""
+        def _cb(status: Any) -> None:
+            callback(bool(status.matching))
+
+        try:
+            lst = self._pub.declare_matching_listener(_cb)
+        except Exception as exc:  # noqa: BLE001
+            raise TransportError(self._t.node, "Publisher.declare_matching_listener", self.key, exc) from exc
+        self._t._entities.append(lst)
+        return lst
+
 
 def network_options_from(
     *,

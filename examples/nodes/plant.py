@@ -112,6 +112,8 @@ def on_u(sample):
     _, ver, kind, count, k = HDR.unpack_from(msg)
     u = np.frombuffer(msg, "<f8", count, HDR.size)
     with lock:
+        if ver == 1 and kind == DATA and k < st["k"]:  # a copy for an executed step: dropped (section 3a)
+            return
         if ver != 1 or kind != DATA or k != st["k"] or k > st["published"]:
             return fail(f"unexpected u message for step {k}")
         t0 = time.time()

@@ -1,51 +1,115 @@
-"""Verdicts that need the whole session: heartbeats, integrity (methods of the session)."""
+"""Verdicts that need the whole session: heartbeats (gaps and step field), integrity, subscriptions
+(methods of the session)."""
 
 from __future__ import annotations
 
 import statistics
 import time
+from itertools import pairwise
 
+from cosim.runtime import liveness as LV
+from cosim.runtime import protocol as P
 from cosim.runtime.conformance.rules import HEARTBEAT_PERIOD_S
 
 
 class Judges:
     """The end-of-session judgements (mixed into the session)."""
 
-    def _own_stall(self, t0: float, t1: float) -> float:
-        """The longest gap of the checker's own loop in [t0, t1]: a delay the machine, not the node, made."""
-        lt = [x for x in self.loop_times if t0 <= x <= t1]
-        return max((b - a for a, b in zip(lt, lt[1:])), default=t1 - t0)
+    def _node_heartbeats(self) -> tuple[str, list[tuple[float, int]], float]:
+        """READY's process name, its heartbeats (arrival time, step) up to the end of the session, and
+        that end (STOP, the scheduler's disappearance, or now)."""
+        proc = str((self.ready_info or {}).get("process", ""))
+        t_end = min(x for x in (self.t_stop, self.t_vanish, time.monotonic()) if x is not None)
+        return proc, [(t, s) for t, s in self.heartbeats.get(proc, []) if t <= t_end], t_end
+
+    def _heartbeats_after(self, t0: float) -> int:
+        proc = str((self.ready_info or {}).get("process", ""))
+        return sum(1 for t, _ in self.heartbeats.get(proc, []) if t > t0)
 
     def _judge_heartbeats(self) -> None:
+        """Heartbeats come every period from READY on. A gap is late by what remains after this machine's
+        own silence at that time (the delay meter's ticker, the checker's loop), as the scheduler's
+        failure detector judges a process against the others and its own scheduling delay."""
         rep, L = self.report, self.label
         if self.t_ready is None:
             return
-        proc = str((self.ready_info or {}).get("process", ""))
+        proc, hb, t_end = self._node_heartbeats()
         others = sorted(set(self.heartbeats) - {proc})
         if others:
             rep.fail("heartbeat", f"{L}HEARTBEAT on node/process/{others[0]}, but READY names process {proc!r}")
-        t_end = min(x for x in (self.t_stop, self.t_vanish, time.monotonic()) if x is not None)
-        hb = [(t, s) for t, s in self.heartbeats.get(proc, []) if t <= t_end]
         if not hb:
             rep.fail("heartbeat", f"{L}no HEARTBEAT on node/process/{proc} in {t_end - self.t_ready:.1f} s after READY")
             return
         times = [self.t_ready] + [t for t, _ in hb] + [t_end]
-        gaps = [(b - a - self._own_stall(a, b) if b - a > self.opts.heartbeat_late_s else b - a, a)
-                for a, b in zip(times, times[1:])]
-        late = [(g, a) for g, a in gaps if g > self.opts.heartbeat_late_s]
-        med = statistics.median([b - a for a, b in zip(times[1:-1], times[2:-1])] or [0.0])
+        late = []
+        for a, b in pairwise(times):
+            machine, own = self.delay.silence_over(a, b), self.delay.own_delay_over(a, b)
+            excess = LV.silence_excess(b - a, [machine], own)
+            if excess > self.opts.heartbeat_late_s:
+                late.append((excess, b - a, a, machine, own))
+        med = statistics.median([b - a for a, b in pairwise(times[1:-1])] or [0.0])
+        machine_med = self.delay.median_interval()
         if late:
-            g, a = max(late)
-            rep.fail("heartbeat", f"{L}no HEARTBEAT for {g:.2f} s (from {a - self.t_ready:.2f} s after READY; "
-                     f"period {HEARTBEAT_PERIOD_S:g} s, late beyond {self.opts.heartbeat_late_s:g} s)")
-        if med > 2.5 * HEARTBEAT_PERIOD_S:
-            rep.fail("heartbeat", f"{L}median HEARTBEAT interval {med:.2f} s (period {HEARTBEAT_PERIOD_S:g} s)")
+            excess, gap, a, machine, own = max(late)
+            rep.fail("heartbeat", f"{L}no HEARTBEAT for {gap:.2f} s (from {a - self.t_ready:.2f} s after READY): "
+                     f"{excess:.2f} s longer than this machine's own silence then (a {HEARTBEAT_PERIOD_S:g} s ticker "
+                     f"{machine:.2f} s, the checker's loop late by {own:.2f} s); late beyond "
+                     f"{self.opts.heartbeat_late_s:g} s")
+        if med > 2.5 * HEARTBEAT_PERIOD_S + max(0.0, machine_med - HEARTBEAT_PERIOD_S):
+            rep.fail("heartbeat", f"{L}median HEARTBEAT interval {med:.2f} s (period {HEARTBEAT_PERIOD_S:g} s; a "
+                     f"{HEARTBEAT_PERIOD_S:g} s ticker on this machine: median {machine_med:.2f} s)")
         steps = [s for _, s in hb]
-        if any(b < a for a, b in zip(steps, steps[1:])):
+        if any(b < a for a, b in pairwise(steps)):
             rep.fail("heartbeat", f"{L}HEARTBEAT step went back ({steps[:12]}...)")
-        if max(steps) > self.N + 1:
-            rep.fail("heartbeat", f"{L}HEARTBEAT step {max(steps)} beyond N + 1 = {self.N + 1}")
-        rep.ok("heartbeat", f"{L}{len(hb)} heartbeats, median interval {med * 1e3:.0f} ms")
+        rep.ok("heartbeat", f"{L}{len(hb)} heartbeats, median interval {med * 1e3:.0f} ms (a ticker on this "
+               f"machine: {machine_med * 1e3:.0f} ms)")
+
+    def _judge_heartbeat_steps(self) -> None:
+        """The heartbeat's step field tracks the node (section 4): the value before any step until the
+        first GRANT, never above the grant (N at most), and from the second heartbeat after the ACK of
+        step k on at least k (protocol 1 counts the next step: k + 1; the first heartbeat after an ACK
+        may have been sent before it)."""
+        rep, L = self.report, self.label
+        if self.t_ready is None:
+            return
+        _proc, hb, _t_end = self._node_heartbeats()
+        if not hb:
+            return
+        off = 1 if P.VERSION == 1 else 0  # protocol 1: the lowest next step; 2: the last completed step
+        word = "the node's lowest next step" if off else "the node's last completed step"
+        t_first = self.grants[0][0] if self.grants else float("inf")
+        before = [s for t, s in hb if t < t_first and s != off - 1]
+        if before:
+            rep.fail("heartbeat", f"{L}HEARTBEAT step {before[0]} before the first GRANT (expected {off - 1}: "
+                     f"the step field is {word})")
+        for t, s in hb:
+            granted = max((k for tg, k in self.grants if tg <= t), default=-1)
+            if s - off > min(granted, self.N):
+                rep.fail("heartbeat", f"{L}HEARTBEAT step {s} while the grant was {granted} (the step field is "
+                         f"{word}; N = {self.N})")
+                break
+        judged = 0
+        for t_ack, k in self.acks:
+            after = [(t, s) for t, s in hb if t > t_ack]
+            if len(after) < 2:
+                continue
+            judged += 1
+            t, s = after[1]
+            if s - off < k:
+                rep.fail("heartbeat", f"{L}HEARTBEAT step {s} {t - t_ack:.2f} s after the ACK of step {k} (the "
+                         f"step field must be {word}: at least {k + off} then)")
+                return
+        note = (f"the step field followed the node's ACKs ({judged} checked)" if judged
+                else "too few heartbeats after each ACK to judge the step field")
+        rep.ok("heartbeat", f"{L}{note}")
+
+    def _judge_subscriptions(self) -> None:
+        """Rule ``subscriptions``: Zenoh's matching status against READY (:mod:`.matching`)."""
+        if self.ready_info is None:
+            return
+        subs = self.ready_info.get("subscriptions")
+        subs = [x for x in subs if isinstance(x, str)] if isinstance(subs, list) else []
+        self.sub_probe.judge(self.report, self.label, self.role, subs, self._need_keys())
 
     def _judge_integrity(self) -> None:
         if self.integrity is None:

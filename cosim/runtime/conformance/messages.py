@@ -22,6 +22,7 @@ class MessageChecks:
             rep.fail("grant", f"{L}{sig}(t_{step}) on {key} before the first GRANT")
         elif step > limit:
             rep.fail("grant", f"{L}{sig}(t_{step}) beyond the granted step {self.granted}")
+            self.inject.blame(t, f"it sent {sig}(t_{step}) beyond the granted step {self.granted}")
         last = self.last_step.get(key, -1)
         first = self.sent_values.setdefault(key, {})
         if step in first:  # re-sent after a pause (recovery from lapsed links): must be the same value
@@ -46,7 +47,9 @@ class MessageChecks:
             return
         self._compare(sig, step, values, ref)
         if self.role == "plant" and sig == "y" and step <= self.N:
-            self.pubs[self.keys.u(self.agent)].put(P.encode_data(step, self.ref.u[self.agent][step]))
+            ku = self.keys.u(self.agent)
+            self.inject.before_input(ku, "u", step, self.ref.u, self.agent, self.pubs[ku])
+            self.pubs[ku].put(P.encode_data(step, self.ref.u[self.agent][step]))
         elif self.role == "controller" and sig == "u":
             self.u_seen = max(self.u_seen, step)
             self._feed_controller()
@@ -62,18 +65,21 @@ class MessageChecks:
         else:
             self.report.fail("values", f"{self.label}{sig}(t_{step}) = {np.array2string(got, precision=12)}, "
                              f"reference {np.array2string(want, precision=12)}")
+            self.inject.blame(self.t_msg, f"its {sig}(t_{step}) differs from the reference")
 
     def _feed_controller(self) -> None:
         """Partners of a controller under test: plant i publishes y(t_k) once k is granted and u(t_{k-1})
         arrived; every in-neighbour j publishes v_j(t_k) once k is granted."""
         a, k = self.agent, self.keys
-        while self.y_next <= min(self.granted, self.N) and self.y_next <= self.u_seen + 1:
-            self.pubs[k.y(a)].put(P.encode_data(self.y_next, self.ref.y[a][self.y_next]))
-            self.y_next += 1
         while self.v_next <= min(self.granted, self.N):
             for j in self.nb_in:
+                self.inject.before_input(k.v(j), "v", self.v_next, self.ref.v, j, self.pubs[k.v(j)])
                 self.pubs[k.v(j)].put(P.encode_data(self.v_next, self.ref.v[j][self.v_next]))
             self.v_next += 1
+        while self.y_next <= min(self.granted, self.N) and self.y_next <= self.u_seen + 1:
+            self.inject.before_input(k.y(a), "y", self.y_next, self.ref.y, a, self.pubs[k.y(a)])
+            self.pubs[k.y(a)].put(P.encode_data(self.y_next, self.ref.y[a][self.y_next]))
+            self.y_next += 1
 
     def _layout(self) -> list[tuple[str, int]]:
         if self.role == "plant":
@@ -126,13 +132,15 @@ class MessageChecks:
         self._check_discipline(info.get("subscriptions") or [], info.get("publications") or [])
         rep.ok("ready", f"{L}READY {json.dumps({k: info.get(k) for k in ('role', 'agent', 'records', 'process')})}")
 
+    def _need_keys(self) -> list[str]:
+        """The DATA keys the node must hear (section 2, information discipline)."""
+        k, a = self.keys, self.agent
+        return [k.u(a)] if self.role == "plant" else [k.y(a)] + [k.v(j) for j in self.nb_in]
+
     def _check_discipline(self, subs: list[str], pubs: list[str]) -> None:
         k, a, rep, L = self.keys, self.agent, self.report, self.label
-        if self.role == "plant":
-            need, allowed_pub = [k.u(a)], {k.y(a), k.x(a)}
-        else:
-            need = [k.y(a)] + [k.v(j) for j in self.nb_in]
-            allowed_pub = {k.u(a), k.v(a)}
+        need = self._need_keys()
+        allowed_pub = {k.y(a), k.x(a)} if self.role == "plant" else {k.u(a), k.v(a)}
         for key in need:
             if key not in subs:
                 rep.fail("ready", f"{L}subscriptions lack {key}")
@@ -219,6 +227,7 @@ class MessageChecks:
             rep.ok("fail", f"{L}FAIL at step {step}: {text[:120]!r}")
         if self.t_stop is None and self.t_vanish is None:
             rep.fail("values" if "step" in text else "fail", f"{L}the node failed during the run: {text[:200]!r}")
+            self.inject.blame(self.t_msg, f"it failed: {text[:160]!r}")
 
 
 __all__ = ["MessageChecks"]

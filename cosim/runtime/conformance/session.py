@@ -19,7 +19,10 @@ from typing import Any
 import numpy as np
 
 from cosim.runtime import protocol as P
+from cosim.runtime.conformance.delay import DelayMeter
+from cosim.runtime.conformance.inject import Injector
 from cosim.runtime.conformance.judges import Judges
+from cosim.runtime.conformance.matching import SubscriptionProbe
 from cosim.runtime.conformance.messages import MessageChecks
 from cosim.runtime.conformance.options import CheckOptions
 from cosim.runtime.conformance.reference import Reference
@@ -93,7 +96,6 @@ class Session(MessageChecks, Judges):
         self.t_config = None
         self.t_start = time.monotonic()
         self.wall_start = time.time()
-        self.loop_times: list[float] = []
         # the node under test's keys and state
         self.node_key = self.keys.node(role, agent)
         self.node_token = self.keys.alive(role, agent)
@@ -119,6 +121,12 @@ class Session(MessageChecks, Judges):
         self.y_next = 0
         self.u_seen = -1
         self.v_next = 0
+        self.grants: list[tuple[float, int]] = []  # (time, step) of every GRANT sent
+        self.t_msg = 0.0  # arrival time of the message being handled
+        self.delay = DelayMeter(HEARTBEAT_PERIOD_S)  # the machine's scheduling delay (heartbeat lateness)
+        # the receiving side: the input key whose replays and stale copies are sent
+        self.primary_input = self.keys.u(agent) if role == "plant" else self.keys.y(agent)
+        self.inject = Injector(self)
 
     # ---------------------------------------------------------------- zenoh side (callbacks only queue)
     def _open(self) -> None:
@@ -144,6 +152,9 @@ class Session(MessageChecks, Judges):
         for role, ag in partners:
             self._token(k.alive(role, ag))
         self.nb_in = list(self.ref.neighbors[a])
+        probes = dict(self.pubs)
+        probes.update({k.grant: self.pub_grant, k.stop: self.pub_stop})
+        self.sub_probe = SubscriptionProbe(self.t, k, list(self.s.agent_names), probes)
         _wait_accepting(self.endpoint, 30.0)
 
     def _token(self, key: str):
@@ -190,6 +201,7 @@ class Session(MessageChecks, Judges):
         rep, L = self.report, self.label
         self._payload = self._config_payload()
         self._open()
+        self.delay.start()
         try:
             self._start_node()
             if not self._pump(lambda: (self.ready_info is not None and self.node_token in self.tok_seen)
@@ -209,6 +221,7 @@ class Session(MessageChecks, Judges):
                 rep.fail("ack", f"{L}no ACK for step {hold} within {self.opts.progress_timeout_s:g} s of GRANT {hold} "
                          f"(ACK when (k + 1) % ack_every == 0 or k = N; ack_every = {self.A})" + self._progress_note())
                 return
+            self.inject.forged_grant()
             self._pump(lambda: False, self.opts.hold_s)  # grant held: nothing beyond step `hold` may come
             rep.ok("grant", f"{L}held at GRANT {hold} for {self.opts.hold_s:g} s")
             if self.end == "vanish":
@@ -219,12 +232,15 @@ class Session(MessageChecks, Judges):
                 if target > self.granted:
                     self._grant(target)
                 before = self.acked
-                if not self._pump(lambda: self.acked > before, self.opts.progress_timeout_s):
+                if not self._pump(lambda before=before: self.acked > before, self.opts.progress_timeout_s):
                     nxt = self._next_ack(before)
                     rep.fail("ack", f"{L}no ACK for step {nxt} within {self.opts.progress_timeout_s:g} s "
                              f"(granted {self.granted}; ACK when (k + 1) % ack_every == 0 or k = N)" + self._progress_note())
                     return
             self._pump(lambda: False, 0.2)
+            # the heartbeat step after the last ACK is judged: two heartbeats (a hang guard bounds the wait)
+            t_last = self.acks[-1][0] if self.acks else 0.0
+            self._pump(lambda: self._heartbeats_after(t_last) >= 2, self.opts.progress_timeout_s)
             self._stop()
         finally:
             self._finish()
@@ -233,9 +249,10 @@ class Session(MessageChecks, Judges):
         """Handle events until ``until()`` or ``timeout_s`` (a bound, never a figure that is judged)."""
         deadline = time.monotonic() + timeout_s
         ev = self.events
+        wake_at = time.monotonic()
         while True:
             now = time.monotonic()
-            self.loop_times.append(now)
+            self.delay.note_loop(now, now - wake_at)
             while ev:
                 self._handle(*ev.popleft())
             if until():
@@ -249,7 +266,9 @@ class Session(MessageChecks, Judges):
                 self.report.fail("connect" if self.ready_info is None else "stop",
                                  f"{self.label}the node exited with status {self.proc.returncode} before the end "
                                  f"of the run" + self._stderr_tail())
+                self.inject.blame(now, f"it exited with status {self.proc.returncode}")
                 return False
+            wake_at = time.monotonic() + 0.002
             time.sleep(0.002)
 
     def _drain_briefly(self) -> None:
@@ -261,6 +280,7 @@ class Session(MessageChecks, Judges):
 
     def _grant(self, k: int) -> None:
         self.granted = k
+        self.grants.append((time.monotonic(), k))
         self.pub_grant.put(P.encode_control(P.Kind.GRANT, k))
         if self.role == "controller":
             self._feed_controller()
@@ -316,8 +336,8 @@ class Session(MessageChecks, Judges):
         if cmd is None:
             if self.opts.announce is not None:
                 lines = [f"run id: {self.run_id}", f"listening on: {self.endpoint}",
-                         f"start {self.role} {self.agent} now (within {self.opts.startup_timeout_s:g} s), e.g. "
-                         f"cosim node {self.role} --agent {self.agent} --run-id {self.run_id} --connect {self.endpoint}"]
+                         (f"start {self.role} {self.agent} now (within {self.opts.startup_timeout_s:g} s), e.g. "
+                          f"cosim node {self.role} --agent {self.agent} --run-id {self.run_id} --connect {self.endpoint}")]
                 if secret_file:
                     lines.insert(2, f"run secret file: {secret_file}")
                     lines[-1] += f" --secret-file {secret_file}"
@@ -372,8 +392,12 @@ class Session(MessageChecks, Judges):
                     self.proc.wait(2.0)
                 except (OSError, subprocess.TimeoutExpired):
                     pass
+        self.delay.stop()
         self._judge_heartbeats()
+        self._judge_heartbeat_steps()
         self._judge_integrity()
+        self._judge_subscriptions()
+        self.inject.judge()
         proc = (self.ready_info or {}).get("process")
         if isinstance(proc, str) and proc:
             if self.keys.alive("process", proc) not in self.tok_seen:
@@ -420,6 +444,7 @@ class Session(MessageChecks, Judges):
 
     def _on_message(self, t: float, key: str, buf: bytes) -> None:
         rep, L, k = self.report, self.label, self.keys
+        self.t_msg = t
         try:
             kind, count, step = P.decode_header(buf)
         except P.ProtocolError as exc:
