@@ -17,3 +17,17 @@ def project_node_cmd(role: str, agent: str) -> str:
 def example_plant_cmd(agent: str, fault: str | None = None) -> str:
     script = f"{HERE / 'broken_plant.py'} {fault}" if fault else str(EXAMPLES / "nodes" / "plant.py")
     return f"{sys.executable} {script} --agent {agent} --run-id {{run_id}} --connect {{endpoint}}"
+
+
+def patched_example(tmp_dir: Path, node: str, old: str, new: str) -> Path:
+    """A copy of ``examples/nodes/<node>.py`` in ``tmp_dir`` with one text substitution (a deliberate
+    fault); the replaced text must occur exactly once, so the fault is really made."""
+    src = (EXAMPLES / "nodes" / f"{node}.py").read_text()
+    assert src.count(old) == 1, f"examples/nodes/{node}.py: the text to replace is not there once: {old!r}"
+    out = Path(tmp_dir) / f"{node}_broken.py"
+    out.write_text(src.replace(old, new))
+    return out
+
+
+def script_cmd(script: Path, agent: str) -> str:
+    return f"{sys.executable} {script} --agent {agent} --run-id {{run_id}} --connect {{endpoint}}"

@@ -103,8 +103,8 @@ class Injector:
         if what is None or self.blamed:
             return
         self.blamed = True
-        self.sess.report.fail("receive", f"{self.sess.label}after {what}, {effect}: the node acted on a message it "
-                              f"must drop")
+        self.sess.report.fail("receive", f"{self.sess.label}after {what}, {effect} (a message to drop must change "
+                              f"nothing)")
 
     def judge(self) -> None:
         s = self.sess

@@ -19,7 +19,7 @@ class Judges:
         """READY's process name, its heartbeats (arrival time, step) up to the end of the session, and
         that end (STOP, the scheduler's disappearance, or now)."""
         proc = str((self.ready_info or {}).get("process", ""))
-        t_end = min(x for x in (self.t_stop, self.t_vanish, time.monotonic()) if x is not None)
+        t_end = min(x for x in (self.t_stop, self.t_vanish, self.t_exit, time.monotonic()) if x is not None)
         return proc, [(t, s) for t, s in self.heartbeats.get(proc, []) if t <= t_end], t_end
 
     def _heartbeats_after(self, t0: float) -> int:

@@ -107,6 +107,7 @@ class Session(MessageChecks, Judges):
         self.granted = -1
         self.t_stop: float | None = None
         self.t_vanish: float | None = None
+        self.t_exit: float | None = None  # when the node's process was seen to have exited during the run
         self.last_step: dict[str, int] = {}
         self.sent_values: dict[str, dict[int, np.ndarray]] = {}
         self.resent: dict[str, int] = {}
@@ -260,6 +261,7 @@ class Session(MessageChecks, Judges):
             if now > deadline:
                 return False
             if self.proc is not None and self.proc.poll() is not None and self.t_stop is None and self.t_vanish is None:
+                self.t_exit = self.t_exit or now
                 self._drain_briefly()
                 if until():
                     return True
