@@ -29,9 +29,9 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 def per_message() -> None:
     from cosim.runtime import protocol as P
-    from cosim.runtime.integrity import Integrity, new_secret
+    from cosim.runtime.integrity import Integrity, new_secret, new_session
 
-    integ = Integrity(new_secret(), "cosim/bench-0123456789")
+    integ = Integrity(new_secret(), "cosim/bench-0123456789", new_session())
     key = "cosim/bench-0123456789/agent/1/y"
     msgs = {"DATA (2 floats)": P.encode_data(7, np.array([1.0, 2.0])),
             "ACK (32 steps, 1 record)": P.encode_ack(31, np.zeros((32, 2)), np.array([30]), np.ones((1, 5)))}

@@ -215,7 +215,7 @@ def _integrity_for(root: str):
     if not I.enabled():
         return None, None
     secret = I.new_secret()
-    return secret, I.Integrity(secret, root)
+    return secret, I.Integrity(secret, root, I.new_session())
 
 
 def _wait_accepting(endpoint: str, timeout_s: float) -> None:
@@ -295,6 +295,7 @@ class Session:
         self.acked = -1
         self.acks: list[tuple[float, int]] = []
         self.heartbeats: dict[str, list[tuple[float, int]]] = {}
+        self.hb_seq: dict[str, int] = {}  # protocol 2: the last heartbeat seq per process
         self.fails: list[tuple[str, int, str]] = []
         self.err: dict[str, float] = {}
         self.proc: subprocess.Popen | None = None
@@ -307,7 +308,8 @@ class Session:
     # ---------------------------------------------------------------- zenoh side (callbacks only queue)
     def _open(self) -> None:
         k = self.keys
-        self.t.queryable(k.config, self._on_query)
+        self.t.queryable(k.config, self._on_query, on_unchallenged=lambda key: self.events.append(
+            (time.monotonic(), "unchallenged", key, None)))
         self.t.subscribe(k.all, lambda key, buf: self.events.append((time.monotonic(), "msg", key, buf)))
         self.t.watch_liveliness(k.alive_all, lambda key, alive: self.events.append((time.monotonic(), "alive", key, alive)))
         self.pub_grant = self.t.publisher(k.grant, remote_only=True)
@@ -362,7 +364,8 @@ class Session:
                         early_exchange=self.early, publish_state=False,
                         node=node_section(s, self.ref.graph, steps=self.N, h_ns=self.h_ns, every=self.every,
                                           window=self.W, ack_every=self.A, early_exchange=self.early),
-                        liveness=liveness)
+                        liveness=liveness,
+                        session=self.integrity.session.hex() if self.integrity is not None else "")
         return P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
 
     def _on_query(self, _key: str) -> bytes:
@@ -585,6 +588,11 @@ class Session:
             if self.t_config is None:
                 self.t_config = t
             return
+        if what == "unchallenged":  # protocol 2: a CONFIG request without the 16-byte challenge
+            self.config_queries += 1
+            self.report.fail("header", f"{self.label}a CONFIG request on {key} without the 16-byte challenge "
+                             f"(speaks protocol 1, this run protocol {P.VERSION}: section 3a)")
+            return
         if what == "reject":  # a message failed the integrity check (counted; judged at the end)
             if key == self.node_key and self.ready_info is None:
                 self.unreadable_ready = True
@@ -616,8 +624,8 @@ class Session:
             return
         kind = P.Kind(kind)
         size = len(buf) - P.HEADER_SIZE
-        want = 8 * count if kind == P.Kind.DATA else (8 if kind == P.Kind.HEARTBEAT else count)
-        if size != want or (kind == P.Kind.HEARTBEAT and count != 1):
+        want = 8 * count if kind == P.Kind.DATA else (16 if kind == P.Kind.HEARTBEAT else count)
+        if size != want or (kind == P.Kind.HEARTBEAT and count != P.HEARTBEAT_COUNT):
             rep.fail("header", f"{L}{key}: {kind.name} with count {count} and {size} payload bytes")
             return
         rep.ok("header")
@@ -643,7 +651,12 @@ class Session:
         elif key.startswith(k.root + "/node/process/"):
             proc = key.rsplit("/", 1)[1]
             if kind == P.Kind.HEARTBEAT:
-                hb_step, busy = P.decode_heartbeat(buf)
+                hb_step, busy, seq = P.decode_heartbeat(buf)
+                last_seq = self.hb_seq.get(proc, 0)
+                if seq <= last_seq:
+                    rep.fail("heartbeat", f"{L}{key}: seq {seq} after {last_seq} (strictly increasing from 1)")
+                    return
+                self.hb_seq[proc] = seq
                 self.heartbeats.setdefault(proc, []).append((t, hb_step))
                 if not (busy >= 0 and np.isfinite(busy)):
                     rep.fail("heartbeat", f"{L}{key}: busy seconds {busy!r} (must be >= 0)")
@@ -894,8 +907,10 @@ class Session:
         steps = [s for _, s in hb]
         if any(b < a for a, b in zip(steps, steps[1:])):
             rep.fail("heartbeat", f"{L}HEARTBEAT step went back ({steps[:12]}...)")
-        if max(steps) > self.N + 1:
-            rep.fail("heartbeat", f"{L}HEARTBEAT step {max(steps)} beyond N + 1 = {self.N + 1}")
+        if max(steps) > self.N:
+            rep.fail("heartbeat", f"{L}HEARTBEAT step {max(steps)} beyond N = {self.N} (the last completed step)")
+        if min(steps) < -1:
+            rep.fail("heartbeat", f"{L}HEARTBEAT step {min(steps)} below -1 (the last completed step)")
         rep.ok("heartbeat", f"{L}{len(hb)} heartbeats, median interval {med * 1e3:.0f} ms")
 
     def _judge_integrity(self) -> None:

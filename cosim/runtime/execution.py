@@ -339,7 +339,8 @@ class _DistributedRun:
                         publish_state=self.opts.publish_state, node=node_section(s, self.graph, **flow),
                         liveness={"heartbeat_period_s": 0.1, "heartbeat_timeout_s": tmo.heartbeat,
                                   "lease_ms": self.lease_ms, "step_timeout_s": tmo.step,
-                                  "stall_timeout_s": tmo.stall, "startup_timeout_s": tmo.startup}, **flow)
+                                  "stall_timeout_s": tmo.stall, "startup_timeout_s": tmo.startup},
+                        session=self.session.hex(), **flow)
         return P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
 
     def _open_log(self):
@@ -372,6 +373,9 @@ class _DistributedRun:
             self._network()
             # issue 9: the run secret (fresh per run; a file for hand-started nodes) and no password in CONFIG
             self.secret, self.secret_path, self.made_secret = _run_secret(o.external, o.secret_file, self.run_id)
+            # protocol 2: a fresh nonce at every start, bound into every tag (a reused id and secret
+            # do not let a previous run's messages in)
+            self.session = I.new_session()
             self.config_payload = self._config_payload()
             self.log = self._open_log()
         except BaseException:
@@ -444,7 +448,7 @@ class _DistributedRun:
 
             self.warnings += assumption1_warnings(self.s)
         self.hub = Transport("scheduler", self.hub_opts,
-                             integrity=I.Integrity(self.secret, self.keys.root) if I.enabled() else None)
+                             integrity=I.Integrity(self.secret, self.keys.root, self.session) if I.enabled() else None)
         self.hub.token(self.keys.alive("scheduler", "0"))
         # say "listening" only once a connection is accepted (zenoh may bind after open() returns)
         wait_accepting(self.listen_eps, timeout_s=min(30.0, self.tmo.startup))

@@ -233,21 +233,45 @@ class Host:
         # from now on a vanished scheduler ends a hand-started node (see _on_scheduler)
         self.transport.watch_liveliness(self.keys.alive("scheduler", "0"), self._on_scheduler)
         deadline = time.monotonic() + timeout_s
-        text = None
+        text, told = None, False
         while text is None:
             if self.stop_event.is_set():
                 raise NodeFailure(str(self.error or f"{self.name}: stopped while waiting for the configuration"))
             text = self.transport.get(self.keys.config, timeout_s=min(2.0, max(0.1, deadline - time.monotonic())))
             if text is None:
+                refused = self._config_refused()
+                if refused is not None and not told:
+                    # another protocol or a wrong secret file, most likely: said now, not after the time-out
+                    # (still waiting: a stranger's forged reply must not end a node)
+                    told = True
+                    sys.stderr.write(f"cosim node: {refused}; still waiting\n")
                 if time.monotonic() >= deadline:
+                    if refused is not None:
+                        raise refused
+                    said = f"; the scheduler said: {self.transport.last_error}" if self.transport.last_error else ""
                     raise NodeFailure(f"{self.name}: no run configuration on {self.keys.config} within "
-                                      f"{timeout_s:g} s (is the scheduler of run {self.keys.run_id} up?)")
+                                      f"{timeout_s:g} s (is the scheduler of run {self.keys.run_id} up?){said}")
                 time.sleep(0.05)
         kind, _, body = P.decode_text(text)
         if kind != P.Kind.CONFIG:
             raise P.ProtocolError(f"{self.name}: bad configuration message kind {kind}")
         self.cfg = RunConfig.from_json(body)
+        if self.integrity is not None:  # protocol 2: every later tag is bound to this start's nonce
+            self.integrity.start_session(I.decode_session(self.cfg.session, self.keys.config))
         return self.cfg
+
+    def _config_refused(self) -> NodeFailure | None:
+        """A clear error when the scheduler's replies cannot be ours: another protocol (its header
+        says so) or another run secret. None while nothing was refused."""
+        if self.integrity is None:
+            return None
+        bad = [r for r in self.integrity.rejected.items() if r.key == self.keys.config]
+        if not bad:
+            return None
+        why = bad[0].reason.replace("speaks protocol", "the scheduler speaks protocol").replace(
+            "this run protocol", "this node protocol")
+        return NodeFailure(f"{self.name}: the run configuration on {self.keys.config} was refused: {why} "
+                           f"(is the run secret the one of run {self.keys.run_id}?)")
 
     def build(self, plants: list[str], controllers: list[str]) -> None:
         """Build the hosted nodes (plants and laws exactly as :mod:`cosim.build` builds them)."""
@@ -390,12 +414,14 @@ class Host:
         key = self.keys.node("process", self.name.replace(" ", "-"))
         t_end = time.monotonic() + max_s
         last_k, t_moved, t_resent = None, time.monotonic(), 0.0
+        seq = 0  # protocol 2: from 1, strictly increasing (a replayed heartbeat is told by it)
         while not self.stop_event.wait(HEARTBEAT_S):
             now = time.time()
             busy = max((now - n.busy_since for n in self.nodes if n.busy_since), default=0.0)
-            step = min((n.k for n in self.nodes), default=0)
+            step = min((n.k for n in self.nodes), default=0) - 1  # the last step every node completed
+            seq += 1
             try:
-                self.send_node(key, P.encode_heartbeat(step, busy))
+                self.send_node(key, P.encode_heartbeat(step, busy, seq))
                 self.report_rejections()  # issue 9
                 mono = time.monotonic()
                 ks = tuple(n.k for n in self.nodes)

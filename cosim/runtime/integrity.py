@@ -10,17 +10,23 @@ Every key has exactly one sender (:func:`sender_of`): ``agent/i/y`` and ``analys
 ``node/<role>/<name>`` the node it names. Each sender has its own key, derived from the run secret::
 
     node_key(sender) = BLAKE2b(data = sender (UTF-8), key = run secret, digest_size = 32,
-                               person = b"cosim-node-key1")
+                               person = b"cosim-node-key2", salt = session nonce)
 
 and every message carries, appended after the protocol message, a 16-byte tag::
 
     tag = BLAKE2b(data = key expression (UTF-8) || 0x00 || message, key = node_key(sender of the key
                   expression), digest_size = 16)
 
+The **session nonce** (16 random bytes, :func:`new_session`) is drawn by the scheduler at every start
+of a run, even when the run id and the secret are reused, and told to the nodes in CONFIG: a message
+recorded in another run (same id, same secret) fails the check in this one. CONFIG itself is sealed
+before a node knows the nonce: the node's ``get`` carries a 16-byte challenge and the reply's tag
+covers it, under ``node_key("scheduler")`` with a salt of 16 zero bytes (:func:`config_tag`).
+
 A receiver recomputes the tag with the key of the *expected* sender of the key expression the message
 arrived on, so a message from anyone else (no run secret, or another node's key) fails the check, and
 so does a message replayed on another key or from another run. A message that fails is dropped and
-counted (:class:`Rejections`); it never reaches the node's logic.
+counted (:class:`Rejections`, bounded in the number of distinct keys); it never reaches the node's logic.
 
 The tag proves that a holder of the run secret produced the message for that key: the run's own
 processes are trusted alike (a worker hosts several nodes and derives each node's key).
@@ -46,8 +52,18 @@ SECRET_ENV = "COSIM_RUN_SECRET"
 SWITCH_ENV = "COSIM_INTEGRITY"
 SECRET_BYTES = 32
 TAG_BYTES = 16
-PERSON = b"cosim-node-key1"
+#: protocol 2 (docs/PROTOCOL.md, Changelog): the personalization of node keys; protocol 1 used "cosim-node-key1"
+PERSON = b"cosim-node-key2"
 SCHEDULER = "scheduler"
+NONCE_BYTES = 16  # the session nonce, drawn at every start of a run (salt of every node key)
+CHALLENGE_BYTES = 16  # a node's CONFIG request payload
+ZERO_SALT = bytes(NONCE_BYTES)  # the salt of the CONFIG reply's key (the node does not know the nonce yet)
+#: the protocol version the tags belong to (cosim.runtime.protocol.VERSION; not imported: no numpy here)
+PROTOCOL_VERSION = 2
+#: distinct (key, reason) pairs counted one by one; beyond, one entry per reason (a flood of distinct
+#: junk keys must not grow memory, REJECT reports, stderr or the log)
+MAX_REJECTION_KEYS = 64
+OTHER_KEYS = "(other keys)"
 
 #: redacted values in logs and CONFIG
 REDACTED = "<redacted>"
@@ -65,6 +81,23 @@ def enabled() -> bool:
 def new_secret() -> bytes:
     """A fresh run secret (32 random bytes from the OS)."""
     return secrets.token_bytes(SECRET_BYTES)
+
+
+def new_session() -> bytes:
+    """A fresh session nonce (16 random bytes): bound into every tag of one start of a run."""
+    return secrets.token_bytes(NONCE_BYTES)
+
+
+def decode_session(text: str, where: str) -> bytes:
+    """The session nonce of CONFIG's ``"session"`` (32 hex digits)."""
+    try:
+        raw = bytes.fromhex(str(text))
+    except ValueError:
+        raw = b""
+    if len(raw) != NONCE_BYTES:
+        raise IntegrityError(f"{where}: CONFIG's session nonce must be {2 * NONCE_BYTES} hexadecimal digits, "
+                             f"got {text!r}")
+    return raw
 
 
 def encode_secret(secret: bytes) -> str:
@@ -113,9 +146,29 @@ def secret_from_env(var: str = SECRET_ENV) -> bytes | None:
     return None if text is None else decode_secret(text, f"environment variable {var}")
 
 
-def node_key(secret: bytes, sender: str) -> bytes:
-    """The MAC key of one sender (``"plant 3"``, ``"controller 3"``, ``"scheduler"``, ``"process worker-0"``)."""
-    return hashlib.blake2b(sender.encode(), key=secret, digest_size=32, person=PERSON).digest()
+def node_key(secret: bytes, sender: str, session: bytes) -> bytes:
+    """The MAC key of one sender (``"plant 3"``, ``"controller 3"``, ``"scheduler"``, ``"process worker-0"``)
+    in one session (``session``: the 16-byte nonce of CONFIG; :data:`ZERO_SALT` for the CONFIG reply)."""
+    return hashlib.blake2b(sender.encode(), key=secret, digest_size=32, person=PERSON, salt=session).digest()
+
+
+def config_tag(secret: bytes, key: str, challenge: bytes, message: bytes) -> bytes:
+    """The tag of the CONFIG reply to a request with payload ``challenge`` on ``key`` (``cosim/R/config``)."""
+    k = node_key(secret, SCHEDULER, ZERO_SALT)
+    return hashlib.blake2b(key.encode() + b"\x00" + challenge + message, key=k, digest_size=TAG_BYTES).digest()
+
+
+def new_challenge() -> bytes:
+    """The 16 random bytes a node sends with its CONFIG request."""
+    return secrets.token_bytes(CHALLENGE_BYTES)
+
+
+def version_reason(message: bytes) -> str | None:
+    """``"speaks protocol N, this run protocol 2"`` for a message whose header says magic ``cz`` with
+    another version (it cannot carry a valid tag of this protocol); else None."""
+    if len(message) >= 3 and message[:2] == b"cz" and message[2] != PROTOCOL_VERSION:
+        return f"speaks protocol {message[2]}, this run protocol {PROTOCOL_VERSION}"
+    return None
 
 
 def sender_of(root: str, key: str) -> str | None:
@@ -131,7 +184,7 @@ def sender_of(root: str, key: str) -> str | None:
         return f"plant {parts[1]}"
     if parts in (["ctl", "grant"], ["ctl", "stop"], ["config"]):
         return SCHEDULER
-    if len(parts) == 3 and parts[0] == "node":
+    if len(parts) == 3 and parts[0] == "node" and parts[1] in ("plant", "controller", "process"):
         return f"{parts[1]} {parts[2]}"
     return None
 
@@ -152,9 +205,14 @@ class Rejections:
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def add(self, key: str, sender: str | None, reason: str) -> bool:
-        """Count one; True for the first of its (key, reason)."""
+        """Count one; True for the first of its (key, reason). Past :data:`MAX_REJECTION_KEYS` distinct
+        pairs, new keys are counted together per reason (key :data:`OTHER_KEYS`, sender None)."""
         with self._lock:
             r = self.by.get((key, reason))
+            if r is None and len(self.by) >= MAX_REJECTION_KEYS:
+                # "bad MAC: not from plant 7" -> "bad MAC": a bounded set of overflow entries
+                key, sender, reason = OTHER_KEYS, None, reason.split(":")[0]
+                r = self.by.get((key, reason))
             first = r is None
             if first:
                 r = self.by[(key, reason)] = Rejection(key, sender, reason)
@@ -176,7 +234,10 @@ class Rejections:
 class Integrity:
     """Seals outgoing and checks incoming messages of one run (``root`` = ``cosim/<run id>``)."""
 
-    def __init__(self, secret: bytes, root: str) -> None:
+    #: keyed states kept per key expression (the run's own keys); a flood of other keys is not cached
+    MAX_CACHED = 4096
+
+    def __init__(self, secret: bytes, root: str, session: bytes | None = None) -> None:
         if len(secret) != SECRET_BYTES:
             raise IntegrityError(f"a run secret has {SECRET_BYTES} bytes, got {len(secret)}")
         self._secret = secret
@@ -184,6 +245,19 @@ class Integrity:
         self._proto: dict[str, object] = {}  # key expression -> BLAKE2b state after key || 0x00
         self._lock = threading.Lock()
         self.rejected = Rejections()
+        self.session: bytes | None = None
+        self._keys: dict[str, bytes] = {}  # sender -> node key of this session
+        if session is not None:
+            self.start_session(session)
+
+    def start_session(self, session: bytes) -> None:
+        """Bind every later tag to ``session`` (the nonce of CONFIG); a node learns it from CONFIG."""
+        if len(session) != NONCE_BYTES:
+            raise IntegrityError(f"a session nonce has {NONCE_BYTES} bytes, got {len(session)}")
+        with self._lock:
+            self.session = bytes(session)
+            self._proto = {}
+            self._keys = {}
 
     def _state(self, key: str):
         h = self._proto.get(key)
@@ -191,10 +265,31 @@ class Integrity:
             sender = sender_of(self.root, key)
             if sender is None:
                 return None
-            h = hashlib.blake2b(key.encode() + b"\x00", key=node_key(self._secret, sender), digest_size=TAG_BYTES)
+            if self.session is None:
+                raise IntegrityError(f"no session nonce yet (CONFIG not received): cannot seal or check {key!r}")
+            k = self._keys.get(sender) or node_key(self._secret, sender, self.session)
+            h = hashlib.blake2b(key.encode() + b"\x00", key=k, digest_size=TAG_BYTES)
             with self._lock:
-                self._proto[key] = h
+                if len(self._proto) < self.MAX_CACHED:
+                    self._proto[key] = h
+                    self._keys[sender] = k
         return h
+
+    # ---- CONFIG (docs/PROTOCOL.md, section 3a: the reply is bound to the request's challenge)
+    def seal_config(self, key: str, challenge: bytes, message: bytes) -> bytes:
+        """The CONFIG reply ``message`` followed by its tag for the request's ``challenge``."""
+        return message + config_tag(self._secret, key, challenge, message)
+
+    def open_config(self, key: str, challenge: bytes, sealed: bytes) -> bytes | None:
+        """The CONFIG message of a reply to our request with ``challenge``; None (counted) if its tag is
+        wrong: a reply to another request (a replay), another run secret, or another protocol."""
+        msg = sealed[:-TAG_BYTES]
+        if len(sealed) >= TAG_BYTES and hmac.compare_digest(config_tag(self._secret, key, challenge, msg),
+                                                           sealed[-TAG_BYTES:]):
+            return msg
+        self.rejected.add(key, SCHEDULER, version_reason(sealed)
+                          or "bad MAC: not from the scheduler (another run secret, or a reply to another request)")
+        return None
 
     def tag(self, key: str, message: bytes) -> bytes:
         h = self._state(key)
@@ -252,13 +347,16 @@ class Integrity:
             self.rejected.add(key, None, "no cosim node publishes on this key")
             return None
         if len(sealed) < TAG_BYTES:
-            self.rejected.add(key, sender_of(self.root, key), "shorter than a tag")
+            self.rejected.add(key, sender_of(self.root, key), version_reason(sealed) or "shorter than a tag")
             return None
         msg = sealed[:-TAG_BYTES]
         h = h.copy()
         h.update(msg)
         if not hmac.compare_digest(h.digest(), sealed[-TAG_BYTES:]):
-            self.rejected.add(key, sender_of(self.root, key), f"bad MAC: not from {sender_of(self.root, key)}")
+            sender = sender_of(self.root, key)
+            # protocol 2: a header of another version names the versions (an older node, tagged or not)
+            self.rejected.add(key, sender, version_reason(sealed)
+                              or f"bad MAC: not from {sender}")
             return None
         return msg
 
@@ -279,6 +377,7 @@ def redact_toml(text: str, keys: tuple[str, ...] = ("password",)) -> str:
     return "".join(out)
 
 
-__all__ = ["Integrity", "IntegrityError", "REDACTED", "Rejection", "Rejections", "SECRET_ENV", "TAG_BYTES",
-           "decode_secret", "encode_secret", "new_secret", "node_key", "read_secret_file", "redact_toml",
-           "secret_from_env", "sender_of", "write_secret_file"]
+__all__ = ["CHALLENGE_BYTES", "Integrity", "IntegrityError", "NONCE_BYTES", "REDACTED", "Rejection", "Rejections",
+           "SECRET_ENV", "TAG_BYTES", "config_tag", "decode_secret", "decode_session", "encode_secret", "new_challenge", "new_secret",
+           "new_session", "node_key", "read_secret_file", "redact_toml", "secret_from_env", "sender_of",
+           "version_reason", "write_secret_file"]

@@ -59,6 +59,8 @@ class RunConfig:
     liveness: dict[str, Any] = field(default_factory=dict)
     # what a node in any language needs (cosim.runtime.nodeconfig; docs/PROTOCOL.md, CONFIG)
     node: dict[str, Any] = field(default_factory=dict)
+    # protocol 2: the session nonce of this start of the run (32 hex digits), bound into every tag
+    session: str = ""
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__, separators=(",", ":"))

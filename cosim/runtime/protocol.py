@@ -17,10 +17,10 @@ Key space (``R`` = the run id, unique per run)::
     cosim/R/node/process/<name>         HEARTBEAT | FAIL                 host process -> scheduler
     cosim/R/alive/process/<name>        liveliness token of a host process
 
-Every message: a 16-byte little-endian header ``<2sBBIq`` = magic ``b"cz"``, version (1), kind,
+Every message: a 16-byte little-endian header ``<2sBBIq`` = magic ``b"cz"``, version (2), kind,
 count, step; then the payload (``count`` float64 for DATA, ``count`` bytes of UTF-8 for text kinds).
 On the wire every message is followed by its 16-byte integrity tag (:mod:`cosim.runtime.integrity`,
-added and checked by the transport).
+added and checked by the transport; bound to the run's session nonce).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import numpy as np
 
 from cosim.errors import CosimError
 
-VERSION = 1
+VERSION = 2  # protocol 2: mandatory tags bound to a session nonce, CONFIG challenge, heartbeat seq
 MAGIC = b"cz"
 HEADER = struct.Struct("<2sBBIq")
 HEADER_SIZE = HEADER.size  # 16
@@ -137,7 +137,7 @@ def decode_header(buf: bytes) -> tuple[int, int, int]:
     if magic != MAGIC:
         raise ProtocolError(f"message with magic {magic!r}, expected {MAGIC!r}")
     if version != VERSION:
-        raise ProtocolError(f"message of protocol version {version}; this node speaks version {VERSION}")
+        raise ProtocolError(f"speaks protocol {version}, this run protocol {VERSION}")
     return kind, count, step
 
 
@@ -169,21 +169,26 @@ def decode_text(buf: bytes) -> tuple[int, int, str]:
     return kind, step, bytes(buf[HEADER_SIZE : HEADER_SIZE + count]).decode(errors="replace")
 
 
-def encode_heartbeat(step: int, busy_s: float) -> bytes:
-    """HEARTBEAT: ``step`` = last completed step, payload one float64: seconds the node has been
-    computing without finishing (0 while it waits for input)."""
-    return _pack(MAGIC, VERSION, int(Kind.HEARTBEAT), 1, step) + struct.pack("<d", busy_s)
+_HB = struct.Struct("<dQ")
+HEARTBEAT_COUNT = 2  # count of a HEARTBEAT: two 8-byte fields
 
 
-def decode_heartbeat(buf: bytes) -> tuple[int, float]:
-    """``(last completed step, busy seconds)`` of a HEARTBEAT message."""
+def encode_heartbeat(step: int, busy_s: float, seq: int) -> bytes:
+    """HEARTBEAT: ``step`` = the sender's last completed step (-1 before its first); payload ``<dQ``:
+    seconds it has been computing without finishing (0 while it waits for input), then ``seq``, from 1
+    and strictly increasing per sender within a session (a replayed heartbeat is told by it)."""
+    return _pack(MAGIC, VERSION, int(Kind.HEARTBEAT), HEARTBEAT_COUNT, step) + _HB.pack(busy_s, seq)
+
+
+def decode_heartbeat(buf: bytes) -> tuple[int, float, int]:
+    """``(last completed step, busy seconds, seq)`` of a HEARTBEAT message."""
     kind, count, step = decode_header(buf)
-    if kind != Kind.HEARTBEAT or count != 1 or len(buf) != HEADER_SIZE + 8:
+    if kind != Kind.HEARTBEAT or count != HEARTBEAT_COUNT or len(buf) != HEADER_SIZE + _HB.size:
         raise ProtocolError("malformed HEARTBEAT message")
-    return step, _F8.unpack_from(buf, HEADER_SIZE)[0]
+    busy, seq = _HB.unpack_from(buf, HEADER_SIZE)
+    return step, busy, seq
 
 
-_F8 = struct.Struct("<d")
 _ACK_SUB = struct.Struct("<IIII")
 
 
@@ -287,6 +292,7 @@ class Lifecycle:
 __all__ = [
     "HEADER",
     "HEADER_SIZE",
+    "HEARTBEAT_COUNT",
     "Keys",
     "Kind",
     "Lifecycle",

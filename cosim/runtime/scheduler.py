@@ -165,6 +165,7 @@ class Scheduler:
         self.hb_count: dict[str, int] = {}
         self.busy: dict[str, float] = {}
         self.hb_step: dict[str, int] = {}  # the step each process was in at its last heartbeat
+        self.hb_seq: dict[str, int] = {}  # protocol 2: the last accepted heartbeat seq per process
         self.last_progress: dict[str, float] = {}  # process -> when its step or ACK last advanced
         self._busy_over: dict[str, tuple[int, int]] = {}  # process -> (hb count, step) when busy > step_timeout
         self.token_lost: dict[tuple[str, str], float] = {}  # node -> when its token vanished
@@ -182,6 +183,12 @@ class Scheduler:
         transport.subscribe(keys.node_all, S.guard(self._on_node, self._bad_input))
 
     # ---------------------------------------------------------------- zenoh callbacks
+    def _count_reject(self, key: str, sender: str, reason: str) -> None:
+        """A message that passed the tag check but is dropped all the same (a replayed heartbeat)."""
+        integ = self.t.integrity
+        if integ is not None:
+            integ.rejected.add(key, sender, reason)
+
     def _bad_input(self, key: str, exc: BaseException) -> None:
         """A message that passed the integrity check but breaks the protocol: its sender is a run
         participant, so the run fails naming it (issue 9)."""
@@ -251,8 +258,18 @@ class Scheduler:
             if self.min_acked >= self.steps:
                 self._wake.set()
         elif kind == P.Kind.HEARTBEAT:
-            hb_step, busy = P.decode_heartbeat(buf)
+            hb_last, busy, seq = P.decode_heartbeat(buf)
+            hb_step = hb_last + 1  # the wire says the last completed step; kept here as the next one
             now = time.monotonic()
+            with self._lock:
+                if seq <= self.hb_seq.get(agent, 0):  # protocol 2: a replayed heartbeat proves nothing
+                    replayed = True
+                else:
+                    replayed = False
+                    self.hb_seq[agent] = seq
+            if replayed:
+                self._count_reject(key, P.node_name(role, agent), "replayed heartbeat")
+                return
             with self._lock:
                 self.last_hb[agent] = now
                 self.hb_count[agent] = self.hb_count.get(agent, 0) + 1

@@ -25,7 +25,10 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
 from cosim.errors import CosimError
+from cosim.runtime.integrity import CHALLENGE_BYTES as I_CHALLENGE_BYTES
+from cosim.runtime.integrity import PROTOCOL_VERSION as I_VERSION
 from cosim.runtime.integrity import TAG_BYTES as I_TAG_BYTES
+from cosim.runtime.integrity import new_challenge as I_new_challenge
 
 #: Small thread pools per process: the defaults start 8+ threads per session; a 2-core machine
 #: running 17 sessions does better with few. Every Zenoh runtime is handed over to one 2-thread pool:
@@ -271,6 +274,7 @@ class Transport:
         self.on_reject = on_reject
         self._z = _zenoh()
         self._closed = False
+        self.last_error: str | None = None  # the text of the last error reply to get()
         self._lock = threading.Lock()
         self._entities: list[Any] = []
         self.subscriptions: list[str] = []  # declared key expressions, in order (for inspection)
@@ -418,16 +422,30 @@ class Transport:
         self.subscriptions.append(key)
         return sub
 
-    def queryable(self, key: str, reply: Callable[[str], bytes]) -> Any:
-        """Answer ``get(key)`` with ``reply(selector_key)`` (the configure step)."""
+    def queryable(self, key: str, reply: Callable[[str], bytes],
+                  on_unchallenged: Callable[[str], None] | None = None) -> Any:
+        """Answer ``get(key)`` with ``reply(selector_key)`` (the configure step). With integrity on
+        (protocol 2) the request's payload is the node's 16-byte challenge and the reply's tag covers it
+        (:meth:`~cosim.runtime.integrity.Integrity.seal_config`); a request without one (a protocol-1
+        node) gets a Zenoh error reply naming the versions, and ``on_unchallenged(key)`` is called."""
         on_error = self.on_error
 
         integ = self.integrity
 
         def _cb(query: Any) -> None:
             try:
-                payload = reply(str(query.key_expr))
-                query.reply(key, integ.seal(key, payload) if integ is not None else payload)  # issue 9
+                if integ is None:
+                    query.reply(key, reply(str(query.key_expr)))
+                    return
+                challenge = query.payload.to_bytes() if query.payload is not None else b""
+                if len(challenge) != I_CHALLENGE_BYTES:
+                    query.reply_err(f"this run speaks cosim protocol {I_VERSION}; a CONFIG request carries a "
+                                    f"{I_CHALLENGE_BYTES}-byte challenge (protocol 1 nodes do not: update the node, "
+                                    "docs/PROTOCOL.md, Changelog)")
+                    if on_unchallenged is not None:
+                        on_unchallenged(key)
+                    return
+                query.reply(key, integ.seal_config(key, challenge, reply(str(query.key_expr))))
             except BaseException as exc:  # noqa: BLE001
                 if on_error is not None:
                     on_error(exc)
@@ -440,17 +458,27 @@ class Transport:
         return q
 
     def get(self, key: str, timeout_s: float) -> bytes | None:
-        """The first reply's payload to ``get(key)``, or ``None`` when nobody answered in time."""
+        """The first reply's payload to ``get(key)``, or ``None`` when nobody answered in time. With
+        integrity on, the request carries a fresh challenge and only a reply sealed for it counts (a
+        replayed or forged CONFIG is skipped and counted); ``last_error`` keeps an error reply's text."""
+        challenge = I_new_challenge() if self.integrity is not None else None
         try:
-            for r in self.session.get(key, timeout=timeout_s):
+            kw = {"payload": challenge} if challenge is not None else {}
+            for r in self.session.get(key, timeout=timeout_s, **kw):
                 if r.ok is not None:
                     payload = r.ok.payload.to_bytes()
                     if self.integrity is not None:  # issue 9: a stranger's reply is skipped
-                        payload = self.integrity.open(key, payload)
+                        payload = self.integrity.open_config(key, challenge, payload)
                         if payload is None:
                             self._rejected(key)
                             continue
                     return payload
+                err = getattr(r, "err", None)
+                if err is not None:
+                    try:
+                        self.last_error = err.payload.to_string()
+                    except Exception:  # noqa: BLE001 - an undecodable error reply says nothing
+                        self.last_error = "an error reply"
             return None
         except Exception as exc:  # noqa: BLE001
             raise TransportError(self.node, "get", key, exc) from exc

@@ -5,6 +5,8 @@
 It joins run RUN as plant 3: fetches CONFIG, simulates x' = A x + B u, y = C x + D u exactly for
 inputs held over each macro step (zero-order hold), and follows the lifecycle of the document.
 The run secret (integrity tags) comes from --secret-file or the environment variable COSIM_RUN_SECRET.
+Protocol version 2: tags bound to the session nonce of CONFIG, a challenge in the CONFIG request,
+a sequence number in every heartbeat.
 """
 
 import argparse, hashlib, hmac, json, os, signal, struct, sys, threading, time
@@ -27,11 +29,16 @@ I, R = args.agent, f"cosim/{args.run_id}"
 secret_hex = open(args.secret_file).read() if args.secret_file else os.environ.get("COSIM_RUN_SECRET")
 SECRET = bytes.fromhex(secret_hex.strip()) if secret_hex else None
 PROC = f"plant-{I}"
+VERSION = 2
+SESSION = bytes(16)  # the session nonce, from CONFIG (16 zero bytes: the salt of the CONFIG reply's key)
 
 
-def tag(key, sender, msg):  # section "Integrity": BLAKE2b tag over key expression || 0x00 || message
-    k = hashlib.blake2b(sender.encode(), key=SECRET, digest_size=32, person=b"cosim-node-key1").digest()
-    return hashlib.blake2b(key.encode() + b"\0" + msg, key=k, digest_size=16).digest()
+def node_key(sender, salt):  # section "Integrity": per-sender key, bound to the session nonce
+    return hashlib.blake2b(sender.encode(), key=SECRET, digest_size=32, person=b"cosim-node-key2", salt=salt).digest()
+
+
+def tag(key, sender, msg):  # BLAKE2b tag over key expression || 0x00 || message
+    return hashlib.blake2b(key.encode() + b"\0" + msg, key=node_key(sender, SESSION), digest_size=16).digest()
 
 
 def seal(key, sender, msg):
@@ -46,7 +53,7 @@ def unseal(key, sender, buf):  # the message, or None when its tag is wrong (dro
 
 
 def header(kind, count, step):
-    return HDR.pack(b"cz", 1, kind, count, step)
+    return HDR.pack(b"cz", VERSION, kind, count, step)
 
 
 conf = zenoh.Config()
@@ -65,13 +72,24 @@ def put(key, sender, msg):
     pubs[key].put(seal(key, sender, msg))
 
 
-# CONFIGURE: get cosim/R/config (retried); everything a node needs is in its "node" section
+def config_reply(buf, challenge):  # the CONFIG message if the reply is sealed for our challenge
+    if not SECRET:
+        return buf
+    key, msg = f"{R}/config", buf[:-16]
+    want = hashlib.blake2b(key.encode() + b"\0" + challenge + msg, key=node_key("scheduler", bytes(16)),
+                           digest_size=16).digest()
+    return msg if len(buf) >= 16 and hmac.compare_digest(want, buf[-16:]) else None
+
+
+# CONFIGURE: get cosim/R/config with a 16-byte challenge (retried); the "node" section has what a node needs
 cfg, deadline = None, time.monotonic() + args.timeout
 while cfg is None and time.monotonic() < deadline:
-    for rep in z.get(f"{R}/config", timeout=2.0):
-        msg = unseal(f"{R}/config", "scheduler", rep.ok.payload.to_bytes()) if rep.ok else None
-        if msg and HDR.unpack_from(msg)[:3] == (b"cz", 1, CONFIG):
-            cfg = json.loads(msg[HDR.size:HDR.size + HDR.unpack_from(msg)[3]])["node"]
+    challenge = os.urandom(16)
+    for rep in z.get(f"{R}/config", payload=challenge, timeout=2.0):
+        msg = config_reply(rep.ok.payload.to_bytes(), challenge) if rep.ok else None
+        if msg and HDR.unpack_from(msg)[:3] == (b"cz", VERSION, CONFIG):
+            top = json.loads(msg[HDR.size:HDR.size + HDR.unpack_from(msg)[3]])
+            cfg, SESSION = top["node"], bytes.fromhex(top["session"])
     time.sleep(0.05)
 if cfg is None:
     sys.exit(f"plant {I}: no CONFIG from {R}/config within {args.timeout:g} s")
@@ -112,7 +130,7 @@ def on_u(sample):
     _, ver, kind, count, k = HDR.unpack_from(msg)
     u = np.frombuffer(msg, "<f8", count, HDR.size)
     with lock:
-        if ver != 1 or kind != DATA or k != st["k"] or k > st["published"]:
+        if ver != VERSION or kind != DATA or k != st["k"] or k > st["published"]:
             return fail(f"unexpected u message for step {k}")
         t0 = time.time()
         if k % EVERY == 0 or k == N:  # record y(t_k), x(t_k) before stepping
@@ -165,8 +183,10 @@ else:
     put(NODE_KEY, f"plant {I}", header(READY, len(text), -1) + text)
 for sig in (signal.SIGTERM, signal.SIGINT):  # ended by hand: tell the scheduler (FAIL), exit 1
     signal.signal(sig, lambda signum, _f: fail(f"interrupted ({signal.Signals(signum).name})"))
-while not done.wait(0.1):  # HEARTBEAT every 0.1 s until STOP or failure
-    put(f"{R}/node/process/{PROC}", f"process {PROC}", header(HEARTBEAT, 1, st["k"]) + struct.pack("<d", 0.0))
+seq = 0
+while not done.wait(0.1):  # HEARTBEAT every 0.1 s until STOP or failure: last completed step, busy s, seq
+    seq += 1
+    put(f"{R}/node/process/{PROC}", f"process {PROC}", header(HEARTBEAT, 2, st["k"] - 1) + struct.pack("<dQ", 0.0, seq))
 for ent in subs + watch + tokens:
     ent.undeclare()
 z.close()

@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 FAULTS = {
-    # every message with protocol version 2
-    "version": ('HDR.pack(b"cz", 1, kind, count, step)', 'HDR.pack(b"cz", 2, kind, count, step)'),
+    # every message with protocol version 3
+    "version": ('HDR.pack(b"cz", VERSION, kind, count, step)', 'HDR.pack(b"cz", 3, kind, count, step)'),
     # never acknowledges a step
     "no-ack": ("if (k + 1) % ACK_EVERY == 0 or k == N:", "if False:"),
     # heartbeat every 1.5 s instead of 0.1 s

@@ -59,7 +59,7 @@ def test_cli_exit_status_and_verdict_line(tmp_path):
     assert p.returncode == 1, p.stderr[-2000:]
     last = p.stdout.strip().splitlines()[-1]
     assert last.startswith("FAIL: plant 3 breaks") and "header" in last, p.stdout
-    assert "version 2" in p.stdout  # the finding says what was wrong
+    assert "speaks protocol 3, this run protocol 2" in p.stdout  # the finding says what was wrong
     bad = subprocess.run(cmd[:7] + ["--agent", "99", "--end", "stop"], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2 and "agent '99': not in the scenario" in bad.stderr, bad.stderr

@@ -153,8 +153,11 @@ def test_forged_completion_fail_and_malformed_messages_at_the_scheduler_are_drop
         keys = info["keys"]
         z = _stranger(info["connect"][0], peer=False)
         sessions.append(z)
-        cfg = z.get(keys.config, timeout_s=5.0)  # the stranger can read it, not forge it
-        assert cfg is not None
+        # protocol 2: a request without a challenge gets an error naming the versions; with one, the
+        # stranger can read CONFIG (it cannot forge it)
+        assert z.get(keys.config, timeout_s=5.0) is None and "protocol 2" in (z.last_error or ""), z.last_error
+        replies = [r for r in z.session.get(keys.config, payload=bytes(16), timeout=5.0) if r.ok is not None]
+        assert replies and b'"session"' in replies[0].ok.payload.to_bytes()
         steps = s.steps
         for (role, agent), ready in info["ready"].items():
             rec_len = sum(d for _, d in ready["records"])
@@ -163,7 +166,7 @@ def test_forged_completion_fail_and_malformed_messages_at_the_scheduler_are_drop
         z.put(keys.node("controller", "3"), P.encode_control(P.Kind.FAIL, 4242, "controller 3 exploded"))
         z.put(keys.node("process", "plant-1"), b"\x00\x01\x02")
         z.put(keys.node("plant", "2"), P.encode_control(P.Kind.READY, -1, "{not json"))
-        z.put(keys.node("plant", "2"), P.encode_heartbeat(3, 1e9))
+        z.put(keys.node("plant", "2"), P.encode_heartbeat(3, 1e9, 1))
         z.put(keys.root + "/node/x", b"cz")
         time.sleep(0.3)
 

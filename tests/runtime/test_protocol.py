@@ -14,7 +14,7 @@ def test_data_roundtrip_and_layout():
     v = np.array([1.5, -2.25, 3.0])
     buf = P.encode_data(42, v)
     # documented layout: <2sBBIq header, then count float64
-    assert buf[:16] == struct.pack("<2sBBIq", b"cz", 1, 1, 3, 42)
+    assert buf[:16] == struct.pack("<2sBBIq", b"cz", 2, 1, 3, 42)
     assert buf[16:] == struct.pack("<3d", 1.5, -2.25, 3.0)
     k, out = P.decode_data(buf)
     assert k == 42 and np.array_equal(out, v)
@@ -22,8 +22,8 @@ def test_data_roundtrip_and_layout():
 
 def test_version_and_magic_are_checked():
     buf = bytearray(P.encode_data(0, np.zeros(1)))
-    buf[2] = 2
-    with pytest.raises(P.ProtocolError, match="version 2"):
+    buf[2] = 1
+    with pytest.raises(P.ProtocolError, match="speaks protocol 1, this run protocol 2"):
         P.decode_data(bytes(buf))
     with pytest.raises(P.ProtocolError, match="magic"):
         P.decode_data(b"xx" + bytes(buf[2:]))
@@ -44,7 +44,8 @@ def test_ack_roundtrip():
 def test_text_and_heartbeat():
     kind, step, text = P.decode_text(P.encode_control(P.Kind.FAIL, 7, "plant 3 failed"))
     assert (kind, step, text) == (P.Kind.FAIL, 7, "plant 3 failed")
-    assert P.decode_heartbeat(P.encode_heartbeat(9, 0.5)) == (9, 0.5)
+    assert P.decode_heartbeat(P.encode_heartbeat(9, 0.5, 3)) == (9, 0.5, 3)
+    assert P.encode_heartbeat(-1, 0.0, 1)[16:] == struct.pack("<dQ", 0.0, 1)  # protocol 2: busy s, seq
 
 
 def test_keys_are_per_run():
