@@ -24,7 +24,7 @@ FAULTS = {
     "over-subscribes": ('z.declare_subscriber(f"{R}/agent/{I}/u", on_u)', 'z.declare_subscriber(f"{R}/agent/*/u", on_u)',
                         "subscriptions"),
     # heartbeats always carry step 0
-    "constant-heartbeat-step": ('header(HEARTBEAT, 1, st["k"])', "header(HEARTBEAT, 1, 0)", "heartbeat"),
+    "constant-heartbeat-step": ('header(HEARTBEAT, 2, st["k"] - 1)', "header(HEARTBEAT, 2, 0)", "heartbeat"),
 }
 
 

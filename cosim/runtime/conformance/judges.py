@@ -61,6 +61,8 @@ class Judges:
         steps = [s for _, s in hb]
         if any(b < a for a, b in pairwise(steps)):
             rep.fail("heartbeat", f"{L}HEARTBEAT step went back ({steps[:12]}...)")
+        if min(steps) < -1:
+            rep.fail("heartbeat", f"{L}HEARTBEAT step {min(steps)} below -1 (the last completed step)")
         rep.ok("heartbeat", f"{L}{len(hb)} heartbeats, median interval {med * 1e3:.0f} ms (a ticker on this "
                f"machine: {machine_med * 1e3:.0f} ms)")
 

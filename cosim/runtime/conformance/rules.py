@@ -12,7 +12,7 @@ from cosim.runtime.host import HEARTBEAT_S as HEARTBEAT_PERIOD_S
 RULES: dict[str, str] = {
     "connect": "the node opens its session and fetches CONFIG",
     "tokens": "liveliness tokens alive/<role>/<agent> and alive/process/<name>, before READY",
-    "header": "every message: magic 'cz', version byte 1, a known kind, count matching the payload",
+    "header": "every message: magic 'cz', version byte 2, a known kind, count matching the payload",
     "keys": "messages only on the node's own keys, each key with its kinds",
     "integrity": "every message carries the right integrity tag",
     "ready": "READY once, header step -1, role, agent, records layout, process, pid, subscriptions",

@@ -36,7 +36,7 @@ def _integrity_for(root: str):
     if not I.enabled():
         return None, None
     secret = I.new_secret()
-    return secret, I.Integrity(secret, root)
+    return secret, I.Integrity(secret, root, I.new_session())
 
 
 def _wait_accepting(endpoint: str, timeout_s: float) -> None:
@@ -114,6 +114,7 @@ class Session(MessageChecks, Judges):
         self.acked = -1
         self.acks: list[tuple[float, int]] = []
         self.heartbeats: dict[str, list[tuple[float, int]]] = {}
+        self.hb_seq: dict[str, int] = {}  # protocol 2: the last heartbeat seq per process
         self.fails: list[tuple[str, int, str]] = []
         self.err: dict[str, float] = {}
         self.proc: subprocess.Popen | None = None
@@ -132,7 +133,8 @@ class Session(MessageChecks, Judges):
     # ---------------------------------------------------------------- zenoh side (callbacks only queue)
     def _open(self) -> None:
         k = self.keys
-        self.t.queryable(k.config, self._on_query)
+        self.t.queryable(k.config, self._on_query, on_unchallenged=lambda key: self.events.append(
+            (time.monotonic(), "unchallenged", key, None)))
         self.t.subscribe(k.all, lambda key, buf: self.events.append((time.monotonic(), "msg", key, buf)))
         self.t.watch_liveliness(k.alive_all, lambda key, alive: self.events.append((time.monotonic(), "alive", key, alive)))
         self.pub_grant = self.t.publisher(k.grant, remote_only=True)
@@ -190,7 +192,8 @@ class Session(MessageChecks, Judges):
                         early_exchange=self.early, publish_state=False,
                         node=node_section(s, self.ref.graph, steps=self.N, h_ns=self.h_ns, every=self.every,
                                           window=self.W, ack_every=self.A, early_exchange=self.early),
-                        liveness=liveness)
+                        liveness=liveness,
+                        session=self.integrity.session.hex() if self.integrity is not None else "")
         return P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
 
     def _on_query(self, _key: str) -> bytes:
@@ -427,6 +430,11 @@ class Session(MessageChecks, Judges):
             if self.t_config is None:
                 self.t_config = t
             return
+        if what == "unchallenged":  # protocol 2: a CONFIG request without the 16-byte challenge
+            self.config_queries += 1
+            self.report.fail("header", f"{self.label}a CONFIG request on {key} without the 16-byte challenge "
+                             f"(speaks protocol 1, this run protocol {P.VERSION}: section 3a)")
+            return
         if what == "reject":  # a message failed the integrity check (counted; judged at the end)
             if key == self.node_key and self.ready_info is None:
                 self.unreadable_ready = True
@@ -459,8 +467,8 @@ class Session(MessageChecks, Judges):
             return
         kind = P.Kind(kind)
         size = len(buf) - P.HEADER_SIZE
-        want = 8 * count if kind == P.Kind.DATA else (8 if kind == P.Kind.HEARTBEAT else count)
-        if size != want or (kind == P.Kind.HEARTBEAT and count != 1):
+        want = 8 * count if kind == P.Kind.DATA else (16 if kind == P.Kind.HEARTBEAT else count)
+        if size != want or (kind == P.Kind.HEARTBEAT and count != P.HEARTBEAT_COUNT):
             rep.fail("header", f"{L}{key}: {kind.name} with count {count} and {size} payload bytes")
             return
         rep.ok("header")
@@ -486,7 +494,12 @@ class Session(MessageChecks, Judges):
         elif key.startswith(k.root + "/node/process/"):
             proc = key.rsplit("/", 1)[1]
             if kind == P.Kind.HEARTBEAT:
-                hb_step, busy = P.decode_heartbeat(buf)
+                hb_step, busy, seq = P.decode_heartbeat(buf)
+                last_seq = self.hb_seq.get(proc, 0)
+                if seq <= last_seq:
+                    rep.fail("heartbeat", f"{L}{key}: seq {seq} after {last_seq} (strictly increasing from 1)")
+                    return
+                self.hb_seq[proc] = seq
                 self.heartbeats.setdefault(proc, []).append((t, hb_step))
                 if not (busy >= 0 and np.isfinite(busy)):
                     rep.fail("heartbeat", f"{L}{key}: busy seconds {busy!r} (must be >= 0)")
