@@ -26,7 +26,8 @@ Exact zero-order-hold advance. The lockstep holds ``u_i`` and ``y_i`` constant o
 
 * observer ``v' = (A + L C) v + B u - L y``: with ``E = expm([[A + LC, B, -L], [0, 0, 0]] h)``,
   ``v_{k+1} = Phi v_k + Gamma_u u_k + Gamma_y y_k`` where ``[Phi, Gamma_u, Gamma_y]`` is the top block
-  row of E (cached per h);
+  row of E (``scipy.linalg.expm``, computed once per h, or handed in through ``zoh``: the maps a
+  scheduler computed, which a node process uses without loading scipy; docs/PROTOCOL.md, CONFIG);
 * adaptive gain ``d' = tau (-phi d + s)`` with ``s_k = e_k^T Gamma e_k + ||K e_k||`` held (computed by the
   step's :meth:`command`): ``d_{k+1} = exp(-tau phi h) d_k + (1 - exp(-tau phi h)) / phi * s_k``.
 
@@ -57,7 +58,6 @@ import numpy as np
 
 from .design import FIXED_GAIN_KINDS, LAW_KINDS, OBSERVER_KINDS, Design
 from .errors import DesignError
-from .expm import expm
 from .floatops import affine
 from .graph import ContainmentGraph
 from .signals import LeaderSignal
@@ -78,6 +78,7 @@ __all__ = [
     "r",
     "observer_zoh",
     "adaptive_zoh",
+    "agent_observer_zoh",
 ]
 
 
@@ -109,13 +110,29 @@ def r(w: np.ndarray, d: float, kappa: float) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- exact ZOH maps
 def observer_zoh(A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray, h: float) -> np.ndarray:
-    """``[Phi, Gamma_u, Gamma_y]`` (n x (n+p+q)) of ``v' = (A + LC) v + B u - L y`` with u, y held over h."""
+    """``[Phi, Gamma_u, Gamma_y]`` (n x (n+p+q)) of ``v' = (A + LC) v + B u - L y`` with u, y held over h.
+
+    With ``scipy.linalg.expm`` (imported here: a node process is handed the map and never calls this).
+    """
+    from scipy.linalg import expm
+
     n, p, q = A.shape[0], B.shape[1], C.shape[0]
     Z = np.zeros((n + p + q, n + p + q))
     Z[:n, :n] = A + L @ C
     Z[:n, n : n + p] = B
     Z[:n, n + p :] = -L
     return np.ascontiguousarray(expm(Z * h)[:n, :])
+
+
+def agent_observer_zoh(A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray, h: float,
+                       measures_state: bool = False) -> np.ndarray:
+    """The observer map one agent applies to ``[v_k; u_k; y_k]``: :func:`observer_zoh`, and for a leader whose
+    measurement is its state (``y = x``, :class:`StateObserverLeaderLaw`) ``[Phi, Gamma_u, Gamma_y C]``."""
+    M = observer_zoh(A, B, C, L, h)
+    if not measures_state:
+        return M
+    n, p = A.shape[0], B.shape[1]
+    return np.hstack([M[:, : n + p], M[:, n + p :] @ C])
 
 
 def adaptive_zoh(phi: float, tau: float, h: float) -> tuple[float, float]:
@@ -200,7 +217,10 @@ class _ObserverMixin:
 
     __slots__ = ()
 
-    def _init_observer(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray, v0: np.ndarray | None) -> None:
+    _measures_state = False  # StateObserverLeaderLaw: y = x, the map's output columns are Gamma_y C
+
+    def _init_observer(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray, v0: np.ndarray | None,
+                       zoh: Mapping[float, np.ndarray] | None = None) -> None:
         n = A.shape[0]
         self._A, self._B, self._C, self._L = A, B, C, L
         self._v0 = (0.0,) * n if v0 is None else tuple(np.array(v0, float).reshape(n).tolist())
@@ -208,13 +228,23 @@ class _ObserverMixin:
         self._h = -1.0
         self._zoh = None
         self._zoh_cache: dict[float, object] = {}
+        # maps handed in (a scheduler's scipy maps, from CONFIG): used as given, never recomputed
+        self._maps: dict[float, np.ndarray] = {float(k): np.asarray(M, float) for k, M in (zoh or {}).items()}
+
+    def observer_map(self, h: float) -> np.ndarray:
+        """The matrix this agent's observer applies to ``[v_k; u_k; y_k]`` over a step h (handed in, or
+        :func:`agent_observer_zoh`)."""
+        M = self._maps.get(h)
+        if M is None:
+            M = self._maps[h] = agent_observer_zoh(self._A, self._B, self._C, self._L, h, self._measures_state)
+        return M
 
     def _set_h(self, h: float) -> None:
         f = self._zoh_cache.get(h)
         if f is None:  # v_{k+1} = [Phi, Gamma_u, Gamma_y] [v_k; u_k; y_k], compiled for this h
-            M = observer_zoh(self._A, self._B, self._C, self._L, h)
-            f = self._zoh_cache[h] = affine(M, (("v", self._A.shape[0]), ("u", self._B.shape[1]),
-                                                ("y", self._C.shape[0])))
+            n, p = self._A.shape[0], self._B.shape[1]
+            q = n if self._measures_state else self._C.shape[0]
+            f = self._zoh_cache[h] = affine(self.observer_map(h), (("v", n), ("u", p), ("y", q)))
         self._zoh = f
         self._h = h
 
@@ -264,12 +294,13 @@ class LeaderLaw(AgentLaw):
 class ObserverLeaderLaw(_ObserverMixin, LeaderLaw):
     """Leader with its own observer (eq. (observer)): ``u_j = K_j v_j + w_j(t)``, exchanged value ``v_j``."""
 
-    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache")
+    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache", "_maps")
 
     def __init__(self, agent: str, K_j: np.ndarray, signal: LeaderSignal, A: np.ndarray, B: np.ndarray,
-                 C: np.ndarray, L: np.ndarray, v0: np.ndarray | None = None) -> None:
+                 C: np.ndarray, L: np.ndarray, v0: np.ndarray | None = None,
+                 zoh: Mapping[float, np.ndarray] | None = None) -> None:
         LeaderLaw.__init__(self, agent, K_j, signal, A.shape[0])
-        self._init_observer(A, B, C, L, v0)
+        self._init_observer(A, B, C, L, v0, zoh)
 
     def exchanged_values(self, y):
         return self._v
@@ -305,19 +336,11 @@ class StateObserverLeaderLaw(ObserverLeaderLaw):
     """
 
     __slots__ = ()
+    # v_{k+1} = Phi v_k + Gamma_u u_k + (Gamma_y C) x_k: the output term of the state (agent_observer_zoh)
+    _measures_state = True
 
     def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         return self._u(t, y)
-
-    def _set_h(self, h: float) -> None:
-        f = self._zoh_cache.get(h)
-        if f is None:  # v_{k+1} = Phi v_k + Gamma_u u_k + (Gamma_y C) x_k: the output term of the state
-            n, p = self._A.shape[0], self._B.shape[1]
-            M = observer_zoh(self._A, self._B, self._C, self._L, h)
-            M = np.hstack([M[:, : n + p], M[:, n + p :] @ self._C])
-            f = self._zoh_cache[h] = affine(M, (("v", n), ("u", p), ("x", n)))
-        self._zoh = f
-        self._h = h
 
 
 # ---------------------------------------------------------------------------- followers
@@ -494,13 +517,13 @@ class ObserverLaw(_ObserverMixin, StaticLaw):
     ``e_i = sum_j a_ij (v_i - v_j)``; the exchanged value is ``v_i`` (it does not depend on ``y_i(t_k)``).
     """
 
-    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache")
+    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache", "_maps")
 
     def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray, c1: float,
                  c2: float, kappa: float, A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray,
-                 v0: np.ndarray | None = None) -> None:
+                 v0: np.ndarray | None = None, zoh: Mapping[float, np.ndarray] | None = None) -> None:
         StaticLaw.__init__(self, agent, neighbors, weights, K, c1, c2, kappa)
-        self._init_observer(A, B, C, L, v0)
+        self._init_observer(A, B, C, L, v0, zoh)
 
     def exchanged_values(self, y):
         return self._v
@@ -542,13 +565,14 @@ class ObserverAdaptiveLaw(_ObserverMixin, AdaptiveLaw):
     ``internals()`` gives both ``{"v": ..., "d": ...}``; the state vector is ``[v, d]``.
     """
 
-    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache")
+    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache", "_maps")
 
     def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray,
                  Gamma: np.ndarray, kappa: float, phi: float, tau: float, d0: float, A: np.ndarray,
-                 B: np.ndarray, C: np.ndarray, L: np.ndarray, v0: np.ndarray | None = None) -> None:
+                 B: np.ndarray, C: np.ndarray, L: np.ndarray, v0: np.ndarray | None = None,
+                 zoh: Mapping[float, np.ndarray] | None = None) -> None:
         AdaptiveLaw.__init__(self, agent, neighbors, weights, K, Gamma, kappa, phi, tau, d0)
-        self._init_observer(A, B, C, L, v0)
+        self._init_observer(A, B, C, L, v0, zoh)
 
     def exchanged_values(self, y):
         return self._v
@@ -603,6 +627,7 @@ def make_laws(
     v0: Mapping[str, np.ndarray] | None = None,
     leaders: Mapping[str, tuple] | None = None,
     leader_feedback: str | None = None,
+    zoh: Mapping[str, Mapping[float, np.ndarray]] | None = None,
 ) -> dict[str, AgentLaw]:
     """One :class:`AgentLaw` per agent of ``graph`` (followers then leaders) for law ``kind``.
 
@@ -610,7 +635,8 @@ def make_laws(
     dict per follower. ``v0`` gives observer initial states (default 0). ``leaders`` maps each leader to
     ``(K_j, signal, ...)`` (extra entries such as x0 are ignored). ``leader_feedback`` (observer kinds;
     default: the design's, for which its gamma_j were computed): ``"state"`` -> :class:`StateObserverLeaderLaw`
-    (measurement = the leader's state), ``"estimate"`` -> :class:`ObserverLeaderLaw`.
+    (measurement = the leader's state), ``"estimate"`` -> :class:`ObserverLeaderLaw`. ``zoh`` maps an agent to
+    its observer maps ``{h: matrix}`` (:meth:`_ObserverMixin.observer_map`; default: computed with scipy).
     """
     if kind not in LAW_KINDS:
         raise DesignError(f"law kind {kind!r} is unknown; use one of {LAW_KINDS}")
@@ -631,6 +657,7 @@ def make_laws(
     if observer and feedback not in ("state", "estimate"):
         raise DesignError(f"leader_feedback = {feedback!r}; use 'state' or 'estimate'")
     v0 = dict(v0 or {})
+    zoh = dict(zoh or {})
     leaders = dict(leaders or {})
     missing = [j for j in graph.leaders if j not in leaders]
     if missing:
@@ -646,7 +673,7 @@ def make_laws(
         elif kind == "static":
             laws[i] = StaticLaw(i, names, w, K, design.c1, design.c2, kappa)
         elif kind == "observer":
-            laws[i] = ObserverLaw(i, names, w, K, design.c1, design.c2, kappa, A, B, C, L, vi)
+            laws[i] = ObserverLaw(i, names, w, K, design.c1, design.c2, kappa, A, B, C, L, vi, zoh.get(i))
         else:
             ph = _per(phi, "phi", i, design.phi.get(i))
             ta = _per(tau, "tau", i, design.tau.get(i))
@@ -654,14 +681,15 @@ def make_laws(
             if kind == "adaptive":
                 laws[i] = AdaptiveLaw(i, names, w, K, design.Gamma, kappa, ph, ta, di)
             else:
-                laws[i] = ObserverAdaptiveLaw(i, names, w, K, design.Gamma, kappa, ph, ta, di, A, B, C, L, vi)
+                laws[i] = ObserverAdaptiveLaw(i, names, w, K, design.Gamma, kappa, ph, ta, di, A, B, C, L, vi,
+                                              zoh.get(i))
     for j in graph.leaders:
         spec = tuple(leaders[j])
         Kj = np.asarray(spec[0], float).reshape(p, n)
         sig = spec[1] if isinstance(spec[1], LeaderSignal) else LeaderSignal.from_spec(spec[1], p=p)
         if observer:
             cls = StateObserverLeaderLaw if feedback == "state" else ObserverLeaderLaw
-            laws[j] = cls(j, Kj, sig, A, B, C, L, v0.get(j))
+            laws[j] = cls(j, Kj, sig, A, B, C, L, v0.get(j), zoh.get(j))
         else:
             laws[j] = LeaderLaw(j, Kj, sig, n)
     return laws

@@ -154,7 +154,7 @@ def _sampled_input_estimate(Acl, Bw, Ku, z0, times: np.ndarray, W: np.ndarray, r
     """``max_k ||u_j(t_k)||`` over a sampled ``w_j`` (input held over each sample interval, the loop
     stepped exactly): an estimate over the samples' span, not a bound over all time (no closed form
     exists for an arbitrary signal); the design says so where such a signal is used."""
-    import scipy.linalg as sla  # design-time only: a node process never loads scipy (controllers.expm)
+    import scipy.linalg as sla  # design-time only: a node process never loads scipy (its ZOH maps come in CONFIG)
 
     times = np.asarray(times, float); W = np.asarray(W, float).reshape(len(times), -1)
     nz = Acl.shape[0]
@@ -234,7 +234,7 @@ def leader_input_analysis(
       Lipschitz bound (``|d/dt ||u||| <= sum omega |c| + ||Ku Acl Q^{-1/2}|| sqrt(zeta0^T Q zeta0)``) could
       exceed the best value found by more than ``rtol``: the result is certified, not sampled.
     """
-    import scipy.linalg as sla  # design-time only: a node process never loads scipy (controllers.expm)
+    import scipy.linalg as sla  # design-time only: a node process never loads scipy (its ZOH maps come in CONFIG)
 
     Acl, Bw, Ku, z0 = _leader_closed_loop(A, B, K_j, x0, C, L, v0)
     p = Ku.shape[0]

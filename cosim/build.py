@@ -133,8 +133,47 @@ def build_design(s: Scenario, graph: ContainmentGraph | None = None) -> Design:
     return design
 
 
-def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = None) -> dict[str, AgentLaw]:
-    """One law object per agent, each knowing only its own gains and neighbours."""
+#: the discrete-time maps of one agent: ``{"plant": [Phi, Gamma] or None, "observer": matrix or None}``
+ZohMaps = dict[str, dict[str, "np.ndarray | None"]]
+
+
+def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
+    """Every agent's discrete-time maps for the run's macro step, computed once with ``scipy.linalg.expm``:
+    ``"plant"`` the state-space plant's ``[Phi, Gamma]`` (``x_{k+1} = Phi x_k + Gamma u_k``; None for an FMU,
+    which steps its own model) and ``"observer"`` the observer map on ``[v_k; u_k; y_k]`` (observer laws; else
+    None). The runners hand them to the plants and laws (``maps=``), the scheduler to the nodes (CONFIG's
+    ``node`` section), so every runner and node steps with the same numbers and no node computes an exponential."""
+    from controllers.laws import agent_observer_zoh
+    from cosim.plants.factory import effective_model
+    from cosim.plants.statespace import zoh_discretize
+
+    h = s.h_ns * 1e-9
+    model = s.model_matrices()
+    observer = s.spec.law.kind in OBSERVER_LAWS
+    out: ZohMaps = {}
+    for name in s.agent_names:
+        spec = s.agent(name).plant
+        plant = None
+        if spec.type == "statespace":
+            m = effective_model(spec, model)
+            plant = np.hstack(zoh_discretize(m["A"], m["B"], h))
+        obs = agent_observer_zoh(design.A, design.B, design.C, design.L, h, measures_state(s, name)) \
+            if observer else None
+        out[name] = {"plant": plant, "observer": obs}
+    return out
+
+
+def _observer_zoh_of(s: Scenario, maps: ZohMaps | None) -> dict[str, dict[float, np.ndarray]] | None:
+    if maps is None:
+        return None
+    h = s.h_ns * 1e-9
+    return {a: {h: m["observer"]} for a, m in maps.items() if m.get("observer") is not None}
+
+
+def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = None,
+               maps: ZohMaps | None = None) -> dict[str, AgentLaw]:
+    """One law object per agent, each knowing only its own gains and neighbours (observers stepping with
+    ``maps``, :func:`zoh_maps`, when given)."""
     graph = graph or build_graph(s)
     law = s.spec.law
     n = s.model_matrices()["A"].shape[0]
@@ -143,15 +182,17 @@ def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = Non
     gains = leader_gains(s)
     leaders = {name: (gains[name], signals[name]) for name in s.leaders}
     return make_laws(law.kind, design, graph, kappa=law.kappa, phi=law.phi, tau=law.tau, d0=law.d0,
-                     v0=v0, leaders=leaders)
+                     v0=v0, leaders=leaders, zoh=_observer_zoh_of(s, maps))
 
 
-def build_plant(s: Scenario, name: str) -> Plant:
+def build_plant(s: Scenario, name: str, maps: ZohMaps | None = None) -> Plant:
+    """Agent ``name``'s plant (a state-space plant stepping with ``maps[name]["plant"]`` when given)."""
     from cosim.plants.factory import make_plant
 
     a = s.agent(name)
+    step_map = (maps or {}).get(name, {}).get("plant")
     plant = make_plant(name, a.plant, s.model_matrices(), np.asarray(a.x0, dtype=float), s.base_dir,
-                       leader=a.role == "leader")
+                       leader=a.role == "leader", zoh=None if step_map is None else {s.h_ns: step_map})
     if measures_state(s, name):
         from cosim.plants.measured import StateOutputPlant
 
@@ -323,12 +364,12 @@ def check_nominal_models(s: Scenario) -> list[str]:
     return out
 
 
-def build_plants(s: Scenario) -> dict[str, Plant]:
+def build_plants(s: Scenario, maps: ZohMaps | None = None) -> dict[str, Plant]:
     """One plant per agent (instantiated once; closed by the runner)."""
     plants: dict[str, Plant] = {}
     try:
         for name in s.agent_names:
-            plants[name] = build_plant(s, name)
+            plants[name] = build_plant(s, name, maps)
     except BaseException:
         for p in plants.values():
             p.close()

@@ -20,7 +20,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from controllers.laws import AgentLaw
-from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step
+from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step, zoh_maps
 from cosim import runstop
 from cosim.log.writer import LogTap, RunLogWriter
 from cosim.plants.base import Plant, PlantTerminated
@@ -96,8 +96,9 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         graph = build_graph(s)
         design = build_design(s, graph)
         level, advice = check_macro_step(s, design, graph)
-        laws = build_laws(s, design, graph)
-        controllers = make_controllers(s, design, graph, laws)
+        maps = zoh_maps(s, design)  # once, with scipy: the numbers the distributed nodes get in CONFIG
+        laws = build_laws(s, design, graph, maps)
+        controllers = make_controllers(s, design, graph, laws, maps=maps)
     if s.spec.manipulators:
         from cosim.manipulators import Manipulation, assumption1_warnings
 
@@ -107,7 +108,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
     every = s.log_every()
     steps, h_ns = s.steps, s.h_ns
     h = h_ns * 1e-9
-    plants = build_plants(s)
+    plants = build_plants(s, maps)
     for p in plants.values():  # e.g. plant.internal_step overriding an FMU's declaration
         warnings += list(getattr(p, "warnings", []))
     # FMU plants run native code in this process: flush the log every 0.25 s so that a native crash keeps

@@ -231,9 +231,10 @@ def union_graph(s: Any, graph: Any) -> Any:
 
 
 def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],
-                     agents: Sequence[str] | None = None) -> dict[str, ControllerParticipant]:
+                     agents: Sequence[str] | None = None, maps: Any = None) -> dict[str, ControllerParticipant]:
     """The controller participants of ``agents`` (default all): the laws of the scenario's graph, plus
-    one law per switching graph for each follower, and their manipulators."""
+    one law per switching graph for each follower (built with the ZOH ``maps``, ``cosim.build.zoh_maps``),
+    and their manipulators."""
     from controllers.graph import ContainmentGraph
     from cosim.build import build_laws
     from cosim.manipulators import Manipulation
@@ -248,7 +249,7 @@ def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],
     per_graph = [laws]
     for _idx, m in manip.switching:
         g = ContainmentGraph(s.followers, s.leaders, m.graph.directed_edges(), check=False)
-        per_graph.append(build_laws(s, design, g))
+        per_graph.append(build_laws(s, design, g, maps))
     out = {}
     for i in agents:
         # a leader receives from no one: one law whatever the graph

@@ -55,7 +55,7 @@ def test_protocol_md_config_keys_are_the_keys_sent():
 
 
 def test_protocol_md_node_section_keys_are_the_keys_sent():
-    from cosim.build import build_graph
+    from cosim.build import build_design, build_graph
     from cosim.runtime.nodeconfig import node_section
     from cosim.scenario import load_scenario
 
@@ -64,7 +64,7 @@ def test_protocol_md_node_section_keys_are_the_keys_sent():
     table, per_agent = part.split("Per agent:", 1)
     top = set(re.findall(r"^\| `([a-z_]+)` \|", table, flags=re.M))
     s = load_scenario(ROOT / "examples" / "paper_observer.toml").with_overrides(t_end=0.01)
-    sec = node_section(s, build_graph(s), steps=s.steps, h_ns=s.h_ns, every=1, window=8, ack_every=2,
+    sec = node_section(s, build_graph(s), design=build_design(s), steps=s.steps, h_ns=s.h_ns, every=1, window=8, ack_every=2,
                        early_exchange=True)
     assert top == set(sec)
     said = set(re.findall(r"`([a-z_]+)`", per_agent.split("\n\n", 1)[0]))

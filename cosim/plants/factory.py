@@ -131,9 +131,11 @@ def autonomous(spec: PlantSpec, md, leader: bool) -> bool:
 
 
 def make_plant(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_dir: Path,
-               *, work_dir: Path | None = None, leader: bool = False) -> Plant:
+               *, work_dir: Path | None = None, leader: bool = False,
+               zoh: Mapping[int, np.ndarray] | None = None) -> Plant:
     """The plant of ``agent`` (see the module docstring). Raises ``PlantError`` naming the agent.
-    ``leader``: a leader may have an autonomous FMU (no inputs)."""
+    ``leader``: a leader may have an autonomous FMU (no inputs). ``zoh``: a state-space plant's step maps
+    ``{h_ns: [Phi, Gamma]}`` (:meth:`StateSpacePlant.step_map`; an FMU steps its own model)."""
     x0 = np.asarray(x0, dtype=float).ravel()
     if spec.type == "fmu" and spec.isolate:
         from cosim.plants.isolated import IsolatedPlant
@@ -144,7 +146,7 @@ def make_plant(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_d
         n = m["A"].shape[0]
         if x0.size != n:
             raise PlantError(f"agent {agent!r}: x0 has {x0.size} entries, the plant has {n} states")
-        return StateSpacePlant(agent, m["A"], m["B"], m["C"], m["D"], x0)
+        return StateSpacePlant(agent, m["A"], m["B"], m["C"], m["D"], x0, zoh=zoh)
 
     from cosim.plants.fmu import FMUPlant
 

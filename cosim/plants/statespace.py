@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
-from controllers.expm import expm
 from controllers.floatops import affine
 from cosim.errors import PlantError
 
 
 def zoh_discretize(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH discretisation: Phi = e^{A h}, Gamma = int_0^h e^{A s} ds B (Van Loan's block exponential)."""
+    """Exact ZOH discretisation: Phi = e^{A h}, Gamma = int_0^h e^{A s} ds B (Van Loan's block exponential).
+
+    With ``scipy.linalg.expm`` (imported here: a node process is handed the map, docs/PROTOCOL.md CONFIG).
+    """
+    from scipy.linalg import expm
+
     n, p = B.shape
     M = np.zeros((n + p, n + p))
     M[:n, :n] = A
@@ -28,7 +34,7 @@ class StateSpacePlant:
     as arrays (the Plant API).
     """
 
-    def __init__(self, name: str, A, B, C, D=None, x0=None) -> None:
+    def __init__(self, name: str, A, B, C, D=None, x0=None, zoh: Mapping[int, np.ndarray] | None = None) -> None:
         self.name = name
         self.A = np.atleast_2d(np.asarray(A, dtype=float))
         self.B = np.atleast_2d(np.asarray(B, dtype=float))
@@ -45,6 +51,8 @@ class StateSpacePlant:
         self._yf = affine(np.hstack([self.C, self.D]), (("x", n), ("u", p))) if self._has_d else \
             affine(self.C, (("x", n),))
         self._cache: dict[int, object] = {}
+        # step maps [Phi, Gamma] handed in per h_ns (a scheduler's scipy maps, from CONFIG): used as given
+        self._maps: dict[int, np.ndarray] = {int(k): np.asarray(M, dtype=float) for k, M in (zoh or {}).items()}
         self._h_ns = -1
         self._stepf = None
         self.reset()
@@ -90,11 +98,18 @@ class StateSpacePlant:
         if h_ns != self._h_ns:
             f = self._cache.get(h_ns)
             if f is None:
-                phi, gam = zoh_discretize(self.A, self.B, h_ns * 1e-9)
-                f = self._cache[h_ns] = affine(np.hstack([phi, gam]), (("x", self.n_states), ("u", self.n_inputs)))
+                f = self._cache[h_ns] = affine(self.step_map(h_ns), (("x", self.n_states), ("u", self.n_inputs)))
             self._stepf = f
             self._h_ns = h_ns
         self._x = self._stepf(self._x, self._u)
+
+    def step_map(self, h_ns: int) -> np.ndarray:
+        """``[Phi, Gamma]`` (n x (n + p)) of a step of ``h_ns``: ``x_{k+1} = Phi x_k + Gamma u_k`` (handed in,
+        or :func:`zoh_discretize`)."""
+        M = self._maps.get(h_ns)
+        if M is None:
+            M = self._maps[h_ns] = np.hstack(zoh_discretize(self.A, self.B, h_ns * 1e-9))
+        return M
 
     def close(self) -> None:
         pass

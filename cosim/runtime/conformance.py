@@ -360,7 +360,7 @@ class Session:
                         path=str(s.path.resolve()) if s.path is not None else None, design=self.ref.design.to_dict(),
                         steps=self.N, h_ns=self.h_ns, every=self.every, window=self.W, ack_every=self.A,
                         early_exchange=self.early, publish_state=False,
-                        node=node_section(s, self.ref.graph, steps=self.N, h_ns=self.h_ns, every=self.every,
+                        node=node_section(s, self.ref.graph, design=self.ref.design, steps=self.N, h_ns=self.h_ns, every=self.every,
                                           window=self.W, ack_every=self.A, early_exchange=self.early),
                         liveness=liveness)
         return P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())

@@ -336,7 +336,8 @@ class _DistributedRun:
         tmo = self.tmo
         cfg = RunConfig(run_id=self.run_id, spec=spec, source_text=redacted_source(s),
                         path=str(s.path.resolve()) if s.path is not None else None, design=self.design.to_dict(),
-                        publish_state=self.opts.publish_state, node=node_section(s, self.graph, **flow),
+                        publish_state=self.opts.publish_state,
+                        node=node_section(s, self.graph, design=self.design, **flow),
                         liveness={"heartbeat_period_s": 0.1, "heartbeat_timeout_s": tmo.heartbeat,
                                   "lease_ms": self.lease_ms, "step_timeout_s": tmo.step,
                                   "stall_timeout_s": tmo.stall, "startup_timeout_s": tmo.startup}, **flow)

@@ -260,10 +260,11 @@ class Host:
         s = cfg.scenario(self.base_dir)
         hosted_p, hosted_c = set(plants), set(controllers)
         graph = build_graph(s)
+        maps = _zoh_maps(cfg.node)  # the scheduler's scipy maps: this process computes no exponential
         if controllers:
             design = Design.from_dict(cfg.design)
-            laws = build_laws(s, design, graph)
-            ctrls = make_controllers(s, design, graph, laws, controllers)
+            laws = build_laws(s, design, graph, maps)
+            ctrls = make_controllers(s, design, graph, laws, controllers, maps=maps)
         nbrs = in_neighbors(s, graph)  # with switching graphs: the union over the graphs
         out_nbrs: dict[str, set[str]] = {}
         for i in s.agent_names:
@@ -297,7 +298,7 @@ class Host:
         for i in controllers:
             self.nodes.append(ControllerNode(self, i, ctrls[i], adaptive))
         for i in plants:
-            plant = build_plant(s, i)
+            plant = build_plant(s, i, maps)
             self.nodes.append(PlantNode(self, i, plant, make_plant_participant(s, plant)))
         # the controller's u dimension: from its plant when hosted, else from the model's B
         p = int(np.asarray(s.model_matrices()["B"]).shape[1])
@@ -426,6 +427,15 @@ class Host:
             for n in self.nodes:
                 n.close()
         self.transport.close()
+
+
+def _zoh_maps(node: dict[str, Any]) -> dict[str, dict[str, np.ndarray | None]]:
+    """The discrete-time maps of CONFIG's ``node`` section, per agent (``cosim.build.zoh_maps``'s layout)."""
+    def arr(m: Any) -> np.ndarray | None:
+        return None if m is None else np.array(m, dtype=float)
+
+    return {a: {"plant": arr(e["plant"].get("zoh")), "observer": arr(e.get("law", {}).get("observer_zoh"))}
+            for a, e in node.get("agents", {}).items()}
 
 
 def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],

@@ -1,10 +1,13 @@
 """The ``node`` section of the CONFIG reply: what a node written in any language needs, and no more.
 
-A node need not parse the scenario (``spec``, ``source_text``) to join a run: the ``node`` section
-holds the run's figures (steps, macro step, decimation, window, ACK cadence, heartbeat period) and,
-per agent, the plant model, x0, signal sizes, graph neighbours and record layouts. Its layout is
-specified in ``docs/PROTOCOL.md`` (section CONFIG) and is versioned by ``"format"``; keys are only
-ever added.
+A node need not parse the scenario (``spec``, ``source_text``) or the design to join a run: the ``node``
+section holds the run's figures (steps, macro step, decimation, window, ACK cadence, heartbeat period)
+and, per agent, the plant model, x0, signal sizes, graph neighbours, record layouts, the law with every
+gain and initial state, and the discrete-time maps of the plant and the observer
+(:func:`cosim.build.zoh_maps`, computed once with scipy: a node needs no matrix exponential). The law's
+numbers are read off the law objects every runner builds, so they are the numbers cosim steps with. Its
+layout is specified in ``docs/PROTOCOL.md`` (section CONFIG) and is versioned by ``"format"``; keys are
+only ever added.
 """
 
 from __future__ import annotations
@@ -15,10 +18,48 @@ import numpy as np
 
 from cosim.runtime.host import HEARTBEAT_S  # the heartbeat period of every host process
 
-NODE_SECTION_FORMAT = 1
+NODE_SECTION_FORMAT = 2
+
+#: the keys of every agent's ``law`` entry (null where the law has no such quantity; docs/PROTOCOL.md)
+LAW_KEYS = ("kind", "K", "c1", "c2", "kappa", "Gamma", "phi", "tau", "d0", "d_zoh", "L", "v0", "observer_zoh",
+            "feedback", "signal")
 
 
-def _plant_entry(s, name: str) -> dict[str, Any]:
+def _rows(M) -> list[list[float]] | None:
+    return None if M is None else np.atleast_2d(np.asarray(M, dtype=float)).tolist()
+
+
+def _law_entry(s, law, h: float) -> dict[str, Any]:
+    """The ``law`` entry of one agent, from the law object the runners step (controllers.laws)."""
+    from controllers.laws import (AdaptiveLaw, DiscontinuousLaw, ObserverLeaderLaw, StateObserverLeaderLaw,
+                                  StaticLaw, adaptive_zoh)
+    from cosim.plants.leader import TabulatedSignal
+
+    e: dict[str, Any] = dict.fromkeys(LAW_KEYS)
+    n = law.exchange_dim
+    e["kind"] = s.spec.law.kind if law.role == "follower" else "leader"
+    e["K"] = _rows(law.K)
+    if isinstance(law, (StaticLaw, DiscontinuousLaw)):
+        e["c1"], e["c2"] = law.c1, law.c2
+    if isinstance(law, (StaticLaw, AdaptiveLaw)):
+        e["kappa"] = law.kappa
+    if isinstance(law, AdaptiveLaw):
+        e.update(Gamma=_rows(law.Gamma), phi=law.phi, tau=law.tau, d0=law.d0,
+                 d_zoh=list(adaptive_zoh(law.phi, law.tau, h)))
+    observer = hasattr(law, "observer_map")
+    e["v0"] = [float(v) for v in law._v0] if observer else [0.0] * n
+    if observer:
+        e["L"] = _rows(law._L)
+        e["observer_zoh"] = _rows(law.observer_map(h))
+    if isinstance(law, ObserverLeaderLaw):
+        e["feedback"] = "state" if isinstance(law, StateObserverLeaderLaw) else "estimate"
+    if law.role == "leader":
+        # an FMU-driven w_j (a tabulated signal) cannot be written as terms: null, cosim's nodes compute it
+        e["signal"] = None if isinstance(law.signal, TabulatedSignal) else law.signal.to_spec()
+    return e
+
+
+def _plant_entry(s, name: str, step_map) -> dict[str, Any]:
     from cosim.build import measures_state
     from cosim.plants.factory import effective_model
 
@@ -34,13 +75,20 @@ def _plant_entry(s, name: str) -> dict[str, Any]:
     else:  # an FMU: its own file (a third-party plant node is told what the project's node would run)
         entry.update({"builtin": spec.builtin, "path": spec.path, "source": spec.source, "fmi": spec.fmi})
     entry["x0"] = [float(v) for v in a.x0]
+    entry["zoh"] = _rows(step_map)  # [Phi, Gamma] of the run's step (None: an FMU steps its own model)
     return entry
 
 
-def node_section(s, graph, *, steps: int, h_ns: int, every: int, window: int, ack_every: int,
-                 early_exchange: bool) -> dict[str, Any]:
-    """The ``node`` section for scenario ``s`` and its containment ``graph``."""
+def node_section(s, graph, *, design, steps: int, h_ns: int, every: int, window: int, ack_every: int,
+                 early_exchange: bool, maps=None) -> dict[str, Any]:
+    """The ``node`` section for scenario ``s``, its containment ``graph`` and ``design`` (``maps``: the run's
+    :func:`cosim.build.zoh_maps`, computed here when not given)."""
+    from cosim.build import build_laws, zoh_maps
     from cosim.scenario import ADAPTIVE_LAWS
+
+    maps = zoh_maps(s, design) if maps is None else maps
+    laws = build_laws(s, design, graph, maps)
+    h = s.h_ns * 1e-9
 
     adaptive = s.spec.law.kind in ADAPTIVE_LAWS  # followers' controllers then record the gain d
     m = s.model_matrices()
@@ -53,7 +101,7 @@ def node_section(s, graph, *, steps: int, h_ns: int, every: int, window: int, ac
     from cosim.build import measures_state
 
     for i in s.agent_names:
-        plant = _plant_entry(s, i)
+        plant = _plant_entry(s, i, maps[i]["plant"])
         state_out = measures_state(s, i)
         q = n if state_out else len(plant["C"]) if "C" in plant else int(np.asarray(m["C"]).shape[0])
         ctl_rec = [["u", int(p)], ["v", int(n)]] + ([["d", 1]] if adaptive and i in s.followers else [])
@@ -66,10 +114,11 @@ def node_section(s, graph, *, steps: int, h_ns: int, every: int, window: int, ac
             "records": {"plant": [["y", int(q)], ["x", int(n)]], "controller": ctl_rec},
             # "state": the plant node publishes its state x_i as y_i (a leader with law.leader_feedback = "state")
             "measurement": "state" if state_out else "output",
+            "law": _law_entry(s, laws[i], h),
         }
     return {"format": NODE_SECTION_FORMAT, "steps": int(steps), "h_ns": int(h_ns), "every": int(every),
             "window": int(window), "ack_every": int(ack_every), "early_exchange": bool(early_exchange),
             "heartbeat_s": HEARTBEAT_S, "agents": agents}
 
 
-__all__ = ["HEARTBEAT_S", "NODE_SECTION_FORMAT", "node_section"]
+__all__ = ["HEARTBEAT_S", "LAW_KEYS", "NODE_SECTION_FORMAT", "node_section"]

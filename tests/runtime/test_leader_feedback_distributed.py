@@ -38,12 +38,12 @@ def test_distributed_log_equals_inprocess(tmp_path, feedback, group_size):
 
 
 def test_node_section_says_what_a_leader_measures():
-    from cosim.build import build_graph
+    from cosim.build import build_design, build_graph
     from cosim.runtime.nodeconfig import node_section
 
     for feedback, q, meas in (("state", 2, "state"), ("estimate", 1, "output")):
         s = _scenario(feedback)
-        sec = node_section(s, build_graph(s), steps=s.steps, h_ns=s.h_ns, every=1, window=8, ack_every=2,
+        sec = node_section(s, build_graph(s), design=build_design(s), steps=s.steps, h_ns=s.h_ns, every=1, window=8, ack_every=2,
                            early_exchange=True)
         leader, follower = sec["agents"]["7"], sec["agents"]["1"]
         assert (leader["measurement"], leader["n_outputs"], leader["records"]["plant"][0]) == (meas, q, ["y", q])

@@ -45,31 +45,44 @@ import cosim.cli                      # the entry point, as `python -m cosim nod
 import cosim.runtime.host             # run_host
 from controllers.design import Design
 from cosim.build import build_graph, build_laws, build_plant
+from cosim.runtime.host import _zoh_maps
 from cosim.scenario import load_scenario
 
-# what Host.build does with the CONFIG reply: every plant and law of the run
+# what Host.build does with the CONFIG reply: every plant and law of the run, with CONFIG's ZOH maps
 s = load_scenario(PATH)
 graph = build_graph(s)
-laws = build_laws(s, Design.from_dict(json.loads(DESIGN)), graph)
-plants = [build_plant(s, a) for a in s.agent_names]
+maps = _zoh_maps(json.loads(NODE))
+laws = build_laws(s, Design.from_dict(json.loads(DESIGN)), graph, maps)
+plants = [build_plant(s, a, maps) for a in s.agent_names]
+for a, plant in zip(s.agent_names, plants):  # one step each: the maps are used, nothing is computed
+    y = plant.get_outputs()
+    u = laws[a].command(0.0, y, [laws[j].exchanged(y) for j in laws[a].neighbors])
+    laws[a].advance(s.h_ns * 1e-9, y, u)
+    plant.set_inputs(u)
+    plant.step(0, s.h_ns)
 print(json.dumps(sorted(sys.modules)))
 """
 
 
 def test_a_node_process_loads_no_scheduler_and_no_log_writer(tmp_path):
-    from cosim.build import build_design
+    from cosim.build import build_design, build_graph
+    from cosim.runtime.nodeconfig import node_section
     from cosim.scenario import load_scenario
 
     path = ROOT / "examples" / "paper_observer.toml"
-    design = build_design(load_scenario(path)).to_dict()
-    code = NODE_PROCESS.replace("PATH", repr(str(path))).replace("DESIGN", repr(json.dumps(design)))
+    s = load_scenario(path)
+    design = build_design(s)
+    node = node_section(s, build_graph(s), design=design, steps=s.steps, h_ns=s.h_ns, every=1, window=8,
+                        ack_every=2, early_exchange=True)
+    code = NODE_PROCESS.replace("PATH", repr(str(path))).replace("DESIGN", repr(json.dumps(design.to_dict())))
+    code = code.replace("NODE", repr(json.dumps(node)))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     loaded = set(json.loads(r.stdout.strip().splitlines()[-1]))
     assert {"cosim.runtime.nodes", "cosim.build", "controllers.laws"} <= loaded  # the test did load a node's code
     heavy = {"cosim.runtime.scheduler", "cosim.runtime.recorder", "cosim.runtime.execution", "cosim.log.writer",
              "cosim.log.reader", "mcap", "cosim.inprocess", "cosim.analysis", "pandas", "cvxpy",
-             # ~0.2 s of CPU each per process; the node's matrix exponential is controllers.expm
+             # ~0.2 s of CPU each per process; a node steps with the ZOH maps of CONFIG (no exponential)
              "scipy", "scipy.linalg"}
     assert not heavy & loaded, sorted(heavy & loaded)
 
