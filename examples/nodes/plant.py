@@ -1,17 +1,26 @@
-"""A cosim plant node written from docs/PROTOCOL.md alone (no cosim import): zenoh, numpy, scipy.
+"""A cosim plant node written from docs/PROTOCOL.md alone (no cosim import): zenoh and numpy.
 
     python examples/nodes/plant.py --agent 3 --run-id RUN --connect tcp/127.0.0.1:7447 [--secret-file F]
 
 It joins run RUN as plant 3: fetches CONFIG, simulates x' = A x + B u, y = C x + D u exactly for
-inputs held over each macro step (zero-order hold), and follows the lifecycle of the document.
+inputs held over each macro step (zero-order hold, with the step map [Phi, Gamma] that CONFIG carries:
+no matrix exponential here), and follows the lifecycle of the document.
 The run secret (integrity tags) comes from --secret-file or the environment variable COSIM_RUN_SECRET.
 """
 
-import argparse, hashlib, hmac, json, os, signal, struct, sys, threading, time
+import argparse
+import hashlib
+import hmac
+import json
+import os
+import signal
+import struct
+import sys
+import threading
+import time
 
 import numpy as np
 import zenoh
-from scipy.linalg import expm
 
 HDR = struct.Struct("<2sBBIq")  # magic, version, kind, count, step
 DATA, GRANT, STOP, READY, ACK, HEARTBEAT, FAIL, CONFIG = range(1, 9)
@@ -23,10 +32,10 @@ ap.add_argument("--connect", required=True)
 ap.add_argument("--secret-file")
 ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the scheduler and partners")
 args = ap.parse_args()
-I, R = args.agent, f"cosim/{args.run_id}"
+AGENT, R = args.agent, f"cosim/{args.run_id}"
 secret_hex = open(args.secret_file).read() if args.secret_file else os.environ.get("COSIM_RUN_SECRET")
 SECRET = bytes.fromhex(secret_hex.strip()) if secret_hex else None
-PROC = f"plant-{I}"
+PROC = f"plant-{AGENT}"
 
 
 def tag(key, sender, msg):  # section "Integrity": BLAKE2b tag over key expression || 0x00 || message
@@ -74,39 +83,40 @@ while cfg is None and time.monotonic() < deadline:
             cfg = json.loads(msg[HDR.size:HDR.size + HDR.unpack_from(msg)[3]])["node"]
     time.sleep(0.05)
 if cfg is None:
-    sys.exit(f"plant {I}: no CONFIG from {R}/config within {args.timeout:g} s")
-me = cfg["agents"][I]["plant"]
+    sys.exit(f"plant {AGENT}: no CONFIG from {R}/config within {args.timeout:g} s")
+me = cfg["agents"][AGENT]["plant"]
 A, B, C, D = (np.array(me[m], dtype=float) for m in "ABCD")
 n, p = B.shape
-M = np.zeros((n + p, n + p)); M[:n, :n], M[:n, n:] = A, B  # exact ZOH: expm([[A, B], [0, 0]] h)
-E = expm(M * cfg["h_ns"] * 1e-9); PHI, GAM = E[:n, :n], E[:n, n:]
+ZOH = np.array(me["zoh"], dtype=float)  # [Phi, Gamma] = the top rows of expm([[A, B], [0, 0]] h), from CONFIG
+PHI, GAM = ZOH[:, :n], ZOH[:, n:]
 N, EVERY, ACK_EVERY = cfg["steps"], cfg["every"], cfg["ack_every"]
-x = np.array(me["x0"], dtype=float); y = C @ x  # y(t_0) = C x_0 (no input applied before step 0)
+x = np.array(me["x0"], dtype=float)
+y = C @ x  # y(t_0) = C x_0 (no input applied before step 0)
 
 lock, done = threading.Lock(), threading.Event()
 st = {"k": 0, "granted": -1, "published": -1, "timing": [], "rec_steps": [], "recs": [], "exit": 0}
-Y_KEY, NODE_KEY = f"{R}/agent/{I}/y", f"{R}/node/plant/{I}"
+Y_KEY, NODE_KEY = f"{R}/agent/{AGENT}/y", f"{R}/node/plant/{AGENT}"
 
 
 def publish_y():  # y(t_k) once k is granted, exactly once per step
     k = st["k"]
     if st["published"] < k <= st["granted"] and k <= N:
-        put(Y_KEY, f"plant {I}", header(DATA, y.size, k) + y.astype("<f8").tobytes())
+        put(Y_KEY, f"plant {AGENT}", header(DATA, y.size, k) + y.astype("<f8").tobytes())
         st["published"] = k
 
 
 def fail(reason):  # once, and never after STOP
     if done.is_set():
         return
-    text = f"plant {I} failed at step {st['k']}: {reason}".encode()
-    put(NODE_KEY, f"plant {I}", header(FAIL, len(text), st["k"]) + text)
+    text = f"plant {AGENT} failed at step {st['k']}: {reason}".encode()
+    put(NODE_KEY, f"plant {AGENT}", header(FAIL, len(text), st["k"]) + text)
     st["exit"] = 1
     done.set()
 
 
 def on_u(sample):
     global x, y
-    msg = unseal(str(sample.key_expr), f"controller {I}", sample.payload.to_bytes())
+    msg = unseal(str(sample.key_expr), f"controller {AGENT}", sample.payload.to_bytes())
     if msg is None:
         return
     _, ver, kind, count, k = HDR.unpack_from(msg)
@@ -116,7 +126,8 @@ def on_u(sample):
             return fail(f"unexpected u message for step {k}")
         t0 = time.time()
         if k % EVERY == 0 or k == N:  # record y(t_k), x(t_k) before stepping
-            st["rec_steps"].append(k); st["recs"].append(np.concatenate((y, x)))
+            st["rec_steps"].append(k)
+            st["recs"].append(np.concatenate((y, x)))
         if k < N:
             x = PHI @ x + GAM @ u
             y = C @ x + D @ u  # feedthrough: y(t_{k+1}) = C x_{k+1} + D u_k (input held)
@@ -127,7 +138,7 @@ def on_u(sample):
             tm, rs, rc = np.array(st["timing"]), np.array(st["rec_steps"], "<i8"), np.array(st["recs"])
             body = struct.pack("<IIII", len(tm), len(rs), rc.shape[1] if len(rs) else 0, 0)
             body += tm.astype("<f8").tobytes() + rs.tobytes() + rc.astype("<f8").tobytes()
-            put(NODE_KEY, f"plant {I}", header(ACK, len(body), k) + body)
+            put(NODE_KEY, f"plant {AGENT}", header(ACK, len(body), k) + body)
             st["timing"], st["rec_steps"], st["recs"] = [], [], []
 
 
@@ -152,17 +163,17 @@ def on_scheduler(sample):  # a node never outlives its scheduler
 
 
 partner = threading.Event()
-subs = [z.declare_subscriber(f"{R}/agent/{I}/u", on_u), z.declare_subscriber(f"{R}/ctl/*", on_ctl)]
-tokens = [z.liveliness().declare_token(f"{R}/alive/plant/{I}"), z.liveliness().declare_token(f"{R}/alive/process/{PROC}")]
+subs = [z.declare_subscriber(f"{R}/agent/{AGENT}/u", on_u), z.declare_subscriber(f"{R}/ctl/*", on_ctl)]
+tokens = [z.liveliness().declare_token(f"{R}/alive/plant/{AGENT}"), z.liveliness().declare_token(f"{R}/alive/process/{PROC}")]
 watch = [z.liveliness().declare_subscriber(f"{R}/alive/scheduler/0", on_scheduler, history=True),
-         z.liveliness().declare_subscriber(f"{R}/alive/controller/{I}", lambda s: partner.set(), history=True)]
+         z.liveliness().declare_subscriber(f"{R}/alive/controller/{AGENT}", lambda s: partner.set(), history=True)]
 if not partner.wait(args.timeout):
-    fail(f"controller {I} not reachable after {args.timeout:g} s")
+    fail(f"controller {AGENT} not reachable after {args.timeout:g} s")
 else:
-    ready = {"role": "plant", "agent": I, "records": [["y", int(y.size)], ["x", n]], "process": PROC,
-             "pid": os.getpid(), "subscriptions": [f"{R}/agent/{I}/u"], "publications": [Y_KEY]}
+    ready = {"role": "plant", "agent": AGENT, "records": [["y", int(y.size)], ["x", n]], "process": PROC,
+             "pid": os.getpid(), "subscriptions": [f"{R}/agent/{AGENT}/u"], "publications": [Y_KEY]}
     text = json.dumps(ready).encode()
-    put(NODE_KEY, f"plant {I}", header(READY, len(text), -1) + text)
+    put(NODE_KEY, f"plant {AGENT}", header(READY, len(text), -1) + text)
 for sig in (signal.SIGTERM, signal.SIGINT):  # ended by hand: tell the scheduler (FAIL), exit 1
     signal.signal(sig, lambda signum, _f: fail(f"interrupted ({signal.Signals(signum).name})"))
 while not done.wait(0.1):  # HEARTBEAT every 0.1 s until STOP or failure

@@ -17,3 +17,8 @@ def project_node_cmd(role: str, agent: str) -> str:
 def example_plant_cmd(agent: str, fault: str | None = None) -> str:
     script = f"{HERE / 'broken_plant.py'} {fault}" if fault else str(EXAMPLES / "nodes" / "plant.py")
     return f"{sys.executable} {script} --agent {agent} --run-id {{run_id}} --connect {{endpoint}}"
+
+
+def example_controller_cmd(agent: str) -> str:
+    return (f"{sys.executable} {EXAMPLES / 'nodes' / 'controller.py'} --agent {agent} --run-id {{run_id}} "
+            "--connect {endpoint}")

@@ -1,5 +1,5 @@
-"""The example plant node (examples/nodes/plant.py, written from docs/PROTOCOL.md without cosim)
-replaces plant 3 in a run with hand-started nodes; the log equals the in-process log."""
+"""The example nodes (examples/nodes/plant.py and controller.py, written from docs/PROTOCOL.md without
+cosim) replace plant 3 and controller 3 in a run with hand-started nodes; the log equals the in-process log."""
 
 from __future__ import annotations
 
@@ -30,7 +30,8 @@ def _wait_accepting(port: int, proc, timeout_s: float = 120.0) -> None:
             time.sleep(0.05)
 
 
-def test_example_plant_replaces_plant_3(tmp_path, short_observer):
+@pytest.mark.parametrize("examples", [("plant",), ("plant", "controller")])
+def test_example_nodes_replace_agent_3(tmp_path, short_observer, examples):
     from cosim.analysis.compare import compare_logs
     from cosim.inprocess import run_inprocess
     from cosim.runtime.integrity import new_secret, write_secret_file
@@ -49,10 +50,12 @@ def test_example_plant_replaces_plant_3(tmp_path, short_observer):
                       "--startup-timeout", "120", "--no-progress", "--secret-file", secret],
         # every other node in one worker process (same keys and messages as one process per node)
         "worker": [sys.executable, "-m", "cosim", "node", "worker", "--name", "rest", "--plants", ",".join(others),
-                   "--controllers", ",".join(short_observer.agent_names), "--run-id", run_id, "--connect", hub, "--secret-file", secret],
-        "example plant 3": [sys.executable, str(EXAMPLES / "nodes" / "plant.py"), "--agent", "3", "--run-id", run_id,
-                            "--connect", hub, "--secret-file", secret, "--timeout", "300"],
+                   "--controllers", ",".join(others if "controller" in examples else short_observer.agent_names),
+                   "--run-id", run_id, "--connect", hub, "--secret-file", secret],
     }
+    for role in examples:
+        cmds[f"example {role} 3"] = [sys.executable, str(EXAMPLES / "nodes" / f"{role}.py"), "--agent", "3",
+                                     "--run-id", run_id, "--connect", hub, "--secret-file", secret, "--timeout", "300"]
     procs = {}
     try:
         for name, cmd in cmds.items():
@@ -62,7 +65,7 @@ def test_example_plant_replaces_plant_3(tmp_path, short_observer):
             if name == "scheduler":  # nodes are started once the hub accepts (docs/PROTOCOL.md, Connecting)
                 _wait_accepting(int(hub.rsplit(":", 1)[1]), procs[name])
         procs["scheduler"].wait(300)  # a hang guard only
-        for name in ("worker", "example plant 3"):
+        for name in procs:
             procs[name].wait(60)
     finally:
         for p in procs.values():
@@ -72,7 +75,7 @@ def test_example_plant_replaces_plant_3(tmp_path, short_observer):
     said = {name: p.communicate()[1][-1500:] for name, p in procs.items()}
     assert all(p.returncode == 0 for p in procs.values()), {n: (procs[n].returncode, said[n]) for n in procs}
     run_inprocess(short_observer, out=tmp_path / "ref.mcap", progress=False)
-    # equal to round-off: the example steps x with numpy's matrix products (BLAS kernels may fuse
-    # multiply-adds), the project's plant with plain float arithmetic, so the last bit may differ
+    # equal to round-off: the examples step with numpy's matrix products (BLAS kernels may fuse
+    # multiply-adds), the project's nodes with plain float arithmetic, so the last bits may differ
     c = compare_logs(out, tmp_path / "ref.mcap", atol=1e-12, rtol=0.0)
     assert c.passed, (c.missing_in_a, c.missing_in_b, [(f.agent, f.signal, f.max_abs) for f in c.failures])
