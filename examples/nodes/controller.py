@@ -5,7 +5,7 @@
 It joins run RUN as controller 3: fetches CONFIG, applies its agent's law as section 3b of the document
 writes it (every law kind; the maps and gains all come from CONFIG's node section, so no matrix
 exponential is computed here) and follows the lifecycle of section 4. The run secret (integrity tags)
-comes from --secret-file or the environment variable COSIM_RUN_SECRET.
+comes from --secret-file or the environment variable COSIM_RUN_SECRET. Protocol version 2.
 """
 
 import argparse
@@ -37,11 +37,16 @@ AGENT, R = args.agent, f"cosim/{args.run_id}"
 secret_hex = open(args.secret_file).read() if args.secret_file else os.environ.get("COSIM_RUN_SECRET")
 SECRET = bytes.fromhex(secret_hex.strip()) if secret_hex else None
 PROC, ME = f"controller-{AGENT}", f"controller {AGENT}"
+VERSION = 2
+SESSION = bytes(16)  # the session nonce, from CONFIG (16 zero bytes: the salt of the CONFIG reply's key)
+
+
+def node_key(sender, salt):  # section 3a: the per-sender key, bound to the session nonce
+    return hashlib.blake2b(sender.encode(), key=SECRET, digest_size=32, person=b"cosim-node-key2", salt=salt).digest()
 
 
 def tag(key, sender, msg):  # section 3a: BLAKE2b tag over key expression || 0x00 || message
-    k = hashlib.blake2b(sender.encode(), key=SECRET, digest_size=32, person=b"cosim-node-key1").digest()
-    return hashlib.blake2b(key.encode() + b"\0" + msg, key=k, digest_size=16).digest()
+    return hashlib.blake2b(key.encode() + b"\0" + msg, key=node_key(sender, SESSION), digest_size=16).digest()
 
 
 def seal(key, sender, msg):
@@ -56,7 +61,7 @@ def unseal(key, sender, buf):  # the message, or None when its tag is wrong (dro
 
 
 def header(kind, count, step):
-    return HDR.pack(b"cz", 1, kind, count, step)
+    return HDR.pack(b"cz", VERSION, kind, count, step)
 
 
 conf = zenoh.Config()
@@ -75,13 +80,24 @@ def put(key, msg, sender=ME):
     pubs[key].put(seal(key, sender, msg))
 
 
-# CONFIGURE: get cosim/R/config (retried); everything a node needs is in its "node" section
+def config_reply(buf, challenge):  # the CONFIG message if the reply is sealed for our challenge (section 3a)
+    if not SECRET:
+        return buf
+    key, msg = f"{R}/config", buf[:-16]
+    want = hashlib.blake2b(key.encode() + b"\0" + challenge + msg, key=node_key("scheduler", bytes(16)),
+                           digest_size=16).digest()
+    return msg if len(buf) >= 16 and hmac.compare_digest(want, buf[-16:]) else None
+
+
+# CONFIGURE: get cosim/R/config with a 16-byte challenge (retried); the "node" section has what a node needs
 cfg, deadline = None, time.monotonic() + args.timeout
 while cfg is None and time.monotonic() < deadline:
-    for rep in z.get(f"{R}/config", timeout=2.0):
-        msg = unseal(f"{R}/config", "scheduler", rep.ok.payload.to_bytes()) if rep.ok else None
-        if msg and HDR.unpack_from(msg)[:3] == (b"cz", 1, CONFIG):
-            cfg = json.loads(msg[HDR.size:HDR.size + HDR.unpack_from(msg)[3]])["node"]
+    challenge = os.urandom(16)
+    for rep in z.get(f"{R}/config", payload=challenge, timeout=2.0):
+        msg = config_reply(rep.ok.payload.to_bytes(), challenge) if rep.ok else None
+        if msg and HDR.unpack_from(msg)[:3] == (b"cz", VERSION, CONFIG):
+            top = json.loads(msg[HDR.size:HDR.size + HDR.unpack_from(msg)[3]])
+            cfg, SESSION = top["node"], bytes.fromhex(top["session"])
     time.sleep(0.05)
 if cfg is None:
     sys.exit(f"controller {AGENT}: no CONFIG from {R}/config within {args.timeout:g} s")
@@ -206,7 +222,7 @@ def on_data(sample):
         return
     magic, ver, kind, count, k = HDR.unpack_from(msg)
     with lock:
-        if (magic, ver, kind) != (b"cz", 1, DATA) or len(msg) != HDR.size + 8 * count:
+        if (magic, ver, kind) != (b"cz", VERSION, DATA) or len(msg) != HDR.size + 8 * count:
             return fail(f"malformed message on {key}")
         values = np.frombuffer(msg, "<f8", count, HDR.size).copy()
         if key == Y_KEY:
@@ -264,14 +280,15 @@ else:
     put(NODE_KEY, header(READY, len(text), -1) + text)
 for sig in (signal.SIGTERM, signal.SIGINT):  # ended by hand: tell the scheduler (FAIL), exit 1
     signal.signal(sig, lambda signum, _f: fail(f"interrupted ({signal.Signals(signum).name})"))
-last_ready = time.monotonic()
+last_ready, seq = time.monotonic(), 0
 while not done.wait(0.1):  # HEARTBEAT every 0.1 s until STOP or failure; READY again each second until GRANT
     with lock:
-        k_next = min(st["k"], N + 1)
+        last = st["k"] - 1  # the last completed step (-1 before the first)
         if st["granted"] < 0 and time.monotonic() - last_ready >= 1.0 and all_seen.is_set():
             put(NODE_KEY, header(READY, len(text), -1) + text)
             last_ready = time.monotonic()
-    put(f"{R}/node/process/{PROC}", header(HEARTBEAT, 1, k_next) + struct.pack("<d", 0.0), f"process {PROC}")
+    seq += 1  # busy seconds (0: this node computes a step within one callback), then the sequence number
+    put(f"{R}/node/process/{PROC}", header(HEARTBEAT, 2, last) + struct.pack("<dQ", 0.0, seq), f"process {PROC}")
 for ent in subs + watch + tokens:
     ent.undeclare()
 z.close()
