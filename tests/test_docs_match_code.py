@@ -54,18 +54,86 @@ def test_protocol_md_config_keys_are_the_keys_sent():
     assert first_col == {f.name for f in fields(RunConfig)}
 
 
-def test_protocol_md_node_section_keys_are_the_keys_sent():
+def _table_keys(text: str) -> set[str]:
+    """The backquoted names of a markdown table's first column (``| `a`, `b` | ...``)."""
+    return {k for row in re.findall(r"^\| ((?:`[A-Za-z_0-9]+`(?:, )?)+) \|", text, flags=re.M)
+            for k in re.findall(r"`([A-Za-z_0-9]+)`", row)}
+
+
+def _node_section(example: str) -> dict:
     from cosim.build import build_design, build_graph
     from cosim.runtime.nodeconfig import node_section
     from cosim.scenario import load_scenario
 
+    s = load_scenario(ROOT / "examples" / example).with_overrides(t_end=0.01)
+    return node_section(s, build_graph(s), design=build_design(s), steps=s.steps, h_ns=s.h_ns, every=1, window=8,
+                        ack_every=2, early_exchange=True)
+
+
+def test_protocol_md_node_section_keys_are_the_keys_sent():
+    """Every key of the node section, of an agent, of its plant entry and of its law is documented, and
+    every documented one is sent (PROTOCOL.md section 3)."""
+    from cosim.runtime.nodeconfig import LAW_KEYS
+
     doc = (DOCS / "PROTOCOL.md").read_text()
     part = doc.split("The **`node` section**:", 1)[1].split("## 3a.", 1)[0]
-    table, per_agent = part.split("Per agent:", 1)
-    top = set(re.findall(r"^\| `([a-z_]+)` \|", table, flags=re.M))
-    s = load_scenario(ROOT / "examples" / "paper_observer.toml").with_overrides(t_end=0.01)
-    sec = node_section(s, build_graph(s), design=build_design(s), steps=s.steps, h_ns=s.h_ns, every=1, window=8, ack_every=2,
-                       early_exchange=True)
-    assert top == set(sec)
-    said = set(re.findall(r"`([a-z_]+)`", per_agent.split("\n\n", 1)[0]))
-    assert set(sec["agents"]["1"]) <= said, sorted(set(sec["agents"]["1"]) - said)
+    top, rest = part.split("Per agent:", 1)
+    per_agent, rest = rest.split("`plant`: ", 1)
+    plant_text, law_text = rest.split("`law` (keys always present", 1)
+    documented_plant = set(re.findall(r'"([a-z_0-9A-Z]+)"', plant_text.split("`law`")[0]))
+    for example in ("paper_observer.toml", "paper_adaptive.toml", "paper_observer_fmu.toml"):
+        sec = _node_section(example)
+        assert _table_keys(top) == set(sec)
+        for name, agent in sec["agents"].items():
+            assert _table_keys(per_agent) == set(agent), (example, name)
+            assert set(agent["plant"]) - {"type"} <= documented_plant, (example, sorted(set(agent["plant"])))
+            assert _table_keys(law_text) == set(agent["law"]) == set(LAW_KEYS), (example, name)
+            assert agent["law"]["v0"] is not None and len(agent["law"]["v0"]) == agent["n_states"]
+
+
+def test_protocol_md_reject_reasons_are_the_reasons_counted():
+    """The REJECT reasons PROTOCOL.md lists are the strings the receivers count, and a key nobody sends
+    on is reported with sender null."""
+    from cosim.runtime import integrity as I
+    from cosim.runtime import protocol as P
+
+    doc = (DOCS / "PROTOCOL.md").read_text()
+    table = doc.split("**REJECT** — ", 1)[1].split("**CONFIG** — ", 1)[0]
+    documented = set(re.findall(r"^\| `([^`]+)` \|", table, flags=re.M))
+    root = "cosim/demo1"
+    integ = I.Integrity(bytes(range(32)), root, session=bytes(16))
+    y = f"{root}/agent/1/y"
+    import numpy as np
+
+    msg = P.encode_data(5, np.array([1.0, 2.0]))
+    integ.open(f"{root}/junk/key", integ.seal(y, msg))
+    integ.open(y, b"short")
+    integ.open(y, msg + bytes(16))
+    integ.open(y, b"cz\x01" + msg[3:] + bytes(16))
+    integ.open_config(f"{root}/config", bytes(16), msg + bytes(16))
+    got = {r.reason: r.sender for r in integ.rejected.items()}
+    assert got["no cosim node publishes on this key"] is None
+    as_documented = {r.replace("plant 1", "<sender>").replace("protocol 1,", "protocol N,") for r in got}
+    assert as_documented | {"replayed heartbeat"} == documented, (sorted(as_documented), sorted(documented))
+    assert '"replayed heartbeat"' in (ROOT / "cosim" / "runtime" / "scheduler.py").read_text()
+
+
+def test_manipulators_md_random_draw_test_vector_is_the_code():
+    """The counter-based draw of `loss` and `noise`, as MANIPULATORS.md writes it out, is the code's."""
+    import hashlib
+
+    from cosim.manipulators import gaussian, uniform
+
+    doc = " ".join((DOCS / "MANIPULATORS.md").read_text().split("## Random draws", 1)[1].split("## In the log")[0].split())
+    m = re.search(r"seed 0, index 2, wire `v:7>1`, k = 5, c = 0: key `0:2:v:7>1:5:0`, digest `([0-9a-f]{16})`, "
+                  r"integer (\d+), `>> 11` = (\d+), U = ([0-9.]+)\.", doc)
+    assert m, "the uniform test vector is not where it was"
+    digest = hashlib.blake2b(b"0:2:v:7>1:5:0", digest_size=8).digest()
+    assert digest.hex() == m[1] and int.from_bytes(digest, "little") == int(m[2])
+    assert int(m[2]) >> 11 == int(m[3]) and int(m[3]) * 2.0**-53 == float(m[4])
+    assert uniform(0, 2, "v:7>1", 5, 0) == float(m[4])
+    g = re.search(r"keys `0:1:y:3:10:0` \(U1 = ([0-9.]+)\) and `0:1:y:3:10:1` \(U2 = ([0-9.]+)\), N\(0, 1\) draw "
+                  r"(-?\d+\.\d+)", doc)
+    assert g, "the noise test vector is not where it was"
+    assert (uniform(0, 1, "y:3", 10, 0), uniform(0, 1, "y:3", 10, 1)) == (float(g[1]), float(g[2]))
+    assert gaussian(0, 1, "y:3", 10, 0) == float(g[3])
