@@ -31,3 +31,8 @@ def patched_example(tmp_dir: Path, node: str, old: str, new: str) -> Path:
 
 def script_cmd(script: Path, agent: str) -> str:
     return f"{sys.executable} {script} --agent {agent} --run-id {{run_id}} --connect {{endpoint}}"
+
+
+def example_controller_cmd(agent: str) -> str:
+    return (f"{sys.executable} {EXAMPLES / 'nodes' / 'controller.py'} --agent {agent} --run-id {{run_id}} "
+            "--connect {endpoint}")
