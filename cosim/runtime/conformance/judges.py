@@ -8,7 +8,6 @@ import time
 from itertools import pairwise
 
 from cosim.runtime import liveness as LV
-from cosim.runtime import protocol as P
 from cosim.runtime.conformance.rules import HEARTBEAT_PERIOD_S
 
 
@@ -67,26 +66,24 @@ class Judges:
                f"machine: {machine_med * 1e3:.0f} ms)")
 
     def _judge_heartbeat_steps(self) -> None:
-        """The heartbeat's step field tracks the node (section 4): the value before any step until the
-        first GRANT, never above the grant (N at most), and from the second heartbeat after the ACK of
-        step k on at least k (protocol 1 counts the next step: k + 1; the first heartbeat after an ACK
-        may have been sent before it)."""
+        """The heartbeat's step field is the node's last completed step (section 6): -1 until the first
+        GRANT, never above the grant (N at most), and from the second heartbeat after the ACK of step k
+        on at least k (the first heartbeat after an ACK may have been sent before it)."""
         rep, L = self.report, self.label
         if self.t_ready is None:
             return
         _proc, hb, _t_end = self._node_heartbeats()
         if not hb:
             return
-        off = 1 if P.VERSION == 1 else 0  # protocol 1: the lowest next step; 2: the last completed step
-        word = "the node's lowest next step" if off else "the node's last completed step"
+        word = "the node's last completed step"
         t_first = self.grants[0][0] if self.grants else float("inf")
-        before = [s for t, s in hb if t < t_first and s != off - 1]
+        before = [s for t, s in hb if t < t_first and s != -1]
         if before:
-            rep.fail("heartbeat", f"{L}HEARTBEAT step {before[0]} before the first GRANT (expected {off - 1}: "
-                     f"the step field is {word})")
+            rep.fail("heartbeat", f"{L}HEARTBEAT step {before[0]} before the first GRANT (expected -1: the step "
+                     f"field is {word})")
         for t, s in hb:
             granted = max((k for tg, k in self.grants if tg <= t), default=-1)
-            if s - off > min(granted, self.N):
+            if s > min(granted, self.N):
                 rep.fail("heartbeat", f"{L}HEARTBEAT step {s} while the grant was {granted} (the step field is "
                          f"{word}; N = {self.N})")
                 break
@@ -97,9 +94,9 @@ class Judges:
                 continue
             judged += 1
             t, s = after[1]
-            if s - off < k:
+            if s < k:
                 rep.fail("heartbeat", f"{L}HEARTBEAT step {s} {t - t_ack:.2f} s after the ACK of step {k} (the "
-                         f"step field must be {word}: at least {k + off} then)")
+                         f"step field must be {word}: at least {k} then)")
                 return
         note = (f"the step field followed the node's ACKs ({judged} checked)" if judged
                 else "too few heartbeats after each ACK to judge the step field")
