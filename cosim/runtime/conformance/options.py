@@ -17,7 +17,7 @@ class CheckOptions:
     progress_timeout_s: float = 30.0  # longest wait for the node's next ACK (a hang guard)
     leave_timeout_s: float = 10.0  # for the node to leave after STOP or the scheduler's disappearance
     hold_s: float = 0.3  # quiet periods: before the first GRANT, and with the grant held
-    heartbeat_late_s: float = 1.0  # the longest heartbeat gap not explained by the checker's own delay
+    heartbeat_late_s: float = 1.0  # how much longer than the machine's own measured silence a heartbeat gap may be
     rtol: float = 1e-9
     atol: float = 1e-12
     node_cmd: str | None = None  # a command that starts the node under test ({run_id} {endpoint} ...)
