@@ -29,3 +29,17 @@ def test_example_controller_passes(short_observer):
                                                                           ends=("stop", "vanish")))
     assert r.passed, r.text()
     assert r.rules["values"].checked and r.rules["ack"].checked and r.rules["vanish"].checked
+
+
+@pytest.mark.parametrize("example, agent", [("paper_adaptive.toml", "3"), ("paper_static.toml", "8"),
+                                            ("paper_observer.toml", "7")])
+def test_example_controller_passes_for_other_laws_and_leaders(example, agent):
+    """The same node applies every law of section 3b: an adaptive follower (d recorded), a static law's
+    leader (v = y, no early exchange), an observer law's leader feeding back its state."""
+    from cosim.runtime.conformance import CheckOptions, check_node
+    from cosim.scenario import load_scenario
+
+    s = load_scenario(EXAMPLES / example).with_overrides(t_end=0.02)
+    r = check_node(s, "controller", agent, CheckOptions(node_cmd=example_controller_cmd(agent), ends=("stop",)))
+    assert r.passed, r.text()
+    assert r.rules["values"].checked
