@@ -231,6 +231,16 @@ class _ObserverMixin:
         # maps handed in (a scheduler's scipy maps, from CONFIG): used as given, never recomputed
         self._maps: dict[float, np.ndarray] = {float(k): np.asarray(M, float) for k, M in (zoh or {}).items()}
 
+    @property
+    def L(self) -> np.ndarray:
+        """The observer gain (n x q)."""
+        return self._L
+
+    @property
+    def v0(self) -> tuple[float, ...]:
+        """The observer's initial state v_i(0) (zeros when none was given)."""
+        return self._v0
+
     def observer_map(self, h: float) -> np.ndarray:
         """The matrix this agent's observer applies to ``[v_k; u_k; y_k]`` over a step h (handed in, or
         :func:`agent_observer_zoh`)."""

@@ -47,9 +47,9 @@ def _law_entry(s, law, h: float) -> dict[str, Any]:
         e.update(Gamma=_rows(law.Gamma), phi=law.phi, tau=law.tau, d0=law.d0,
                  d_zoh=list(adaptive_zoh(law.phi, law.tau, h)))
     observer = hasattr(law, "observer_map")
-    e["v0"] = [float(v) for v in law._v0] if observer else [0.0] * n
+    e["v0"] = [float(v) for v in law.v0] if observer else [0.0] * n
     if observer:
-        e["L"] = _rows(law._L)
+        e["L"] = _rows(law.L)
         e["observer_zoh"] = _rows(law.observer_map(h))
     if isinstance(law, ObserverLeaderLaw):
         e["feedback"] = "state" if isinstance(law, StateObserverLeaderLaw) else "estimate"
