@@ -237,12 +237,16 @@ def _base_and_picks(md, names: list[str]) -> tuple[list[str], list[int]]:
 
 
 def linearize_plant(s: Scenario, name: str):
-    """The FMU plant of agent ``name`` linearised at its initial point (x0, u = 0): (A, B, C, D), with the
-    mapping's order. Model Exchange FMUs through their continuous states, Co-Simulation FMUs through the
-    mapped ``states`` (set as start values)."""
+    """The FMU plant of agent ``name`` linearised at its initial point (x0, u = 0): a ``Linearization``
+    with the mapping's order (inputs, outputs). Model Exchange FMUs through their continuous states
+    (initialised at x0 where x0 is applied), Co-Simulation FMUs through the mapped ``states`` (perturbed
+    through their start values or initial-state parameters, read back: ``cosim.fmu.linearize``); None for
+    a Co-Simulation FMU without states."""
+    from dataclasses import replace
+
     from cosim.fmu.info import read_md
     from cosim.fmu.linearize import linearize_model
-    from cosim.plants.factory import fmu_file
+    from cosim.plants.factory import _x0_start, fmu_file
 
     a = s.agent(name)
     spec = a.plant
@@ -255,30 +259,36 @@ def linearize_plant(s: Scenario, name: str):
     ins, upick = _base_and_picks(md, list(spec.inputs or []))
     outs, ypick = _base_and_picks(md, list(spec.outputs or []))
     values = {**spec.parameters, **spec.start}
+    x0 = np.asarray(a.x0, dtype=float)
+    opts = dict(structural=spec.structural, event_iteration_limit=spec.event_iteration_limit,
+                proceed_on_event_limit=spec.on_event_iteration_limit == "proceed")
     use_me = md.modelExchange is not None and spec.interface != "cs"
     if use_me:
-        lin = linearize_model(path, inputs=ins, outputs=outs, parameters=values, interface="me",
-                              structural=spec.structural)
+        if spec.states and spec.apply_x0 and spec.x0_at == "start":
+            values = {**_x0_start(list(spec.states), x0, path, name, spec.structural), **values}
+        lin = linearize_model(path, inputs=ins, outputs=outs, parameters=values, interface="me", **opts)
     else:
         states, _ = _base_and_picks(md, list(spec.states or []))
         if not spec.states:
             return None
-        from cosim.plants.factory import _x0_start
-
-        at = _x0_start(list(spec.states), np.asarray(a.x0, dtype=float), path, name, spec.structural)
+        at = _x0_start(list(spec.states), x0, path, name, spec.structural)
         lin = linearize_model(path, at=at, inputs=ins, outputs=outs, states=states, parameters=values,
-                              interface="cs", structural=spec.structural, cs_step=min(s.spec.run.step, 1e-2))
-    A, B, C, D = lin.matrices()
-    return A, B[:, upick], C[ypick, :], D[np.ix_(ypick, upick)]
+                              interface="cs", cs_step=min(s.spec.run.step, 1e-2), **opts)
+    return replace(lin, B=lin.B[:, upick], C=lin.C[ypick, :], D=lin.D[np.ix_(ypick, upick)],
+                   y0=None if lin.y0 is None else lin.y0[ypick])
 
 
 def check_nominal_models(s: Scenario) -> list[str]:
     """Every FMU plant linearised at its initial point vs the nominal model its agent's control is designed
-    for (``plant.nominal``, else ``[model]``). Relative mismatch of ``[[A, B], [C, D]]`` (Frobenius) above
-    ``plant.nominal_tolerance``: ``NominalModelError`` listing both models and their eigenvalues, or with
-    ``plant.nominal_check = "warn"`` a warning (returned, for the log); ``"off"`` skips the agent."""
+    for (``plant.nominal``, else ``[model]``), compared as models, not coordinates
+    (``cosim.plants.nominal``: Markov parameters, poles, DC gain, and the operating point x' and y at x0,
+    u = 0). The worst relative difference above ``plant.nominal_tolerance``: ``NominalModelError`` listing
+    both models, their eigenvalues and every criterion, or with ``plant.nominal_check = "warn"`` a warning
+    (returned, for the log); ``"off"`` skips the agent. When the linearisation cannot decide (a state
+    perturbation that does not take, a failed FMU call) the check says so and the run goes on."""
     from cosim.plants.base import PlantError
     from cosim.plants.factory import autonomous, nominal_model
+    from cosim.plants.nominal import compare
 
     out: list[str] = []
     model = s.model_matrices()
@@ -293,34 +303,41 @@ def check_nominal_models(s: Scenario) -> list[str]:
         try:
             lin = linearize_plant(s, name)
         except PlantError as e:
-            out.append(f"{where}: plant.nominal_check: the FMU could not be linearised ({e}); the nominal model "
-                       "is not checked")
+            out.append(f"{where}: plant.nominal_check cannot decide: the FMU could not be linearised ({e}); the "
+                       "nominal model is not checked")
             continue
         if lin is None:
             out.append(f"{where}: plant.nominal_check: a Co-Simulation FMU without states = [...] cannot be "
                        "linearised; the nominal model is not checked")
             continue
-        A, B, C, D = lin
+        A, B, C, D = lin.matrices()
         An, Bn, Cn = nominal_model(spec, model)
         Dn = np.zeros((Cn.shape[0], Bn.shape[1])) if model.get("D") is None else np.asarray(model["D"], float)
-        if (A.shape, B.shape, C.shape) != (An.shape, Bn.shape, Cn.shape):
-            err = np.inf
-        else:
-            Mf = np.block([[A, B], [C, D]])
-            Mn = np.block([[An, Bn], [Cn, Dn if Dn.shape == D.shape else np.zeros_like(D)]])
-            err = float(np.linalg.norm(Mf - Mn) / max(np.linalg.norm(Mn), 1e-300))
+        cmp = compare((A, B, C, D), (An, Bn, Cn, Dn if Dn.shape == D.shape else np.zeros_like(D)),
+                      np.asarray(a.x0, dtype=float), lin.dx0, lin.y0)
+        worst, err = cmp.worst
         if err <= spec.nominal_tolerance:
             continue
         msg = (f"{where}: the FMU linearised at its initial point differs from the nominal model the design uses "
-               f"(relative difference {err:.3g} > plant.nominal_tolerance = {spec.nominal_tolerance:g}):\n"
-               f"  FMU:     A = {_fmt_matrix(A)}, B = {_fmt_matrix(B)}, C = {_fmt_matrix(C)}; eig(A) = {_fmt_eigs(A)}\n"
+               f"({worst} differ by {err:.3g} > plant.nominal_tolerance = {spec.nominal_tolerance:g}; relative "
+               f"differences: {cmp.describe()}):\n"
+               f"  FMU:     A = {_fmt_matrix(A)}, B = {_fmt_matrix(B)}, C = {_fmt_matrix(C)}; eig(A) = {_fmt_eigs(A)}"
+               f"{_fmt_affine(lin)}\n"
                f"  nominal: A = {_fmt_matrix(An)}, B = {_fmt_matrix(Bn)}, C = {_fmt_matrix(Cn)}; "
-               f"eig(A) = {_fmt_eigs(An)}")
+               f"eig(A) = {_fmt_eigs(An)}; at x0: x' = {_fmt_matrix(An @ np.asarray(a.x0, float))}, "
+               f"y = {_fmt_matrix(Cn @ np.asarray(a.x0, float))}")
         if spec.nominal_check == "refuse":
-            raise NominalModelError(msg + "\n  (fix the nominal model: plant.nominal or [model]; "
+            raise NominalModelError(msg + "\n  (the FMU is not the plant the design assumes: check the FMU and "
+                                    "its mapping, or give the design its model in plant.nominal or [model]; "
                                     "plant.nominal_check = 'warn' runs anyway)")
         out.append(msg + " (plant.nominal_check = 'warn': running anyway)")
     return out
+
+
+def _fmt_affine(lin) -> str:
+    if lin.dx0 is None or lin.y0 is None:
+        return ""
+    return f"; at x0: x' = {_fmt_matrix(lin.dx0)}, y = {_fmt_matrix(lin.y0)}"
 
 
 def build_plants(s: Scenario) -> dict[str, Plant]:

@@ -48,6 +48,8 @@ OK, WARNING, DISCARD, ERROR, FATAL, PENDING = range(6)
 
 Interface = Literal["auto", "cs", "me"]
 
+MAX_EVENT_ITERATIONS = 100  # calls of fmi*NewDiscreteStates / UpdateDiscreteStates per event
+
 
 def status_label(st: int) -> str:
     return _LABELS[st] if 0 <= st < len(_LABELS) else f"illegal status {st}"
@@ -121,6 +123,10 @@ class FMUInstance:
                  work_dir: str | Path | None = None, md=None, event_mode: bool = False) -> None:
         self.owner = str(owner)
         self.event_mode = bool(event_mode)  # FMI 3 CS: instantiate with eventModeUsed (Event Mode after init)
+        # every event iteration is bounded (some exporters never clear newDiscreteStatesNeeded)
+        self.max_event_iterations = MAX_EVENT_ITERATIONS
+        self.proceed_on_event_limit = False
+        self.notes: list[str] = []  # warnings for the run's result and log (the proceed option)
         self.path = Path(path)
         self.c: int | None = None
         self.broken: str | None = None
@@ -432,7 +438,7 @@ class FMUInstance:
             for k, v in event_values.items():
                 self.set_value(k, v)
         if self.kind == "CS" and self.event_mode:
-            terminate, _ = self.event_iteration()
+            terminate, _ = self.event_iteration(float(start_time))
             if terminate:
                 self.broken = "fmi3UpdateDiscreteStates requested termination"
                 raise PlantError(f"agent {self.owner!r}: the FMU requested termination in its initial Event Mode"
@@ -440,7 +446,7 @@ class FMUInstance:
             self.call("fmi3EnterStepMode", self.c)
         self.next_event_time: float | None = None
         if self.kind == "ME":
-            terminate, self.next_event_time = self.event_iteration()
+            terminate, self.next_event_time = self.event_iteration(float(start_time))
             if terminate:
                 fname = "fmi2NewDiscreteStates" if self.fmi == 2 else "fmi3UpdateDiscreteStates"
                 self.broken = f"{fname} requested termination"
@@ -460,22 +466,50 @@ class FMUInstance:
             log.debug("%s", e)
             self.broken = None
 
-    def event_iteration(self) -> tuple[bool, float | None]:
-        """ME event mode: iterate discrete states until converged. Returns (terminate, next event time)."""
+    def event_iteration(self, t: float | None = None) -> tuple[bool, float | None]:
+        """Iterate discrete states until converged (ME event mode, FMI 3 CS Event Mode). Returns (terminate,
+        next event time). Bounded: after ``max_event_iterations`` calls with newDiscreteStatesNeeded still
+        set, a PlantError names the cause -- or, with ``proceed_on_event_limit`` (FMUs known to misreport
+        it), a warning in ``notes`` and the run goes on with the discrete states as they are."""
+        limit = self.max_event_iterations
         if self.fmi == 2:
             from fmpy.fmi2 import fmi2EventInfo
 
             ev = fmi2EventInfo()
             ev.newDiscreteStatesNeeded = 1
+            n = 0
             while ev.newDiscreteStatesNeeded and not ev.terminateSimulation:
+                if n >= limit:
+                    self._event_limit("fmi2NewDiscreteStates", t)
+                    break
                 self.call("fmi2NewDiscreteStates", self.c, byref(ev))
+                n += 1
             return bool(ev.terminateSimulation), (ev.nextEventTime if ev.nextEventTimeDefined else None)
         need, term, nom, val, ntd = (c_bool(True), c_bool(False), c_bool(False), c_bool(False), c_bool(False))
         nt = c_double(0.0)
+        n = 0
         while need.value and not term.value:
+            if n >= limit:
+                self._event_limit("fmi3UpdateDiscreteStates", t)
+                break
             self.call("fmi3UpdateDiscreteStates", self.c, byref(need), byref(term), byref(nom), byref(val),
                       byref(ntd), byref(nt))
+            n += 1
         return bool(term.value), (nt.value if ntd.value else None)
+
+    def _event_limit(self, fname: str, t: float | None) -> None:
+        at = f"{t:.9g} s" if t is not None else "initialisation"
+        what = (f"agent {self.owner!r}: FMU never cleared newDiscreteStatesNeeded after {self.max_event_iterations} "
+                f"iterations at t = {at} ({fname})")
+        if self.proceed_on_event_limit:
+            note = what + "; plant.on_event_iteration_limit = 'proceed': going on with the discrete states as they are"
+            if note not in self.notes:
+                self.notes.append(note)
+                log.warning("%s", note)
+            return
+        self.broken = f"{fname} never converged"
+        raise PlantError(what + "; if the FMU is known to misreport it, plant.on_event_iteration_limit = 'proceed' "
+                         "goes on after the limit" + self._fmu_says(0), agent=self.owner, function=fname)
 
     def reset(self) -> None:
         """Back to the instantiated state (call ``initialize`` next): FMI reset, or re-instantiation."""

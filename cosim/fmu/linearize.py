@@ -12,14 +12,23 @@ How the states are found and the derivatives computed (``method="auto"`` picks t
    ``fmi*GetDerivatives`` / ``GetContinuousStateDerivatives`` and of the outputs, perturbing the continuous
    states (``SetContinuousStates``) and the inputs by ``eps * max(1, |value|)``.
 3. **Co-Simulation only**: a CS FMU has no notion of states, so the user names them (``states``; CLI
-   ``--state NAME`` or ``--state NAME:START``). Each state must be settable before initialisation -- the
-   variable itself (``initial = exact/approx``) or a START parameter that initialises it (e.g. the linear
-   FMU's ``x[1]:x0[1]``). For every central perturbation of a state or an input the FMU is reset and
-   re-initialised at the perturbed point, C and D come from the outputs at t = 0, and the flow over one
-   step ``cs_step`` gives Phi = dx(h)/dx0 and Gam = dx(h)/du; then
-   ``[[A, B], [0, 0]] = logm([[Phi, Gam], [0, I]]) / cs_step`` (exact for linear FMUs, and at equilibria
-   in the limit of small perturbations; away from an equilibrium it is the Jacobian averaged over the
-   step, O(cs_step) accurate). Limitation: states the FMU does not let us set cannot be linearised.
+   ``--state NAME`` or ``--state NAME:START``). Each state is set before initialisation through START when
+   given (e.g. the linear FMU's ``x[1]:x0[1]``), else through the variable itself (``initial =
+   exact/approx``) or, when that does not take, a parameter named like its initial value (``x1_0``,
+   ``x10``, ``x1_start``, ``x1_init``). A perturbation *takes* when the state read back after
+   initialisation is the value set; the first route that takes is used, and when none does the
+   linearisation stops with ``LinearizationUndecided`` saying what was set and what was read (an FMU that
+   sets its state itself cannot be linearised this way; it is never taken as the FMU's model). For every
+   central perturbation of a state or an input the FMU is reset and re-initialised at the perturbed point
+   (the inputs set again after initialisation), C and D come from the outputs at t = 0, and the flow over
+   one step ``cs_step`` gives Phi = dx(h)/dx0, Gam = dx(h)/du and the offset c = x(h) - Phi x0 - Gam u0;
+   then ``[[A, B, e], [0, 0, 0]] = logm([[Phi, Gam, c], [0, I, 0], [0, 0, 1]]) / cs_step`` (exact for
+   affine FMUs, and at equilibria in the limit of small perturbations; away from an equilibrium it is the
+   Jacobian averaged over the step, O(cs_step) accurate). A flow map with no real logarithm (a zero or
+   negative real eigenvalue of Phi) is ``LinearizationUndecided`` too.
+
+The result also holds the affine term at the operating point's state with u = 0 (``dx0``, ``y0``): the
+state derivative and the output there, which a nominal model must reproduce as well as the Jacobians.
 
 Every FMI call goes through ``cosim.fmu.instance.FMUInstance.call`` (errors name the FMU and the function).
 """
@@ -51,6 +60,9 @@ class Linearization:
     outputs: list[str]
     method: str
     at: dict[str, float] = field(default_factory=dict)
+    # the affine term at the operating point's state with u = 0: x' = dx0, y = y0 (None: not measured)
+    dx0: np.ndarray | None = None
+    y0: np.ndarray | None = None
 
     def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return self.A, self.B, self.C, self.D
@@ -58,7 +70,8 @@ class Linearization:
     def to_dict(self) -> dict[str, Any]:
         return {"A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(), "D": self.D.tolist(),
                 "states": self.states, "inputs": self.inputs, "outputs": self.outputs, "method": self.method,
-                "at": self.at}
+                "at": self.at, "dx0": None if self.dx0 is None else self.dx0.tolist(),
+                "y0": None if self.y0 is None else self.y0.tolist()}
 
 
 def _elements(md, names: Sequence[str]) -> list[tuple[str, Any, int]]:
@@ -105,10 +118,13 @@ def linearize_model(fmu_path: str | Path, at: Mapping[str, Any] | None = None, *
                     states: Sequence[str] | None = None, state_starts: Mapping[str, str] | None = None,
                     parameters: Mapping[str, Any] | None = None, interface: Literal["auto", "cs", "me"] = "auto",
                     method: Method = "auto", eps: float = 1e-6, cs_step: float = 1e-2,
-                    structural: Mapping[str, int] | None = None) -> Linearization:
+                    structural: Mapping[str, int] | None = None, event_iteration_limit: int | None = None,
+                    proceed_on_event_limit: bool = False) -> Linearization:
     """Linearise an FMU; see the module docstring. ``at``: operating point (input and state values by
     name; missing ones are the FMU's start values). ``structural``: FMI 3 structural parameters, set in
-    Configuration Mode. Returns a ``Linearization`` (matrices + names)."""
+    Configuration Mode. ``event_iteration_limit`` / ``proceed_on_event_limit``: the bound of every event
+    iteration and whether to go on after it (``cosim.fmu.instance``). Returns a ``Linearization``."""
+    _EVENT_OPTS.update(limit=event_iteration_limit, proceed=proceed_on_event_limit)
     path = Path(fmu_path)
     owner = f"linearize {path.name}"
     try:
@@ -149,6 +165,17 @@ def linearize_model(fmu_path: str | Path, at: Mapping[str, Any] | None = None, *
                          parameters or {}, eps, cs_step, structural)
 
 
+_EVENT_OPTS: dict[str, Any] = {"limit": None, "proceed": False}  # set per linearize_model call
+
+
+def _instance(path, owner, interface, md) -> FMUInstance:
+    inst = FMUInstance(path, owner, interface=interface, md=md)
+    if _EVENT_OPTS["limit"] is not None:
+        inst.max_event_iterations = int(_EVENT_OPTS["limit"])
+    inst.proceed_on_event_limit = bool(_EVENT_OPTS["proceed"])
+    return inst
+
+
 def linearize(fmu_path: str | Path, at: Mapping[str, Any] | None = None, **kwargs
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C, D) of the FMU at ``at``. Keyword arguments as ``linearize_model``."""
@@ -171,7 +198,7 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps,
     if unknown:
         raise PlantError(f"{owner}: operating point names {unknown} are neither states {[e[0] for e in s_el]} "
                          f"nor inputs {[e[0] for e in u_el]}")
-    inst = FMUInstance(path, owner, interface="me", md=md)
+    inst = _instance(path, owner, "me", md)
     try:
         inst.initialize(parameters, structural=structural)
         f = inst.fmi
@@ -257,11 +284,13 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps,
         else:
             J = finite_differences()
             used = "central finite differences (Model Exchange)"
+        f0, g0 = eval_(x0, u0)  # the affine term at the operating point
     finally:
         inst.free()
     point = {e[0]: float(x) for e, x in zip(s_el, x0)} | {e[0]: float(x) for e, x in zip(u_el, u0)}
-    return Linearization(J[:nx, :nx], J[:nx, nx:], J[nx:, :nx], J[nx:, nx:], [e[0] for e in s_el],
-                         [e[0] for e in u_el], [e[0] for e in y_el], used, point)
+    A, B, C, D = J[:nx, :nx], J[:nx, nx:], J[nx:, :nx], J[nx:, nx:]
+    return Linearization(A, B, C, D, [e[0] for e in s_el], [e[0] for e in u_el], [e[0] for e in y_el], used, point,
+                         dx0=f0 - B @ u0, y0=g0 - D @ u0)
 
 
 def _directional(inst, md, snames, inputs, outputs, nx, nu, ny) -> np.ndarray:
@@ -297,43 +326,80 @@ def _directional(inst, md, snames, inputs, outputs, nx, nu, ny) -> np.ndarray:
 # ---- Co-Simulation -------------------------------------------------------------------------------------------
 
 
-def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, parameters, eps, cs_step,
-                  structural=None) -> Linearization:
-    from scipy.linalg import logm
+class LinearizationUndecided(PlantError):
+    """The linearisation cannot say what the FMU's model is (a perturbation that does not take, a flow map
+    with no logarithm): a failure of the method, never evidence against the user's model."""
 
-    # each state (element) and the start variable (element) that initialises it
-    starts: list[str] = []
+
+def _initial_state_parameter(md, name: str) -> str | None:
+    """A parameter named like the initial value of state ``name`` (x1 -> x1_0, x10, x1_start, x1_init)."""
+    import re
+
+    params = {v.name for v in md.modelVariables if v.causality in ("parameter", "structuralParameter")}
+    base = re.sub(r"\[.*\]$", "", name)
+    for c in (f"{name}_0", f"{name}0", f"{name}_start", f"{name}_init", f"{base}0", f"{base}_0", f"{base}_start"):
+        if c in params and c != name:
+            return c
+    return None
+
+
+def _start_candidates(md, states: Sequence[str], state_starts: Mapping[str, str]) -> tuple[list[list[str]], list]:
+    """Per state variable, the variables that may set it before initialisation, in the order tried: the
+    named START (``x1:x1_0``) alone; else the state itself (if settable), then its initial-state parameter."""
+    cands: list[list[str]] = []
     probs = []
     for s in states:
         nm, _, st = s.partition(":")
-        st = st or state_starts.get(nm) or nm
-        vs, vst = find_variable(md, nm), find_variable(md, st)
-        if vs is None or vst is None:
+        st = st or state_starts.get(nm)
+        vs = find_variable(md, nm)
+        if vs is None or (st and find_variable(md, st) is None):
             from cosim.fmu.info import missing_message
 
             probs.append(missing_message("state", nm if vs is None else st, md))
             continue
-        if element_count(vs) != element_count(vst):
-            probs.append(f"state {nm!r} and its start {st!r} have different sizes")
-        if not settable_before_init(vst):
-            probs.append(f"state {nm!r} cannot be initialised through {st!r} (causality {vst.causality!r}, initial "
-                         f"{vst.initial!r}); name a settable start parameter: --state {nm}:START")
-        starts.append(st)
+        if st:
+            vst = find_variable(md, st)
+            if element_count(vs) != element_count(vst):
+                probs.append(f"state {nm!r} and its start {st!r} have different sizes")
+            if not settable_before_init(vst):
+                probs.append(f"state {nm!r} cannot be initialised through {st!r} (causality {vst.causality!r}, "
+                             f"initial {vst.initial!r}); name a settable start parameter: --state {nm}:START")
+            cands.append([st])
+            continue
+        c = [nm] if settable_before_init(vs) else []
+        par = _initial_state_parameter(md, nm)
+        if par is not None and element_count(find_variable(md, par)) == element_count(vs):
+            c.append(par)
+        if not c:
+            probs.append(f"state {nm!r} cannot be initialised through {nm!r} (causality {vs.causality!r}, initial "
+                         f"{vs.initial!r}) and no parameter is named like its initial value; name a settable start "
+                         f"parameter: --state {nm}:START")
+        cands.append(c)
+    return cands, probs
+
+
+def _takes(x_set: np.ndarray, x_read: np.ndarray) -> bool:
+    return bool(np.allclose(x_read, x_set, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(x_set).max(initial=0)))))
+
+
+def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, parameters, eps, cs_step,
+                  structural=None) -> Linearization:
+    cands, probs = _start_candidates(md, states, state_starts)
     if probs:
         raise PlantError(f"{owner}: " + "; ".join(probs))
-    s_el = _elements(md, [s.split(":")[0] for s in states])
+    snames = [s.split(":")[0] for s in states]
+    s_el = _elements(md, snames)
     u_el = _elements(md, inputs)
     y_el = _elements(md, outputs)
-    nx, nu, ny = len(s_el), len(u_el), len(y_el)
     known = {e[0] for e in s_el + u_el}
-    unknown = sorted(set(at) - known - {s.split(":")[0] for s in states} - set(inputs))
+    unknown = sorted(set(at) - known - set(snames) - set(inputs))
     if unknown:
         raise PlantError(f"{owner}: operating point names {unknown} are neither the states {[e[0] for e in s_el]} "
                          f"nor inputs {[e[0] for e in u_el]}")
-    inst = FMUInstance(path, owner, interface="cs", md=md)
+    inst = _instance(path, owner, "cs", md)
     try:
         inst.initialize(parameters, structural=structural)
-        x0 = np.array(inst.get_float([s.split(":")[0] for s in states]))
+        x0 = np.array(inst.get_float(snames))
         u0 = np.array(inst.get_float(inputs)) if inputs else np.zeros(0)
         for i, (en, _v, _k) in enumerate(s_el):
             if en in at:
@@ -341,61 +407,140 @@ def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, pa
         for i, (en, _v, _k) in enumerate(u_el):
             if en in at:
                 u0[i] = at[en]
+        flow = _CSFlow(inst, md, owner, parameters, structural, snames, inputs, outputs, cs_step)
+        starts, notes = flow.choose_starts(cands, x0, u0, eps)
+        flow.starts = starts
+        Phi, Gam, C, D, xh0, y0 = flow.jacobians(x0, u0, eps)
+    finally:
+        inst.free()
+    A, B, e = _continuous(Phi, Gam, xh0 - Phi @ x0 - Gam @ u0, cs_step, owner)
+    point = {e_[0]: float(x) for e_, x in zip(s_el, x0)} | {e_[0]: float(x) for e_, x in zip(u_el, u0)}
+    how = f"finite differences over one Co-Simulation step of {cs_step:g} s"
+    if notes:
+        how += " (" + "; ".join(notes) + ")"
+    return Linearization(A, B, C, D, [e_[0] for e_ in s_el], [e_[0] for e_ in u_el], [e_[0] for e_ in y_el], how,
+                         point, dx0=A @ x0 + e, y0=y0 - D @ u0)
 
-        def group(names, vec):
-            out, k = {}, 0
-            for nm in names:
-                v = find_variable(md, nm)
-                cnt = element_count(v)
-                out[nm] = vec[k:k + cnt].tolist() if (cnt > 1 or v.shape) else float(vec[k])
-                k += cnt
-            return out
 
-        def evaluate(x, u):
-            inst.reset()
-            vals = dict(parameters)
-            vals.update(group(starts, x))
-            vals.update(group(inputs, u))
-            inst.initialize(vals, structural=structural)
-            y = np.array(inst.get_float(outputs)) if outputs else np.zeros(0)
-            if inst.fmi == 2:
-                inst.call("fmi2DoStep", inst.c, 0.0, cs_step, 1)
+class _CSFlow:
+    """A CS FMU re-initialised at (x, u) through the chosen start variables, read back and stepped once."""
+
+    def __init__(self, inst, md, owner, parameters, structural, snames, inputs, outputs, h) -> None:
+        self.inst, self.md, self.owner, self.h = inst, md, owner, h
+        self.parameters, self.structural = dict(parameters), structural
+        self.snames, self.inputs, self.outputs = snames, inputs, outputs
+        self.starts: list[str] = list(snames)
+
+    def _group(self, names, vec) -> dict[str, Any]:
+        out, k = {}, 0
+        for nm in names:
+            v = find_variable(self.md, nm)
+            cnt = element_count(v)
+            out[nm] = vec[k:k + cnt].tolist() if (cnt > 1 or v.shape) else float(vec[k])
+            k += cnt
+        return out
+
+    def evaluate(self, x, u, starts=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(state read back after initialisation, outputs at t = 0, state after one step)."""
+        inst = self.inst
+        inst.reset()
+        vals = dict(self.parameters)
+        vals.update(self._group(starts or self.starts, x))
+        vals.update(self._group(self.inputs, u))
+        inst.initialize(vals, structural=self.structural)
+        for k, v in self._group(self.inputs, u).items():  # again after initialisation: some FMUs reset inputs
+            inst.set_value(k, v)
+        xr = np.array(inst.get_float(self.snames))
+        y = np.array(inst.get_float(self.outputs)) if self.outputs else np.zeros(0)
+        if inst.fmi == 2:
+            inst.call("fmi2DoStep", inst.c, 0.0, self.h, 1)
+        else:
+            from ctypes import byref, c_bool
+
+            b1, b2, b3, t = c_bool(False), c_bool(False), c_bool(False), c_double(0.0)
+            inst.call("fmi3DoStep", inst.c, 0.0, self.h, c_bool(True), byref(b1), byref(b2), byref(b3), byref(t))
+            if b2.value or b3.value:
+                raise LinearizationUndecided(f"{self.owner}: fmi3DoStep stopped early during the linearisation step")
+        return xr, y, np.array(inst.get_float(self.snames))
+
+    def choose_starts(self, cands, x0, u0, eps) -> tuple[list[str], list[str]]:
+        """Per state, the first start variable whose perturbation takes (the state read back after
+        initialisation is the value set); LinearizationUndecided when none does, saying what was read."""
+        starts = [c[0] for c in cands]
+        notes, k = [], 0
+        for i, nm in enumerate(self.snames):
+            cnt = element_count(find_variable(self.md, nm))
+            x = x0.copy()
+            x[k:k + cnt] += eps * np.maximum(1.0, np.abs(x0[k:k + cnt])) * 10
+            tried = []
+            for st in cands[i]:
+                trial = starts[:i] + [st] + starts[i + 1:]
+                xr, _, _ = self.evaluate(x, u0, trial)
+                if _takes(x[k:k + cnt], xr[k:k + cnt]):
+                    starts[i] = st
+                    if st != nm:
+                        notes.append(f"state {nm} perturbed through {st}")
+                    break
+                tried.append(f"set {st} = {_fmt(x[k:k + cnt])}, read back {nm} = {_fmt(xr[k:k + cnt])}")
             else:
-                from ctypes import byref, c_bool
+                raise LinearizationUndecided(
+                    f"{self.owner}: the perturbation of state {nm!r} does not take ({'; '.join(tried)}): the FMU "
+                    f"sets its state itself; name the parameter that initialises it (--state {nm}:START, "
+                    "scenario: the FMU's initial-state parameters)")
+            k += cnt
+        xr, _, _ = self.evaluate(x0, u0, starts)
+        if not _takes(x0, xr):
+            raise LinearizationUndecided(f"{self.owner}: the FMU does not start at the operating point: set "
+                                         f"{_fmt(x0)}, read back {self.snames} = {_fmt(xr)}")
+        return starts, notes
 
-                b1, b2, b3, t = c_bool(False), c_bool(False), c_bool(False), c_double(0.0)
-                inst.call("fmi3DoStep", inst.c, 0.0, cs_step, c_bool(True), byref(b1), byref(b2), byref(b3), byref(t))
-                if b2.value or b3.value:
-                    raise PlantError(f"{owner}: fmi3DoStep stopped early during the linearisation step")
-            xh = np.array(inst.get_float([s.split(":")[0] for s in states]))
-            return xh, y
-
-        Phi = np.zeros((nx, nx))
-        Gam = np.zeros((nx, nu))
-        C = np.zeros((ny, nx))
-        D = np.zeros((ny, nu))
+    def jacobians(self, x0, u0, eps):
+        nx, nu = x0.size, u0.size
+        _, y0, xh0 = self.evaluate(x0, u0)
+        ny = y0.size
+        Phi, Gam, C, D = np.zeros((nx, nx)), np.zeros((nx, nu)), np.zeros((ny, nx)), np.zeros((ny, nu))
+        z = np.concatenate([x0, u0])
         for j in range(nx + nu):
-            z = np.concatenate([x0, u0])
             d = eps * max(1.0, abs(z[j]))
             zp, zm = z.copy(), z.copy()
             zp[j] += d
             zm[j] -= d
-            xp, yp = evaluate(zp[:nx], zp[nx:])
-            xm, ym = evaluate(zm[:nx], zm[nx:])
+            _, yp, xp = self.evaluate(zp[:nx], zp[nx:])
+            _, ym, xm = self.evaluate(zm[:nx], zm[nx:])
             if j < nx:
-                Phi[:, j] = (xp - xm) / (2 * d)
-                C[:, j] = (yp - ym) / (2 * d)
+                Phi[:, j], C[:, j] = (xp - xm) / (2 * d), (yp - ym) / (2 * d)
             else:
-                Gam[:, j - nx] = (xp - xm) / (2 * d)
-                D[:, j - nx] = (yp - ym) / (2 * d)
-    finally:
-        inst.free()
-    M = np.zeros((nx + nu, nx + nu))
-    M[:nx, :nx] = Phi
-    M[:nx, nx:] = Gam
-    M[nx:, nx:] = np.eye(nu)
-    L = np.real(logm(M)) / cs_step
-    point = {e[0]: float(x) for e, x in zip(s_el, x0)} | {e[0]: float(x) for e, x in zip(u_el, u0)}
-    return Linearization(L[:nx, :nx], L[:nx, nx:], C, D, [e[0] for e in s_el], [e[0] for e in u_el],
-                         [e[0] for e in y_el], f"finite differences over one Co-Simulation step of {cs_step:g} s",
-                         point)
+                Gam[:, j - nx], D[:, j - nx] = (xp - xm) / (2 * d), (yp - ym) / (2 * d)
+        return Phi, Gam, C, D, xh0, y0
+
+
+def _fmt(v) -> str:
+    return "[" + ", ".join(f"{float(x):.6g}" for x in np.ravel(v)) + "]"
+
+
+def _continuous(Phi, Gam, c, h, owner) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, e) of x' = A x + B u + e whose flow over h is x(h) = Phi x0 + Gam u + c: the logarithm of the
+    affine flow map (exact for affine FMUs). LinearizationUndecided when Phi has no real logarithm."""
+    from scipy.linalg import expm, logm
+
+    nx, nu = Gam.shape
+    ev = np.linalg.eigvals(Phi) if nx else np.zeros(0)
+    if nx and (not np.all(np.isfinite(Phi)) or np.abs(ev).min() < 1e-6
+               or np.any((np.abs(ev.imag) < 1e-12) & (ev.real < 0))):
+        raise LinearizationUndecided(f"{owner}: the state's flow over one step, Phi = {_fmt(Phi)}, has eigenvalues "
+                                     f"{_fmt(np.abs(ev))} in modulus (zero or negative real ones): it has no real "
+                                     "logarithm, so A cannot be recovered from it (a state that does not evolve "
+                                     "from its own start, or a step far too long)")
+    n = nx + nu + 1
+    M = np.eye(n)
+    M[:nx, :nx], M[:nx, nx:nx + nu], M[:nx, -1] = Phi, Gam, c
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        L = logm(M)
+    if np.abs(np.imag(L)).max(initial=0) > 1e-8 * max(1.0, np.abs(L).max(initial=0)) or not np.allclose(
+            expm(np.real(L)), M, rtol=1e-7, atol=1e-9):
+        raise LinearizationUndecided(f"{owner}: the flow map over one step has no accurate real logarithm")
+    L = np.real(L) / h
+    return L[:nx, :nx], L[:nx, nx:nx + nu], L[:nx, -1]

@@ -166,7 +166,8 @@ def make_plant(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_d
         params = _linear_parameters(m, x0, spec.fmi)
         params.update(spec.parameters)
         return FMUPlant(agent, path, spec.inputs or names["inputs"], spec.outputs or names["outputs"],
-                        spec.states or names["states"], parameters=params, start=spec.start, **extra)
+                        spec.states or names["states"], parameters=params, start=spec.start,
+                        x0_check=x0 if spec.apply_x0 else None, **extra)
 
     if spec.builtin == "linear_ss_arrays":
         path = _arrays_fmu(agent)
@@ -190,10 +191,13 @@ def make_plant(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_d
             event_values = values
         else:
             start = {**values, **start}
+    # x0 is always applied or refused: the mapped state read back (every apply_x0 mode), else y(0) = C x0
+    y0 = None if spec.states else nominal_model(spec, model)[2] @ x0
     return FMUPlant(agent, path, spec.inputs or [], spec.outputs, spec.states, parameters=spec.parameters,
-                    start=start, structural=spec.structural, event_values=event_values,
-                    x0_check=x0 if spec.apply_x0 and spec.states else None, internal_step=spec.internal_step,
-                    allow_no_inputs=free, **extra)
+                    start=start, structural=spec.structural, event_values=event_values, x0_check=x0,
+                    internal_step=spec.internal_step, allow_no_inputs=free, y0_check=y0,
+                    event_iteration_limit=spec.event_iteration_limit,
+                    proceed_on_event_limit=spec.on_event_iteration_limit == "proceed", **extra)
 
 
 def _x0_start(states: list[str], x0: np.ndarray, path: Path, agent: str,

@@ -155,6 +155,11 @@ class FMUPlant:
     internal_step : overrides the FMU's declared ``fixedInternalStepSize`` (a false declaration) in the
         macro-step check; ``warnings`` says so.
     allow_no_inputs : an autonomous FMU (a leader's own motion): no input mapped, u is ignored.
+    event_iteration_limit, proceed_on_event_limit : the bound of every event iteration (default
+        ``cosim.fmu.instance.MAX_EVENT_ITERATIONS``) and whether to go on after it (FMUs that never clear
+        newDiscreteStatesNeeded) with a warning instead of the named error.
+    y0_check : where no state is mapped, the output y(0) = C x0 must have after initialisation (x0 is then
+        checked through the output); a mismatch names the mapping to add.
     """
 
     def __init__(self, name: str, path: str | Path, inputs: Sequence[str], outputs: Sequence[str],
@@ -163,7 +168,9 @@ class FMUPlant:
                  solver: Solver = "cvode", tolerance: float | None = None, me_step: float | None = None,
                  work_dir: str | Path | None = None, *, structural: Mapping[str, int] | None = None,
                  event_values: Mapping[str, Any] | None = None, x0_check: np.ndarray | None = None,
-                 internal_step: float | None = None, allow_no_inputs: bool = False) -> None:
+                 internal_step: float | None = None, allow_no_inputs: bool = False,
+                 event_iteration_limit: int | None = None, proceed_on_event_limit: bool = False,
+                 y0_check: np.ndarray | None = None) -> None:
         self.name = str(name)
         self.path = Path(path)
         self._inst: FMUInstance | None = None
@@ -179,6 +186,7 @@ class FMUPlant:
         self._values = {**dict(parameters or {}), **dict(start or {})}
         self._event_values = dict(event_values or {})
         self._x0_check = None if x0_check is None else np.asarray(x0_check, dtype=float).ravel()
+        self._y0_check = None if y0_check is None else np.asarray(y0_check, dtype=float).ravel()
         self.internal_step = internal_step
         probs += check_mapping(md, inputs, outputs, states, self._values)
         if not inputs and not allow_no_inputs:
@@ -206,6 +214,9 @@ class FMUPlant:
             self.n_states = 0
         self._inst = FMUInstance(self.path, self.name, interface=self.kind.lower(), work_dir=work_dir, md=md,
                                  event_mode=bool(self._event_values) and self.kind == "CS")
+        if event_iteration_limit is not None:
+            self._inst.max_event_iterations = int(event_iteration_limit)
+        self._inst.proceed_on_event_limit = bool(proceed_on_event_limit)
         if internal_step is not None and self.kind == "CS":
             fixed = getattr(self._inst.it, "fixedInternalStepSize", None)
             self.warnings.append(f"agent {self.name!r}: plant.internal_step = {internal_step:g} s overrides the FMU's "
@@ -224,6 +235,7 @@ class FMUPlant:
         except BaseException:
             self.close()
             raise
+        self.warnings += self._inst.notes
 
     # ---- setup ----------------------------------------------------------------------------------------
 
@@ -260,6 +272,29 @@ class FMUPlant:
         self._fresh = True
         if self._x0_check is not None and self._x is not None:
             self._verify_x0()
+        elif self._y0_check is not None:
+            self._verify_y0()
+
+    def _verify_y0(self) -> None:
+        """No state mapped: x0 is checked through the output, y(0) = C x0 (u = 0) of the nominal model. An
+        FMU that starts elsewhere (x0 is applied only through mapped states) is refused naming the mapping."""
+        y = self.get_outputs()
+        y0 = self._y0_check
+        tol = 1e-6 * max(1.0, float(np.abs(y0).max(initial=0.0)))
+        if y.shape == y0.shape and float(np.abs(y - y0).max(initial=0.0)) <= tol:
+            return
+        cands = [v.name for v in self.md.modelVariables
+                 if v.type in ("Real", "Float64") and v.causality in ("output", "local")
+                 and getattr(v, "initial", None) in ("exact", "approx") and v.variability == "continuous"]
+        if self.kind == "ME":
+            cands = [unk.variable.derivative.name for unk in self.md.derivatives
+                     if getattr(unk.variable, "derivative", None) is not None] or cands
+        mapping = (f"states = {cands[:8]}" if cands else "states = [...] (the FMU's state variables)")
+        raise PlantError(f"agent {self.name!r}: no states are mapped and after initialisation the FMU's output "
+                         f"{self._y.names} = {[float(v) for v in y]} but y(0) = C x0 = {y0.tolist()} (x0 = "
+                         f"{self._x0_check.tolist() if self._x0_check is not None else '?'}): x0 was not applied "
+                         f"(cosim applies x0 only through mapped states). Add the mapping: {mapping}, or set the "
+                         "FMU's own initial-state parameters to x0 (parameters = {...}, apply_x0 = false)")
 
     def _verify_x0(self) -> None:
         """The state read back after initialisation must be x0 (an FMU may overwrite its start values from
@@ -587,7 +622,7 @@ class _MEStepper:
                 time_event = nte is not None and time >= nte - eps
                 if state_event or step_event or time_event:
                     inst.call(f"fmi{f}EnterEventMode", c)
-                    term, inst.next_event_time = inst.event_iteration()
+                    term, inst.next_event_time = inst.event_iteration(time)
                     if term:
                         inst.broken = "requested termination"
                         raise PlantError(f"agent {p.name!r}: the FMU requested termination at t = {time:.9g} s "

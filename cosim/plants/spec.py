@@ -120,6 +120,12 @@ class PlantSpec(BaseModel):
     internal_step: float | None = Field(default=None, gt=0)
     # in process: run this FMU plant in a child process (a native crash then cannot take the run down)
     isolate: bool = False
+    # every FMI event iteration is bounded: after this many calls with newDiscreteStatesNeeded still set,
+    # a named error -- or "proceed" (FMUs known to misreport it) with a warning
+    event_iteration_limit: int = Field(default=100, ge=1)
+    on_event_iteration_limit: Literal["error", "proceed"] = "error"
+    # autonomous leader FMU: gamma_j is estimated over [0, gamma_window] s, whatever the run's t_end
+    gamma_window: float = Field(default=50.0, gt=0)
 
     @field_validator("*", mode="before")
     @classmethod
