@@ -264,9 +264,15 @@ def linearize_plant(s: Scenario, name: str):
                 proceed_on_event_limit=spec.on_event_iteration_limit == "proceed")
     use_me = md.modelExchange is not None and spec.interface != "cs"
     if use_me:
-        if spec.states and spec.apply_x0 and spec.x0_at == "start":
-            values = {**_x0_start(list(spec.states), x0, path, name, spec.structural), **values}
-        lin = linearize_model(path, inputs=ins, outputs=outs, parameters=values, interface="me", **opts)
+        at = None
+        if spec.states and spec.apply_x0:
+            x0_values = _x0_start(list(spec.states), x0, path, name, spec.structural)
+            if spec.x0_at == "start":
+                values = {**x0_values, **values}
+            me_states = {getattr(u.variable, "derivative", None) for u in md.derivatives}
+            if set(x0_values) <= {v.name for v in me_states if v is not None}:
+                at = x0_values  # the continuous states themselves: linearised at x0 however x0 is applied
+        lin = linearize_model(path, at, inputs=ins, outputs=outs, parameters=values, interface="me", **opts)
     else:
         states, _ = _base_and_picks(md, list(spec.states or []))
         if not spec.states:
@@ -319,8 +325,8 @@ def check_nominal_models(s: Scenario) -> list[str]:
         if err <= spec.nominal_tolerance:
             continue
         msg = (f"{where}: the FMU linearised at its initial point differs from the nominal model the design uses "
-               f"({worst} differ by {err:.3g} > plant.nominal_tolerance = {spec.nominal_tolerance:g}; relative "
-               f"differences: {cmp.describe()}):\n"
+               f"({worst}: relative difference {err:.3g} > plant.nominal_tolerance = {spec.nominal_tolerance:g}; "
+               f"all criteria: {cmp.describe()}):\n"
                f"  FMU:     A = {_fmt_matrix(A)}, B = {_fmt_matrix(B)}, C = {_fmt_matrix(C)}; eig(A) = {_fmt_eigs(A)}"
                f"{_fmt_affine(lin)}\n"
                f"  nominal: A = {_fmt_matrix(An)}, B = {_fmt_matrix(Bn)}, C = {_fmt_matrix(Cn)}; "

@@ -4,7 +4,8 @@
     cosim fmu build-vendor [--script fmus/vendor/vendor_plant.py] [-o ...]
     cosim fmu info FILE [--all] [--json]
     cosim fmu linearize FILE [--at NAME=VALUE ...] [--state NAME[:START] ...] [--input NAME ...]
-                        [--output NAME ...] [--param NAME=VALUE ...] [--interface auto|cs|me]
+                        [--output NAME ...] [--param NAME=VALUE ...] [--structural NAME=INT ...]
+                        [--event-limit N] [--proceed-after-event-limit] [--interface auto|cs|me]
                         [--method auto|directional|fd] [--json]
 """
 
@@ -107,6 +108,11 @@ def linearize_cmd(
     input_: Optional[List[str]] = typer.Option(None, "--input", help="input variables (default: all)"),
     output: Optional[List[str]] = typer.Option(None, "--output", help="output variables (default: all)"),
     param: Optional[List[str]] = typer.Option(None, "--param", help="parameter NAME=VALUE set before init"),
+    structural: Optional[List[str]] = typer.Option(None, "--structural", help="FMI 3 structural parameter "
+                                                   "NAME=VALUE, set in Configuration Mode (array sizes follow)"),
+    event_limit: int = typer.Option(100, "--event-limit", help="bound of every event iteration (calls)"),
+    proceed: bool = typer.Option(False, "--proceed-after-event-limit", help="go on after the bound (FMUs that "
+                                 "never clear newDiscreteStatesNeeded) instead of stopping with its error"),
     interface: str = typer.Option("auto", "--interface", help="auto | cs | me"),
     method: str = typer.Option("auto", "--method", help="auto | directional | fd"),
     eps: float = typer.Option(1e-6, "--eps", help="relative finite-difference perturbation"),
@@ -128,10 +134,16 @@ def linearize_cmd(
         _fail(f"FMU file not found: {file}")
     point = _parse_assignments(at, "--at")
     params = _parse_assignments(param, "--param")
+    struct = _parse_assignments(structural, "--structural")
+    bad = [k for k, v in struct.items() if isinstance(v, bool) or not isinstance(v, (int, float))
+           or not float(v).is_integer()]
+    if bad:
+        _fail(f"--structural takes integers: {', '.join(bad)}")
     try:
         lin = linearize_model(file, point, inputs=input_ or None, outputs=output or None, states=state or None,
                               parameters=params, interface=interface, method=method,  # type: ignore[arg-type]
-                              eps=eps, cs_step=cs_step)
+                              eps=eps, cs_step=cs_step, structural={k: int(float(v)) for k, v in struct.items()},
+                              event_iteration_limit=event_limit, proceed_on_event_limit=proceed)
     except PlantError as e:
         _fail(str(e))
     if as_json:
@@ -145,6 +157,8 @@ def linearize_cmd(
     typer.echo("at      " + ", ".join(f"{k}={v:g}" for k, v in lin.at.items()))
     for name in ("A", "B", "C", "D"):
         typer.echo(f"{name} =\n{getattr(lin, name)}")
+    if lin.dx0 is not None and lin.y0 is not None:
+        typer.echo(f"at the operating point's state with u = 0: x' = {lin.dx0}, y = {lin.y0}")
 
 
 def register(app: typer.Typer) -> None:

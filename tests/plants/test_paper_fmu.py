@@ -92,7 +92,8 @@ def test_vendor_swap_runs(tmp_path):
 
 def _nan_scenario(tmp_path: Path, t_nan: float) -> str:
     text = (EXAMPLES / "paper_observer.toml").read_text()
-    block = ('[[agents]]\nname = "3"\nx0 = [1.345416, 1.374016]\n[agents.plant]\ntype = "fmu"\n'
+    # x0 = 0: this FMU starts at y = 0 (x0 is checked through y(0) = C x0 when no state is mapped)
+    block = ('[[agents]]\nname = "3"\nx0 = [0.0, 0.0]\n[agents.plant]\ntype = "fmu"\n'
              f'source = "{(PYFMUS / "nan_after.py").as_posix()}"\ninputs = ["u"]\noutputs = ["y"]\n'
              f'parameters = {{ t_nan = {t_nan} }}\n')
     old = '[[agents]]\nname = "3"\nx0 = [1.345416, 1.374016]\n'

@@ -100,7 +100,11 @@ FMI2_Export fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], siz
 FMI2_Export fmi2Status fmi2EnterEventMode(fmi2Component c) { (void)c; return fmi2OK; }
 FMI2_Export fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *e) {
     (void)c;
+#ifdef STUCK_EVENTS  /* a vendor quirk: newDiscreteStatesNeeded is never cleared (tests/fmu/test_fmu_events.py) */
+    e->newDiscreteStatesNeeded = fmi2True; e->terminateSimulation = fmi2False;
+#else
     e->newDiscreteStatesNeeded = fmi2False; e->terminateSimulation = fmi2False;
+#endif
     e->nominalsOfContinuousStatesChanged = fmi2False; e->valuesOfContinuousStatesChanged = fmi2False;
     e->nextEventTimeDefined = fmi2False; e->nextEventTime = 0.0;
     return fmi2OK;
