@@ -38,8 +38,9 @@ def leader_run(s: Scenario, name: str):
     if key not in _LEADER_RUNS:
         m = s.model_matrices()
         plant = build_plant(s, name)
+        window = int(round(s.agent(name).plant.gamma_window * 1e9 / s.h_ns))
         try:
-            _LEADER_RUNS[key] = run_autonomous_leader(plant, m["A"], m["B"], s.h_ns, s.steps)
+            _LEADER_RUNS[key] = run_autonomous_leader(plant, m["A"], m["B"], s.h_ns, s.steps, window)
         finally:
             plant.close()
     return _LEADER_RUNS[key]
@@ -304,7 +305,11 @@ def check_nominal_models(s: Scenario) -> list[str]:
         if spec.type != "fmu" or spec.builtin == "linear_ss" or spec.nominal_check == "off":
             continue
         if a.role == "leader" and autonomous(spec, None, True):
-            continue  # its motion is its own: it has no input to design for
+            unused = [k for k, v in (("K", a.K), ("input", a.input)) if v]
+            if unused:  # its motion is its own: it has no input to design for, nor to apply
+                out.append(f"{s.path or s.name}: leader {name!r} is an autonomous FMU (inputs = []): its "
+                           f"{' and '.join(unused)} in the scenario {'are' if len(unused) > 1 else 'is'} not used")
+            continue
         where = f"{s.path or s.name}: agent {name!r}"
         try:
             lin = linearize_plant(s, name)

@@ -14,8 +14,10 @@ reproduces that motion in the agents' model,
 
 estimated here from a run of the leader FMU alone on the macro-step grid (central differences of its
 state), and handed to the laws and the design as a ``TabulatedSignal`` with ``K_j = 0``: the design's
-``gamma_j`` is then ``max ||u_j||`` of that run (an ESTIMATE from one run over the horizon, not a proven
-bound), and the part of ``x_j'`` outside the range of B (motion the model cannot produce) is reported.
+``gamma_j`` is then ``max ||u_j||`` over the window [0, ``plant.gamma_window``] (an ESTIMATE from one run,
+not a proven bound; the same for every ``t_end``), and the part of ``x_j'`` outside the range of B (motion
+the model cannot produce) is reported. An FMU whose outputs stay put across a step while its states move
+(stale outputs) is refused.
 """
 
 from __future__ import annotations
@@ -78,34 +80,61 @@ class LeaderRun:
     """The estimated effective input of an autonomous leader FMU (module docstring)."""
 
     signal: TabulatedSignal
-    gamma: float  # max ||u_j|| of the run (an estimate)
-    residual: float  # max ||(I - B pinv(B)) (x' - A x)||: motion outside the model's reach
-    t_end: float
+    gamma: float  # max ||u_j|| over the window (an estimate)
+    residual: float  # max ||(I - B pinv(B)) (x' - A x)|| over the horizon: motion outside the model's reach
+    t_end: float  # the end of the gamma window [s]
 
     def note(self, name: str) -> str:
         return (f"leader {name}: plant is an autonomous FMU; gamma_{name} is an ESTIMATE from max ||u_{name}|| = "
-                f"{self.gamma:.6g} of its effective input u = pinv(B)(x' - A x) over one run of the FMU on "
-                f"[0, {self.t_end:g}] s (not a proven bound); motion outside range(B): {self.residual:.3g}")
+                f"{self.gamma:.6g} of its effective input u = pinv(B)(x' - A x) over one run of the FMU on the "
+                f"window [0, {self.t_end:g}] s (plant.gamma_window; not a proven bound); motion outside range(B): "
+                f"{self.residual:.3g}")
 
 
-def run_autonomous_leader(plant, A: np.ndarray, B: np.ndarray, h_ns: int, steps: int) -> LeaderRun:
-    """Step ``plant`` (no inputs) ``steps`` macro steps of ``h_ns`` and estimate its effective input."""
+def run_autonomous_leader(plant, A: np.ndarray, B: np.ndarray, h_ns: int, steps: int,
+                          window_steps: int | None = None) -> LeaderRun:
+    """Step ``plant`` (no inputs) and estimate its effective input on the macro-step grid t_k, k = 0..steps.
+
+    The table covers the window k <= W = max(steps, window_steps) (default: the horizon) and the FMU is run
+    W + 2 steps, so that every sample is an interior point of the central differences: u_j(t_k) does not
+    depend on the horizon (a run's first seconds equal a longer run's), and gamma_j = max ||u_j(t_k)|| over
+    the window is the same for every t_end up to ``window_steps``. Stale outputs -- outputs that do not
+    change across a doStep while the mapped states do -- are a PlantError naming the agent, time and
+    variables."""
     h = h_ns * 1e-9
+    window = max(steps, steps if window_steps is None else int(window_steps))  # the table's last sample
+    total = window + 2
     plant.reset()
-    X = np.empty((steps + 1, A.shape[0]))
-    for k in range(steps + 1):
+    X = np.empty((total + 1, A.shape[0]))
+    y_prev = x_prev = None
+    for k in range(total + 1):
         x = plant.get_state()
-        X[k] = x if x is not None else plant.get_outputs()
-        if k < steps:
+        y = plant.get_outputs()
+        X[k] = x if x is not None else y
+        if x is not None and x_prev is not None and np.any(x != x_prev) and np.array_equal(y, y_prev):
+            _stale(plant, (k - 1) * h, k * h)
+        x_prev, y_prev = x, y
+        if k < total:
             plant.step(k * h_ns, h_ns)
-    dX = np.gradient(X, h, axis=0, edge_order=2) if steps >= 2 else np.zeros_like(X)
-    R = dX - X @ A.T
+    dX = np.gradient(X, h, axis=0, edge_order=2)[:window + 1]
+    R = dX - X[:window + 1] @ A.T
     Bp = np.linalg.pinv(B)
     U = R @ Bp.T
     out = R - U @ B.T
-    times = np.arange(steps + 1) * h
+    times = np.arange(window + 1) * h
     gamma = float(np.sqrt((U * U).sum(axis=1)).max())
-    return LeaderRun(TabulatedSignal(times, U), gamma, float(np.sqrt((out * out).sum(axis=1)).max()), steps * h)
+    return LeaderRun(TabulatedSignal(times, U), gamma, float(np.sqrt((out * out).sum(axis=1)).max()), window * h)
+
+
+def _stale(plant, t0: float, t1: float) -> None:
+    from cosim.plants.base import PlantError
+
+    ynames = getattr(getattr(plant, "_y", None), "names", "the outputs")
+    xnames = getattr(getattr(plant, "_x", None), "names", "the states")
+    raise PlantError(f"agent {plant.name!r}: the FMU's outputs {ynames} did not change across the doStep "
+                     f"[{t0:.9g}, {t1:.9g}] s while its states {xnames} did: stale outputs (the FMU updates its "
+                     "outputs later than its states, so the leader's y and the gamma estimate would be wrong); map "
+                     "the state variables as outputs, or use the FMU's Model Exchange interface")
 
 
 def sample_signal_fmu(agent: str, path, outputs: list[str], h_ns: int, steps: int, scale: np.ndarray,
