@@ -110,6 +110,41 @@ def choose_kind(md, interface: Interface, owner: str) -> str:
     raise PlantError(f"agent {owner!r}: the FMU declares neither Co-Simulation nor Model Exchange")
 
 
+_EXTRACT_PREFIX = "cosim_fmu_"  # + <pid>_<owner>_: the extraction folder of one instance
+_SWEPT: set[str] = set()
+
+
+def sweep_stale_extractions(work_dir: str | Path | None = None) -> list[Path]:
+    """Remove the extraction folders of processes that are gone (a native crash in an FMU kills the process
+    before ``free()`` can delete its copy): ``cosim_fmu_<pid>_*`` in ``work_dir`` (default: the system
+    temp dir) whose pid no longer runs. Once per folder and process; returns what was removed."""
+    import re
+
+    where = Path(work_dir) if work_dir is not None else Path(tempfile.gettempdir())
+    if str(where) in _SWEPT:
+        return []
+    _SWEPT.add(str(where))
+    removed = []
+    try:
+        entries = list(where.iterdir())
+    except OSError:
+        return []
+    for p in entries:
+        m = re.match(rf"{_EXTRACT_PREFIX}(\d+)_", p.name)
+        if m is None or not p.is_dir() or int(m.group(1)) == os.getpid():
+            continue
+        try:
+            os.kill(int(m.group(1)), 0)
+            continue  # still running (or another user's): not ours to remove
+        except ProcessLookupError:
+            pass
+        except OSError:
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        removed.append(p)
+    return removed
+
+
 _ONCE_PER_PROCESS: dict[str, str] = {}  # guid -> owner, for canBeInstantiatedOnlyOncePerProcess FMUs
 # exporter runtime of the Python FMUs loaded in this process: package -> (version, first owner); kept for
 # the life of the process (a Python FMU's module is never unloaded)
@@ -168,7 +203,8 @@ class FMUInstance:
         safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in self.owner)[:40]
         if work_dir is not None:
             Path(work_dir).mkdir(parents=True, exist_ok=True)
-        self._dir = Path(tempfile.mkdtemp(prefix=f"cosim_{safe}_", dir=work_dir))
+        sweep_stale_extractions(work_dir)
+        self._dir = Path(tempfile.mkdtemp(prefix=f"{_EXTRACT_PREFIX}{os.getpid()}_{safe}_", dir=work_dir))
         try:
             fmpy.extract(str(self.path), str(self._dir))
         except Exception as e:

@@ -433,9 +433,12 @@ class FMUPlant:
                 fixed = float(fixed)
                 ratio = h / fixed
                 if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+                    src = ("plant.internal_step" if self.internal_step is not None
+                           else "the FMU's declared fixedInternalStepSize")
                     raise PlantError(f"agent {self.name!r}: the FMU integrates with a fixed internal step of "
-                                     f"{fixed:g} s (fixedInternalStepSize), which does not divide the macro step "
-                                     f"h = {h:g} s; choose h as a multiple of {fixed:g} s")
+                                     f"{fixed:g} s ({src}), which does not divide the macro step h = {h:g} s; "
+                                     f"choose h as a multiple of {fixed:g} s, or, if the FMU's "
+                                     "fixedInternalStepSize is false, give its real step as plant.internal_step")
         if self.kind == "ME" and self.solver == "euler" and self.me_step:
             ratio = h / self.me_step
             if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):

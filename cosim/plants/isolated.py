@@ -30,7 +30,8 @@ from cosim.plants.base import PlantError, PlantTerminated
 _REPLY_TIMEOUT_S = 600.0  # a hang guard only: an FMU step on a loaded machine never takes this long
 
 
-def _child(conn, agent: str, spec_json: str, model: dict, x0: list, base_dir: str, leader: bool) -> None:
+def _child(conn, agent: str, spec_json: str, model: dict, x0: list, base_dir: str, leader: bool,
+           work_dir: str | None = None) -> None:
     os.dup2(2, 1)  # the FMU's prints go to stderr
     from cosim.plants.factory import make_plant
     from cosim.plants.spec import PlantSpec
@@ -38,7 +39,8 @@ def _child(conn, agent: str, spec_json: str, model: dict, x0: list, base_dir: st
     try:
         spec = PlantSpec.model_validate_json(spec_json).model_copy(update={"isolate": False})
         plant = make_plant(agent, spec, {k: np.asarray(v, dtype=float) for k, v in model.items()},
-                           np.asarray(x0, dtype=float), Path(base_dir), leader=leader)
+                           np.asarray(x0, dtype=float), Path(base_dir), leader=leader,
+                           work_dir=Path(work_dir) if work_dir else None)
     except BaseException as e:  # reported to the parent, which raises it there
         conn.send(("error", type(e).__name__, str(e), None))
         return
@@ -74,18 +76,27 @@ class IsolatedPlant:
     """The plant of ``agent`` built and stepped in a child process (see the module docstring)."""
 
     def __init__(self, agent: str, spec, model, x0: np.ndarray, base_dir: Path, *, leader: bool = False) -> None:
+        import tempfile
+
         self.name = str(agent)
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         model = {k: np.asarray(v, dtype=float).tolist() for k, v in model.items() if v is not None}
+        # the child extracts its FMU here; close() removes it even after the child crashed
+        self.work_dir = Path(tempfile.mkdtemp(prefix="cosim_isolated_"))
         self._proc = ctx.Process(target=_child, name=f"cosim-plant-{agent}", daemon=True,
                                  args=(child, self.name, spec.model_dump_json(), model,
-                                       np.asarray(x0, dtype=float).tolist(), str(base_dir), leader))
+                                       np.asarray(x0, dtype=float).tolist(), str(base_dir), leader,
+                                       str(self.work_dir)))
         self._proc.start()
         child.close()
         self._t_ns = 0
         self._u: np.ndarray | None = None
-        sizes, self._y, self._x = self._reply("start")
+        try:
+            sizes, self._y, self._x = self._reply("start")
+        except BaseException:
+            self.close()
+            raise
         self.n_inputs, self.n_outputs, self.n_states, self.warnings = sizes
 
     def _reply(self, what: str):
@@ -151,6 +162,10 @@ class IsolatedPlant:
             proc.kill()
             proc.join(5.0)
         self._conn.close()
+        if not proc.is_alive():  # the child's extraction folder (left behind when it crashed)
+            import shutil
+
+            shutil.rmtree(self.work_dir, ignore_errors=True)
 
     def __del__(self) -> None:  # pragma: no cover - best effort
         try:
