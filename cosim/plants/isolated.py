@@ -21,7 +21,6 @@ import multiprocessing as mp
 import os
 import signal
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
