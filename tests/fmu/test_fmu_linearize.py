@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,3 +104,36 @@ def test_cli_linearize(vendor_fmu, lin_fmu):
     assert res.exit_code == 2 and "--state" in res.output
     res = r.invoke(app, ["fmu", "build", "--n", "2", "--p", "1", "--q", "1", "--fmi", "5"])
     assert res.exit_code == 2
+
+
+def test_cli_linearize_structural_parameters_and_perturbation_routes(tmp_path):
+    """`--structural` sizes an FMI 3 array FMU in Configuration Mode (here n = 3); `--state x1 --state x2`
+    on an FMU that overwrites its states' start values from x1_0/x2_0 perturbs through those (it printed
+    A = -4605 I, C = 0 before), and says so; the affine term at the operating point is printed."""
+    from cosim.fmu.build import build_linear_fmu, build_vendor_fmu
+
+    app = typer.Typer()
+    register(app)
+
+    @app.callback()
+    def main() -> None:
+        pass
+
+    r = CliRunner()
+    arrays = build_linear_fmu(2, 1, 1, 3, arrays=True)
+    res = r.invoke(app, ["fmu", "linearize", str(arrays), "--structural", "n=3", "--structural", "m=1",
+                         "--structural", "r=1", "--param", "A=[[0,1,0],[0,0,1],[-1,-2,-3]]",
+                         "--param", "B=[[0],[0],[1]]", "--param", "C=[[1,0,0]]", "--param", "D=[[0]]", "--json"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output)
+    np.testing.assert_allclose(data["A"], [[0, 1, 0], [0, 0, 1], [-1, -2, -3]], atol=1e-12)
+    assert data["states"] == ["x[1]", "x[2]", "x[3]"]
+    res = r.invoke(app, ["fmu", "linearize", str(arrays), "--structural", "n=2.5"])
+    assert res.exit_code == 2 and "--structural takes integers: n" in res.output
+    pytest.importorskip("pythonfmu")
+    so = build_vendor_fmu(Path(__file__).resolve().parents[1] / "plants" / "pyfmus" / "second_order.py",
+                          tmp_path / "so.fmu")
+    res = r.invoke(app, ["fmu", "linearize", str(so), "--state", "x1", "--state", "x2", "--at", "x1=1.0"])
+    assert res.exit_code == 0, res.output
+    assert "state x1 perturbed through x1_0; state x2 perturbed through x2_0" in res.output
+    assert "[-1.  1.]" in res.output and "x' = [ 0. -1.], y = [1. 0.]" in res.output  # A x, x at x = (1, 0)
