@@ -167,7 +167,7 @@ def make_plant(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_d
         params.update(spec.parameters)
         return FMUPlant(agent, path, spec.inputs or names["inputs"], spec.outputs or names["outputs"],
                         spec.states or names["states"], parameters=params, start=spec.start,
-                        x0_check=x0 if spec.apply_x0 else None, **extra)
+                        x0_check=x0, **extra)
 
     if spec.builtin == "linear_ss_arrays":
         path = _arrays_fmu(agent)

@@ -281,8 +281,8 @@ class FMUPlant:
         y = self.get_outputs()
         y0 = self._y0_check
         tol = 1e-6 * max(1.0, float(np.abs(y0).max(initial=0.0)))
-        if y.shape == y0.shape and float(np.abs(y - y0).max(initial=0.0)) <= tol:
-            return
+        if y.shape != y0.shape or float(np.abs(y - y0).max(initial=0.0)) <= tol:
+            return  # sizes that differ from the model's are refused by the mapping checks, with their cause
         cands = [v.name for v in self.md.modelVariables
                  if v.type in ("Real", "Float64") and v.causality in ("output", "local")
                  and getattr(v, "initial", None) in ("exact", "approx") and v.variability == "continuous"]
