@@ -328,7 +328,10 @@ class FMUPlant:
         out: list[str] = []
         for nm in self._x.names:
             base = re.sub(r"\[.*\]$", "", nm)
+            idx = nm[len(base):]  # "[1]" of an element x[1]: its start may be the element x0[1]
             cands = [f"{nm}_0", f"{nm}0", f"{nm}_start", f"{nm}_init", f"{base}0", f"{base}_0", f"{base}_start"]
+            if idx:
+                cands += [f"{base}0{idx}", f"{base}_0{idx}", f"{base}_start{idx}"]
             hit = next((c for c in cands if c in params), None)
             if hit is None:
                 return []

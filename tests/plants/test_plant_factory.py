@@ -126,11 +126,17 @@ def test_check_x0_not_settable(tmp_path, lin_fmu):
     spec = PlantSpec(type="fmu", path="lin.fmu", inputs=["u[1]"], outputs=["y[1]", "y[2]"], states=["x[1]", "x[2]"])
     probs = check_plant_spec("1", spec, MODEL, X0_1, tmp_path)
     assert len(probs) == 2 and all("x0 cannot be applied" in p for p in probs)
-    spec2 = spec.model_copy(update={"apply_x0": False, "parameters": {"x0[1]": 1.0, "x0[2]": 2.0, "A[1,2]": 1.0}})
+    own = {"x0[1]": float(X0_1[0]), "x0[2]": float(X0_1[1]), "A[1,2]": 1.0}
+    spec2 = spec.model_copy(update={"apply_x0": False, "parameters": own})
     assert check_plant_spec("1", spec2, MODEL, X0_1, tmp_path) == []
     p = make_plant("1", spec2, MODEL, X0_1, tmp_path)
-    np.testing.assert_allclose(p.get_state(), [1.0, 2.0])
+    np.testing.assert_allclose(p.get_state(), X0_1)
     p.close()
+    # x0 is read back with apply_x0 = false too: the FMU's own initial state must be x0
+    spec3 = spec.model_copy(update={"apply_x0": False, "parameters": {**own, "x0[1]": 1.0, "x0[2]": 2.0}})
+    with pytest.raises(PlantError, match=r"state \['x\[1\]', 'x\[2\]'\] = \[1.0, 2.0\] but x0 = \[-1.247052, "
+                                         r"-1.914195\].*parameters = \{ x0\[1\] = -1.247052, x0\[2\] = -1.914195 \}"):
+        make_plant("1", spec3, MODEL, X0_1, tmp_path)
 
 
 def test_check_step_capability(tmp_path, lin_fmu):
