@@ -124,7 +124,7 @@ def linearize_model(fmu_path: str | Path, at: Mapping[str, Any] | None = None, *
     name; missing ones are the FMU's start values). ``structural``: FMI 3 structural parameters, set in
     Configuration Mode. ``event_iteration_limit`` / ``proceed_on_event_limit``: the bound of every event
     iteration and whether to go on after it (``cosim.fmu.instance``). Returns a ``Linearization``."""
-    _EVENT_OPTS.update(limit=event_iteration_limit, proceed=proceed_on_event_limit)
+    events = (event_iteration_limit, bool(proceed_on_event_limit))
     path = Path(fmu_path)
     owner = f"linearize {path.name}"
     try:
@@ -157,22 +157,21 @@ def linearize_model(fmu_path: str | Path, at: Mapping[str, Any] | None = None, *
                 raise PlantError(f"{owner}: {missing_message(role, nm, md)}")
     flat_at = _split_at(md, at or {})
     if kind == "ME":
-        return _linearize_me(path, md, owner, flat_at, inputs, outputs, parameters or {}, method, eps, structural)
+        return _linearize_me(path, md, owner, flat_at, inputs, outputs, parameters or {}, method, eps, structural,
+                             events)
     if not states:
         raise PlantError(f"{owner}: a Co-Simulation-only FMU has no declared states; name them (states=[...], "
                          "CLI --state NAME[:START]) -- each must be settable before initialisation")
     return _linearize_cs(path, md, owner, flat_at, inputs, outputs, list(states), dict(state_starts or {}),
-                         parameters or {}, eps, cs_step, structural)
+                         parameters or {}, eps, cs_step, structural, events)
 
 
-_EVENT_OPTS: dict[str, Any] = {"limit": None, "proceed": False}  # set per linearize_model call
-
-
-def _instance(path, owner, interface, md) -> FMUInstance:
+def _instance(path, owner, interface, md, events: tuple[int | None, bool]) -> FMUInstance:
+    """An instance whose event iterations are bounded as asked: (limit or None for the default, proceed)."""
     inst = FMUInstance(path, owner, interface=interface, md=md)
-    if _EVENT_OPTS["limit"] is not None:
-        inst.max_event_iterations = int(_EVENT_OPTS["limit"])
-    inst.proceed_on_event_limit = bool(_EVENT_OPTS["proceed"])
+    if events[0] is not None:
+        inst.max_event_iterations = int(events[0])
+    inst.proceed_on_event_limit = events[1]
     return inst
 
 
@@ -185,7 +184,8 @@ def linearize(fmu_path: str | Path, at: Mapping[str, Any] | None = None, **kwarg
 # ---- Model Exchange ----------------------------------------------------------------------------------------
 
 
-def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps, structural=None) -> Linearization:
+def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps, structural=None,
+                  events=(None, False)) -> Linearization:
     snames = _me_states(md)
     s_el = _elements(md, snames)
     u_el = _elements(md, inputs)
@@ -198,7 +198,7 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps,
     if unknown:
         raise PlantError(f"{owner}: operating point names {unknown} are neither states {[e[0] for e in s_el]} "
                          f"nor inputs {[e[0] for e in u_el]}")
-    inst = _instance(path, owner, "me", md)
+    inst = _instance(path, owner, "me", md, events)
     try:
         inst.initialize(parameters, structural=structural)
         f = inst.fmi
@@ -383,7 +383,7 @@ def _takes(x_set: np.ndarray, x_read: np.ndarray) -> bool:
 
 
 def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, parameters, eps, cs_step,
-                  structural=None) -> Linearization:
+                  structural=None, events=(None, False)) -> Linearization:
     cands, probs = _start_candidates(md, states, state_starts)
     if probs:
         raise PlantError(f"{owner}: " + "; ".join(probs))
@@ -396,7 +396,7 @@ def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, pa
     if unknown:
         raise PlantError(f"{owner}: operating point names {unknown} are neither the states {[e[0] for e in s_el]} "
                          f"nor inputs {[e[0] for e in u_el]}")
-    inst = _instance(path, owner, "cs", md)
+    inst = _instance(path, owner, "cs", md, events)
     try:
         inst.initialize(parameters, structural=structural)
         x0 = np.array(inst.get_float(snames))
