@@ -302,6 +302,15 @@ def check_nominal_models(s: Scenario) -> list[str]:
     for name in s.agent_names:
         a = s.agent(name)
         spec = a.plant
+        if spec.type == "fmu" and spec.internal_step is not None and spec.builtin != "linear_ss":
+            from cosim.fmu.info import read_md
+            from cosim.plants.factory import fmu_file
+            from cosim.plants.fmu import internal_step_warning
+
+            w = internal_step_warning(name, read_md(fmu_file(name, spec, s.base_dir)), spec.internal_step,
+                                      spec.interface)
+            if w:  # here, not by the plant: the distributed runtime reports these warnings too
+                out.append(f"{s.path or s.name}: {w}")
         if spec.type != "fmu" or spec.builtin == "linear_ss" or spec.nominal_check == "off":
             continue
         if a.role == "leader" and autonomous(spec, None, True):

@@ -195,7 +195,7 @@ def make_plant(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, base_d
     y0 = None if spec.states else nominal_model(spec, model)[2] @ x0
     return FMUPlant(agent, path, spec.inputs or [], spec.outputs, spec.states, parameters=spec.parameters,
                     start=start, structural=spec.structural, event_values=event_values, x0_check=x0,
-                    internal_step=spec.internal_step, allow_no_inputs=free, y0_check=y0,
+                    internal_step=spec.internal_step, allow_no_inputs=free, y0_check=y0, warn_internal_step=False,
                     event_iteration_limit=spec.event_iteration_limit,
                     proceed_on_event_limit=spec.on_event_iteration_limit == "proceed", **extra)
 

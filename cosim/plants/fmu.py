@@ -44,6 +44,16 @@ from cosim.plants.base import PlantError, PlantTerminated
 Solver = Literal["cvode", "euler"]
 
 
+def internal_step_warning(agent: str, md, internal_step: float | None, interface: str = "auto") -> str | None:
+    """The warning that ``plant.internal_step`` overrides the FMU's declared fixedInternalStepSize (None
+    when no override applies: no internal_step, or a Model Exchange plant)."""
+    if internal_step is None or choose_kind(md, interface, agent) != "CS":
+        return None
+    fixed = getattr(md.coSimulation, "fixedInternalStepSize", None)
+    return (f"agent {agent!r}: plant.internal_step = {internal_step:g} s overrides the FMU's declared "
+            f"fixedInternalStepSize = {fixed} s (the step check uses {internal_step:g} s)")
+
+
 def check_mapping(md, inputs: Sequence[str] | None, outputs: Sequence[str] | None,
                   states: Sequence[str] | None = None, values: Mapping[str, Any] | None = None) -> list[str]:
     """All problems with a plant mapping against a model description (empty list: fine)."""
@@ -160,6 +170,8 @@ class FMUPlant:
         newDiscreteStatesNeeded) with a warning instead of the named error.
     y0_check : where no state is mapped, the output y(0) = C x0 must have after initialisation (x0 is then
         checked through the output); a mismatch names the mapping to add.
+    warn_internal_step : put the ``internal_step`` override warning in ``warnings`` (a scenario's plants
+        leave it to the load-time check, ``internal_step_warning``, which both runtimes report).
     """
 
     def __init__(self, name: str, path: str | Path, inputs: Sequence[str], outputs: Sequence[str],
@@ -170,7 +182,7 @@ class FMUPlant:
                  event_values: Mapping[str, Any] | None = None, x0_check: np.ndarray | None = None,
                  internal_step: float | None = None, allow_no_inputs: bool = False,
                  event_iteration_limit: int | None = None, proceed_on_event_limit: bool = False,
-                 y0_check: np.ndarray | None = None) -> None:
+                 y0_check: np.ndarray | None = None, warn_internal_step: bool = True) -> None:
         self.name = str(name)
         self.path = Path(path)
         self._inst: FMUInstance | None = None
@@ -217,11 +229,9 @@ class FMUPlant:
         if event_iteration_limit is not None:
             self._inst.max_event_iterations = int(event_iteration_limit)
         self._inst.proceed_on_event_limit = bool(proceed_on_event_limit)
-        if internal_step is not None and self.kind == "CS":
-            fixed = getattr(self._inst.it, "fixedInternalStepSize", None)
-            self.warnings.append(f"agent {self.name!r}: plant.internal_step = {internal_step:g} s overrides the FMU's "
-                                 f"declared fixedInternalStepSize = {fixed} s (the step check uses "
-                                 f"{internal_step:g} s)")
+        w = internal_step_warning(self.name, md, internal_step, self.kind.lower()) if warn_internal_step else None
+        if w:
+            self.warnings.append(w)
         self.md = md
         self._h_first: int | None = None
         self._h_ok: int | None = None

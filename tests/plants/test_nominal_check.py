@@ -202,3 +202,20 @@ def test_x0_not_applied_is_refused_in_every_mode(tmp_path, mode):
         assert ("agent '3': after initialisation the FMU's state ['x1', 'x2'] = [0.0, 0.0] but x0 = "
                 "[1.345416, 1.374016]") in msg, msg
         assert "parameters = { x1_0 = 1.345416, x2_0 = 1.374016 }" in msg
+
+
+@pytest.mark.distributed
+@pytest.mark.timeout(900)
+def test_internal_step_override_is_reported_once_by_both_runtimes(tmp_path):
+    """The plant.internal_step warning comes from the load-time checks, so the distributed result and log
+    carry it as the in-process ones do (once)."""
+    from cosim.runtime import run_distributed
+
+    fmu = build_vendor_fmu(PYFMUS / "second_order.py", tmp_path / "so.fmu")
+    s = scenario(tmp_path, "3", fmu_plant(fmu) + "internal_step = 1e-3\n", t_end=0.05)
+    said = "agent '3': plant.internal_step = 0.001 s overrides the FMU's declared fixedInternalStepSize = None s"
+    for run, name in ((run_inprocess, "i.mcap"), (run_distributed, "d.mcap")):
+        r = run(s, out=tmp_path / name, progress=False)
+        assert sum(w.count(said) for w in r.warnings) == 1, r.warnings
+        log = read_log(tmp_path / name)
+        assert sum(e["message"].count(said) for e in log.events if e["kind"] == "warning") == 1, log.events
