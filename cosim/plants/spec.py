@@ -79,8 +79,11 @@ class PlantSpec(BaseModel):
     FMI 3: ``structural`` sets structural parameters in Configuration Mode (arrays are sized by them);
     ``inputs``/``outputs``/``states`` may name whole arrays (``"u"``) or elements (``"u[1]"``, 1-based);
     ``x0_at = "event"`` sets x0 in Event Mode after initialisation instead of as start values. After
-    initialisation the state read from ``states`` must equal x0 (else a named error). ``nominal_check``:
-    the FMU's linearisation at its initial point against the design's nominal model (``nominal_tolerance``).
+    initialisation the state read from ``states`` must equal x0, in every ``apply_x0`` mode (without
+    ``states``: the output must be C x0), else a named error. ``nominal_check``: the FMU's linearisation at
+    its initial point against the design's nominal model, compared basis-free (``nominal_tolerance``).
+    ``event_iteration_limit`` / ``on_event_iteration_limit``: the bound of every event iteration and what
+    happens after it. ``gamma_window``: the window of an autonomous leader FMU's gamma estimate.
     ``internal_step`` overrides a false ``fixedInternalStepSize``. ``isolate``: in process, the FMU runs in
     a child process. A leader's plant may be an FMU with no inputs (``inputs = []``): its own motion.
     """
@@ -113,8 +116,9 @@ class PlantSpec(BaseModel):
     x0_at: Literal["start", "event"] = "start"
     # the FMU linearised at its initial point vs the nominal model the design uses (before the run)
     nominal_check: Literal["refuse", "warn", "off"] = "refuse"
-    # relative (Frobenius) on [[A, B], [C, D]]: catches a wrong model (a 1e4 N/m spring declared
-    # as 1) and lets a mildly nonlinear plant through (vendor_swap: 2.3 % at its initial point)
+    # the largest relative difference of the basis-free criteria (cosim.plants.nominal): catches a wrong
+    # model (a 1e4 N/m spring declared as 1, a wrong pole, an input bias) and lets a mildly nonlinear plant
+    # through (vendor_swap: 8.8 % in the Markov parameters at its initial point)
     nominal_tolerance: float = Field(default=0.1, gt=0)
     # overrides a false fixedInternalStepSize of a Co-Simulation FMU (seconds)
     internal_step: float | None = Field(default=None, gt=0)
