@@ -44,6 +44,16 @@ from cosim.plants.base import PlantError, PlantTerminated
 Solver = Literal["cvode", "euler"]
 
 
+def internal_step_warning(agent: str, md, internal_step: float | None, interface: str = "auto") -> str | None:
+    """The warning that ``plant.internal_step`` overrides the FMU's declared fixedInternalStepSize (None
+    when no override applies: no internal_step, or a Model Exchange plant)."""
+    if internal_step is None or choose_kind(md, interface, agent) != "CS":
+        return None
+    fixed = getattr(md.coSimulation, "fixedInternalStepSize", None)
+    return (f"agent {agent!r}: plant.internal_step = {internal_step:g} s overrides the FMU's declared "
+            f"fixedInternalStepSize = {fixed} s (the step check uses {internal_step:g} s)")
+
+
 def check_mapping(md, inputs: Sequence[str] | None, outputs: Sequence[str] | None,
                   states: Sequence[str] | None = None, values: Mapping[str, Any] | None = None) -> list[str]:
     """All problems with a plant mapping against a model description (empty list: fine)."""
@@ -155,6 +165,13 @@ class FMUPlant:
     internal_step : overrides the FMU's declared ``fixedInternalStepSize`` (a false declaration) in the
         macro-step check; ``warnings`` says so.
     allow_no_inputs : an autonomous FMU (a leader's own motion): no input mapped, u is ignored.
+    event_iteration_limit, proceed_on_event_limit : the bound of every event iteration (default
+        ``cosim.fmu.instance.MAX_EVENT_ITERATIONS``) and whether to go on after it (FMUs that never clear
+        newDiscreteStatesNeeded) with a warning instead of the named error.
+    y0_check : where no state is mapped, the output y(0) = C x0 must have after initialisation (x0 is then
+        checked through the output); a mismatch names the mapping to add.
+    warn_internal_step : put the ``internal_step`` override warning in ``warnings`` (a scenario's plants
+        leave it to the load-time check, ``internal_step_warning``, which both runtimes report).
     """
 
     def __init__(self, name: str, path: str | Path, inputs: Sequence[str], outputs: Sequence[str],
@@ -163,7 +180,9 @@ class FMUPlant:
                  solver: Solver = "cvode", tolerance: float | None = None, me_step: float | None = None,
                  work_dir: str | Path | None = None, *, structural: Mapping[str, int] | None = None,
                  event_values: Mapping[str, Any] | None = None, x0_check: np.ndarray | None = None,
-                 internal_step: float | None = None, allow_no_inputs: bool = False) -> None:
+                 internal_step: float | None = None, allow_no_inputs: bool = False,
+                 event_iteration_limit: int | None = None, proceed_on_event_limit: bool = False,
+                 y0_check: np.ndarray | None = None, warn_internal_step: bool = True) -> None:
         self.name = str(name)
         self.path = Path(path)
         self._inst: FMUInstance | None = None
@@ -179,6 +198,7 @@ class FMUPlant:
         self._values = {**dict(parameters or {}), **dict(start or {})}
         self._event_values = dict(event_values or {})
         self._x0_check = None if x0_check is None else np.asarray(x0_check, dtype=float).ravel()
+        self._y0_check = None if y0_check is None else np.asarray(y0_check, dtype=float).ravel()
         self.internal_step = internal_step
         probs += check_mapping(md, inputs, outputs, states, self._values)
         if not inputs and not allow_no_inputs:
@@ -206,11 +226,12 @@ class FMUPlant:
             self.n_states = 0
         self._inst = FMUInstance(self.path, self.name, interface=self.kind.lower(), work_dir=work_dir, md=md,
                                  event_mode=bool(self._event_values) and self.kind == "CS")
-        if internal_step is not None and self.kind == "CS":
-            fixed = getattr(self._inst.it, "fixedInternalStepSize", None)
-            self.warnings.append(f"agent {self.name!r}: plant.internal_step = {internal_step:g} s overrides the FMU's "
-                                 f"declared fixedInternalStepSize = {fixed} s (the step check uses "
-                                 f"{internal_step:g} s)")
+        if event_iteration_limit is not None:
+            self._inst.max_event_iterations = int(event_iteration_limit)
+        self._inst.proceed_on_event_limit = bool(proceed_on_event_limit)
+        w = internal_step_warning(self.name, md, internal_step, self.kind.lower()) if warn_internal_step else None
+        if w:
+            self.warnings.append(w)
         self.md = md
         self._h_first: int | None = None
         self._h_ok: int | None = None
@@ -224,6 +245,7 @@ class FMUPlant:
         except BaseException:
             self.close()
             raise
+        self.warnings += self._inst.notes
 
     # ---- setup ----------------------------------------------------------------------------------------
 
@@ -260,6 +282,29 @@ class FMUPlant:
         self._fresh = True
         if self._x0_check is not None and self._x is not None:
             self._verify_x0()
+        elif self._y0_check is not None:
+            self._verify_y0()
+
+    def _verify_y0(self) -> None:
+        """No state mapped: x0 is checked through the output, y(0) = C x0 (u = 0) of the nominal model. An
+        FMU that starts elsewhere (x0 is applied only through mapped states) is refused naming the mapping."""
+        y = self.get_outputs()
+        y0 = self._y0_check
+        tol = 1e-6 * max(1.0, float(np.abs(y0).max(initial=0.0)))
+        if y.shape != y0.shape or float(np.abs(y - y0).max(initial=0.0)) <= tol:
+            return  # sizes that differ from the model's are refused by the mapping checks, with their cause
+        cands = [v.name for v in self.md.modelVariables
+                 if v.type in ("Real", "Float64") and v.causality in ("output", "local")
+                 and getattr(v, "initial", None) in ("exact", "approx") and v.variability == "continuous"]
+        if self.kind == "ME":
+            cands = [unk.variable.derivative.name for unk in self.md.derivatives
+                     if getattr(unk.variable, "derivative", None) is not None] or cands
+        mapping = (f"states = {cands[:8]}" if cands else "states = [...] (the FMU's state variables)")
+        raise PlantError(f"agent {self.name!r}: no states are mapped and after initialisation the FMU's output "
+                         f"{self._y.names} = {[float(v) for v in y]} but y(0) = C x0 = {y0.tolist()} (x0 = "
+                         f"{self._x0_check.tolist() if self._x0_check is not None else '?'}): x0 was not applied "
+                         f"(cosim applies x0 only through mapped states). Add the mapping: {mapping}, or set the "
+                         "FMU's own initial-state parameters to x0 (parameters = {...}, apply_x0 = false)")
 
     def _verify_x0(self) -> None:
         """The state read back after initialisation must be x0 (an FMU may overwrite its start values from
@@ -293,7 +338,10 @@ class FMUPlant:
         out: list[str] = []
         for nm in self._x.names:
             base = re.sub(r"\[.*\]$", "", nm)
+            idx = nm[len(base):]  # "[1]" of an element x[1]: its start may be the element x0[1]
             cands = [f"{nm}_0", f"{nm}0", f"{nm}_start", f"{nm}_init", f"{base}0", f"{base}_0", f"{base}_start"]
+            if idx:
+                cands += [f"{base}0{idx}", f"{base}_0{idx}", f"{base}_start{idx}"]
             hit = next((c for c in cands if c in params), None)
             if hit is None:
                 return []
@@ -398,9 +446,12 @@ class FMUPlant:
                 fixed = float(fixed)
                 ratio = h / fixed
                 if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+                    src = ("plant.internal_step" if self.internal_step is not None
+                           else "the FMU's declared fixedInternalStepSize")
                     raise PlantError(f"agent {self.name!r}: the FMU integrates with a fixed internal step of "
-                                     f"{fixed:g} s (fixedInternalStepSize), which does not divide the macro step "
-                                     f"h = {h:g} s; choose h as a multiple of {fixed:g} s")
+                                     f"{fixed:g} s ({src}), which does not divide the macro step h = {h:g} s; "
+                                     f"choose h as a multiple of {fixed:g} s, or, if the FMU's "
+                                     "fixedInternalStepSize is false, give its real step as plant.internal_step")
         if self.kind == "ME" and self.solver == "euler" and self.me_step:
             ratio = h / self.me_step
             if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
@@ -587,7 +638,7 @@ class _MEStepper:
                 time_event = nte is not None and time >= nte - eps
                 if state_event or step_event or time_event:
                     inst.call(f"fmi{f}EnterEventMode", c)
-                    term, inst.next_event_time = inst.event_iteration()
+                    term, inst.next_event_time = inst.event_iteration(time)
                     if term:
                         inst.broken = "requested termination"
                         raise PlantError(f"agent {p.name!r}: the FMU requested termination at t = {time:.9g} s "
