@@ -293,11 +293,24 @@ class Analysis:
     series: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     # containment per manipulation window (cosim.analysis.manipulation; empty for an unmanipulated run)
     manipulation: list[dict[str, Any]] = field(default_factory=list)
+    # the horizon-independent verdict (cosim.analysis.ultimate.verdict); empty without followers/leaders
+    verdict: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def contained(self) -> bool:
+        return bool(self.verdict.get("contained", False))
+
+    @property
+    def entry_time_s(self) -> float | None:
+        return self.verdict.get("entry_time_s")
 
     def to_dict(self) -> dict[str, Any]:
         return _clean(
             {
                 "path": self.path,
+                "contained": self.contained,
+                "entry_time_s": self.entry_time_s,
+                "verdict": self.verdict,
                 "run": self.run,
                 "containment": self.containment,
                 "followers": self.followers,
@@ -511,6 +524,7 @@ def analyze(
     *,
     tol: float = DEFAULT_TOL,
     transient: float | None = None,
+    window: float | None = None,
 ) -> Analysis:
     """Analyse a run log.
 
@@ -524,6 +538,9 @@ def analyze(
     transient
         Seconds from the start excluded from the post-transient maxima (default: 20 % of the
         horizon, the scenario's ``t_end`` when the log has it, else the recorded span).
+    window
+        Seconds of the window of the ultimate band and the verdict (default: the leaders' common
+        period, :func:`cosim.analysis.ultimate.leader_window`).
     """
     run = source if isinstance(source, RunData) else load_run(source)
     log = run.log
@@ -619,6 +636,14 @@ def analyze(
             }
             series[f"d:{f}"] = dv
     bounds = _bounds(run.design, run_info["law"], cont.get("xi_norm_post_max"), cont.get("xi_norm_final"), tol)
+    verdict = _verdict(run, series, bounds, tol, window, run_info["banner"] is None)
+    for f, u in zip(followers, verdict.get("followers_ultimate") or ()):
+        followers[f]["hull_distance_ultimate"] = u
+    if verdict:
+        from cosim.analysis.ultimate import follower_entry
+
+        for i, f in enumerate(run.followers):
+            followers[f]["entry_time_s"] = follower_entry(t, series["hull_distance"][:, i], verdict["window_s"], tol)[1]
     from cosim.analysis.manipulation import log_windows, per_window
 
     windows = log_windows(log.events)
@@ -637,7 +662,27 @@ def analyze(
         warnings=warns,
         series=series,
         manipulation=manipulation,
+        verdict=verdict,
     )
+
+
+def _verdict(run: RunData, series: dict[str, np.ndarray], bounds: list[dict[str, Any]], tol: float,
+             window: float | None, finished: bool) -> dict[str, Any]:
+    """:func:`cosim.analysis.ultimate.verdict` of the run (window: given, else the leaders' period)."""
+    from cosim.analysis.ultimate import leader_window, verdict
+
+    if "hull_distance" not in series:
+        return {}
+    t = series["t"]
+    span = float(t[-1] - t[0])
+    if window is not None:
+        src = "given (--window)"
+    else:
+        window, src = leader_window(_parse_scenario(run.log.scenario_text), span)
+    own = [b for b in bounds if b.get("applies") and b.get("bound_xi_norm") is not None]
+    own.sort(key=lambda b: not b["name"].endswith("rigorous"))  # Theorem 3: the rigorous bound is the claim
+    return verdict(t, series["hull_distance"], series.get("xi_norm"), tol, window, src, finished,
+                   own[0] if own else None)
 
 
 def _f(v: Any, fmt: str = ".3e") -> str:
@@ -667,6 +712,25 @@ def _table_text(header: list[str], rows: list[list[str]], indent: str = "  ") ->
     return [fmt(header)] + [fmt(r) for r in rows]
 
 
+def verdict_lines(v: dict[str, Any]) -> list[str]:
+    """The verdict of :mod:`cosim.analysis.ultimate` as text lines (``contained: yes/no`` first)."""
+    if "ultimate_band" not in v:
+        return [f"contained: no ({v.get('reason')})"]
+    out = [f"contained: {'yes' if v['contained'] else 'no'} ({v['reason']})"]
+    out += _wrap(f"ultimate band: max hull distance of the worst follower over the last {v['window_s']:.4g} s "
+                 f"({v['window_from_s']:.4g} .. {v['window_to_s']:.4g} s; window: {v['window_source']}) = "
+                 f"{v['ultimate_band']:.4g}; the window before: {_f(v['band_previous_window'], '.4g')}", "  ")
+    if v.get("entry_time_s") is not None:
+        out += _wrap(f"entry time: {v['entry_time_s']:.4g} s (from then on the hull distance stays <= "
+                     f"{v['entry_level']:.4g} = max(tol, band + {v['margin']:g} x tol))", "  ")
+    else:
+        out.append("  entry time: - (the band has not settled)")
+    if v.get("bound_name"):
+        out += _wrap(f"||xi|| ultimate band {v['xi_ultimate_band']:.4g} vs the bound of {v['bound_name']} "
+                     f"{v['bound_xi_norm']:.4g}: {'within' if v['within_bound'] else 'ABOVE'}", "  ")
+    return out
+
+
 def format_text(a: Analysis) -> str:
     """A human-readable report of an :class:`Analysis`: a failed or interrupted run's banner first,
     left-aligned tables within :data:`TEXT_WIDTH` columns, only the bounds of the run's own law."""
@@ -686,21 +750,22 @@ def format_text(a: Analysis) -> str:
         lines.append(f"  authentication: messages {sec.get('integrity', '-')}; zenoh user/password "
                      f"{'on' if sec.get('zenoh_auth', 'none') != 'none' else 'off'}; tls {sec.get('tls', '-')}")
     c = a.containment
+    if a.verdict:
+        lines += verdict_lines(a.verdict)
     if c:
         lines.append("containment")
         if "xi_norm_final" in c:
-            lines.append(
-                f"  ||xi||: final {_f(c['xi_norm_final'])}  post-transient max {_f(c['xi_norm_post_max'])}  "
-                f"in tol since {_f(c['xi_entered_tol_at_s'], 'g')} s"
-            )
+            lines.append(f"  ||xi||: final {_f(c['xi_norm_final'])}  post-transient max {_f(c['xi_norm_post_max'])}  "
+                         f"ultimate band {_f(a.verdict.get('xi_ultimate_band'))}")
         lines.append(
             f"  hull distance (worst follower): final {_f(c['hull_distance_final_max'])}  "
-            f"post-transient max {_f(c['hull_distance_post_max'])}  all in tol since "
-            f"{_f(c['all_entered_tol_at_s'], 'g')} s"
+            f"post-transient max {_f(c['hull_distance_post_max'])}  ultimate band {_f(a.verdict.get('ultimate_band'))}"
         )
         rows = [[f, _f(row["hull_distance_final"]), _f(row["hull_distance_post_max"]),
-                 _f(row["entered_tol_at_s"], ".4g"), _f(row.get("xi_norm_final"))] for f, row in a.followers.items()]
-        lines += _table_text(["follower", "dist final", "dist post", "in tol at [s]", "|xi_i| final"], rows)
+                 _f(row.get("hull_distance_ultimate")), _f(row.get("entry_time_s"), ".4g"),
+                 _f(row.get("xi_norm_final"))] for f, row in a.followers.items()]
+        lines += _table_text(["follower", "dist final", "dist post", "dist ultimate", "in band from [s]",
+                              "|xi_i| final"], rows)
     if a.gains:
         lines.append("adaptive gains d_i")
         rows = [[f, f"{g['d_initial']:.4g}", f"{g['d_final']:.4g}", f"{g['d_max']:.4g}"] for f, g in a.gains.items()]

@@ -26,13 +26,15 @@ METRIC_COLUMNS: dict[str, str] = {
     "error": "str",
     "diverged": "bool",
     "diverged_at_s": "float",
-    "contained": "bool",  # every follower within tol of the leaders' hull at the end, no divergence
+    "contained": "bool",  # the verdict of cosim analyze: settled ultimate band within tol, run finished, no divergence
+    "ultimate_band": "float",  # max worst-follower hull distance over the last window (cosim.analysis.ultimate)
+    "band_window_s": "float",  # that window: the leaders' common period
     "xi_ultimate": "float",  # post-transient max ||xi|| (what the Theorem 2/3 residual sets bound)
     "xi_final": "float",
     "hull_distance_max": "float",
     "hull_distance_ultimate": "float",  # post-transient max over followers
     "hull_distance_final": "float",
-    "entry_time_s": "float",  # every follower in the tol band from then on
+    "entry_time_s": "float",  # from then on the worst hull distance stays <= max(tol, band + 0.1 tol)
     "d_max": "float",  # largest adaptive gain d_i (adaptive laws)
     "bound_name": "str",
     "bound_xi_norm": "float",  # the residual-set bound of the run's own theorem
@@ -112,9 +114,11 @@ def metrics_of(analysis, diverge_above: float) -> dict[str, Any]:
                                   default=math.nan)),
         "hull_distance_ultimate": _finite(c.get("hull_distance_post_max")),
         "hull_distance_final": _finite(c.get("hull_distance_final_max")),
-        "entry_time_s": _finite(c.get("all_entered_tol_at_s")),
+        "entry_time_s": _finite(analysis.entry_time_s),
         "d_max": max((_finite(g["d_max"]) for g in analysis.gains.values()), default=math.nan),
-        "contained": bool(c.get("contained_at_end", False)),
+        "contained": analysis.contained,
+        "ultimate_band": _finite(analysis.verdict.get("ultimate_band")),
+        "band_window_s": _finite(analysis.verdict.get("window_s")),
     }
     own = [b for b in analysis.bounds if b.get("applies") and b.get("bound_xi_norm") is not None]
     # Theorem 3 has the paper's and the rigorous bound: the rigorous one is the claim we check

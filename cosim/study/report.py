@@ -43,9 +43,32 @@ def _f(x: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def factor_value(v: Any) -> Any:
+    """A factor's value as a hashable, printable key: a matrix (``design.L``, ``design.K``; read back from
+    Parquet as nested arrays) becomes its JSON text, ``[[-6.0], [-11.0]]``."""
+    if isinstance(v, (np.ndarray, list, tuple)):
+        import json
+
+        def plain(x: Any) -> Any:
+            return [plain(y) for y in x] if isinstance(x, (np.ndarray, list, tuple)) else _f(x)
+
+        return json.dumps(plain(v))
+    return v
+
+
+def hashable_factors(df: pd.DataFrame, factors: list[str]) -> pd.DataFrame:
+    """``df`` with every factor column made of hashable values (:func:`factor_value`), for ``groupby``."""
+    out = df.copy()
+    for fac in factors:
+        if fac in out and out[fac].dtype == object:
+            out[fac] = out[fac].map(factor_value)
+    return out
+
+
 def factor_summary(df: pd.DataFrame, factors: list[str]) -> list[dict[str, Any]]:
     """One row per (factor, value): runs, shares, mean and worst metrics over the runs with that value."""
     rows = []
+    df = hashable_factors(df, factors)
     for fac in factors:
         if fac not in df:
             continue
@@ -106,7 +129,7 @@ def step_map(df: pd.DataFrame, factors: list[str], rtol: float = FAITHFUL_RTOL) 
     if H not in factors or KAPPA not in factors or df.empty:
         return None
     others = [f for f in factors if f not in (H, KAPPA)]
-    d = df.copy()
+    d = hashable_factors(df, others)
     d["h"] = d[H].astype(float)
     d["kappa_v"] = d[KAPPA].astype(float)
     bad = d["diverged"].fillna(False).astype(bool) | (d["status"] != "ok")
@@ -316,9 +339,10 @@ def render_html(r: StudyReport) -> str:
         parts.append(f"<h3>{html.escape(name)}</h3><img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")
     cols = ["run_id", *r.factors, "status", "contained", "xi_ultimate", "hull_distance_ultimate", "entry_time_s",
             "d_max", "bound_name", "bound_xi_norm", "bound_holds", "diverged_at_s", "step_advice", "wall_s", "error"]
+    table = hashable_factors(r.table, r.factors)
     rows = [{c: (None if (isinstance(v, float) and not math.isfinite(v)) or v is pd.NA else
                  (v.item() if isinstance(v, np.generic) else v)) for c, v in rec.items()}
-            for rec in r.table[[c for c in cols if c in r.table]].to_dict("records")]
+            for rec in table[[c for c in cols if c in table]].to_dict("records")]
     parts += ["<h2>Runs</h2>", _table(rows)]
     parts.append("</body></html>")
     return "\n".join(parts)
