@@ -69,4 +69,4 @@ def test_robust_example_and_its_analysis(tmp_path: Path, name: str) -> None:
     assert not np.array_equal(a.series["hull_distance"][inside], p.series["hull_distance"][inside])
     if kind == "dropout":  # a drop-out shows in the hull distance, and the follower comes back
         assert w0["hull_distance_max"] > 10 * p.series["hull_distance"][inside, 2].max()
-        assert w0["reentered_tol_after_s"] is not None
+        assert w0["recovered_after_s"] is not None

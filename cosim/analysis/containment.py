@@ -637,6 +637,12 @@ def analyze(
             series[f"d:{f}"] = dv
     bounds = _bounds(run.design, run_info["law"], cont.get("xi_norm_post_max"), cont.get("xi_norm_final"), tol)
     verdict = _verdict(run, series, bounds, tol, window, run_info["banner"] is None)
+    from cosim.analysis.manipulation import log_windows, per_window
+
+    windows = log_windows(log.events)
+    level = verdict["entry_level"] if verdict.get("settled") else tol  # recovery into the run's own band
+    manipulation = per_window(t, series["hull_distance"], series.get("xi_norm_i"), run.followers, windows, level) \
+        if windows and "hull_distance" in series else []
     for f, u in zip(followers, verdict.get("followers_ultimate") or ()):
         followers[f]["hull_distance_ultimate"] = u
     if verdict:
@@ -644,11 +650,6 @@ def analyze(
 
         for i, f in enumerate(run.followers):
             followers[f]["entry_time_s"] = follower_entry(t, series["hull_distance"][:, i], verdict["window_s"], tol)[1]
-    from cosim.analysis.manipulation import log_windows, per_window
-
-    windows = log_windows(log.events)
-    manipulation = per_window(t, series["hull_distance"], series.get("xi_norm_i"), run.followers, windows, tol) \
-        if windows and "hull_distance" in series else []
     return Analysis(
         path=str(log.path),
         run=run_info,
@@ -803,7 +804,9 @@ def format_text(a: Analysis) -> str:
     if a.manipulation:
         from cosim.analysis.manipulation import format_rows
 
-        lines.append(f"containment per manipulation window (worst concerned follower; tol {r['tol']:g})")
+        lvl = a.manipulation[0].get("recovery_level", r["tol"])
+        lines += _wrap("containment per manipulation window (worst concerned follower; recovery: back within "
+                       f"{lvl:.4g} until the next window or the end)", "")
         header, rows = format_rows(a.manipulation, _f)
         lines += _table_text(header, rows)
     ev = a.events

@@ -6,8 +6,12 @@ the followers it concerns (all followers for a switching graph or a manipulator 
 
 * the hull distance and ``||xi_i||`` (containment error of eq. (change), Lemma 1) at the window's start,
   their maxima over the window, and at its end;
-* the time to re-enter the tolerance band after the window: from ``t_end`` until the worst concerned
-  follower's hull distance is within ``tol`` and stays there (None: not within the recorded run).
+* the time to recover after the window (``recovered_after_s``): from ``t_end`` until the worst concerned
+  follower's hull distance is within the recovery level (``recovery_level``: the run's entry level of
+  :mod:`cosim.analysis.ultimate`, ``max(tol, ultimate band + 0.1 tol)``, or ``tol`` when the run's band has
+  not settled) and stays there up to the start of the next window (of any
+  manipulator) or the end of the record, so a later window's disturbance is attributed to that window
+  (None: not before then; ``recovery_until_s`` says up to when it was judged).
 """
 
 from __future__ import annotations
@@ -45,7 +49,8 @@ def _concerned(w: dict[str, Any], followers: list[str]) -> list[str]:
 
 def per_window(t: np.ndarray, dist: np.ndarray, xin: np.ndarray | None, followers: list[str],
                windows: list[dict[str, Any]], tol: float) -> list[dict[str, Any]]:
-    """Containment figures per window (``t (T,)`` s, ``dist``/``xin`` ``(T, M)``; see the module docstring)."""
+    """Containment figures per window (``t (T,)`` s, ``dist``/``xin`` ``(T, M)``; see the module docstring);
+    ``tol`` is the level of recovery (the analysis passes the verdict's entry level)."""
     rows = []
     for w in windows:
         t0 = w.get("t_start_s", 0.0)
@@ -67,7 +72,11 @@ def per_window(t: np.ndarray, dist: np.ndarray, xin: np.ndarray | None, follower
         if xin is not None:
             x = np.sqrt(np.sum(xin[:, cols] ** 2, axis=1))
             row.update(xi_norm_start=float(x[i0]), xi_norm_max=float(x[inside].max()), xi_norm_end=float(x[i1]))
-        after = t >= t1
+        # judged up to the next window that is active after this one ends, else the end of the record
+        until = min((max(o.get("t_start_s", 0.0), t1) for o in windows if o is not w
+                     and o.get("t_end_s", float("inf")) > t1 and o.get("t_start_s", 0.0) >= t0), default=None)
+        after = (t >= t1) & ((t < until) if until is not None else True)
+        row["recovery_until_s"] = until if until is not None else (float(t[-1]) if t.size else t1)
         reentered = None
         if after.any():
             ta, da = t[after], d[after]
@@ -76,19 +85,23 @@ def per_window(t: np.ndarray, dist: np.ndarray, xin: np.ndarray | None, follower
                 reentered = 0.0
             elif outside[-1] < da.size - 1:
                 reentered = float(ta[outside[-1] + 1] - t1)
-        row["reentered_tol_after_s"] = reentered
+        if reentered is None and until is not None:
+            row["note"] = f"not back within {tol:.4g} before the next window (t = {until:g} s)"
+        row["recovered_after_s"] = reentered
+        row["recovery_level"] = tol
         rows.append(row)
     return rows
 
 
 def format_rows(rows: list[dict[str, Any]], f) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the text report's table (``f`` formats a number)."""
-    header = ["#", "manipulator", "window [s]", "dist max", "|xi| max", "dist end", "back in tol after [s]"]
+    header = ["#", "manipulator", "window [s]", "dist max", "|xi| max", "dist end", "recovery [s]",
+              "until [s]"]
     out = []
     for r in rows:
         out.append([str(r["index"]), r.get("description") or r.get("manipulator") or "?",
                     f"{r['t_start_s']:g} .. {r['t_end_s']:g}", f(r.get("hull_distance_max")),
                     f(r.get("xi_norm_max")), f(r.get("hull_distance_end")),
-                    "never" if r.get("hull_distance_max") is not None and r.get("reentered_tol_after_s") is None
-                    else f(r.get("reentered_tol_after_s"), ".4g")])
+                    "never" if r.get("hull_distance_max") is not None and r.get("recovered_after_s") is None
+                    else f(r.get("recovered_after_s"), ".4g"), f(r.get("recovery_until_s"), "g")])
     return header, out

@@ -128,7 +128,7 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         parts += ["<h2>Containment per manipulation window</h2>",
                   _table(d["manipulation"], ["index", "description", "t_start_s", "t_end_s", "followers",
                                              "hull_distance_max", "xi_norm_max", "hull_distance_end",
-                                             "reentered_tol_after_s"])]
+                                             "recovered_after_s", "recovery_until_s"])]
     ev = d["events"]
     parts += ["<h2>Events</h2>", _kv({**ev["counts"], "stop reason": ev["stop_reason"]})]
     if ev["faults"]:
