@@ -3,13 +3,16 @@ so nothing global is touched and no display is needed).
 
 * :func:`fig_states` -- the paper's Figure 2: state components over time, one subplot per
   component, leaders solid, followers dash-dotted;
-* :func:`fig_gains` -- Figure 3: the coupling gains ``d_i`` of law (acons);
+* :func:`fig_gains` -- Figure 3: the coupling gains ``d_i`` of the adaptive law (acons), with an inset
+  of the first instants (``d_1`` rises to 14.5 in 0.03 s in the paper's example);
 * :func:`fig_phase` -- phase plane (first two state components) with the leaders' convex hull
   (a segment for two leaders, a polygon otherwise) at several instants and the followers' paths;
 * :func:`fig_containment` -- ``||xi||`` and each follower's hull distance on a log scale;
 * :func:`fig_timing` -- histograms of the step compute time and of the real-time lateness.
 
-Long runs are decimated for drawing (at most :data:`MAX_POINTS` points per line).
+Long runs are decimated for drawing (at most :data:`MAX_POINTS` points per line). Figures are
+:data:`WIDTH_IN` inches wide, rendered at :data:`DPI` (1300 px); curves that may overlap (followers with
+the same gain) get distinct dash patterns and widths, so the one beneath stays visible.
 """
 
 from __future__ import annotations
@@ -22,6 +25,17 @@ from matplotlib.figure import Figure
 from .containment import Analysis, RunData, analyze, load_run, measured
 
 MAX_POINTS = 4000
+WIDTH_IN = 10.0  # figure width [in]; at DPI this is 1300 px
+DPI = 130
+
+# the law kinds as the paper names them (figure titles)
+LAW_NAMES = {
+    "discontinuous": "discontinuous law (Theorem 1)", "static": "static continuous law (ssc, Theorem 2)",
+    "adaptive": "adaptive law (acons, Theorem 3)", "observer": "observer-based law (sdc, Theorem 4)",
+    "observer_adaptive": "adaptive observer-based law (Theorem 4)",
+}
+# dash patterns and widths of overlapping curves: the earlier curve is wider, the later dashed over it
+_STYLES = ["-", (0, (6, 2)), (0, (3, 1.5, 1, 1.5)), (0, (1, 1.2)), (0, (8, 2, 2, 2, 2, 2)), (0, (4, 4))]
 
 __all__ = [
     "MAX_POINTS",
@@ -30,6 +44,7 @@ __all__ = [
     "fig_phase",
     "fig_states",
     "fig_timing",
+    "law_name",
     "make_figures",
     "render_png",
     "save_figures",
@@ -50,7 +65,7 @@ def _colors(n: int):
 def fig_states(run: RunData) -> Figure:
     """Figure 2 of the paper: ``x_ij(t)``; leaders solid, followers dash-dot."""
     n = run.X.shape[2] if run.X.ndim == 3 else 0
-    fig = Figure(figsize=(7.0, 2.4 * max(n, 1) + 0.4), layout="constrained")
+    fig = Figure(figsize=(WIDTH_IN, 3.0 * max(n, 1) + 0.6), layout="constrained")
     axes = fig.subplots(max(n, 1), 1, sharex=True, squeeze=False)[:, 0]
     s = _stride(run.t.size)
     t = run.t[::s]
@@ -63,30 +78,58 @@ def fig_states(run: RunData) -> Figure:
                     lw=1.6 if leader else 1.1, label=f"{'leader' if leader else 'follower'} {name}")
         ax.set_ylabel(f"$x_{{i{c + 1}}}$")
         ax.grid(alpha=0.3)
-    axes[0].set_title(f"state trajectories ({run.state_signal}); leaders solid, followers dash-dot")
+    axes[0].set_title(f"state trajectories ({run.state_signal}) under the {law_name(run)}; leaders solid, "
+                      "followers dash-dot")
     axes[-1].set_xlabel("t [s]")
-    axes[0].legend(fontsize=7, ncol=4, loc="best")
+    axes[0].legend(fontsize=9, ncol=4, loc="best")
     return fig
 
 
+def law_name(run: RunData) -> str:
+    """The run's law for people: ``adaptive law (acons, Theorem 3)``."""
+    kind = run.log.meta.get("law") or run.design.get("law_kind") or ""
+    return LAW_NAMES.get(str(kind), f"{kind} law" if kind else "the law")
+
+
+def _style(i: int) -> dict:
+    return {"ls": _STYLES[i % len(_STYLES)], "lw": 2.6 - 1.6 * (i % len(_STYLES)) / (len(_STYLES) - 1)}
+
+
 def fig_gains(run: RunData) -> Figure:
-    """Figure 3 of the paper: the coupling gains ``d_i``."""
-    fig = Figure(figsize=(7.0, 3.2), layout="constrained")
+    """Figure 3 of the paper: the coupling gains ``d_i``; an inset shows the first instants when the
+    largest gain peaks early (in the paper's example d_1 reaches 14.5 at t = 0.03 s)."""
+    fig = Figure(figsize=(WIDTH_IN, 4.6), layout="constrained")
     ax = fig.subplots()
     colors = _colors(run.M)
-    for i, f in enumerate(run.followers):
-        if f in run.d:
-            td, dv = run.d[f]
-            s = _stride(td.size)
-            ax.plot(td[::s] * 1e-9, dv[::s], color=colors[i], label=f"$d_{{{f}}}$")
+    series = [(i, f, *run.d[f]) for i, f in enumerate(run.followers) if f in run.d]
+    inset = None
+    if series:
+        span = max(float(td[-1] - td[0]) * 1e-9 for _, _, td, _ in series)
+        i_pk = max(series, key=lambda s_: float(np.max(s_[3])))
+        t_pk = float(i_pk[2][int(np.argmax(i_pk[3]))] - i_pk[2][0]) * 1e-9
+        if span > 0 and t_pk < 0.05 * span:  # an early peak: a vertical line at t = 0 without the inset
+            t_zoom = max(5 * t_pk, 20 * float(np.median(np.diff(i_pk[2]))) * 1e-9)
+            inset = ax.inset_axes([0.42, 0.3, 0.55, 0.55])
+    for i, f, td, dv in series:
+        s = _stride(td.size)
+        st = _style(i)
+        ax.plot(td[::s] * 1e-9, dv[::s], color=colors[i], label=f"$d_{{{f}}}$", **st)
+        if inset is not None:
+            k = td * 1e-9 <= td[0] * 1e-9 + t_zoom
+            inset.plot(td[k] * 1e-9, dv[k], color=colors[i], **st)
+    if inset is not None:
+        inset.set_title(f"first {t_zoom:.3g} s", fontsize=9)
+        inset.tick_params(labelsize=8)
+        inset.grid(alpha=0.3)
+        ax.indicate_inset_zoom(inset, edgecolor="0.5")
     if not run.d:
         ax.text(0.5, 0.5, "no adaptive gains in this log", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("$d_i$")
-    ax.set_title("coupling gains $d_i$ (law (acons))")
+    ax.set_title(f"coupling gains $d_i$ of the {law_name(run)}")
     ax.grid(alpha=0.3)
     if run.d:
-        ax.legend(fontsize=8, ncol=3)
+        ax.legend(fontsize=9, ncol=3, loc="upper left" if inset is not None else "best")
     return fig
 
 
@@ -109,7 +152,7 @@ def _hull_polygon(P: np.ndarray) -> np.ndarray:
 
 def fig_phase(run: RunData, instants: int = 5) -> Figure:
     """Phase plane ``(x_1, x_2)``: followers' paths and the leaders' hull at ``instants`` times."""
-    fig = Figure(figsize=(6.4, 5.6), layout="constrained")
+    fig = Figure(figsize=(WIDTH_IN, 8.0), layout="constrained")
     ax = fig.subplots()
     if run.X.ndim != 3 or run.X.shape[2] < 2 or run.t.size == 0:
         ax.text(0.5, 0.5, "phase plane needs 2 state components", ha="center", va="center", transform=ax.transAxes)
@@ -124,26 +167,27 @@ def fig_phase(run: RunData, instants: int = 5) -> Figure:
                 label=f"leader {name}")
     for c, k in enumerate(ks):
         poly = _hull_polygon(run.Xl[k, :, :2])
-        ax.plot(poly[:, 0], poly[:, 1], "-", color=grey[c], lw=2.0, zorder=3)
+        # the instant goes in the legend: labels at the hulls overlap where the hulls come close
+        ax.plot(poly[:, 0], poly[:, 1], "-", color=grey[c], lw=2.4, zorder=3,
+                label=f"hull and followers at t = {run.t[k]:.3g} s")
         if poly.shape[0] > 3:
             ax.fill(poly[:, 0], poly[:, 1], color=grey[c], alpha=0.15, zorder=2)
-        ax.annotate(f"t={run.t[k]:.3g}", poly[0], fontsize=7, color="k")
-        ax.plot(run.Xf[k, :, 0], run.Xf[k, :, 1], "o", ms=3, color=grey[c], zorder=4)
+        ax.plot(run.Xf[k, :, 0], run.Xf[k, :, 1], "o", ms=4, color=grey[c], zorder=4)
     for i, f in enumerate(run.followers):
         ax.plot(run.Xf[::s, i, 0], run.Xf[::s, i, 1], "-.", color=colors[i], lw=1.0, label=f"follower {f}")
         ax.plot(run.Xf[0, i, 0], run.Xf[0, i, 1], "x", color=colors[i])
     ax.set_xlabel("$x_{i1}$")
     ax.set_ylabel("$x_{i2}$")
-    ax.set_title("phase plane: the leaders' hull (grey, darker = later) and the followers")
+    ax.set_title("phase plane: the leaders' hull (grey, darker = later) and the followers (x: start)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=8, ncol=2, loc="best")
     return fig
 
 
 def fig_containment(run: RunData, analysis: Analysis | None = None) -> Figure:
     """``||xi(t)||`` (eq. (change)) and the followers' hull distances, log scale."""
     a = analysis or analyze(run)
-    fig = Figure(figsize=(7.0, 3.8), layout="constrained")
+    fig = Figure(figsize=(WIDTH_IN, 5.0), layout="constrained")
     ax = fig.subplots()
     t = a.series.get("t", run.t)
     s = _stride(t.size)
@@ -155,14 +199,24 @@ def fig_containment(run: RunData, analysis: Analysis | None = None) -> Figure:
     if "hull_distance" in a.series:
         for i, f in enumerate(run.followers):
             dist = a.series["hull_distance"][::s, i]
-            ax.semilogy(t[::s], np.where(dist > inside, dist, np.nan), "-", color=colors[i],
-                        lw=0.9, alpha=0.9, label=f"dist({f}, hull)")
+            ax.semilogy(t[::s], np.where(dist > inside, dist, np.nan), color=colors[i], alpha=0.9,
+                        label=f"dist({f}, hull)", **{**_style(i), "lw": _style(i)["lw"] * 0.6})
     tol = a.run.get("tol")
     if tol:
         ax.axhline(tol, color="tab:green", ls=":", lw=1, label=f"tol {tol:g}")
-    for b in a.bounds:
-        if b.get("applies") and b.get("bound_xi_norm"):
-            ax.axhline(b["bound_xi_norm"], color="tab:red", ls="--", lw=1, label=f"{b['name']} bound")
+    own = [b for b in a.bounds if b.get("applies") and b.get("bound_xi_norm")]
+    for j, b in enumerate(own):  # Theorem 3 has two bounds (the paper's and the rigorous): a style each
+        ls, col = [("--", "tab:red"), ("-.", "tab:purple"), (":", "tab:brown")][j % 3]
+        ax.axhline(b["bound_xi_norm"], color=col, ls=ls, lw=1.4,
+                   label=f"bound on $\\|\\xi\\|$: {_bound_label(b['name'])} = {b['bound_xi_norm']:.3g}")
+    v = a.verdict
+    if v.get("ultimate_band") is not None and np.isfinite(v["ultimate_band"]):
+        ax.axvspan(v["window_from_s"], v["window_to_s"], color="tab:blue", alpha=0.06)
+        ax.hlines(v["ultimate_band"], v["window_from_s"], v["window_to_s"], color="tab:blue", lw=2.2,
+                  label=f"ultimate band {v['ultimate_band']:.3g} (last {v['window_s']:.3g} s)")
+        if v.get("entry_time_s") is not None:
+            ax.axvline(v["entry_time_s"], color="tab:blue", ls="--", lw=1,
+                       label=f"entry time {v['entry_time_s']:.3g} s")
     tr = a.run.get("transient_s")
     if tr and t.size:
         ax.axvline(float(t[0]) + tr, color="0.5", ls=":", lw=1, label="end of transient")
@@ -171,10 +225,22 @@ def fig_containment(run: RunData, analysis: Analysis | None = None) -> Figure:
                    label="manipulator window" if k == 0 else None)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("containment error")
-    ax.set_title(r"containment error $\|\xi\|$ and distance to the leaders' hull (gaps: inside)")
+    verdict = "contained" if a.contained else "not contained"
+    ax.set_title(r"containment error $\|\xi\|$ and distance to the leaders' hull"
+                 f" ({verdict}; a gap in a curve: that follower is inside the hull)", fontsize=10)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, ncol=3)
+    ax.legend(fontsize=8, ncol=3)
     return fig
+
+
+def _bound_label(name: str) -> str:
+    """``theorem3_D2.rigorous`` -> ``Theorem 3 (rigorous)``."""
+    import re
+
+    m = re.match(r"theorem(\d)(?:_\w+)?(?:\.(\w+))?$", name)
+    if not m:
+        return name
+    return f"Theorem {m.group(1)}" + (f" ({m.group(2)})" if m.group(2) else "")
 
 
 def fig_timing(run: RunData) -> Figure:
@@ -183,7 +249,7 @@ def fig_timing(run: RunData) -> Figure:
     tm = run.log.timing
     panels = [(key, label) for key, label in (("compute", "compute time per step [s]"), ("lateness", "lateness [s]"))
               if measured(tm.get(key, np.zeros(0)))]
-    fig = Figure(figsize=(4.0 * max(len(panels), 1) + 0.5, 3.2), layout="constrained")
+    fig = Figure(figsize=(WIDTH_IN, 4.0), layout="constrained")
     axes = fig.subplots(1, max(len(panels), 1), squeeze=False)[0]
     if not panels:
         axes[0].text(0.5, 0.5, "no timing measured", ha="center", va="center", transform=axes[0].transAxes)
@@ -221,7 +287,7 @@ def make_figures(source, analysis: Analysis | None = None) -> dict[str, Figure]:
     return figs
 
 
-def render_png(figs: dict[str, Figure], dpi: int = 110) -> dict[str, bytes]:
+def render_png(figs: dict[str, Figure], dpi: int = DPI) -> dict[str, bytes]:
     """Each figure rendered once as PNG bytes (for files and the HTML report alike)."""
     import io
 
@@ -233,7 +299,7 @@ def render_png(figs: dict[str, Figure], dpi: int = 110) -> dict[str, bytes]:
     return out
 
 
-def save_figures(figs: dict[str, Figure] | dict[str, bytes], directory: str | Path, dpi: int = 110) -> list[Path]:
+def save_figures(figs: dict[str, Figure] | dict[str, bytes], directory: str | Path, dpi: int = DPI) -> list[Path]:
     """Write ``directory/<name>.png`` for each figure (or pre-rendered PNG bytes)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)

@@ -28,6 +28,74 @@ img{max-width:100%;border:1px solid #eee;margin:.4em 0} code{background:#f6f6f6;
 """
 
 
+# column and row names of the report for people: words and units (keys of Analysis.to_dict());
+# a key not listed is shown as words with its unit suffix ("_s" -> "[s]"), never as snake_case
+LABELS: dict[str, str] = {
+    "run_id": "run id", "name": "name", "mode": "mode", "law": "law", "h_s": "macro step h [s]",
+    "steps_planned": "steps planned", "log_every": "logged every (steps)", "horizon_s": "horizon t_end [s]",
+    "samples": "samples", "t_first_s": "first sample [s]", "t_last_s": "last sample [s]",
+    "complete": "log complete", "followers": "followers", "leaders": "leaders",
+    "state_signal": "state signal", "hull_weights_from": "hull weights from", "transient_s": "transient [s]",
+    "tol": "tolerance (state units)", "status": "status",
+    "hull_distance_final_max": "hull distance at the end, worst follower",
+    "hull_distance_post_max": "hull distance, post-transient max", "hull_distance_ultimate": "ultimate band",
+    "all_entered_tol_at_s": "last entry into tol (depends on the horizon) [s]",
+    "contained_at_end": "within tol at the last sample", "xi_norm_final": "||ξ|| at the end",
+    "xi_norm_max": "||ξ|| max", "xi_norm_post_max": "||ξ|| post-transient max",
+    "xi_entered_tol_at_s": "||ξ|| last entry into tol [s]", "follower": "follower",
+    "hull_distance_final": "hull distance at the end", "hull_distance_max": "hull distance max",
+    "entered_tol_at_s": "last entry into tol [s]", "entry_time_s": "entry time [s]",
+    "d_initial": "d_i(0)", "d_final": "d_i at the end", "d_max": "d_i max", "d_post_max": "d_i post-transient max",
+    "d_growth_last_10pct": "d_i growth over the last 10 %", "bound_xi_norm": "bound on ||ξ||",
+    "observed_post_max": "observed ||ξ||, post-transient max", "observed_final": "observed ||ξ|| at the end",
+    "holds": "holds", "ratio": "observed / bound", "formula": "formula", "judged_by": "judged by",
+    "reason": "reason", "records": "records", "wall_s": "wall time [s]", "steps_per_s": "steps per second",
+    "realtime_factor": "real-time factor", "slowest_step_s": "slowest step [s]", "overruns": "overruns",
+    "overrun_fraction": "overrun fraction", "index": "#", "description": "manipulator",
+    "t_start_s": "window start [s]", "t_end_s": "window end [s]", "recovered_after_s": "recovered after [s]",
+    "recovery_until_s": "judged until [s]", "steps": "steps", "stop reason": "stop reason", "key": "",
+    "value": "", "t": "t [s]", "kind": "kind", "node": "node", "message": "message", "agent": "agent",
+    "error": "error", "failed_step": "failed at step", "last_complete_step": "last complete step",
+}
+_STATS = {"mean": "mean", "p50": "median", "p99": "99th percentile", "max": "max"}
+
+
+def label(key: str) -> str:
+    """The report's name of a key (:data:`LABELS`; else words, with ``_s`` as ``[s]``)."""
+    if key in LABELS:
+        return LABELS[key]
+    base, _, stat = key.partition(".")
+    if stat in _STATS and base in ("compute_s", "lateness_s"):
+        return f"{'compute time per step' if base == 'compute_s' else 'lateness'}, {_STATS[stat]} [s]"
+    words = key[:-2] + " [s]" if key.endswith("_s") else key
+    return words.replace("_", " ")
+
+
+def _plain(v: Any) -> Any:
+    """A value of the run summary as people read it: a stored Python/JSON mapping as ``k: v, ...``."""
+    if isinstance(v, str) and v[:1].isdigit() and len(v) > 8:  # a stored float: 1.2457254640000883
+        try:
+            return f"{float(v):.4g}"
+        except ValueError:
+            return v
+    if isinstance(v, str) and v[:1] in "{[":
+        import ast
+
+        try:
+            v = ast.literal_eval(v)
+        except (ValueError, SyntaxError):
+            return v
+    if isinstance(v, dict):
+        return ", ".join(f"{k}: {_fmt_num(x)}" for k, x in v.items())
+    if isinstance(v, list):
+        return ", ".join(str(_fmt_num(x)) for x in v)
+    return v
+
+
+def _fmt_num(v: Any) -> Any:
+    return f"{v:.4g}" if isinstance(v, float) else v
+
+
 def _fmt(v: Any, judge: bool = False) -> str:
     """A cell's HTML; booleans are coloured only where they are a verdict (``judge``)."""
     if v is None:
@@ -39,16 +107,19 @@ def _fmt(v: Any, judge: bool = False) -> str:
     if isinstance(v, float):
         return f"{v:.4g}"
     if isinstance(v, (list, dict)):
-        return html.escape(json.dumps(v))
+        return html.escape(str(_plain(v)))
     return html.escape(str(v))
 
 
-def _table(rows: list[dict[str, Any]], cols: list[str] | None = None, judge: tuple[str, ...] = ()) -> str:
-    """Text left-aligned, numbers right-aligned; the columns in ``judge`` are coloured verdicts."""
+def _table(rows: list[dict[str, Any]], cols: list[str] | None = None, judge: tuple[str, ...] = (),
+           labels: dict[str, str] | None = None) -> str:
+    """Text left-aligned, numbers right-aligned; the columns in ``judge`` are coloured verdicts; headers
+    are ``labels[key]``, else :func:`label`."""
     if not rows:
         return "<p>&ndash;</p>"
     cols = cols or list(dict.fromkeys(k for r in rows for k in r))
-    head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
+    name = (lambda c: labels.get(c) or label(c)) if labels else label  # noqa: E731
+    head = "".join(f"<th>{html.escape(name(c))}</th>" for c in cols)
     body = []
     for r in rows:
         cells = "".join(
@@ -63,10 +134,37 @@ def _num_class(v: Any) -> str:
 
 
 def _kv(d: dict[str, Any]) -> str:
-    return _table([{"key": k, "value": v} for k, v in d.items() if not isinstance(v, dict)])
+    """A two-column table of a mapping: a row per key (named by :func:`label`), nested mappings left out."""
+    return _table([{"key": label(k), "value": _plain(v)} for k, v in d.items()
+                   if not isinstance(v, dict) and k != "banner"])
 
 
-def _png(fig: Figure | bytes, dpi: int = 110) -> str:
+def _verdict(v: dict[str, Any]) -> str:
+    """The verdict section (:mod:`cosim.analysis.ultimate`): ``contained: yes/no`` and how it was judged."""
+    if not v:
+        return ""
+    yes = bool(v.get("contained"))
+    out = [f'<p style="font-size:1.15em">contained: <span class="{"ok" if yes else "bad"}">{"yes" if yes else "no"}'
+           f"</span> &mdash; {html.escape(str(v.get('reason')))}</p>"]
+    if "ultimate_band" in v:
+        rows = {
+            "ultimate band (max hull distance of the worst follower over the last window)": v["ultimate_band"],
+            "the same over the window before": v.get("band_previous_window"),
+            "window [s]": f"{v['window_s']:.4g} ({v['window_from_s']:.4g} .. {v['window_to_s']:.4g} s): "
+                          f"{v['window_source']}",
+            "band settled (the two windows within 0.1 tol)": bool(v.get("settled")),
+            "entry level: max(tol, band + 0.1 tol)": v.get("entry_level"),
+            "entry time: the hull distance stays within the entry level from [s]": v.get("entry_time_s"),
+            "||ξ|| ultimate band": v.get("xi_ultimate_band"),
+        }
+        if v.get("bound_name"):
+            rows[f"bound on ||ξ|| of {v['bound_name']}"] = v.get("bound_xi_norm")
+            rows["||ξ|| band within the bound"] = bool(v.get("within_bound"))
+        out.append(_table([{"key": k, "value": x} for k, x in rows.items()]))
+    return "".join(out)
+
+
+def _png(fig: Figure | bytes, dpi: int = 130) -> str:
     if not isinstance(fig, bytes):
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=dpi)
@@ -95,6 +193,7 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         parts.append('<p class="bad">The log is incomplete (truncated or damaged); analysed up to its last complete record.</p>')
     if d["warnings"]:
         parts.append("<ul>" + "".join(f'<li class="warn">{html.escape(w)}</li>' for w in d["warnings"]) + "</ul>")
+    parts += ["<h2>Verdict</h2>", _verdict(d.get("verdict") or {})]
     parts += ["<h2>Run</h2>", _kv(d["run"])]
     if d["containment"]:
         parts += ["<h2>Containment</h2>", _kv(d["containment"])]

@@ -35,6 +35,22 @@ FAITHFUL_RTOL = 0.1
 SEED_FACTORS = ("sample", "x0_seed", "graph_seed")
 
 
+# the HTML tables' column names for people (words and units; cosim.analysis.report.label for the rest)
+LABELS = {
+    "factor": "factor", "value": "value", "runs": "runs", "contained": "contained (share / verdict)",
+    "diverged": "diverged", "failed": "failed", "xi_ultimate_mean": "||ξ|| post-transient max, mean",
+    "xi_ultimate_worst": "||ξ|| post-transient max, worst", "hull_ultimate_mean": "hull distance post-transient max, mean",
+    "hull_ultimate_worst": "hull distance post-transient max, worst", "band_mean": "ultimate band, mean",
+    "band_worst": "ultimate band, worst", "entry_time_mean": "entry time, mean [s]",
+    "entry_time_worst": "entry time, worst [s]", "bound_holds": "within the theorem's bound (share)",
+    "d_max_worst": "d_i max, worst", "run_id": "run id", "status": "status",
+    "xi_ultimate": "||ξ|| post-transient max", "hull_distance_ultimate": "hull distance post-transient max",
+    "ultimate_band": "ultimate band", "band_window_s": "band window [s]", "entry_time_s": "entry time [s]",
+    "d_max": "d_i max", "bound_name": "bound", "bound_xi_norm": "bound on ||ξ||", "diverged_at_s": "diverged at [s]",
+    "step_advice": "step advice", "wall_s": "wall time [s]", "error": "error",
+}
+
+
 def _f(x: Any) -> float | None:
     try:
         v = float(x)
@@ -86,6 +102,8 @@ def factor_summary(df: pd.DataFrame, factors: list[str]) -> list[dict[str, Any]]
                 "xi_ultimate_mean": _f(ok["xi_ultimate"].mean()), "xi_ultimate_worst": _f(ok["xi_ultimate"].max()),
                 "hull_ultimate_mean": _f(ok["hull_distance_ultimate"].mean()),
                 "hull_ultimate_worst": _f(ok["hull_distance_ultimate"].max()),
+                "band_mean": _f(ok["ultimate_band"].mean()) if "ultimate_band" in ok else None,
+                "band_worst": _f(ok["ultimate_band"].max()) if "ultimate_band" in ok else None,
                 "entry_time_mean": _f(entry.mean()),
                 "entry_time_worst": (None if entry.isna().any() and len(entry) else _f(entry.max())),
                 "bound_holds": _f(ok["bound_holds"].dropna().astype(bool).mean()) if len(ok) else None,
@@ -221,21 +239,30 @@ def fig_step_map(sm: StepMap) -> Figure:
 
 
 def fig_entry_times(df: pd.DataFrame, tol: float) -> Figure | None:
-    """Distribution of the band-entry time over the random initial states."""
+    """Distribution of the entry time (cosim.analysis.ultimate: the worst hull distance stays within
+    ``max(tol, ultimate band + 0.1 tol)`` from then on) over the random initial states; an empty
+    histogram says why."""
     if "x0_seed" not in df:
         return None
     ok = df[df["status"] == "ok"]
     t = ok["entry_time_s"].dropna().astype(float)
     never = int(ok["entry_time_s"].isna().sum())
-    fig = Figure(figsize=(7.0, 3.6), layout="constrained")
+    fig = Figure(figsize=(8.0, 4.0), layout="constrained")
     ax = fig.subplots()
     if len(t):
         ax.hist(t, bins=min(30, max(5, len(t) // 3)), color="#48c", edgecolor="white")
         ax.axvline(float(t.median()), color="k", ls="--", label=f"median {t.median():.3g} s")
-        ax.legend(fontsize=8)
-    ax.set_xlabel(f"time all followers entered the band (hull distance <= {tol:g}) [s]")
+        ax.legend(fontsize=9)
+    else:
+        why = ("no run finished" if ok.empty else
+               "no run's band settled: the last two windows (each the leaders' common period) differ by more "
+               "than 0.1 tol; a longer horizon is needed")
+        ax.text(0.5, 0.5, f"no entry times: {why}", ha="center", va="center", wrap=True, transform=ax.transAxes)
+    ax.set_xlabel(f"entry time [s]: the hull distance stays within max(tol, ultimate band + 0.1 tol), tol = {tol:g}")
     ax.set_ylabel("runs")
-    ax.set_title(f"entry time over {len(ok)} random initial states" + (f" ({never} never entered)" if never else ""))
+    contained = int(ok["contained"].fillna(False).astype(bool).sum()) if "contained" in ok else 0
+    ax.set_title(f"entry time over {len(ok)} random initial states ({contained} contained"
+                 + (f", {never} not settled" if never else "") + ")")
     return fig
 
 
@@ -303,8 +330,8 @@ def format_text(r: StudyReport) -> str:
     lines = [f"study {r.name}: {len(r.table)} of {r.planned} planned runs in the table; "
              + ", ".join(f"{k} {v}" for k, v in sorted(r.counts.items()))]
     if r.summary:
-        cols = ["factor", "value", "runs", "contained", "diverged", "failed", "xi_ultimate_mean", "xi_ultimate_worst",
-                "hull_ultimate_worst", "entry_time_mean", "entry_time_worst", "bound_holds"]
+        cols = ["factor", "value", "runs", "contained", "band_worst", "entry_time_mean", "entry_time_worst",
+                "diverged", "failed", "xi_ultimate_mean", "xi_ultimate_worst", "hull_ultimate_worst", "bound_holds"]
         frame = pd.DataFrame([{c: _fmt_cell(row.get(c)) for c in cols} for row in r.summary])
         lines += ["per-factor summary (shares of runs; mean/worst over the runs that finished)", frame.to_string(index=False)]
     if r.step_map is not None:
@@ -328,7 +355,7 @@ def render_html(r: StudyReport) -> str:
     if r.summary:
         parts += ["<h2>Per-factor summary</h2>",
                   "<p>Shares of runs; mean and worst over the runs that finished. Ultimate = post-transient maximum.</p>",
-                  _table(r.summary)]
+                  _table(r.summary, labels=LABELS)]
     if r.step_map is not None:
         parts += ["<h2>Step map: divergence boundary vs the macro-step advisor</h2>",
                   f"<p>faithful: final ||&xi;|| within {FAITHFUL_RTOL:.0%} of the run with the finest h at the same "
@@ -337,13 +364,14 @@ def render_html(r: StudyReport) -> str:
     parts.append("<h2>Figures</h2>")
     for name, fig in figs.items():
         parts.append(f"<h3>{html.escape(name)}</h3><img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")
-    cols = ["run_id", *r.factors, "status", "contained", "xi_ultimate", "hull_distance_ultimate", "entry_time_s",
+    cols = ["run_id", *r.factors, "status", "contained", "ultimate_band", "entry_time_s", "xi_ultimate",
+            "hull_distance_ultimate",
             "d_max", "bound_name", "bound_xi_norm", "bound_holds", "diverged_at_s", "step_advice", "wall_s", "error"]
     table = hashable_factors(r.table, r.factors)
     rows = [{c: (None if (isinstance(v, float) and not math.isfinite(v)) or v is pd.NA else
                  (v.item() if isinstance(v, np.generic) else v)) for c, v in rec.items()}
             for rec in table[[c for c in cols if c in table]].to_dict("records")]
-    parts += ["<h2>Runs</h2>", _table(rows)]
+    parts += ["<h2>Runs</h2>", _table(rows, judge=("contained",), labels=LABELS)]
     parts.append("</body></html>")
     return "\n".join(parts)
 
