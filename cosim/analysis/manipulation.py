@@ -75,7 +75,7 @@ def per_window(t: np.ndarray, dist: np.ndarray, xin: np.ndarray | None, follower
         # judged up to the next window that is active after this one ends, else the end of the record
         until = min((max(o.get("t_start_s", 0.0), t1) for o in windows if o is not w
                      and o.get("t_end_s", float("inf")) > t1 and o.get("t_start_s", 0.0) >= t0), default=None)
-        after = (t >= t1) & ((t < until) if until is not None else True)
+        after = (t >= t1) & ((t <= until) if until is not None else True)
         row["recovery_until_s"] = until if until is not None else (float(t[-1]) if t.size else t1)
         reentered = None
         if after.any():

@@ -1,4 +1,4 @@
-"""The ``cosim`` command line (typer). One module per command group; this one holds ``run`` and ``design``."""
+"""The ``cosim`` command line (typer). One module per command group; this one holds ``run``."""
 
 from __future__ import annotations
 
@@ -191,48 +191,13 @@ def _start_live(s, address: str, rate: float):
     return view
 
 
-@app.command()
-def design(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
-    as_json: bool = typer.Option(False, "--json", help="print everything as JSON"),
-    t_end: Optional[float] = typer.Option(None, "--t-end", help="override the horizon [s] (the design does not "
-                                          "depend on it: gamma_j bounds the leaders' inputs over all time)"),
-    step: Optional[float] = typer.Option(None, "--step", help="override the macro step [s] for the step check"),
-) -> None:
-    """Graph analysis (Assumption 1, L1, hull weights) and every designed quantity of a scenario."""
-    from cosim.build import NominalModelError, StepSizeError, build_design, build_graph, check_macro_step
-    from cosim.errors import CosimError
-
-    s = load_or_exit(scenario, t_end, step)
-    try:
-        graph = build_graph(s)
-        d = build_design(s, graph)
-        level, advice = check_macro_step(s.with_overrides(), d, graph) if s.spec.law.step_check != "off" else ("ok", "")
-    except (StepSizeError, NominalModelError) as exc:  # the step check refuses: still show the design
-        level, advice = "refuse", str(exc)
-    except CosimError as exc:  # the graph (Assumption 1), the design, a plant's nominal model
-        fail(f"{scenario}: {exc}")
-    info = d.to_dict()
-    info["graph"] = {"followers": s.followers, "leaders": s.leaders,
-                     "laplacian": np.asarray(graph.laplacian).tolist(),
-                     "L1": np.asarray(graph.L1).tolist(), "L2": np.asarray(graph.L2).tolist()}
-    info["step_check"] = {"h": s.spec.run.step, "level": level, "message": advice}
-    if as_json:
-        typer.echo(json.dumps(info, default=_jsonable))
-        return
-    for key, val in info.items():
-        if key == "graph":
-            continue
-        typer.echo(f"{key}: {json.dumps(val, default=_jsonable)}")
-
-
 #: the first word of a command line -> the module that defines that command (or group)
 COMMAND_MODULES: dict[str, str] = {
     "fmu": "fmu_cmd", "analyze": "analysis_cmd", "export": "analysis_cmd", "compare": "analysis_cmd",
     "replay": "analysis_cmd", "node": "node_cmd", "scenario": "node_cmd", "layout": "live_cmd",
-    "serve": "live_cmd", "study": "study_cmd", "protocol": "protocol_cmd",
+    "serve": "live_cmd", "study": "study_cmd", "protocol": "protocol_cmd", "design": "design_cmd",
 }
-OWN_COMMANDS = ("run", "design")  # defined in this module
+OWN_COMMANDS = ("run",)  # defined in this module
 
 
 def _register_groups(argv: list[str]) -> None:

@@ -45,10 +45,14 @@ def analyze_cmd(
     transient: Optional[float] = typer.Option(
         None, "--transient", help="time excluded from the post-transient maxima [s] (default: 20 % of the horizon)"
     ),
+    window: Optional[float] = typer.Option(
+        None, "--window", help="window of the ultimate band and the verdict [s] (default: the leaders' common "
+        "input period; docs/STUDIES.md, The containment verdict)"),
     write_back: bool = typer.Option(False, "--write-back",
                                     help="add the containment metrics to the log as /metrics/... channels"),
 ) -> None:
-    """Containment error, hull distances, gains, bounds, timing and events of a run."""
+    """The containment verdict (contained: yes/no, ultimate band, entry time), containment error, hull
+    distances, gains, bounds, timing and events of a run."""
     from cosim.analysis.containment import analyze, format_text, load_run
     from cosim.paths import OutputPathError, check_output_dir, check_output_file
 
@@ -64,7 +68,7 @@ def analyze_cmd(
     rl = _read(log)
     try:
         run = load_run(rl)
-        a = analyze(run, tol=tol, transient=transient)
+        a = analyze(run, tol=tol, transient=transient, window=window)
     except ValueError as exc:
         _fail(f"{log}: {exc}")
     _warn(a.warnings)
