@@ -5,7 +5,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
 from pathlib import Path
 from typing import Any
 
@@ -118,8 +117,7 @@ def _table(rows: list[dict[str, Any]], cols: list[str] | None = None, judge: tup
     if not rows:
         return "<p>&ndash;</p>"
     cols = cols or list(dict.fromkeys(k for r in rows for k in r))
-    name = (lambda c: labels.get(c) or label(c)) if labels else label  # noqa: E731
-    head = "".join(f"<th>{html.escape(name(c))}</th>" for c in cols)
+    head = "".join(f"<th>{html.escape((labels or {}).get(c) or label(c))}</th>" for c in cols)
     body = []
     for r in rows:
         cells = "".join(
@@ -144,8 +142,8 @@ def _verdict(v: dict[str, Any]) -> str:
     if not v:
         return ""
     yes = bool(v.get("contained"))
-    out = [f'<p style="font-size:1.15em">contained: <span class="{"ok" if yes else "bad"}">{"yes" if yes else "no"}'
-           f"</span> &mdash; {html.escape(str(v.get('reason')))}</p>"]
+    out = [(f'<p style="font-size:1.15em">contained: <span class="{"ok" if yes else "bad"}">{"yes" if yes else "no"}'
+            f"</span> &mdash; {html.escape(str(v.get('reason')))}</p>")]
     if "ultimate_band" in v:
         rows = {
             "ultimate band (max hull distance of the worst follower over the last window)": v["ultimate_band"],

@@ -91,8 +91,8 @@ def format_design(info: dict[str, Any], scenario: Path) -> str:
     from cosim.analysis.containment import _table_text, _wrap
 
     g = info.get("graph") or {}
-    lines = [f"design of {scenario}: law {info.get('law_kind')}, kappa {_num(info.get('kappa'))}, "
-             f"{len(g.get('followers', []))} followers, {len(g.get('leaders', []))} leaders"]
+    lines = [(f"design of {scenario}: law {info.get('law_kind')}, kappa {_num(info.get('kappa'))}, "
+              f"{len(g.get('followers', []))} followers, {len(g.get('leaders', []))} leaders")]
     scalars, mats, maps = [], [], []
     skip = {"bounds", "graph", "step_check", "notes", "followers", "leaders", "law_kind", "kappa", "version",
             "hull_weights"}
@@ -146,9 +146,16 @@ def design_cmd(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="announce the phases on stderr"),
 ) -> None:
     """Graph analysis (Assumption 1, L1, hull weights) and every designed quantity of a scenario."""
-    from cosim.build import NominalModelError, StepSizeError, build_design, build_graph, check_macro_step
+    from cosim.build import (
+        NominalModelError,
+        StepSizeError,
+        build_design,
+        build_graph,
+        check_macro_step,
+    )
     from cosim.cli import fail, load_or_exit
     from cosim.errors import CosimError
+
 
     s = load_or_exit(scenario, t_end, step)
     ph = Phases(progress)
