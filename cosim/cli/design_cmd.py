@@ -74,21 +74,23 @@ def _mapping(v: dict) -> str:
     return ", ".join(f"{k}: {_num(x)}" for k, x in v.items())
 
 
-def bound_rows(bounds: dict[str, Any]) -> list[list[str]]:
-    """``[bound, ||xi|| <=, rate, applies, formula or reason]`` rows of the design's bounds."""
+def bound_rows(bounds: dict[str, Any], law: str | None) -> list[list[str]]:
+    """``[bound, ||xi|| <=, rate, applies, formula or reason]`` rows of the design's bounds (``applies``:
+    the theorem of ``law``; of Theorem 4, the static or the adaptive variant as the law is)."""
     from cosim.analysis.containment import _bound_rows
 
     applies = bounds.get("applies")
     rows = []
     for name, key, value, extra in _bound_rows(bounds):
+        own = key == applies and (key != "theorem4" or not law or name.endswith("adaptive") == ("adaptive" in law))
         rows.append([name, "-" if value is None else f"{value:.4g}", _num(extra.get("rate")) if "rate" in extra else "-",
-                     "yes" if key == applies else "", str(extra.get("formula") or extra.get("reason") or "")])
+                     "yes" if own else "", str(extra.get("formula") or extra.get("reason") or "")])
     return rows
 
 
 def format_design(info: dict[str, Any], scenario: Path) -> str:
     """The text of ``cosim design`` (see the module docstring)."""
-    from cosim.analysis.containment import _table_text, _wrap
+    from cosim.analysis.containment import TEXT_WIDTH, _table_text, _wrap
 
     g = info.get("graph") or {}
     lines = [(f"design of {scenario}: law {info.get('law_kind')}, kappa {_num(info.get('kappa'))}, "
@@ -115,7 +117,7 @@ def format_design(info: dict[str, Any], scenario: Path) -> str:
         lines.append("bounds of Theorems 1-4 (applies = yes: those of this scenario's law)")
         if b.get("note"):
             lines += _wrap(b["note"], "  ")
-        rows = bound_rows(b)
+        rows = bound_rows(b, info.get("law_kind"))
         short = [r[:4] for r in rows]
         lines += _table_text(["bound", "||xi|| <=", "rate", "applies"], short)
         for r in rows:
@@ -126,7 +128,11 @@ def format_design(info: dict[str, Any], scenario: Path) -> str:
         lines += _wrap(f"step check: h = {_num(sc.get('h'))} s: {sc.get('level')}: {sc.get('message')}", "")
     for n in info.get("notes") or []:
         lines += _wrap(f"note: {n}", "")
-    return "\n".join(lines)
+    out = []
+    for line in lines:  # a line still too long (a long path, a wide matrix) wraps at its own indent
+        ind = line[: len(line) - len(line.lstrip())]
+        out += _wrap(line.strip(), ind) if len(line) > TEXT_WIDTH else [line]
+    return "\n".join(out)
 
 
 def _jsonable(obj):
