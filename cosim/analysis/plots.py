@@ -3,7 +3,7 @@ so nothing global is touched and no display is needed).
 
 * :func:`fig_states` -- the paper's Figure 2: state components over time, one subplot per
   component, leaders solid, followers dash-dotted;
-* :func:`fig_gains` -- Figure 3: the coupling gains ``d_i`` of the adaptive law (acons), with an inset
+* :func:`fig_gains` -- Figure 3: the coupling gains ``d_i`` of the adaptive law (acons), with a panel
   of the first instants (``d_1`` rises to 14.5 in 0.03 s in the paper's example);
 * :func:`fig_phase` -- phase plane (first two state components) with the leaders' convex hull
   (a segment for two leaders, a polygon otherwise) at several instants and the followers' paths;
@@ -96,40 +96,44 @@ def _style(i: int) -> dict:
 
 
 def fig_gains(run: RunData) -> Figure:
-    """Figure 3 of the paper: the coupling gains ``d_i``; an inset shows the first instants when the
-    largest gain peaks early (in the paper's example d_1 reaches 14.5 at t = 0.03 s)."""
-    fig = Figure(figsize=(WIDTH_IN, 4.6), layout="constrained")
-    ax = fig.subplots()
-    colors = _colors(run.M)
+    """Figure 3 of the paper: the coupling gains ``d_i``; when the largest gain peaks early (in the
+    paper's example d_1 reaches 14.5 at t = 0.03 s, a vertical line at t = 0 on the run's scale), a
+    left panel shows the first instants on their own time scale."""
     series = [(i, f, *run.d[f]) for i, f in enumerate(run.followers) if f in run.d]
-    inset = None
+    t_zoom = None
     if series:
         span = max(float(td[-1] - td[0]) * 1e-9 for _, _, td, _ in series)
-        i_pk = max(series, key=lambda s_: float(np.max(s_[3])))
-        t_pk = float(i_pk[2][int(np.argmax(i_pk[3]))] - i_pk[2][0]) * 1e-9
-        if span > 0 and t_pk < 0.05 * span:  # an early peak: a vertical line at t = 0 without the inset
-            t_zoom = max(5 * t_pk, 20 * float(np.median(np.diff(i_pk[2]))) * 1e-9)
-            inset = ax.inset_axes([0.42, 0.3, 0.55, 0.55])
+        pk = max(series, key=lambda s_: float(np.max(s_[3])))
+        t_pk = float(pk[2][int(np.argmax(pk[3]))] - pk[2][0]) * 1e-9
+        if span > 0 and t_pk < 0.05 * span and pk[2].size > 20:
+            t_zoom = max(5 * t_pk, 20 * float(np.median(np.diff(pk[2]))) * 1e-9)
+    fig = Figure(figsize=(WIDTH_IN, 4.6), layout="constrained")
+    if t_zoom is not None:
+        zoom, ax = fig.subplots(1, 2, sharey=True, gridspec_kw={"width_ratios": [1, 2.4]})
+    else:
+        zoom, ax = None, fig.subplots()
+    colors = _colors(run.M)
     for i, f, td, dv in series:
         s = _stride(td.size)
-        st = _style(i)
-        ax.plot(td[::s] * 1e-9, dv[::s], color=colors[i], label=f"$d_{{{f}}}$", **st)
-        if inset is not None:
-            k = td * 1e-9 <= td[0] * 1e-9 + t_zoom
-            inset.plot(td[k] * 1e-9, dv[k], color=colors[i], **st)
-    if inset is not None:
-        inset.set_title(f"first {t_zoom:.3g} s", fontsize=9)
-        inset.tick_params(labelsize=8)
-        inset.grid(alpha=0.3)
-        ax.indicate_inset_zoom(inset, edgecolor="0.5")
+        ax.plot(td[::s] * 1e-9, dv[::s], color=colors[i], label=f"$d_{{{f}}}$", **_style(i))
+        if zoom is not None:
+            k = td <= td[0] + round(t_zoom * 1e9)
+            zoom.plot(td[k] * 1e-9, dv[k], color=colors[i], **_style(i))
+    if zoom is not None:
+        zoom.set_title(f"the first {t_zoom:.3g} s", fontsize=10)
+        zoom.set_xlabel("t [s]")
+        zoom.set_ylabel("$d_i$")
+        zoom.grid(alpha=0.3)
+        ax.set_title(f"the whole run: coupling gains $d_i$ of the {law_name(run)}", fontsize=10)
+    else:
+        ax.set_ylabel("$d_i$")
+        ax.set_title(f"coupling gains $d_i$ of the {law_name(run)}")
     if not run.d:
         ax.text(0.5, 0.5, "no adaptive gains in this log", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("$d_i$")
-    ax.set_title(f"coupling gains $d_i$ of the {law_name(run)}")
     ax.grid(alpha=0.3)
     if run.d:
-        ax.legend(fontsize=9, ncol=3, loc="upper left" if inset is not None else "best")
+        ax.legend(fontsize=9, ncol=3, loc="best")
     return fig
 
 
@@ -187,7 +191,7 @@ def fig_phase(run: RunData, instants: int = 5) -> Figure:
 def fig_containment(run: RunData, analysis: Analysis | None = None) -> Figure:
     """``||xi(t)||`` (eq. (change)) and the followers' hull distances, log scale."""
     a = analysis or analyze(run)
-    fig = Figure(figsize=(WIDTH_IN, 5.0), layout="constrained")
+    fig = Figure(figsize=(WIDTH_IN, 6.2), layout="constrained")
     ax = fig.subplots()
     t = a.series.get("t", run.t)
     s = _stride(t.size)
@@ -211,11 +215,11 @@ def fig_containment(run: RunData, analysis: Analysis | None = None) -> Figure:
                    label=f"bound on $\\|\\xi\\|$: {_bound_label(b['name'])} = {b['bound_xi_norm']:.3g}")
     v = a.verdict
     if v.get("ultimate_band") is not None and np.isfinite(v["ultimate_band"]):
-        ax.axvspan(v["window_from_s"], v["window_to_s"], color="tab:blue", alpha=0.06)
-        ax.hlines(v["ultimate_band"], v["window_from_s"], v["window_to_s"], color="tab:blue", lw=2.2,
+        ax.axvspan(v["window_from_s"], v["window_to_s"], color="navy", alpha=0.06)
+        ax.hlines(v["ultimate_band"], v["window_from_s"], v["window_to_s"], color="navy", lw=2.6,
                   label=f"ultimate band {v['ultimate_band']:.3g} (last {v['window_s']:.3g} s)")
         if v.get("entry_time_s") is not None:
-            ax.axvline(v["entry_time_s"], color="tab:blue", ls="--", lw=1,
+            ax.axvline(v["entry_time_s"], color="navy", ls="--", lw=1,
                        label=f"entry time {v['entry_time_s']:.3g} s")
     tr = a.run.get("transient_s")
     if tr and t.size:
@@ -229,7 +233,7 @@ def fig_containment(run: RunData, analysis: Analysis | None = None) -> Figure:
     ax.set_title(r"containment error $\|\xi\|$ and distance to the leaders' hull"
                  f" ({verdict}; a gap in a curve: that follower is inside the hull)", fontsize=10)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, ncol=3)
+    fig.legend(fontsize=8, ncol=4, loc="outside lower center")  # below the axes: the curves stay visible
     return fig
 
 

@@ -38,6 +38,13 @@ app = typer.Typer(help="Co-simulation of multi-agent containment control: FMU pl
                   pretty_exceptions_enable=False, rich_markup_mode=HELP_MARKUP)
 
 
+@app.callback()
+def _group() -> None:
+    """Co-simulation of multi-agent containment control: FMU plants, controllers over Zenoh, MCAP logs."""
+    # a callback keeps ``cosim`` a group of commands when only ``run`` is loaded (_register_groups):
+    # typer turns an app of one command into that command, and ``cosim run X`` would take "run" for X
+
+
 class Mode(str, Enum):
     distributed = "distributed"
     inprocess = "inprocess"

@@ -63,7 +63,10 @@ def _num(v: Any) -> str:
 
 
 def _matrix(v: Any) -> str:
-    a = np.asarray(v, dtype=float)
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):  # not a numeric matrix (a list of names, a ragged list): as it is
+        return ", ".join(map(str, v))
     if a.ndim == 0:
         return _num(float(a))
     a = np.atleast_2d(a)

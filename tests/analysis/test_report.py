@@ -58,8 +58,9 @@ def test_observer_run_shows_only_its_own_bound_with_its_formula(observer_log):
     assert "theorem1" in folded and "theorem2_D1" in folded
     # red is a verdict only: no red cell for the bounds of other laws, nor for 'applies'
     assert 'class="bad"' not in folded
+    # ... coloured are the run's own bounds and the containment verdict (contained: yes/no)
     assert len(re.findall(r'class="(?:bad|ok)"', shown)) == len([x for x in a.bounds if x["applies"]
-                                                                 and x["holds"] is not None])
+                                                                 and x["holds"] is not None]) + 1
 
 
 def test_adaptive_law_shows_theorem3_paper_and_rigorous(syn):
