@@ -10,13 +10,12 @@ import pytest
 
 from cosim.analysis import analyze
 from cosim.study import run_study
-from cosim.study.report import build_report, format_text, render_html
+from cosim.study.report import build_report, fig_entry_times, format_text, render_html
 
 from .conftest import write_study
 
-pytestmark = pytest.mark.slow
 
-
+@pytest.mark.slow
 def test_static_kappa_half_is_not_contained_and_the_column_is_the_verdict(tmp_path: Path, client) -> None:
     p = write_study(tmp_path, """keep_logs = true
 [overrides]
@@ -40,6 +39,7 @@ def test_static_kappa_half_is_not_contained_and_the_column_is_the_verdict(tmp_pa
     assert dict(zip(t2["law.kappa"], t2["contained"])) == {0.1: True, 0.5: False}
 
 
+@pytest.mark.slow
 def test_matrix_factor_design_L_reports(tmp_path: Path, client) -> None:
     p = write_study(tmp_path, """[overrides]
 "run.t_end" = 2.0
@@ -55,3 +55,17 @@ def test_matrix_factor_design_L_reports(tmp_path: Path, client) -> None:
     assert "[[-6.0], [-11.0]]" in format_text(r)
     page = render_html(r)
     assert "[[-4.0], [-4.0]]" in page and "contained" in page
+
+
+def test_entry_time_histogram_is_drawn_or_says_why() -> None:
+    import pandas as pd
+
+    rows = [{"x0_seed": k, "status": "ok", "contained": False, "entry_time_s": 12.0 + 0.1 * k} for k in range(8)]
+    fig = fig_entry_times(pd.DataFrame(rows), 0.05)
+    ax = fig.axes[0]
+    assert sum(p.get_height() for p in ax.patches) == 8 and "entry time over 8" in ax.get_title()
+    for r in rows:
+        r["entry_time_s"] = float("nan")  # no band settled (a horizon too short)
+    ax = fig_entry_times(pd.DataFrame(rows), 0.05).axes[0]
+    assert not ax.patches and "8 not settled" in ax.get_title()
+    assert any("no entry times" in t.get_text() and "longer horizon" in t.get_text() for t in ax.texts)
