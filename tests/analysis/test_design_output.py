@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _design(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "cosim", "design", str(ROOT / "examples" / "paper_observer.toml"),
-                           *args], capture_output=True, text=True, timeout=600, cwd=ROOT)
+                           *args], capture_output=True, text=True, timeout=600, cwd=ROOT, check=False)
 
 
 def test_design_text_is_tables_and_progress_goes_to_stderr() -> None:
