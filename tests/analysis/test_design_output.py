@@ -4,8 +4,11 @@ terminal (a line each), ``--json`` unchanged and alone on stdout."""
 from __future__ import annotations
 
 import json
+import os
+import pty
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,3 +43,21 @@ def test_design_json_is_everything() -> None:
     d = json.loads(r.stdout)
     assert d["bounds"]["applies"] == "theorem4" and d["step_check"]["level"] == "ok"
     assert d["graph"]["followers"] == ["1", "2", "3", "4", "5", "6"]
+
+
+def test_design_progress_on_a_terminal_is_one_rewritten_line() -> None:
+    """stderr a terminal: the phase and its elapsed seconds on one line (carriage returns), cleared at the end."""
+    from cosim.cli.design_cmd import Phases
+
+    master, slave = pty.openpty()
+    with open(slave, "w", closefd=True) as tty:
+        ph = Phases(True, stream=tty)
+        assert ph.tty
+        ph.phase("macro-step advisor")
+        deadline = time.monotonic() + 30.0
+        got = b""
+        while b"macro-step advisor ... " not in got and time.monotonic() < deadline:  # hang guard only
+            got += os.read(master, 1024)
+        ph.close()
+    os.close(master)
+    assert b"\rcosim: macro-step advisor ... " in got and b"\n" not in got
