@@ -9,7 +9,13 @@ import io
 from matplotlib.image import imread
 
 from cosim.analysis import analyze, load_run
-from cosim.analysis.plots import fig_containment, fig_gains, fig_phase, make_figures, render_png
+from cosim.analysis.plots import (
+    fig_containment,
+    fig_gains,
+    fig_phase,
+    make_figures,
+    render_png,
+)
 
 
 def test_pngs_are_wide(syn) -> None:
