@@ -99,7 +99,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         laws = build_laws(s, design, graph)
         controllers = make_controllers(s, design, graph, laws)
     if s.spec.manipulators:
-        from cosim.manipulators import Manipulation, assumption1_warnings
+        from cosim.manipulators import Manipulation, assumption1_warnings, horizon_warnings
 
         Manipulation(s, {}).refuse_inprocess()
     warnings = [advice] if level != "ok" else []
@@ -141,7 +141,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
 
                 log_windows(log, s)
         if s.spec.manipulators:
-            warnings += assumption1_warnings(s)
+            warnings += assumption1_warnings(s) + horizon_warnings(s)
         for p in plants.values():
             p.reset()
         index = {name: i for i, name in enumerate(names)}

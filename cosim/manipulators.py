@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from cosim.errors import CosimError
 from cosim.scenario import ManipulatorSpec
 
 NS_PER_S = 1_000_000_000
@@ -128,6 +129,22 @@ def assumption1_warnings(s) -> list[str]:
             why = probs[0] + (f"; {len(probs) - 1} more problem(s)" if len(probs) > 1 else "")
             out.append(f"manipulators[{i}] (switching): the graph over {window_text(m)} does not satisfy "
                        f"Assumption 1 ({why}): containment is not guaranteed there")
+    return out
+
+
+def horizon_warnings(s) -> list[str]:
+    """Manipulators that cannot act in this run: a window that starts at or after t_end, a fault whose step is
+    past the last step (a scenario's horizon is often shortened with ``--t-end``, so a warning, not an error)."""
+    out = []
+    horizon = s.steps * s.h_ns
+    for i, m in enumerate(s.spec.manipulators):
+        if m.kind == "fault":
+            if m.step is not None and m.step >= s.steps:
+                out.append(f"manipulators[{i}] ({describe(m)}): step {m.step} is at or after the run's last step "
+                           f"({s.steps - 1}, t_end = {s.spec.run.t_end:g} s): it never fires")
+        elif window_ns(m)[0] >= horizon:
+            out.append(f"manipulators[{i}] ({m.kind}): its window {window_text(m)} starts at or after the run's "
+                       f"t_end = {s.spec.run.t_end:g} s: it never acts")
     return out
 
 
@@ -307,6 +324,11 @@ def _chain(ops: list[Callable]) -> Callable | None:
     return chained
 
 
+class InjectedFault(CosimError, RuntimeError):
+    """A ``fault`` manipulator with ``action = "raise"`` fired: the run stops there, as meant (the CLI says so in
+    one line, exit 1)."""
+
+
 @dataclass
 class Fault:
     """A ``fault`` manipulator for one node: at step ``step`` the node raises, hangs or kills its process."""
@@ -328,7 +350,7 @@ class Fault:
             t_end = time.monotonic() + 600.0
             while time.monotonic() < t_end:
                 pass
-        raise RuntimeError(f"injected fault (manipulators[{self.index}]) in {self.node} at step {self.step}")
+        raise InjectedFault(f"injected fault (manipulators[{self.index}]) in {self.node} at step {self.step}")
 
 
 @dataclass
@@ -440,6 +462,6 @@ class Manipulation:
                                      "run it distributed (in process only 'raise' applies)"])
 
 
-__all__ = ["AgentManipulation", "Fault", "Manipulation", "ManipulatorSpec",
-           "assumption1_warnings", "describe", "gaussian", "log_windows", "manipulator_problems", "uniform",
+__all__ = ["AgentManipulation", "Fault", "InjectedFault", "Manipulation", "ManipulatorSpec",
+           "assumption1_warnings", "describe", "gaussian", "horizon_warnings", "log_windows", "manipulator_problems", "uniform",
            "windows"]

@@ -82,7 +82,40 @@ def _node_help(knob: str) -> str:
     return getattr(node_cmd, f"HELP_{knob}")
 
 
-@app.command()
+LIVE_DEFAULT = "127.0.0.1:8765"
+
+
+def _is_live_value(word: str) -> bool:
+    """Is the word after ``--live`` its value? ``HOST:PORT``, ``:PORT`` or a bare ``HOST`` are; an option
+    (``-...``), a scenario file (``*.toml``) or a path (``/``) are not."""
+    if word.startswith("-") or word.lower().endswith(".toml") or "/" in word or "\\" in word:
+        return False
+    return ":" in word or not Path(word).exists()
+
+
+def expand_live(args: list[str]) -> list[str]:
+    """``--live`` takes an optional value (typer 0.29 has no optional option values without its deprecated
+    ``is_flag``/``flag_value`` form): a ``--live`` not followed by a value (:func:`_is_live_value`) gets the
+    default address, so ``--live``, ``--live --no-progress``, ``--live SCENARIO`` and ``--live HOST:PORT`` all
+    work in any position. Words after ``--`` are left alone."""
+    out: list[str] = []
+    for i, word in enumerate(args):
+        if word == "--":
+            return out + args[i:]
+        out.append(word)
+        if word == "--live" and (i + 1 == len(args) or not _is_live_value(args[i + 1])):
+            out.append(LIVE_DEFAULT)
+    return out
+
+
+class RunCommand(typer.core.TyperCommand):
+    """``cosim run``: its argument list passes through :func:`expand_live` first."""
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        return super().parse_args(ctx, expand_live(list(args)))
+
+
+@app.command(cls=RunCommand)
 def run(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     mode: Mode = typer.Option(Mode.distributed, help="distributed: one process per plant and controller "
@@ -110,10 +143,10 @@ def run(
     startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to be "
                                                     "alive and ready (default: the scenario's network.startup_timeout, else "
                                                     "120 + 2 per process)"),
-    live: Optional[str] = typer.Option(None, "--live", is_flag=False, flag_value="127.0.0.1:8765",
-                                       metavar="[HOST:PORT]",
-                                       help="serve the run to Foxglove over WebSocket while it runs "
-                                            "(default 127.0.0.1:8765; docs/FOXGLOVE.md)"),
+    live: Optional[str] = typer.Option(None, "--live", metavar="[HOST:PORT]",
+                                       help="serve the run to Foxglove over WebSocket while it runs; the "
+                                            f"value is optional, in any position (default {LIVE_DEFAULT}; "
+                                            "docs/FOXGLOVE.md)"),
     live_rate: float = typer.Option(50.0, "--live-rate", help="live view: steps served per second"),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""

@@ -39,6 +39,7 @@ class Received:
 class FoxgloveClient:
     url: str
     open_timeout: float = 30.0
+    subprotocols: list[str] = field(default_factory=lambda: list(SUBPROTOCOLS))  # offered, in order
     channels: dict[int, dict] = field(default_factory=dict)
     _subs: dict[int, int] = field(default_factory=dict)  # subscription id -> channel id
     _classes: dict[int, Any] = field(default_factory=dict)
@@ -47,7 +48,7 @@ class FoxgloveClient:
     def __post_init__(self) -> None:
         from websockets.sync.client import connect
 
-        self._connection = connect(self.url, subprotocols=SUBPROTOCOLS, open_timeout=self.open_timeout,
+        self._connection = connect(self.url, subprotocols=self.subprotocols, open_timeout=self.open_timeout,
                                    max_size=None)
         self.ws = self._connection.__enter__()
         self.server_info: dict | None = None

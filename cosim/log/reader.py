@@ -9,11 +9,15 @@ payloads of one channel are gathered into one ``(k, size)`` byte array and decod
 
 A file cut anywhere (writer killed: no summary section, no footer, a partial last chunk) is read up
 to its last complete chunk/record; ``RunLog.complete`` is then False and ``RunLog.warnings`` says
-what was lost.
+what was lost. A finished file with a damaged chunk (skipped: bad CRC, undecompressable, a record
+overrunning it) is read without that chunk and is not ``complete`` either. The stored scenario is
+checked against the SHA-256 digest the writer puts in the run metadata (``scenario_sha256``): a
+changed byte is a warning.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 import zlib
@@ -43,6 +47,7 @@ from .writer import (
     EVENTS_TOPIC,
     RUN_METADATA,
     SCENARIO_ATTACHMENT,
+    SCENARIO_DIGEST_KEY,
     SUMMARY_METADATA,
     TIMING_TOPIC,
 )
@@ -167,6 +172,7 @@ class _Reader:
         self.attachments: dict[str, bytes] = {}
         self.warnings: list[str] = []
         self.complete = False
+        self.damaged = False  # a chunk (or part of one) was skipped: the file is not complete
         self.n_chunks = 0
 
     # -------------------------------------------------------------- registration records
@@ -198,11 +204,13 @@ class _Reader:
             raw = _decompress(chunk)
         except Exception as e:  # noqa: BLE001
             self.warnings.append(f"{self.path}: chunk {self.n_chunks} could not be decompressed ({e}); skipped")
+            self.damaged = True
             return
         if len(raw) != chunk.uncompressed_size or (
             chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc
         ):
             self.warnings.append(f"{self.path}: chunk {self.n_chunks} fails its size/CRC check; skipped")
+            self.damaged = True
             return
         self.n_chunks += 1
         u8 = np.frombuffer(raw, np.uint8)
@@ -282,6 +290,7 @@ class _Reader:
             end = pos + 9 + ln
             if end > n:
                 self.warnings.append(f"{self.path}: a record overruns its chunk; rest of the chunk skipped")
+                self.damaged = True
                 break
             if op == Opcode.MESSAGE:
                 (cid,) = unpack("<H", raw, pos + 9)
@@ -494,13 +503,18 @@ def read_log(path: str | Path) -> RunLog:
         except ValueError:
             r.warnings.append(f"{path}: the design.json attachment is not valid JSON")
     scen = r.attachments.get(SCENARIO_ATTACHMENT)
+    meta = r.metadata.get(RUN_METADATA, {})
+    digest = meta.get(SCENARIO_DIGEST_KEY)
+    if scen is not None and digest is not None and hashlib.sha256(scen).hexdigest() != digest:
+        r.warnings.append(f"{path}: the stored scenario ({SCENARIO_ATTACHMENT}) does not match its SHA-256 digest "
+                          f"(run metadata {SCENARIO_DIGEST_KEY}): it was changed after the run")
     return RunLog(
         path=path,
-        meta=r.metadata.get(RUN_METADATA, {}),
+        meta=meta,
         summary=_decode_summary(r.metadata.get(SUMMARY_METADATA)),
         scenario_text=scen.decode("utf-8", "replace") if scen is not None else None,
         design=design,
-        complete=r.complete,
+        complete=r.complete and not r.damaged,
         warnings=r.warnings,
         events=events,
         timing=timing,

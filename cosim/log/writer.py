@@ -5,6 +5,7 @@ Only observers (the recorder, the in-process runner's logging step) use this mod
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 import traceback
@@ -37,6 +38,7 @@ METRICS_PREFIX = "/metrics"
 RUN_METADATA = "cosim.run"
 SUMMARY_METADATA = "cosim.summary"
 SCENARIO_ATTACHMENT = "scenario.toml"
+SCENARIO_DIGEST_KEY = "scenario_sha256"  # run metadata: the attached scenario's digest (checked on read)
 DESIGN_ATTACHMENT = "design.json"
 
 _F8 = np.dtype(np.float64)
@@ -191,6 +193,8 @@ class RunLogWriter:
             )
             meta = {str(k): str(v) for k, v in run_meta.items()}
             meta.setdefault("log_format", LOG_FORMAT)
+            if scenario_text is not None:
+                meta.setdefault(SCENARIO_DIGEST_KEY, hashlib.sha256(scenario_text.encode()).hexdigest())
             meta.setdefault("writer", "cosim.log.RunLogWriter")
             for pkg in ("cosim", "mcap", "numpy"):
                 meta.setdefault(f"version.{pkg}", _pkg_version(pkg))

@@ -440,9 +440,9 @@ class _DistributedRun:
 
                 log_windows(log, self.s)
         if self.s.spec.manipulators:
-            from cosim.manipulators import assumption1_warnings
+            from cosim.manipulators import assumption1_warnings, horizon_warnings
 
-            self.warnings += assumption1_warnings(self.s)
+            self.warnings += assumption1_warnings(self.s) + horizon_warnings(self.s)
         self.hub = Transport("scheduler", self.hub_opts,
                              integrity=I.Integrity(self.secret, self.keys.root) if I.enabled() else None)
         self.hub.token(self.keys.alive("scheduler", "0"))
