@@ -742,6 +742,19 @@ def _observer_gain(A, C, L, observer: bool, observer_poles, notes: list[str]) ->
     return None
 
 
+def _input_analysis(name: str, A, B, Kj, x0, sig, **kw):
+    """:func:`leader_input_analysis`, with a numerical failure (a K_j so large that the Lyapunov solve or an SVD
+    breaks down) named as the leader's design problem rather than numpy's."""
+    try:
+        return leader_input_analysis(A, B, Kj, x0, sig, name=name, **kw)
+    except DesignError:
+        raise
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError, OverflowError) as exc:
+        raise DesignError(f"leader {name}: the bound gamma_j of its input u_j = K_j x_j + w_j(t) cannot be computed "
+                          f"({type(exc).__name__}: {exc}); its K_j = {np.asarray(Kj).tolist()} is too large or "
+                          "ill-conditioned for [model]. Fix: a K_j of moderate size with A + B K_j Hurwitz") from exc
+
+
 def _leader_bounds(A, B, C, L, leaders: Mapping[str, tuple], leader_names: list[str], estimate: bool
                    ) -> tuple[dict[str, float], dict[str, float], dict[str, Any]]:
     """gamma_j of Assumption 2 over all time (:func:`controllers.signals.leader_input_analysis`) for the
@@ -764,11 +777,11 @@ def _leader_bounds(A, B, C, L, leaders: Mapping[str, tuple], leader_names: list[
         if not isinstance(sig, LeaderSignal):
             sig = LeaderSignal.from_spec(sig, p=p)
         Kj = _mat(Kj, f"K_{name}", (p, n))
-        state = leader_input_analysis(A, B, Kj, x0, sig, name=name)
+        state = _input_analysis(name, A, B, Kj, x0, sig)
         gammas_state[name] = state.gamma
         details[name] = {"state_feedback": state.to_dict()}
         if estimate:
-            est = leader_input_analysis(A, B, Kj, x0, sig, C=C, L=L, v0=v0, name=name)
+            est = _input_analysis(name, A, B, Kj, x0, sig, C=C, L=L, v0=v0)
             gammas[name] = est.gamma
             details[name]["observer"] = est.to_dict()
         else:

@@ -374,6 +374,10 @@ def _shape(x: Any) -> tuple[int, ...]:
 
 def _time_problems(run: RunSpec) -> list[str]:
     """Time is integer nanoseconds (t_k = k h_ns): h must be at least 1 ns and t_end a whole number of steps."""
+    for key in ("step", "t_end"):  # int64 nanoseconds hold about 292 years
+        if getattr(run, key) * NS_PER_S >= 2**63:
+            return [f"run.{key}: {getattr(run, key):g} s is too long (time is int64 nanoseconds: at most "
+                    f"{(2**63 - 1) / NS_PER_S:.4g} s)"]
     h_ns = round(run.step * NS_PER_S)
     if h_ns == 0:
         return [f"run.step: {run.step:g} s rounds to 0 ns (time is counted in whole nanoseconds); "
@@ -440,6 +444,10 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
             if not a.input and not own_motion:
                 p.append(f"{where}.input: a leader needs a bounded input signal w_j(t) (nonzero, Assumption 2)")
             for k, term in enumerate(a.input):
+                if abs(term.omega) * spec.run.step > np.pi:  # w_j is sampled at the macro steps
+                    p.append(f"{where}.input[{k}].omega: {term.omega:g} rad/s is above the macro step's Nyquist "
+                             f"frequency pi/h = {np.pi / spec.run.step:g} rad/s: the run would sample an aliased "
+                             "signal")
                 if term.amplitude is None:
                     continue
                 amp = np.atleast_1d(np.asarray(term.amplitude, dtype=float))
@@ -495,9 +503,39 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
     return p
 
 
+MAX_NESTING = 16  # arrays and inline tables in one value (a list of matrices needs 3)
+
+
+def _too_deep(text: str) -> str | None:
+    """``line N: KEY: ...`` if a value nests arrays/inline tables more than MAX_NESTING deep (tomllib would
+    recurse until RecursionError). Strings and comments are skipped; table headers nest at most 2."""
+    depth, key, quote = 0, "", ""
+    for n, line in enumerate(text.splitlines(), 1):
+        if depth == 0 and "=" in line:
+            key = line.split("=", 1)[0].strip()
+        for ch in line:
+            if quote:
+                quote = "" if ch == quote else quote
+            elif ch in "\"'":
+                quote = ch
+            elif ch == "#":
+                break
+            elif ch in "[{":
+                depth += 1
+                if depth > MAX_NESTING:
+                    return f"line {n}: {key or 'value'}: arrays nested more than {MAX_NESTING} deep"
+            elif ch in "]}":
+                depth = max(0, depth - 1)
+        quote = ""  # basic and literal strings end on their line (multi-line strings hold no brackets here)
+    return None
+
+
 def parse_scenario(text: str, path: Path | None = None) -> Scenario:
     """Validate scenario ``text``; raise ``ScenarioError`` listing every problem as ``file: key: reason``."""
     where = str(path) if path is not None else "<scenario>"
+    deep = _too_deep(text)
+    if deep:
+        raise ScenarioError([f"{where}: {deep}"])
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

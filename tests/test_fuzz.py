@@ -117,3 +117,41 @@ def test_cli_design_exit_status_on_mutated_scenarios(tmp_path, text):
     if res.exit_code != 0:
         assert res.exit_code in (1, 2), (res.exit_code, res.output)
         assert "cosim: error:" in res.output
+        assert f"{path}: " in res.output, f"the error does not name the file: {res.output!r}"
+
+
+NESTED = "[" * 600 + "1.0" + "]" * 600
+
+
+@pytest.mark.parametrize("name, old, new, expect", [
+    ("nested L", "L = [[-6.0], [-11.0]]", f"L = {NESTED}", "line 26: L: arrays nested more than 16 deep"),
+    ("nested x0", "x0 = [-1.247052, -1.914195]", f"x0 = {NESTED}", "x0: arrays nested more than 16 deep"),
+    ("leader K 1e300", "K = [[0.0, -2.0]]", "K = [[1e300, -2.0]]",
+     "agents[6 (name '7')].K: Value error, entries must be below 1e+150"),
+    ("leader K 1e20", "K = [[0.0, -2.0]]", "K = [[1e20, -2.0]]",
+     "leader 7: the bound gamma_j of its input u_j = K_j x_j + w_j(t) cannot be computed"),
+    ("step 1e300", "step = 1e-3", "step = 1e300", "run.step: 1e+300 s is too long"),
+    ("t_end 1e300", "t_end = 50.0", "t_end = 1e300", "run.t_end: 1e+300 s is too long"),
+    ("P 1e308", "[design]\n", "[design]\nP = [[1e308, 0.0], [0.0, 1.0]]\n",
+     "design.P: Value error, entries must be below 1e+150"),
+    ("omega 1e308", "omega = 2.0", "omega = 1e308",
+     "agents[6 (name '7')].input[0].omega: 1e+308 rad/s is above the macro step's Nyquist frequency"),
+])
+def test_extreme_inputs_are_named_errors_not_tracebacks(tmp_path, name, old, new, expect):
+    """Issue 24's findings: each ended in a traceback (RecursionError, SVD did not converge, OverflowError,
+    ZeroDivisionError) or, for omega = 1e308, 12 s of CPU in the input-bound analysis. Now: exit 1 or 2 within
+    a bounded time, one error naming the file and the key."""
+    import time
+
+    src = SOURCE.decode()
+    assert old in src
+    path = tmp_path / f"{name.replace(' ', '_')}.toml"
+    path.write_text(src.replace(old, new, 1))
+    for cmd in (["design", str(path)], ["run", str(path), "--mode", "inprocess", "--t-end", "0.01", "--no-progress",
+                                        "--out", str(tmp_path / "x.mcap")]):
+        cpu = time.process_time()
+        res = CliRunner().invoke(app, cmd)
+        assert res.exception is None or isinstance(res.exception, SystemExit), (cmd[0], repr(res.exception))
+        assert res.exit_code in (1, 2) and "Traceback" not in res.output, (cmd[0], res.output)
+        assert f"{path}: " in res.output and expect in res.output, (cmd[0], res.output)
+        assert time.process_time() - cpu < 60.0, "a hang guard: the analysis must not march for minutes"

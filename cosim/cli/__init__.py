@@ -153,7 +153,7 @@ def run(
     from cosim.analysis.metrics import write_metrics
     from cosim.build import StepSizeError
     from cosim.fmu.stdio import StdoutToStderr
-    from cosim.errors import CosimError
+    from cosim.errors import ControlError, CosimError
     from cosim.paths import OutputPathError, check_output_file
 
     s = load_or_exit(scenario, t_end, step)
@@ -190,7 +190,8 @@ def run(
         at = getattr(exc, "step", None)  # the in-process runner says where it stopped
         fail(f"interrupted{'' if at is None else f' at step {at}'}; {_log_kept(out)}", 130)
     except CosimError as exc:  # every error of the framework: a scenario, a plant, a node, the log
-        fail(f"{exc} ({_log_kept(out)})", 1)
+        where = f"{scenario}: " if isinstance(exc, ControlError) else ""  # the graph or design: the file's
+        fail(f"{where}{exc} ({_log_kept(out)})", 1)
     finally:
         if view is not None:
             view.stop()

@@ -8,11 +8,16 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 
+MAX_ENTRY = 1e150  # largest |entry| of a matrix: its square still fits a float64
+
+
 def _rectangular(rows: list[list[float]]) -> list[list[float]]:
     """A matrix is a list of rows of one length (a ragged one is a named error, not numpy's)."""
     lengths = sorted({len(r) for r in rows})
     if len(lengths) > 1:
         raise ValueError(f"ragged matrix: rows of different lengths {lengths}")
+    if any(abs(x) > MAX_ENTRY for r in rows for x in r):  # products of such entries overflow float64
+        raise ValueError(f"entries must be below {MAX_ENTRY:g} in magnitude")
     return rows
 
 
