@@ -21,7 +21,7 @@ Usage (runners / recorder)::
 
 Signals: ``y``, ``u``, ``v`` (exchanged value), ``x`` (true state), ``d`` (adaptive gain, [d_i]).
 ``run_meta`` keys the analysis uses: ``h_ns``, ``steps``, ``log_every`` (1 = every step; replay
-is exact only then). Chunks are 1 MiB uncompressed by default (a crash loses at most that);
+is exact only then). Chunks are 128 KiB uncompressed by default (a crash or a full disk loses at most that);
 ``flush()`` closes the chunk in progress, ``flush_every_s=`` does it on a wall-clock period.
 
 Reading::

@@ -38,6 +38,7 @@ METRICS_PREFIX = "/metrics"
 RUN_METADATA = "cosim.run"
 SUMMARY_METADATA = "cosim.summary"
 SCENARIO_ATTACHMENT = "scenario.toml"
+DEFAULT_CHUNK_SIZE = 128 * 1024  # uncompressed bytes per chunk
 SCENARIO_DIGEST_KEY = "scenario_sha256"  # run metadata: the attached scenario's digest (checked on read)
 DESIGN_ATTACHMENT = "design.json"
 
@@ -120,8 +121,8 @@ class RunLogWriter:
     scenario_text, design
         Attached as ``scenario.toml`` (application/toml) and ``design.json`` (application/json).
     chunk_size
-        Uncompressed bytes per chunk (default 1 MiB). A crash of the writing process loses at most
-        the chunk in progress; :meth:`flush` closes it early.
+        Uncompressed bytes per chunk (default 128 KiB: as fast as 1 MiB, and a full disk or a crash of
+        the writing process loses at most the chunk in progress); :meth:`flush` closes it early.
     compression
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
     fast_chunks
@@ -154,7 +155,7 @@ class RunLogWriter:
         run_meta: Mapping[str, Any],
         scenario_text: str | None = None,
         design: Mapping[str, Any] | None = None,
-        chunk_size: int = 1024 * 1024,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
         compression: str = "zstd",
         flush_every_s: float | None = None,
         fast_chunks: bool = True,
