@@ -23,6 +23,22 @@ ROOT = Path(__file__).resolve().parents[1]
 DELAYS = (0, 5, 10, 15, 20, 30, 40, 50, 100, 200, 500)  # macro steps (h = 1 ms)
 
 
+def measure(base, n: int, t_end: float, out: Path) -> tuple[float, float]:
+    """(worst follower's hull distance, ||xi||), maxima over the last quarter of a run of ``base`` with a delay
+    of n macro steps on every exchanged value (inf, inf if the loop diverges). docs/MANIPULATORS.md quotes these
+    (``tests/test_docs_figures.py`` recomputes the ones it quotes)."""
+    text = base.source_text
+    if n:
+        text += f'\n[[manipulators]]\nkind = "delay"\nsignal = "v"\nn = {n}\n'
+    s = parse_scenario(text, base.path).with_overrides(t_end=t_end)
+    try:
+        run_inprocess(s, out=out, progress=False)
+    except DivergenceError:  # the loop blew up: no containment at all
+        return math.inf, math.inf
+    a = analyze(out, transient=0.75 * t_end)  # the last quarter: the steady state
+    return a.containment["hull_distance_post_max"], a.containment["xi_norm_post_max"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-end", type=float, default=30.0, help="horizon of each run [s]")
@@ -42,18 +58,7 @@ def main() -> None:
         logs = args.logs or Path(tmp)
         logs.mkdir(parents=True, exist_ok=True)
         for n in DELAYS:
-            text = base.source_text
-            if n:
-                text += f'\n[[manipulators]]\nkind = "delay"\nsignal = "v"\nn = {n}\n'
-            s = parse_scenario(text, base.path).with_overrides(t_end=args.t_end)
-            out = logs / f"delay_{n}.mcap"
-            try:
-                run_inprocess(s, out=out, progress=False)
-            except DivergenceError:  # the loop blew up: no containment at all
-                rows.append((n, math.inf, math.inf))
-                continue
-            a = analyze(out, transient=0.75 * args.t_end)  # the last quarter: the steady state
-            rows.append((n, a.containment["hull_distance_post_max"], a.containment["xi_norm_post_max"]))
+            rows.append((n, *measure(base, n, args.t_end, logs / f"delay_{n}.mcap")))
     h = base.h_ns * 1e-9
     print(f"observer law, delay of n steps on every v (h = {h:g} s), t_end = {args.t_end:g} s, "
           "maxima over the last quarter of the run")

@@ -95,5 +95,5 @@ def test_library_load_gives_dataframes_indexed_by_time(observer_run) -> None:
     frames = load(out)
     x = frames["x"]
     assert x.index.name == "t" and x.index[0] == 0.0 and abs(x.index[-1] - 25.0) < 1e-9
-    assert abs(x["3.x[0]"].iloc[-1] - summary["final"]["3"]["x"][0]) < 1e-12
+    assert abs(x["3.x[1]"].iloc[-1] - summary["final"]["3"]["x"][0]) < 1e-12
     assert set(frames) >= {"y", "u", "v", "x", "timing"}

@@ -6,7 +6,7 @@ log comparison and controller replay. Everything reads only the MCAP log (see ``
     print(format_text(a))
 
     from cosim.analysis import load, compare
-    dfs = load("logs/run.mcap")                     # {"x": DataFrame(index t [s], columns "1.x[0]"...), ...}
+    dfs = load("logs/run.mcap")                     # {"x": DataFrame(index t [s], columns "1.x[1]"...), ...}
     r = compare.compare_logs("a.mcap", "b.mcap", atol=1e-9, rtol=1e-6); r.passed
 """
 

@@ -1,8 +1,10 @@
 """Run logs as pandas DataFrames, and their export to CSV / Parquet.
 
 ``load(LOG)`` gives one DataFrame per signal family (``y``, ``u``, ``v``, ``x``, ``d``, ...,
-``timing``), indexed by the simulation time in seconds (index name ``t``), with columns
-``<agent>.<signal>[<k>]`` (``1.x[0]``, ``1.x[1]``, ``2.x[0]``, ...; ``d`` has ``1.d`` ...).
+``timing``, ``metrics``), indexed by the simulation time in seconds (index name ``t``), with columns
+``<agent>.<signal>[<k>]``, components numbered from 1 like an FMU's variables (``u[1]``): ``1.x[1]``,
+``1.x[2]``, ``2.x[1]``, ...; ``d`` has ``1.d`` .... ``metrics`` holds the log's containment metrics
+(``/metrics/*``): ``<follower>.hull_distance``, ``<follower>.xi_norm`` and ``hull_distance_max``.
 Agents that recorded different steps (a truncated log) are outer-joined (NaN where missing).
 
 The index is ``t_ns / 1e9``: the double nearest to each recorded time, so ``df.loc[0.29]`` finds the
@@ -28,7 +30,7 @@ __all__ = ["export", "export_csv", "export_parquet", "load"]
 def _columns(agent: str, signal: str, dim: int) -> list[str]:
     if signal == "d" and dim == 1:
         return [f"{agent}.d"]
-    return [f"{agent}.{signal}[{k}]" for k in range(dim)]
+    return [f"{agent}.{signal}[{k + 1}]" for k in range(dim)]  # 1-based, like FMU variable names
 
 
 # what each signal family is (ARCHITECTURE.md: the log's channels); the scenario's linear models carry
@@ -56,7 +58,7 @@ def _column_meta(log: RunLog, agent: str, signal: str, dim: int) -> list[dict[st
     what = _SIGNALS.get(signal, f"signal {signal}")
     out = []
     for k, col in enumerate(_columns(agent, signal, dim)):
-        comp = None if col.endswith(".d") else k
+        comp = None if col.endswith(".d") else k + 1  # as in the column name
         desc = f"agent {agent}" + (f" ({role})" if role else "") + f": {what}"
         if comp is not None:
             desc += f", component {k + 1} of {dim} ({signal}_{{{agent},{k + 1}}})"
@@ -99,10 +101,34 @@ def load(source: str | Path | RunLog) -> dict[str, pd.DataFrame]:
     )
     out["timing"].attrs["index"] = dict(INDEX_META)
     out["timing"].attrs["columns"] = [{"name": c, "description": d, "unit": u} for c, (d, u) in _TIMING.items()]
+    if log.metrics:
+        out["metrics"] = _metrics_frame(log)
     if log.events:
         ev = pd.DataFrame(log.events)
         out["events"] = ev.set_index("t") if "t" in ev else ev
     return out
+
+
+_METRICS = {
+    "hull_distance": "distance of the follower to the convex hull of the leaders' states",
+    "xi_norm": "||xi_i||, the containment error of eq. (change) (xi_i = x_i - sum_j W_ij x_j)",
+    "hull_distance_max": "the largest hull distance over the followers",
+}
+
+
+def _metrics_frame(log: RunLog) -> pd.DataFrame:
+    """The ``/metrics/*`` channels: one column per (follower, metric), outer-joined on time."""
+    cols, meta = [], []
+    for (agent, name), (t, v) in log.metrics.items():
+        col = name if agent is None else f"{agent}.{name}"
+        cols.append(pd.Series(v[:, 0] if v.ndim == 2 and v.shape[1] else np.zeros(len(t)), index=_index(t), name=col))
+        meta.append({"name": col, "agent": agent, "metric": name, "unit": "model units",
+                     "description": (f"follower {agent}: " if agent else "") + _METRICS.get(name, name)})
+    df = pd.concat(cols, axis=1, join="outer").sort_index()
+    df.index.name = "t"
+    df.attrs["index"] = dict(INDEX_META)
+    df.attrs["columns"] = meta
+    return df
 
 
 def export(source: str | Path | RunLog, directory: str | Path, fmt: str = "csv") -> list[Path]:

@@ -99,7 +99,7 @@ def export_cmd(
     csv: Optional[Path] = typer.Option(None, "--csv", help="write one CSV per signal family into this directory"),
     parquet: Optional[Path] = typer.Option(None, "--parquet", help="write one Parquet file per signal family"),
 ) -> None:
-    """Export the log's signals as DataFrames (index: t in seconds; columns like 1.x[0]) to CSV or Parquet."""
+    """Export the log's signals as DataFrames (index: t in seconds; columns like 1.x[1], components from 1) to CSV or Parquet."""
     from cosim.analysis.frames import export
 
     if (csv is None) == (parquet is None):

@@ -90,6 +90,9 @@ class RunLog:
     attachments: dict[str, bytes]
     _signals: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]
     topics: list[str] = field(default_factory=list)
+    #: the containment metrics (``/metrics/<follower>/<name>``, ``/metrics/<name>``): (follower or None,
+    #: name) -> (t_ns, values (k, 1))
+    metrics: dict[tuple[str | None, str], tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @property
     def agents(self) -> list[str]:
@@ -471,6 +474,7 @@ def read_log(path: str | Path) -> RunLog:
     timing: dict[str, np.ndarray] = {"t_ns": np.zeros(0, np.int64)}
     timing.update({k: np.zeros(0, np.int64 if k == "step" else np.float64) for k in TIMING_FIELDS})
     events: list[dict[str, Any]] = []
+    metrics: dict[tuple[str | None, str], tuple[np.ndarray, np.ndarray]] = {}
     topics = []
     for ch in r.channels.values():
         topics.append(ch.topic)
@@ -493,6 +497,11 @@ def read_log(path: str | Path) -> RunLog:
             if v is None:
                 v = np.zeros((0, 0))
             signals[(agent, signal)] = (t, v)
+        elif ch.topic.startswith("/metrics/") and ch.schema_name == SAMPLE_SCHEMA_NAME:
+            agent_m, _, name = ch.topic[len("/metrics/") :].rpartition("/")
+            t, v = r.decode_channel(ch)
+            metrics[(ch.metadata.get("agent", agent_m) or None, ch.metadata.get("metric", name))] = (
+                t, v if v is not None else np.zeros((0, 1)))
     if not r.complete and not r.warnings:
         r.warnings.append(f"{path}: no footer; the writer did not finish the file")
 
@@ -521,6 +530,7 @@ def read_log(path: str | Path) -> RunLog:
         attachments=r.attachments,
         _signals=signals,
         topics=topics,
+        metrics=metrics,
     )
 
 
