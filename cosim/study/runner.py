@@ -51,9 +51,28 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     # everything on loopback, the scheduler's HTTP endpoint too (on a free port: never 0.0.0.0:8787),
     # quiet unless something is wrong
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOOPBACK, scheduler_port=0,
-                      dashboard_address=f"{LOOPBACK}:0", silence_logs=logging.WARNING) as cluster, \
-            Client(cluster) as client:
-        yield client
+                      dashboard_address=f"{LOOPBACK}:0", silence_logs=logging.WARNING) as cluster:
+        try:
+            with Client(cluster) as client:
+                yield client
+        finally:
+            _close_workers(cluster)
+
+
+WORKER_CLOSE_TIMEOUT_S = 120.0  # a bound, not a delay: an idle worker's process exits in ~1-5 s
+
+
+def _close_workers(cluster) -> None:
+    """Shut the cluster down in order: the client first, then each worker (nanny) with time to exit, then the
+    scheduler. Left to itself, LocalCluster gives a worker process 4 s to exit and then kills it with a
+    ``distributed.nanny - WARNING ... killing`` line, which a busy machine reaches after every study."""
+    import asyncio
+
+    async def close_all() -> None:
+        await asyncio.gather(*(w.close(timeout=WORKER_CLOSE_TIMEOUT_S, reason="cosim study finished")
+                               for w in list(cluster.workers.values())))
+
+    cluster.sync(close_all)
 
 
 class Progress:
