@@ -12,6 +12,8 @@ import pytest
 
 from runtime_helpers import EXAMPLES, assert_no_leftovers, with_manipulators
 
+pytestmark = pytest.mark.distributed  # real node processes over Zenoh
+
 WIRES = """
 [[manipulators]]
 kind = "delay"

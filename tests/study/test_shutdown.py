@@ -7,9 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from .conftest import ROOT, write_study
 
 
+@pytest.mark.slow  # a whole `cosim study run` with its cluster
 def test_a_study_ends_without_nanny_warnings(tmp_path: Path) -> None:
     study = write_study(tmp_path, '[overrides]\n"run.t_end" = 0.5\n\n[grid]\n"law.kappa" = [0.1, 0.2]\n',
                         base="paper_observer.toml")
