@@ -74,7 +74,7 @@ def foxglove_layout(*, followers: list[str], leaders: list[str], topics: Iterabl
     agents = [(a, "follower") for a in followers] + [(a, "leader") for a in leaders]
     state = [(a, r) for a, r in agents if f"/agent/{a}/{state_signal}" in have]
     for j in range(state_dim):
-        name = labels[j] if labels and j < len(labels) else f"{state_signal}[{j}]"
+        name = labels[j] if labels and j < len(labels) else f"{state_signal}[{j + 1}]"  # 1-based, as in load()
         pid = f"Plot!cosim_state{j}"
         configs[pid] = _plot(f"{name}: leaders (dashed) and followers",
                              [series(a, f"/agent/{a}/{state_signal}.value[{j}]", r) for a, r in state],
@@ -99,7 +99,7 @@ def foxglove_layout(*, followers: list[str], leaders: list[str], topics: Iterabl
         s = [series(a, f"/agent/{a}/{state_signal}.value[1]", r) | {"x_value_path": f"/agent/{a}/{state_signal}.value[0]"}
              for a, r in state]
         configs["Plot!cosim_phase"] = _plot(
-            f"phase plane {state_signal}[1] vs {state_signal}[0]", s, x_axis_val="custom",
+            f"phase plane {state_signal}[2] vs {state_signal}[1]", s, x_axis_val="custom",
             x_axis_path=fl.PlotXAxisPath(value=f"/agent/{state[0][0]}/{state_signal}.value[0]", enabled=True),
             x_axis_label=f"{state_signal}[0]", y_axis_label=f"{state_signal}[1]")
         right.append("Plot!cosim_phase")
