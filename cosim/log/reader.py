@@ -9,11 +9,15 @@ payloads of one channel are gathered into one ``(k, size)`` byte array and decod
 
 A file cut anywhere (writer killed: no summary section, no footer, a partial last chunk) is read up
 to its last complete chunk/record; ``RunLog.complete`` is then False and ``RunLog.warnings`` says
-what was lost.
+what was lost. A finished file with a damaged chunk (skipped: bad CRC, undecompressable, a record
+overrunning it) is read without that chunk and is not ``complete`` either. The stored scenario is
+checked against the SHA-256 digest the writer puts in the run metadata (``scenario_sha256``): a
+changed byte is a warning.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 import zlib
@@ -43,6 +47,7 @@ from .writer import (
     EVENTS_TOPIC,
     RUN_METADATA,
     SCENARIO_ATTACHMENT,
+    SCENARIO_DIGEST_KEY,
     SUMMARY_METADATA,
     TIMING_TOPIC,
 )
@@ -85,6 +90,9 @@ class RunLog:
     attachments: dict[str, bytes]
     _signals: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]
     topics: list[str] = field(default_factory=list)
+    #: the containment metrics (``/metrics/<follower>/<name>``, ``/metrics/<name>``): (follower or None,
+    #: name) -> (t_ns, values (k, 1))
+    metrics: dict[tuple[str | None, str], tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @property
     def agents(self) -> list[str]:
@@ -167,6 +175,7 @@ class _Reader:
         self.attachments: dict[str, bytes] = {}
         self.warnings: list[str] = []
         self.complete = False
+        self.damaged = False  # a chunk (or part of one) was skipped: the file is not complete
         self.n_chunks = 0
 
     # -------------------------------------------------------------- registration records
@@ -198,11 +207,13 @@ class _Reader:
             raw = _decompress(chunk)
         except Exception as e:  # noqa: BLE001
             self.warnings.append(f"{self.path}: chunk {self.n_chunks} could not be decompressed ({e}); skipped")
+            self.damaged = True
             return
         if len(raw) != chunk.uncompressed_size or (
             chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc
         ):
             self.warnings.append(f"{self.path}: chunk {self.n_chunks} fails its size/CRC check; skipped")
+            self.damaged = True
             return
         self.n_chunks += 1
         u8 = np.frombuffer(raw, np.uint8)
@@ -282,6 +293,7 @@ class _Reader:
             end = pos + 9 + ln
             if end > n:
                 self.warnings.append(f"{self.path}: a record overruns its chunk; rest of the chunk skipped")
+                self.damaged = True
                 break
             if op == Opcode.MESSAGE:
                 (cid,) = unpack("<H", raw, pos + 9)
@@ -462,6 +474,7 @@ def read_log(path: str | Path) -> RunLog:
     timing: dict[str, np.ndarray] = {"t_ns": np.zeros(0, np.int64)}
     timing.update({k: np.zeros(0, np.int64 if k == "step" else np.float64) for k in TIMING_FIELDS})
     events: list[dict[str, Any]] = []
+    metrics: dict[tuple[str | None, str], tuple[np.ndarray, np.ndarray]] = {}
     topics = []
     for ch in r.channels.values():
         topics.append(ch.topic)
@@ -484,6 +497,11 @@ def read_log(path: str | Path) -> RunLog:
             if v is None:
                 v = np.zeros((0, 0))
             signals[(agent, signal)] = (t, v)
+        elif ch.topic.startswith("/metrics/") and ch.schema_name == SAMPLE_SCHEMA_NAME:
+            agent_m, _, name = ch.topic[len("/metrics/") :].rpartition("/")
+            t, v = r.decode_channel(ch)
+            metrics[(ch.metadata.get("agent", agent_m) or None, ch.metadata.get("metric", name))] = (
+                t, v if v is not None else np.zeros((0, 1)))
     if not r.complete and not r.warnings:
         r.warnings.append(f"{path}: no footer; the writer did not finish the file")
 
@@ -494,19 +512,25 @@ def read_log(path: str | Path) -> RunLog:
         except ValueError:
             r.warnings.append(f"{path}: the design.json attachment is not valid JSON")
     scen = r.attachments.get(SCENARIO_ATTACHMENT)
+    meta = r.metadata.get(RUN_METADATA, {})
+    digest = meta.get(SCENARIO_DIGEST_KEY)
+    if scen is not None and digest is not None and hashlib.sha256(scen).hexdigest() != digest:
+        r.warnings.append(f"{path}: the stored scenario ({SCENARIO_ATTACHMENT}) does not match its SHA-256 digest "
+                          f"(run metadata {SCENARIO_DIGEST_KEY}): it was changed after the run")
     return RunLog(
         path=path,
-        meta=r.metadata.get(RUN_METADATA, {}),
+        meta=meta,
         summary=_decode_summary(r.metadata.get(SUMMARY_METADATA)),
         scenario_text=scen.decode("utf-8", "replace") if scen is not None else None,
         design=design,
-        complete=r.complete,
+        complete=r.complete and not r.damaged,
         warnings=r.warnings,
         events=events,
         timing=timing,
         attachments=r.attachments,
         _signals=signals,
         topics=topics,
+        metrics=metrics,
     )
 
 
