@@ -211,6 +211,25 @@ class NetworkSpec(_Strict):
                                           "(default 120 + 2 per process; 600 for nodes started by hand)")
     stall_timeout: float | None = Field(None, gt=0, description="seconds with no node progressing and none "
                                         "computing before the run is stalled (default 30)")
+    cluster: str | None = Field(None, description="address of a running Dask scheduler (tcp://HOST:8786) whose "
+                                "workers run the nodes (docs/DISTRIBUTED.md); --cluster on the command line")
+
+
+class PlacementSpec(_Strict):
+    """``[placement]``: which Dask workers run which agents' nodes (``cosim.runtime.placement``). Each table maps
+    a target (a worker name or address, or ``resource:NAME``) to a list of agents or ``"*"`` (the rest)."""
+
+    controllers: dict[str, list[str] | Literal["*"]] = Field(default_factory=dict)
+    plants: dict[str, list[str] | Literal["*"]] = Field(default_factory=dict)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _names(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            data = {k: ({t: [str(a) if isinstance(a, int) and not isinstance(a, bool) else a for a in v]
+                         if isinstance(v, list) else v for t, v in val.items()} if isinstance(val, dict) else val)
+                    for k, val in data.items()}
+        return data
 
 
 class ManipulatorSpec(_Strict):
@@ -257,6 +276,7 @@ class ScenarioModel(_Strict):
     agents: list[AgentSpec]
     network: NetworkSpec = Field(default_factory=NetworkSpec)
     manipulators: list[ManipulatorSpec] = Field(default_factory=list)  # docs/MANIPULATORS.md
+    placement: PlacementSpec = Field(default_factory=PlacementSpec)  # runs on a Dask cluster (docs/DISTRIBUTED.md)
 
 
 @dataclass

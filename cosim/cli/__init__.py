@@ -115,6 +115,10 @@ def run(
                                        help="serve the run to Foxglove over WebSocket while it runs "
                                             "(default 127.0.0.1:8765; docs/FOXGLOVE.md)"),
     live_rate: float = typer.Option(50.0, "--live-rate", help="live view: steps served per second"),
+    cluster: Optional[str] = typer.Option(None, "--cluster", metavar="ADDRESS",
+                                          help="run the nodes on the workers of the running Dask scheduler at "
+                                               "ADDRESS, e.g. tcp://HOST:8786 (default: the scenario's [network] "
+                                               "cluster; docs/DISTRIBUTED.md)"),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.analysis.metrics import write_metrics
@@ -146,7 +150,7 @@ def run(
                     out=out, progress=progress, connect=connect, listen=listen, group_size=group_size, pacing=pacing,
                     rt_factor=rt_factor, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
                     stall_timeout=stall_timeout, startup_timeout=startup_timeout, live=view,
-                    log_finish=[write_metrics]))
+                    log_finish=[write_metrics], cluster=cluster))
     except StepSizeError as exc:
         fail(str(exc))
     except runstop.Terminated:

@@ -218,6 +218,7 @@ class DistributedOptions:
     on_tick: Callable[[int], None] | None = None
     secret_file: str | Path | None = None
     live: Any = None
+    cluster: str | None = None  # a Dask scheduler's address: the nodes run on its workers (cosim.runtime.cluster)
     log_finish: Any = ()
 
 
@@ -258,6 +259,10 @@ class _DistributedRun:
         self.lease_ms = max(1, int(round(self.tmo.lease * 1000)))
         net = s.spec.network
         self.user = opts.user if opts.user is not None else net.username
+        self.cluster = opts.cluster or net.cluster
+        if self.cluster and opts.external:
+            raise OptionsError("--cluster starts the nodes on the Dask workers; --external waits for nodes started "
+                               "by hand: use one of them")
         self.password = opts.password if opts.password is not None else net.password
         self.log = self.hub = self.sched = None
         self.stats = DistributedStats(processes=0 if opts.external else len(self.procs))
@@ -297,7 +302,15 @@ class _DistributedRun:
     def _network(self) -> None:
         """Hub and node Zenoh options, the topology, the authentication dictionary (in ``self.tmpdir``)."""
         o, net = self.opts, self.s.spec.network
-        self.listen_eps, self.connect_eps = _hub_endpoints(list(o.listen or net.listen))
+        listen = list(o.listen or net.listen)
+        if self.cluster:  # nodes on other hosts: listen where the workers reach this host (cosim.runtime.cluster)
+            from cosim.runtime.cluster import hub_endpoints_for, reachable
+
+            listen = hub_endpoints_for(self.cluster, o.listen or (net.listen if "listen" in net.model_fields_set
+                                                                  else None))
+        self.listen_eps, self.connect_eps = _hub_endpoints(listen)
+        if self.cluster:
+            self.connect_eps = reachable(self.connect_eps, self.cluster)
         auth_dict = None
         user, password = self.user, self.password
         if user is not None or password is not None:
@@ -356,6 +369,8 @@ class _DistributedRun:
                      # issue 9: what protected the run (never the secrets themselves)
                      "integrity": "blake2b-mac16 per-sender keys" if I.enabled() else "off",
                      "zenoh_auth": "usrpwd" if self.user else "none", "tls": "on" if self.tls_on else "off"})
+        if self.cluster:
+            meta["cluster"] = self.cluster
         try:
             return RunLogWriter(o.out, run_meta=meta, scenario_text=redacted_source(s), design=self.design.to_dict(),
                                 flush_every_s=1.0, tap=o.live, on_finish=o.log_finish)
@@ -384,8 +399,18 @@ class _DistributedRun:
         env = {I.SECRET_ENV: I.encode_secret(self.secret)}
         if self.password:
             env[PASSWORD_ENV] = self.password
-        self.launcher = Launcher(Path(o.node_log_dir) if o.node_log_dir else Path(self.tmpdir.name) / "nodes", env=env,
-                                 label=self.run_id)
+        log_dir = Path(o.node_log_dir) if o.node_log_dir else Path(self.tmpdir.name) / "nodes"
+        if self.cluster:  # the nodes run on the workers of a Dask cluster; their stderr comes back to log_dir
+            from cosim.runtime.cluster import ClusterLauncher
+
+            try:
+                self.launcher = ClusterLauncher(self.cluster, log_dir, env, self.run_id, self.s.agent_names,
+                                                self.s.spec.placement)
+            except BaseException:
+                self.tmpdir.cleanup()
+                raise
+        else:
+            self.launcher = Launcher(log_dir, env=env, label=self.run_id)
         if not o.external:
             self.launcher.start()  # the fork server imports the node code while the hub opens
 
@@ -408,6 +433,11 @@ class _DistributedRun:
                 self.sched.stop("terminated")
         except BaseException as exc:  # noqa: BLE001 - always shut down and finish the log
             self.failure = runstop.as_write_error(exc, self.opts.out)
+            if self.cluster and isinstance(self.failure, RunFailure) and self.failure.node:  # "... on worker hostB"
+                where = self.launcher.placed(self.failure.node)
+                msg = str(self.failure)
+                if where and msg.startswith(self.failure.node + " "):
+                    self.failure.args = (f"{self.failure.node} {where}{msg[len(self.failure.node):]}",)
             if self.sched is not None:
                 self.sched.stop(f"failed: {self.failure}")
         finally:
@@ -489,7 +519,8 @@ class _DistributedRun:
             why = f": {tail[-1]}" if tail else ""
             role, _, agent = c.name.partition(" ")
             node = (role, agent) if role in ("plant", "controller") else None
-            return f"{c.name} died {{at}}({L.exit_detail(c.proc.returncode)}){why}", node
+            detail = getattr(c.proc, "detail", None) or L.exit_detail(c.proc.returncode)  # a cluster node: how it ended
+            return f"{c.name} died {{at}}({detail}){why}", node
         return None
 
     def _launch(self) -> None:
@@ -500,7 +531,9 @@ class _DistributedRun:
             from cosim.stepping import union_graph
 
             partners = mesh_partners(procs, union_graph(self.s, self.graph))  # switching graphs' edges too
-            if self.opts.mesh_link == "unixsock":  # Zenoh Unix-socket links (one host): no TCP/IP stack
+            if self.cluster:  # a free port on each node's worker (cosim.runtime.cluster)
+                own = self.launcher.mesh_endpoints(procs)
+            elif self.opts.mesh_link == "unixsock":  # Zenoh Unix-socket links (one host): no TCP/IP stack
                 own = {name: f"unixsock-stream/{self.tmpdir.name}/n{i}.sock" for i, (name, _, _) in enumerate(procs)}
             else:
                 own = {name: f"tcp/127.0.0.1:{port}" for (name, _, _), port in zip(procs, free_tcp_ports(len(procs)))}
