@@ -178,13 +178,18 @@ class NetnsHosts:
                 _sh(*ex, "tc", "qdisc", "add", "dev", self.dev[h], "root", "netem", "delay", f"{rtt_ms / 2:g}ms",
                     "limit", "100000")
 
-    def ping_rtt_ms(self, a: str, b: str) -> float:
-        """The measured round trip a -> b (median of 5 pings) [ms]."""
-        r = _sh(*self.exec_prefix(a), "ping", "-c", "5", "-i", "0.2", "-q", self.ip[b], check=False)
-        for line in r.stdout.splitlines():
-            if "min/avg" in line or "rtt" in line:
-                return float(line.split("=")[1].split("/")[1])
-        return float("nan")
+    def tcp_rtt_ms(self, a: str, ip: str, port: int, n: int = 7) -> float:
+        """The round trip from host ``a`` to ``ip:port`` (a listening TCP port): the median time of ``n`` TCP
+        connects (SYN, SYN-ACK: one round trip each) [ms]."""
+        code = ("import socket, statistics, time\nd = []\n"
+                f"for _ in range({n}):\n    t = time.perf_counter()\n"
+                f"    socket.create_connection(({ip!r}, {port}), timeout=5).close()\n"
+                "    d.append(time.perf_counter() - t)\nprint(statistics.median(d) * 1e3)")
+        r = _sh(*self.exec_prefix(a), sys.executable, "-c", code, check=False)
+        try:
+            return float(r.stdout.strip())
+        except ValueError:
+            return float("nan")
 
     def close(self) -> None:
         for ns in reversed(self._made):

@@ -97,21 +97,27 @@ class StepProgress:
 
 class StartupProgress:
     """``starting 16 nodes: 12 ready`` while a distributed run starts (a status line on a terminal;
-    one line without one)."""
+    one line without one). ``waiting=True`` (nodes started by hand, ``--external``): ``waiting for 16 nodes:
+    3 ready``, and without a terminal a line whenever that count changed (at most one per LINE_MIN_S)."""
 
-    def __init__(self, total: int, enabled: bool | None = None, stream: TextIO | None = None) -> None:
+    def __init__(self, total: int, enabled: bool | None = None, stream: TextIO | None = None,
+                 waiting: bool = False) -> None:
         self.total = int(total)
         self.stream = stream if stream is not None else sys.stderr
         self.bar = None
         self.ready = -1
         self.t0 = time.monotonic()
+        self.what = "waiting for" if waiting else "starting"
+        self.lines = False
         if enabled is False:
             return
         if enabled or on_terminal(self.stream):
             from tqdm.auto import tqdm
 
             self.bar = tqdm(total=self.total, leave=False, file=self.stream, disable=False, mininterval=0.2,
-                            bar_format="starting {total} nodes: {n} ready ({elapsed})")
+                            bar_format=self.what + " {total} nodes: {n} ready ({elapsed})")
+        elif waiting:
+            self.lines, self._told, self._t_told = True, -1, 0.0
         else:
             print(f"cosim: starting {self.total} nodes", file=self.stream, flush=True)
 
@@ -119,6 +125,10 @@ class StartupProgress:
         if self.bar is not None and ready != self.ready:
             self.bar.update(ready - self.bar.n)
         self.ready = ready
+        now = time.monotonic()
+        if self.lines and ready != self._told and (now - self._t_told >= LINE_MIN_S or ready == self.total):
+            self._told, self._t_told = ready, now
+            print(f"cosim: {self.what} {self.total} nodes: {ready} ready", file=self.stream, flush=True)
 
     def close(self) -> None:
         if self.bar is not None:

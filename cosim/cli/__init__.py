@@ -165,6 +165,12 @@ def run(
     finally:
         if view is not None:
             view.stop()
+    echo_result(result, as_json)
+
+
+def echo_result(result, as_json: bool = False) -> None:
+    """What ``cosim run`` (and ``cosim node scheduler``) print at the end: warnings, then the summary line and
+    each follower's distance to the leaders' hull (or the JSON summary)."""
     for w in result.warnings:
         typer.echo(f"cosim: warning: {w}", err=True)
     if as_json:

@@ -179,11 +179,14 @@ def scheduler(
 
     def on_listening(eps: list[str]) -> None:  # called once the hub accepts connections
         if external:
+            here, there = _connect_hint(eps)
             typer.echo(f"run id: {rid}", err=True)
             typer.echo(f"listening on: {' '.join(eps)}", err=True)
             typer.echo(f"run secret in: {secret_file} (copy it, mode 0600, to every node's host)", err=True)
-            typer.echo(f"start nodes with: cosim node plant|controller --agent NAME --run-id {rid} --connect ENDPOINT "
+            typer.echo(f"start nodes with: cosim node plant|controller --agent NAME --run-id {rid} --connect {here} "
                        f"--secret-file {secret_file}", err=True)
+            if there != here:
+                typer.echo(f"  (from another host: --connect {there})", err=True)
 
     from cosim.runstop import Terminated, handle_sigterm
 
@@ -203,7 +206,24 @@ def scheduler(
     except KeyboardInterrupt:
         typer.echo(f"cosim: error: interrupted; the log written so far is in {out}", err=True)
         raise typer.Exit(130)
-    typer.echo(f"{result.steps} steps in {result.wall_s:.2f} s, log {result.log_path}")
+    from cosim.cli import echo_result
+
+    echo_result(result)
+
+
+def _connect_hint(eps: list[str]) -> tuple[str, str]:
+    """The ``--connect`` endpoint of the hub's first listen endpoint for a node on this host, and for one on
+    another host (a wildcard address becomes 127.0.0.1 here and this host's name there)."""
+    import re
+    import socket
+
+    m = re.match(r"^([a-z-]+)/(\[[^\]]+\]|[^:/]+):(\d+)", eps[0]) if eps else None
+    if not m:
+        return (eps[0] if eps else "ENDPOINT"), (eps[0] if eps else "ENDPOINT")
+    proto, host, port = m.groups()
+    if host in ("0.0.0.0", "[::]"):
+        return f"{proto}/127.0.0.1:{port}", f"{proto}/{socket.gethostname()}:{port}"
+    return f"{proto}/{host}:{port}", f"{proto}/{host}:{port}"
 
 
 @scenario_app.command("generate")

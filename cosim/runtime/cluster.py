@@ -61,20 +61,25 @@ def local_address_towards(address: str) -> str:
         raise ClusterError(f"--cluster {address}: no route to {host}: {exc}") from None
 
 
+DEFAULT_LISTEN = ["tcp/127.0.0.1:0"]  # the scenario's default [network] listen
+
+
 def hub_endpoints_for(address: str, listen: list[str] | None) -> list[str]:
-    """The hub's listen endpoints of a cluster run: ``listen`` if given, else a free port on the address of
-    this host that faces the Dask scheduler (loopback for a cluster on 127.0.0.1)."""
-    if listen:
+    """The hub's listen endpoints of a cluster run: ``listen`` if given (other than the loopback default),
+    else a free port on the address of this host that faces the Dask scheduler (loopback for a cluster on
+    127.0.0.1)."""
+    if listen and list(listen) != DEFAULT_LISTEN:
         return list(listen)
     return [f"tcp/{local_address_towards(address)}:0"]
 
 
-def reachable(connect: list[str], address: str) -> list[str]:
-    """Connect endpoints for nodes on other hosts: a wildcard listen host becomes this host's address."""
+def reachable(listen: list[str], address: str) -> list[str]:
+    """Connect endpoints for nodes on other hosts, from the hub's listen endpoints (free ports chosen): a
+    wildcard host (0.0.0.0, [::]) becomes this host's address facing the Dask scheduler."""
     out = []
-    for ep in connect:
-        m = re.match(r"^(tcp|tls|quic|udp)/(127\.0\.0\.1|localhost)(:\d+.*)$", ep)
-        out.append(f"{m.group(1)}/{local_address_towards(address)}{m.group(3)}" if m else ep)
+    for ep in listen:
+        m = re.match(r"^(tcp|tls|quic|udp)/(0\.0\.0\.0|\[::\])(:\d+)", ep)
+        out.append(f"{m.group(1)}/{local_address_towards(address)}{m.group(3)}" if m else ep.split("#")[0])
     return out
 
 

@@ -306,11 +306,10 @@ class _DistributedRun:
         if self.cluster:  # nodes on other hosts: listen where the workers reach this host (cosim.runtime.cluster)
             from cosim.runtime.cluster import hub_endpoints_for, reachable
 
-            listen = hub_endpoints_for(self.cluster, o.listen or (net.listen if "listen" in net.model_fields_set
-                                                                  else None))
+            listen = hub_endpoints_for(self.cluster, listen)
         self.listen_eps, self.connect_eps = _hub_endpoints(listen)
         if self.cluster:
-            self.connect_eps = reachable(self.connect_eps, self.cluster)
+            self.connect_eps = reachable(self.listen_eps, self.cluster)
         auth_dict = None
         user, password = self.user, self.password
         if user is not None or password is not None:
@@ -496,7 +495,7 @@ class _DistributedRun:
         t_start = time.perf_counter()
         if not o.external:
             self._launch()
-        sched.wait_ready(tmo.startup, o.progress)
+        sched.wait_ready(tmo.startup, o.progress, waiting=o.external)
         self.stats.startup_s = time.perf_counter() - t_start
         self.recorder.register()
         if o.on_started is not None:

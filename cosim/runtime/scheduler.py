@@ -308,13 +308,14 @@ class Scheduler:
         return None
 
     # ---------------------------------------------------------------- main thread
-    def wait_ready(self, timeout_s: float, progress: bool | None = None) -> None:
+    def wait_ready(self, timeout_s: float, progress: bool | None = None, waiting: bool = False) -> None:
         """The start-up handshake: every node alive (token) and READY, bounded by ``timeout_s``
-        (``progress``: show ``starting N nodes: k ready``, see :mod:`cosim.progress`)."""
+        (``progress``: show ``starting N nodes: k ready``, or ``waiting for N nodes: k ready`` for nodes
+        started by hand (``waiting``), see :mod:`cosim.progress`)."""
         from cosim.progress import StartupProgress
 
         deadline = time.monotonic() + timeout_s
-        shown = StartupProgress(len(self.nodes), progress)
+        shown = StartupProgress(len(self.nodes), progress, waiting=waiting)
         try:
             self._wait_ready(deadline, timeout_s, shown)
         finally:
