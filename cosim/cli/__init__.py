@@ -115,6 +115,9 @@ def run(
                                        help="serve the run to Foxglove over WebSocket while it runs "
                                             "(default 127.0.0.1:8765; docs/FOXGLOVE.md)"),
     live_rate: float = typer.Option(50.0, "--live-rate", help="live view: steps served per second"),
+    topology: Optional[str] = typer.Option(None, "--topology", help="mesh (nodes linked directly; the default "
+                                           "without authentication or TLS) | hub (every node a client of the "
+                                           "scheduler's session, which routes all messages)"),
     cluster: Optional[str] = typer.Option(None, "--cluster", metavar="ADDRESS",
                                           help="run the nodes on the workers of the running Dask scheduler at "
                                                "ADDRESS, e.g. tcp://HOST:8786 (default: the scenario's [network] "
@@ -150,7 +153,7 @@ def run(
                     out=out, progress=progress, connect=connect, listen=listen, group_size=group_size, pacing=pacing,
                     rt_factor=rt_factor, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
                     stall_timeout=stall_timeout, startup_timeout=startup_timeout, live=view,
-                    log_finish=[write_metrics], cluster=cluster))
+                    log_finish=[write_metrics], cluster=cluster, topology=topology))
     except StepSizeError as exc:
         fail(str(exc))
     except runstop.Terminated:
