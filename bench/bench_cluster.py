@@ -52,7 +52,7 @@ def inner(args: argparse.Namespace) -> None:
     r = run_distributed(s, out=out, progress=False, cluster=args.cluster, early_exchange=bool(args.early))
     st = r.stats
     diff = compare_logs(out, args.ref)
-    worst = diff.max_abs or 0.0
+    worst = diff.max_abs() or 0.0
     print(json.dumps({"steps_per_s": st.steps_per_s, "median_ms": st.step_latency_ms.get("median"),
                       "p99_ms": st.step_latency_ms.get("p99"), "equal": bool(diff.passed), "max_abs": worst}))
 

@@ -134,9 +134,13 @@ class ClusterLauncher:
         self._probes: dict[str, tuple[float, ProcState]] = {}
         self._asked: set[str] = set()
         self._closed = threading.Event()
-        self.workers = workers_from_info(self.client.scheduler_info(n_workers=-1))
-        tables = placement.model_dump() if placement is not None else {}
-        self.where = place_nodes(agents, self.workers, tables.get("controllers"), tables.get("plants"))
+        try:
+            self.workers = workers_from_info(self.client.scheduler_info(n_workers=-1))
+            tables = placement.model_dump() if placement is not None else {}
+            self.where = place_nodes(agents, self.workers, tables.get("controllers"), tables.get("plants"))
+        except BaseException:
+            self.client.close()
+            raise
         self._watcher = threading.Thread(target=self._watch, name="cosim-cluster-watch", daemon=True)
         self._watcher.start()
 
@@ -265,6 +269,11 @@ class ClusterLauncher:
         if c is None:
             return ""
         return c.proc.stderr[-n:]  # (how it ended, when no status is known, is its ``detail``)
+
+    def stderr_texts(self, n: int = 8000) -> list[tuple[str, str, str]]:
+        """``(node, "on worker W", the end of its stderr)`` of every node that wrote to stderr."""
+        return [(c.name, f"on worker {c.proc.worker.label}", c.proc.stderr[-n:]) for c in self.children
+                if c.proc.stderr.strip()]
 
     def placed(self, node: str | None) -> str | None:
         """``"on worker hostB"`` for a node of the run (None for another name)."""

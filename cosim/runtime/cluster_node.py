@@ -67,6 +67,8 @@ class _RunHost:
     def close(self, grace_s: float = 0.5) -> None:
         """End every node of the run here (SIGCONT, SIGTERM, SIGKILL after ``grace_s``) and the fork server."""
         with self._spawn_lock:
+            if self.closed:  # stop_run and the last node's end may both get here
+                return
             self.closed = True
         try:
             self.launcher.shutdown(grace_s=grace_s)

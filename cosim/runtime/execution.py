@@ -387,10 +387,13 @@ class _DistributedRun:
             # issue 9: the run secret (fresh per run; a file for hand-started nodes) and no password in CONFIG
             self.secret, self.secret_path, self.made_secret = _run_secret(o.external, o.secret_file, self.run_id)
             self.config_payload = self._config_payload()
+            self.launcher = self._cluster_launcher() if self.cluster else None  # before the log: reach Dask first
             self.log = self._open_log()
         except BaseException:
             self.tmpdir.cleanup()  # issue 9: temporary folders go on every exit path
             _forget_secret(self.secret_path, self.made_secret)
+            if getattr(self, "launcher", None) is not None:
+                self.launcher.shutdown()
             raise
         self.recorder = Recorder(self.log, self.s.agent_names, self.steps, self.h_ns, self.every)
         # node stderr goes to files (in the run's temporary directory unless node_log_dir is given), so
@@ -398,20 +401,24 @@ class _DistributedRun:
         env = {I.SECRET_ENV: I.encode_secret(self.secret)}
         if self.password:
             env[PASSWORD_ENV] = self.password
-        log_dir = Path(o.node_log_dir) if o.node_log_dir else Path(self.tmpdir.name) / "nodes"
-        if self.cluster:  # the nodes run on the workers of a Dask cluster; their stderr comes back to log_dir
-            from cosim.runtime.cluster import ClusterLauncher
-
-            try:
-                self.launcher = ClusterLauncher(self.cluster, log_dir, env, self.run_id, self.s.agent_names,
-                                                self.s.spec.placement)
-            except BaseException:
-                self.tmpdir.cleanup()
-                raise
-        else:
-            self.launcher = Launcher(log_dir, env=env, label=self.run_id)
+        if self.launcher is None:
+            self.launcher = Launcher(self._node_log_dir(), env=env, label=self.run_id)
         if not o.external:
             self.launcher.start()  # the fork server imports the node code while the hub opens
+
+    def _node_log_dir(self) -> Path:
+        return Path(self.opts.node_log_dir) if self.opts.node_log_dir else Path(self.tmpdir.name) / "nodes"
+
+    def _cluster_launcher(self):
+        """The nodes run on the workers of a Dask cluster (cosim.runtime.cluster); their stderr comes back to
+        the node log folder; the secret (and password) go in each node task's arguments."""
+        from cosim.runtime.cluster import ClusterLauncher
+
+        env = {I.SECRET_ENV: I.encode_secret(self.secret)}
+        if self.password:
+            env[PASSWORD_ENV] = self.password
+        return ClusterLauncher(self.cluster, self._node_log_dir(), env, self.run_id, self.s.agent_names,
+                               self.s.spec.placement)
 
     # ---- the run
 
@@ -566,6 +573,10 @@ class _DistributedRun:
                 self.warnings.append(msg)
                 if self.log is not None:
                     self.log.event(self.steps * self.h_ns, "warning", msg)
+            if self.cluster and self.log is not None:  # nodes on other hosts: their stderr into the run's log
+                for node, where, text in self.launcher.stderr_texts():
+                    self.log.event(max(self.recorder.written, 0) * self.h_ns, "info", f"stderr of {node} {where}:\n"
+                                   f"{text}", node=node)
             if self.sched is not None:
                 try:
                     self.recorder.drain(self.sched.min_acked)

@@ -206,3 +206,33 @@ def test_plants_and_controllers_on_two_hosts(tmp_path):
             cluster.close()
         if hosts is not None:
             hosts.close()
+
+
+@pytest.mark.timeout(600)
+def test_unreachable_cluster_and_unmatched_placement_are_clear_errors(tmp_path, local_cluster):
+    path, _ = _scenario(tmp_path)
+    p = _cosim(["run", str(path), "--cluster", "tcp://127.0.0.1:9", "--t-end", "0.01", "--out",
+                str(tmp_path / "x.mcap")], tmp_path)
+    _, se = p.communicate(timeout=300)
+    assert p.returncode == 1 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in se, se[-2000:]
+    bad, _ = _scenario(tmp_path, '\n[placement]\ncontrollers = { hostZ = "*" }\n')
+    p = _cosim(["run", str(bad), "--cluster", local_cluster.address, "--t-end", "0.01", "--out",
+                str(tmp_path / "y.mcap")], tmp_path)
+    _, se = p.communicate(timeout=300)
+    assert p.returncode == 1, se[-2000:]
+    assert "[placement] controllers: no Dask worker matches 'hostZ' (workers: w1, w2)" in se, se[-2000:]
+
+
+@pytest.mark.timeout(600)
+def test_a_failing_node_s_stderr_reaches_the_log(tmp_path, local_cluster):
+    from cosim.log.reader import read_log
+
+    fault = ('\n[[manipulators]]\nkind = "fault"\naction = "raise"\nrole = "controller"\nagents = ["3"]\n'
+             'step = 300\n')
+    path, _ = _scenario(tmp_path, fault)
+    out = tmp_path / "f.mcap"
+    p = _cosim(["run", str(path), "--cluster", local_cluster.address, "--t-end", "1", "--out", str(out)], tmp_path)
+    _, se = p.communicate(timeout=300)
+    assert p.returncode == 1 and "controller 3 on worker w1" in se, se[-2000:]
+    texts = [e["message"] for e in read_log(out).events if e.get("node") == "controller 3" and e["kind"] == "info"]
+    assert texts and texts[0].startswith("stderr of controller 3 on worker w1:\ncosim node: "), texts
