@@ -10,7 +10,7 @@ For each round-trip time (ms, between any two hosts) and placement it prints ste
   y/u stay on a host; a step waits for the neighbours' v_j across hosts, one one-way delay: bound 1 / (RTT/2).
   With the observer laws' early exchange, v_j(t_{k+1}) is sent right after step k, so its delay overlaps the
   local y/u exchange of step k+1;
-* ``spread, no early exchange``: v_j(t_k) is sent only once y_j(t_k) arrived: the one-way delay adds to the
+* ``spread-no-early`` (the same placement, no early exchange): v_j(t_k) is sent only once y_j(t_k) arrived: the one-way delay adds to the
   local work of each step (same bound, lower rate);
 * ``split`` (plants on host A, controllers on host B): every step waits for y (A -> B) and u (B -> A): one
   round trip, bound 1 / RTT.
@@ -34,10 +34,10 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from netns_hosts import DaskCluster, NetnsHosts, netns_unavailable, tc_unavailable  # noqa: E402
 
-CONFIGS = {  # name -> (extra scenario text, early exchange)
-    "spread": ("", True),
-    "spread, no early exchange": ("", False),
-    "split": ('\n[placement]\nplants = { hostA = "*" }\ncontrollers = { hostB = "*" }\n', True),
+CONFIGS = {  # name -> (scenario file, extra scenario text, early exchange)
+    "spread": ("spread", "", True),
+    "spread-no-early": ("spread", "", False),
+    "split": ("split", '\n[placement]\nplants = { hostA = "*" }\ncontrollers = { hostB = "*" }\n', True),
 }
 
 
@@ -78,20 +78,24 @@ def main() -> None:
     if args.inner:
         inner(args)
         return
-    why = netns_unavailable() or tc_unavailable()
+    why = netns_unavailable()
     if why:
         sys.exit(f"bench_cluster: {why}")
+    rtts = [float(x) for x in args.rtt.split(",")]
+    no_delay = tc_unavailable()
+    if no_delay and any(r > 0 for r in rtts):
+        print(f"bench_cluster: no delays here ({no_delay}): measuring RTT 0 only", file=sys.stderr)
+        rtts = [r for r in rtts if r <= 0] or [0.0]
     from cosim.inprocess import run_inprocess
     from cosim.scenario import load_scenario
 
     configs = [c.strip() for c in args.configs.split(",") if c.strip()]
-    rtts = [float(x) for x in args.rtt.split(",")]
     with tempfile.TemporaryDirectory(prefix="cosim-bench-cluster-") as d:
         tmp = Path(d)
         base = (ROOT / "examples" / "paper_observer.toml").read_text()
         ref = tmp / "ref.mcap"
-        for name, (extra, _) in CONFIGS.items():
-            (tmp / f"{name.split(',')[0]}.toml").write_text(base + extra)
+        for file, extra, _ in CONFIGS.values():
+            (tmp / f"{file}.toml").write_text(base + extra)
         run_inprocess(load_scenario(ROOT / "examples" / "paper_observer.toml").with_overrides(t_end=args.t_end),
                       out=ref, progress=False)
         hosts = cluster = None
@@ -107,8 +111,8 @@ def main() -> None:
                     runs = []
                     for i in range(args.repeats):
                         cmd = hosts.exec_prefix("sched") + [
-                            sys.executable, __file__, "--inner", str(tmp / f"{c.split(',')[0]}.toml"), "--cluster",
-                            cluster.address, "--t-end", str(args.t_end), "--early", str(int(CONFIGS[c][1])),
+                            sys.executable, __file__, "--inner", str(tmp / f"{CONFIGS[c][0]}.toml"), "--cluster",
+                            cluster.address, "--t-end", str(args.t_end), "--early", str(int(CONFIGS[c][2])),
                             "--out", str(tmp / f"run{i}.mcap"), "--ref", str(ref)]
                         r = subprocess.run(cmd, capture_output=True, text=True, timeout=1200,
                                            env=dict(os.environ, PYTHONPATH=str(ROOT)))

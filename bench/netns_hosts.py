@@ -44,9 +44,21 @@ def netns_unavailable() -> str | None:
 
 
 def tc_unavailable() -> str | None:
+    """Why ``tc netem`` delays cannot be set here (None: they can): no ``tc``, or a kernel without sch_netem."""
     if shutil.which("tc") is None:
         return "tc (iproute2) is not installed"
-    return None
+    name = f"cosimtc{os.getpid()}"
+    if _sh("ip", "netns", "add", name, check=False).returncode != 0:
+        return "ip netns add failed"
+    try:
+        ex = ["ip", "netns", "exec", name]
+        _sh(*ex, "ip", "link", "add", "tca", "type", "veth", "peer", "name", "tcb")
+        r = _sh(*ex, "tc", "qdisc", "add", "dev", "tca", "root", "netem", "delay", "1ms", check=False)
+        if r.returncode != 0:
+            return f"tc qdisc add ... netem failed: {r.stderr.strip()} (a kernel without sch_netem)"
+        return None
+    finally:
+        _sh("ip", "netns", "del", name, check=False)
 
 
 def _free_port(host: str = "127.0.0.1") -> int:

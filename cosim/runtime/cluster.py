@@ -173,6 +173,11 @@ class ClusterLauncher:
 
     def spawn(self, name: str, args: list[str]) -> Child:
         """Start node ``name`` (``cosim node ARGS``) as a Dask task on its worker."""
+        if name not in self.where:  # a grouped worker process: where its agents' nodes go
+            agents = {flag: args[args.index(flag) + 1].split(",") if flag in args else []
+                      for flag in ("--plants", "--controllers")}
+            self.where[name] = self.worker_of(name, [a for a in agents["--plants"] if a],
+                                              [a for a in agents["--controllers"] if a])
         w = self.where[name]
         proc = RemoteProc(w)
         key = f"cosim-node-{self.run_id}-{name.replace(' ', '-')}"
