@@ -155,6 +155,13 @@ def run(
                                             f"value is optional, in any position (default {LIVE_DEFAULT}; "
                                             "docs/FOXGLOVE.md)"),
     live_rate: float = typer.Option(50.0, "--live-rate", help="live view: steps served per second"),
+    topology: Optional[str] = typer.Option(None, "--topology", help="mesh (nodes linked directly; the default "
+                                           "without authentication or TLS) | hub (every node a client of the "
+                                           "scheduler's session, which routes all messages)"),
+    cluster: Optional[str] = typer.Option(None, "--cluster", metavar="ADDRESS",
+                                          help="run the nodes on the workers of the running Dask scheduler at "
+                                               "ADDRESS, e.g. tcp://HOST:8786 (default: the scenario's [network] "
+                                               "cluster; docs/DISTRIBUTED.md)"),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.analysis.metrics import write_metrics
@@ -186,7 +193,7 @@ def run(
                     out=out, progress=progress, connect=connect, listen=listen, group_size=group_size, pacing=pacing,
                     rt_factor=rt_factor, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
                     stall_timeout=stall_timeout, startup_timeout=startup_timeout, live=view,
-                    log_finish=[write_metrics]))
+                    log_finish=[write_metrics], cluster=cluster, topology=topology))
     except StepSizeError as exc:
         fail(str(exc))
     except runstop.Terminated:
@@ -202,6 +209,12 @@ def run(
     finally:
         if view is not None:
             view.stop()
+    echo_result(result, as_json)
+
+
+def echo_result(result, as_json: bool = False) -> None:
+    """What ``cosim run`` (and ``cosim node scheduler``) print at the end: warnings, then the summary line and
+    each follower's distance to the leaders' hull (or the JSON summary)."""
     for w in result.warnings:
         typer.echo(f"cosim: warning: {w}", err=True)
     if as_json:

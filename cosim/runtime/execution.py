@@ -218,6 +218,7 @@ class DistributedOptions:
     on_tick: Callable[[int], None] | None = None
     secret_file: str | Path | None = None
     live: Any = None
+    cluster: str | None = None  # a Dask scheduler's address: the nodes run on its workers (cosim.runtime.cluster)
     log_finish: Any = ()
 
 
@@ -258,6 +259,10 @@ class _DistributedRun:
         self.lease_ms = max(1, int(round(self.tmo.lease * 1000)))
         net = s.spec.network
         self.user = opts.user if opts.user is not None else net.username
+        self.cluster = opts.cluster or net.cluster
+        if self.cluster and opts.external:
+            raise OptionsError("--cluster starts the nodes on the Dask workers; --external waits for nodes started "
+                               "by hand: use one of them")
         self.password = opts.password if opts.password is not None else net.password
         self.log = self.hub = self.sched = None
         self.stats = DistributedStats(processes=0 if opts.external else len(self.procs))
@@ -297,7 +302,14 @@ class _DistributedRun:
     def _network(self) -> None:
         """Hub and node Zenoh options, the topology, the authentication dictionary (in ``self.tmpdir``)."""
         o, net = self.opts, self.s.spec.network
-        self.listen_eps, self.connect_eps = _hub_endpoints(list(o.listen or net.listen))
+        listen = list(o.listen or net.listen)
+        if self.cluster:  # nodes on other hosts: listen where the workers reach this host (cosim.runtime.cluster)
+            from cosim.runtime.cluster import hub_endpoints_for, reachable
+
+            listen = hub_endpoints_for(self.cluster, listen)
+        self.listen_eps, self.connect_eps = _hub_endpoints(listen)
+        if self.cluster:
+            self.connect_eps = reachable(self.listen_eps, self.cluster)
         auth_dict = None
         user, password = self.user, self.password
         if user is not None or password is not None:
@@ -358,6 +370,8 @@ class _DistributedRun:
                      # issue 9: what protected the run (never the secrets themselves)
                      "integrity": "blake2b-mac16 per-sender keys" if I.enabled() else "off",
                      "zenoh_auth": "usrpwd" if self.user else "none", "tls": "on" if self.tls_on else "off"})
+        if self.cluster:
+            meta["cluster"] = self.cluster
         try:
             return RunLogWriter(o.out, run_meta=meta, scenario_text=redacted_source(s), design=self.design.to_dict(),
                                 flush_every_s=1.0, tap=o.live, on_finish=o.log_finish)
@@ -378,10 +392,13 @@ class _DistributedRun:
             # do not let a previous run's messages in)
             self.session = I.new_session()
             self.config_payload = self._config_payload()
+            self.launcher = self._cluster_launcher() if self.cluster else None  # before the log: reach Dask first
             self.log = self._open_log()
         except BaseException:
             self.tmpdir.cleanup()  # issue 9: temporary folders go on every exit path
             _forget_secret(self.secret_path, self.made_secret)
+            if getattr(self, "launcher", None) is not None:
+                self.launcher.shutdown()
             raise
         self.recorder = Recorder(self.log, self.s.agent_names, self.steps, self.h_ns, self.every)
         # node stderr goes to files (in the run's temporary directory unless node_log_dir is given), so
@@ -389,10 +406,24 @@ class _DistributedRun:
         env = {I.SECRET_ENV: I.encode_secret(self.secret)}
         if self.password:
             env[PASSWORD_ENV] = self.password
-        self.launcher = Launcher(Path(o.node_log_dir) if o.node_log_dir else Path(self.tmpdir.name) / "nodes", env=env,
-                                 label=self.run_id)
+        if self.launcher is None:
+            self.launcher = Launcher(self._node_log_dir(), env=env, label=self.run_id)
         if not o.external:
             self.launcher.start()  # the fork server imports the node code while the hub opens
+
+    def _node_log_dir(self) -> Path:
+        return Path(self.opts.node_log_dir) if self.opts.node_log_dir else Path(self.tmpdir.name) / "nodes"
+
+    def _cluster_launcher(self):
+        """The nodes run on the workers of a Dask cluster (cosim.runtime.cluster); their stderr comes back to
+        the node log folder; the secret (and password) go in each node task's arguments."""
+        from cosim.runtime.cluster import ClusterLauncher
+
+        env = {I.SECRET_ENV: I.encode_secret(self.secret)}
+        if self.password:
+            env[PASSWORD_ENV] = self.password
+        return ClusterLauncher(self.cluster, self._node_log_dir(), env, self.run_id, self.s.agent_names,
+                               self.s.spec.placement)
 
     # ---- the run
 
@@ -413,6 +444,11 @@ class _DistributedRun:
                 self.sched.stop("terminated")
         except BaseException as exc:  # noqa: BLE001 - always shut down and finish the log
             self.failure = runstop.as_write_error(exc, self.opts.out)
+            if self.cluster and isinstance(self.failure, RunFailure) and self.failure.node:  # "... on worker hostB"
+                where = self.launcher.placed(self.failure.node)
+                msg = str(self.failure)
+                if where and msg.startswith(self.failure.node + " "):
+                    self.failure.args = (f"{self.failure.node} {where}{msg[len(self.failure.node):]}",)
             if self.sched is not None:
                 self.sched.stop(f"failed: {self.failure}")
         finally:
@@ -471,7 +507,7 @@ class _DistributedRun:
         t_start = time.perf_counter()
         if not o.external:
             self._launch()
-        sched.wait_ready(tmo.startup, o.progress)
+        sched.wait_ready(tmo.startup, o.progress, waiting=o.external)
         self.stats.startup_s = time.perf_counter() - t_start
         self.recorder.register()
         if o.on_started is not None:
@@ -494,7 +530,8 @@ class _DistributedRun:
             why = f": {tail[-1]}" if tail else ""
             role, _, agent = c.name.partition(" ")
             node = (role, agent) if role in ("plant", "controller") else None
-            return f"{c.name} died {{at}}({L.exit_detail(c.proc.returncode)}){why}", node
+            detail = getattr(c.proc, "detail", None) or L.exit_detail(c.proc.returncode)  # a cluster node: how it ended
+            return f"{c.name} died {{at}}({detail}){why}", node
         return None
 
     def _launch(self) -> None:
@@ -505,7 +542,9 @@ class _DistributedRun:
             from cosim.stepping import union_graph
 
             partners = mesh_partners(procs, union_graph(self.s, self.graph))  # switching graphs' edges too
-            if self.opts.mesh_link == "unixsock":  # Zenoh Unix-socket links (one host): no TCP/IP stack
+            if self.cluster:  # a free port on each node's worker (cosim.runtime.cluster)
+                own = self.launcher.mesh_endpoints(procs)
+            elif self.opts.mesh_link == "unixsock":  # Zenoh Unix-socket links (one host): no TCP/IP stack
                 own = {name: f"unixsock-stream/{self.tmpdir.name}/n{i}.sock" for i, (name, _, _) in enumerate(procs)}
             else:
                 own = {name: f"tcp/127.0.0.1:{port}" for (name, _, _), port in zip(procs, free_tcp_ports(len(procs)))}
@@ -539,6 +578,10 @@ class _DistributedRun:
                 self.warnings.append(msg)
                 if self.log is not None:
                     self.log.event(self.steps * self.h_ns, "warning", msg)
+            if self.cluster and self.log is not None:  # nodes on other hosts: their stderr into the run's log
+                for node, where, text in self.launcher.stderr_texts():
+                    self.log.event(max(self.recorder.written, 0) * self.h_ns, "info", f"stderr of {node} {where}:\n"
+                                   f"{text}", node=node)
             if self.sched is not None:
                 try:
                     self.recorder.drain(self.sched.min_acked)
