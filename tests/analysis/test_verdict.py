@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,9 @@ def test_observer_example_verdict_and_entry_time_do_not_depend_on_the_horizon(ob
     # the old "last time within tol" moved with the horizon: the reason for the rule
     old = {t: a.containment["all_entered_tol_at_s"] for t, a in got.items()}
     assert len(set(old.values())) > 1, old
+    docs = (EXAMPLES.parent / "docs" / "STUDIES.md").read_text(encoding="utf-8")
+    m = re.search(r"\(([0-9.]+) s at t_end = 45, ([0-9.]+) s at 50, never at 60\)", docs)
+    assert m and (f"{old[45.0]:.2f}", f"{old[50.0]:.2f}", old[60.0]) == (m.group(1), m.group(2), None), old
     # with a tolerance above the band the same runs are contained, again at one entry time
     wide = {t: analyze(p, tol=0.1) for t, p in observer_logs.items()}
     assert all(a.contained for a in wide.values())
