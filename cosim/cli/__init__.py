@@ -115,6 +115,7 @@ def run(
                                        help="serve the run to Foxglove over WebSocket while it runs "
                                             "(default 127.0.0.1:8765; docs/FOXGLOVE.md)"),
     live_rate: float = typer.Option(50.0, "--live-rate", help="live view: steps served per second"),
+    zenoh_auth: Optional[str] = typer.Option(None, "--zenoh-auth", help=_node_help("ZENOH_AUTH")),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.analysis.metrics import write_metrics
@@ -146,7 +147,7 @@ def run(
                     out=out, progress=progress, connect=connect, listen=listen, group_size=group_size, pacing=pacing,
                     rt_factor=rt_factor, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
                     stall_timeout=stall_timeout, startup_timeout=startup_timeout, live=view,
-                    log_finish=[write_metrics]))
+                    log_finish=[write_metrics], zenoh_auth=zenoh_auth))
     except StepSizeError as exc:
         fail(str(exc))
     except runstop.Terminated:

@@ -34,6 +34,10 @@ HELP_STEP = ("[s] how long one step may compute while its process keeps respondi
              "(default: the scenario's network.step_timeout, else 2)")
 HELP_STALL = ("[s] how long with no node progressing and none computing before the run is called stalled "
               "(default: the scenario's network.stall_timeout, else 30)")
+HELP_ZENOH_AUTH = ("Zenoh access control: secret (user/password derived from the run secret: a process without it "
+                   "cannot open a session to the run; default of launched runs), password (the scenario's "
+                   "network.username/password) or none (default with --external; tags still guard every message; "
+                   "docs/DISTRIBUTED.md)")
 
 # the help texts of the options every node command shares; their flags, types and defaults are
 # cosim.runtime.node_main.SHARED_FLAGS (which a launched node's fast parser reads too)
@@ -56,6 +60,8 @@ SHARED_HELP: dict[str, str] = {
     # issue 9: the run secret (message integrity, docs/DISTRIBUTED.md); never on the command line itself
     "secret_file": "file holding the run secret (64 hex digits, mode 0600) that the scheduler wrote",
     "secret_env": "environment variable holding the run secret (default: COSIM_RUN_SECRET, which the launcher sets)",
+    "auth_from_secret": "Zenoh user/password authentication derived from the run secret (a run started with "
+                        "--zenoh-auth secret; launched runs always use it)",
 }
 
 
@@ -149,6 +155,7 @@ def scheduler(
     secret_file: Optional[Path] = typer.Option(None, "--secret-file", help="the run secret for hand-started nodes: "
                                                "read if the file exists, else written there (mode 0600; default "
                                                "RUN_ID.secret here, removed at the end)"),
+    zenoh_auth: Optional[str] = typer.Option(None, "--zenoh-auth", help=HELP_ZENOH_AUTH),
 ) -> None:
     """The master scheduler (+ recorder) of one run; prints the run id and how to start nodes."""
     import time as _time
@@ -182,8 +189,9 @@ def scheduler(
             typer.echo(f"run id: {rid}", err=True)
             typer.echo(f"listening on: {' '.join(eps)}", err=True)
             typer.echo(f"run secret in: {secret_file} (copy it, mode 0600, to every node's host)", err=True)
+            auth = " --auth-from-secret" if zenoh_auth == "secret" else ""
             typer.echo(f"start nodes with: cosim node plant|controller --agent NAME --run-id {rid} --connect ENDPOINT "
-                       f"--secret-file {secret_file}", err=True)
+                       f"--secret-file {secret_file}{auth}", err=True)
 
     from cosim.runstop import Terminated, handle_sigterm
 
@@ -193,7 +201,7 @@ def scheduler(
             out=out, listen=listen, connect=connect, external=external, run_id=rid, group_size=group_size,
             pacing=pacing, rt_factor=rt_factor, user=user, password=password, startup_timeout=startup_timeout,
             progress=progress, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
-            stall_timeout=stall_timeout, on_listening=on_listening, secret_file=secret_file))
+            stall_timeout=stall_timeout, on_listening=on_listening, secret_file=secret_file, zenoh_auth=zenoh_auth))
     except (CosimError, OSError) as exc:
         typer.echo(f"cosim: error: {exc} (the log written so far is in {out})", err=True)
         raise typer.Exit(1)

@@ -33,7 +33,9 @@ from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.scheduler import RunFailure, RunTerminated, Scheduler, make_pacing
 from cosim.stepping import DivergenceError
-from cosim.runtime.transport import NetworkOptions, Transport, free_tcp_port, free_tcp_ports, wait_accepting
+from cosim.runtime.node_main import AUTH_DICTIONARY_ENV
+from cosim.runtime.transport import (NetworkOptions, Transport, free_tcp_port, free_tcp_ports, wait_accepting,
+                                     write_auth_dictionary)
 
 if TYPE_CHECKING:
     from cosim.result import RunResult
@@ -181,7 +183,10 @@ class DistributedOptions:
       ``secret_file`` holds the run secret for them (issue 9).
     * ``pacing`` (``asap`` | ``realtime``), ``rt_factor``; ``window``, ``ack_every`` (flow control),
       ``early_exchange`` (default: the observer laws), ``publish_state`` (plants publish ``analysis/i/x``).
-    * ``user``, ``password``: Zenoh user/password authentication.
+    * ``user``, ``password``: Zenoh user/password authentication. ``zenoh_auth``: ``"secret"`` (Zenoh
+      user/password derived from the run secret: a process without it cannot open a session to the hub or
+      any node; the default of launched runs), ``"password"`` (``user``/``password``; the default when
+      they are given) or ``"none"`` (the default with ``external``; tags still guard every message).
     * Failure-detector knobs [s] (``docs/PROTOCOL.md``): ``heartbeat_timeout``, ``lease`` (Zenoh link lease),
       ``step_timeout``, ``stall_timeout``, ``startup_timeout``.
     * Callbacks: ``on_listening(endpoints)`` once the hub accepts connections, ``on_started(info)`` once every
@@ -217,6 +222,7 @@ class DistributedOptions:
     on_started: Callable[[dict[str, Any]], None] | None = None
     on_tick: Callable[[int], None] | None = None
     secret_file: str | Path | None = None
+    zenoh_auth: str | None = None
     live: Any = None
     log_finish: Any = ()
 
@@ -300,20 +306,24 @@ class _DistributedRun:
         self.listen_eps, self.connect_eps = _hub_endpoints(list(o.listen or net.listen))
         auth_dict = None
         user, password = self.user, self.password
+        self.zenoh_auth = _zenoh_auth(o, user, password)
+        if self.zenoh_auth == "secret":  # issue 21: no session without the run secret
+            user, password = I.zenoh_credentials(self.secret)
         if user is not None or password is not None:
             if not (user and password):
                 raise OptionsError("Zenoh user/password authentication needs both a user name and a password")
-            auth_dict = os.path.join(self.tmpdir.name, "users.txt")
-            with open(os.open(auth_dict, os.O_WRONLY | os.O_CREAT, 0o600), "w") as f:
-                f.write(f"{user}:{password}\n")
+            auth_dict = write_auth_dictionary(os.path.join(self.tmpdir.name, "users.txt"), user, password)
+        derived = self.zenoh_auth == "secret"
         tls = dict(tls_root_ca=net.tls_root_ca, tls_certificate=net.tls_cert, tls_private_key=net.tls_key)
         self.hub_opts = NetworkOptions(mode="peer", listen=tuple(self.listen_eps), connect=tuple(o.connect or net.connect),
                                        user=user, password=password, auth_dictionary=auth_dict, lease_ms=self.lease_ms,
                                        **tls)
         self.node_opts = NetworkOptions(mode="client", connect=tuple(self.connect_eps), user=user, password=password,
-                                        tls_root_ca=net.tls_root_ca, lease_ms=self.lease_ms)
+                                        tls_root_ca=net.tls_root_ca, lease_ms=self.lease_ms, auth_from_secret=derived)
+        self.auth_dict = auth_dict
         self.tls_on = any(e.startswith("tls/") for e in self.listen_eps)
-        secured = bool(user or password or net.tls_root_ca or net.tls_cert or self.tls_on)
+        # derived credentials reach every node process (it has the secret): the mesh works with them
+        secured = bool((user or password) and not derived or net.tls_root_ca or net.tls_cert or self.tls_on)
         topology = o.topology or ("hub" if (o.external or secured) else "mesh")
         if topology not in ("hub", "mesh"):
             raise OptionsError(f"topology {topology!r}: use 'hub' or 'mesh'")
@@ -356,7 +366,7 @@ class _DistributedRun:
                      "topology": self.topology,
                      # issue 9: what protected the run (never the secrets themselves)
                      "integrity": "blake2b-mac16 per-sender keys" if I.enabled() else "off",
-                     "zenoh_auth": "usrpwd" if self.user else "none", "tls": "on" if self.tls_on else "off"})
+                     "zenoh_auth": {"secret": "usrpwd from the run secret", "password": "usrpwd"}.get(self.zenoh_auth, "none"), "tls": "on" if self.tls_on else "off"})
         try:
             return RunLogWriter(o.out, run_meta=meta, scenario_text=redacted_source(s), design=self.design.to_dict(),
                                 flush_every_s=1.0, tap=o.live, on_finish=o.log_finish)
@@ -370,12 +380,12 @@ class _DistributedRun:
         self.tmpdir = tempfile.TemporaryDirectory(prefix="cosim-run-")
         self.secret_path, self.made_secret = None, False
         try:
-            self._network()
             # issue 9: the run secret (fresh per run; a file for hand-started nodes) and no password in CONFIG
             self.secret, self.secret_path, self.made_secret = _run_secret(o.external, o.secret_file, self.run_id)
             # protocol 2: a fresh nonce at every start, bound into every tag (a reused id and secret
             # do not let a previous run's messages in)
             self.session = I.new_session()
+            self._network()  # after the secret: Zenoh's user/password may be derived from it
             self.config_payload = self._config_payload()
             self.log = self._open_log()
         except BaseException:
@@ -386,8 +396,10 @@ class _DistributedRun:
         # node stderr goes to files (in the run's temporary directory unless node_log_dir is given), so
         # that a node that fails at start-up is reported with its own last words
         env = {I.SECRET_ENV: I.encode_secret(self.secret)}
-        if self.password:
+        if self.password and self.zenoh_auth != "secret":
             env[PASSWORD_ENV] = self.password
+        if self.zenoh_auth == "secret" and self.auth_dict:
+            env[AUTH_DICTIONARY_ENV] = self.auth_dict  # mesh peers accept only the run's credentials
         self.launcher = Launcher(Path(o.node_log_dir) if o.node_log_dir else Path(self.tmpdir.name) / "nodes", env=env,
                                  label=self.run_id)
         if not o.external:
@@ -512,7 +524,8 @@ class _DistributedRun:
             for name, _, _ in procs:  # each pair linked once: the later process connects
                 earlier = sorted((p for p in partners[name] if order[p] < order[name]), key=order.get)
                 per_proc[name] = NetworkOptions(mode="peer", listen=(own[name],), lease_ms=lease_ms,
-                                                connect=tuple(self.connect_eps) + tuple(own[p] for p in earlier))
+                                                connect=tuple(self.connect_eps) + tuple(own[p] for p in earlier),
+                                                auth_from_secret=self.node_opts.auth_from_secret)
         # many processes per CPU: lower the nodes' priority a little so that the scheduler (one
         # process among hundreds) still gets the CPU it needs to grant windows and record
         load = len(procs) / max(1, os.cpu_count() or 1)
@@ -618,28 +631,77 @@ def _terminated_message(failure: RunTerminated, k_done: int) -> str:
     return (f"run ended at step {failure.step} (t = {failure.t:.9g} s), recorded to step {k_done}: {failure}")
 
 
+def _zenoh_auth(o: DistributedOptions, user: str | None, password: str | None) -> str:
+    """The run's Zenoh access control (docs/DISTRIBUTED.md, Access control): ``secret``, ``password``, ``none``."""
+    mode = o.zenoh_auth or ("password" if (user or password) else ("none" if o.external else "secret"))
+    if mode not in ("secret", "password", "none"):
+        raise OptionsError(f"zenoh_auth {mode!r}: use 'secret', 'password' or 'none'")
+    if mode == "password" and not (user and password):
+        raise OptionsError("zenoh_auth 'password' needs a user name and a password (network.username/password)")
+    if mode == "secret" and (user or password):
+        raise OptionsError("zenoh_auth 'secret' derives the user and password from the run secret; give no "
+                           "user name or password with it")
+    return mode
+
+
 def _run_secret(external: bool, secret_file: str | Path | None, run_id: str) -> tuple[bytes, Path | None, bool]:
     """The run secret (issue 9): ``(secret, file, whether this run wrote the file)``. Launched runs
     hand a fresh secret to their nodes in the environment. With hand-started nodes it is in a file
     (mode 0600): ``secret_file`` if it exists (made by the user), else written there (default
     ``<run id>.secret`` in the current directory) for the user to give to each node."""
-    if secret_file is not None and Path(secret_file).exists():
-        return I.read_secret_file(secret_file), Path(secret_file), False
+    path = Path(secret_file) if secret_file is not None else Path(f"{run_id}.secret")
+    if path.exists() and (secret_file is not None or external):
+        _refuse_left_secret(path)  # issue 21: a file a killed scheduler left is not silently reused
+        return I.read_secret_file(path), path, False
     secret = I.new_secret()
     if not external and secret_file is None:
         return secret, None, False
-    path = Path(secret_file) if secret_file is not None else Path(f"{run_id}.secret")
     I.write_secret_file(path, secret)
+    _owner_file(path).write_text(f"{os.getpid()} {_start_ticks(os.getpid())}\n")
     return secret, path, True
+
+
+def _owner_file(path: Path) -> Path:
+    """``FILE.owner``: the scheduler that wrote the secret file FILE (pid and start time), removed with it."""
+    return path.with_name(path.name + ".owner")
+
+
+def _start_ticks(pid: int) -> str:
+    """The start time of process ``pid`` (``/proc/PID/stat`` field 22; empty if unknown): a pid is reused."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return ""
+
+
+def _refuse_left_secret(path: Path) -> None:
+    """An existing secret file written by a cosim scheduler (its ``.owner`` file says which) is reused only
+    while nobody wrote it for another run: one left by a scheduler that is gone (killed before it could
+    remove it) or still running is refused, naming the file and the fix."""
+    owner = _owner_file(path)
+    try:
+        pid_text, _, ticks = owner.read_text().strip().partition(" ")
+        pid = int(pid_text)
+    except (OSError, ValueError):
+        return  # made by the user (no owner file): theirs to reuse
+    alive = _start_ticks(pid) == ticks and ticks != ""
+    if alive:
+        raise OptionsError(f"{path}: the run secret of a running cosim scheduler (pid {pid}); give this run "
+                           "another --run-id or --secret-file")
+    raise OptionsError(f"{path}: a run secret left by a cosim scheduler (pid {pid}) that ended without removing "
+                       f"it (killed?); it is not reused. Delete {path} and {owner} to start with a fresh secret "
+                       "(or make your own file for a secret you reuse on purpose)")
 
 
 def _forget_secret(path: Path | None, made: bool) -> None:
     """Remove the secret file this run wrote (the secret is worthless after the run)."""
     if path is not None and made:
-        try:
-            path.unlink()
-        except FileNotFoundError:
-            pass
+        for p in (path, _owner_file(path)):
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
 
 
 def _log_rejections(log, hub, sched, h_ns: int, recorder: Recorder, warnings: list[str]) -> None:

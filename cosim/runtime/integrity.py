@@ -152,6 +152,18 @@ def node_key(secret: bytes, sender: str, session: bytes) -> bytes:
     return hashlib.blake2b(sender.encode(), key=secret, digest_size=32, person=PERSON, salt=session).digest()
 
 
+#: the Zenoh user name of runs whose user/password authentication is derived from the run secret
+ZENOH_USER = "cosim"
+
+
+def zenoh_credentials(secret: bytes) -> tuple[str, str]:
+    """Zenoh ``(user, password)`` derived from the run secret (``docs/DISTRIBUTED.md``, Access control):
+    password = hex(BLAKE2b(data = "zenoh usrpwd", key = S, digest_size = 16, person = "cosim-zenoh-pw2")).
+    A process without the secret cannot open a session to the run's hub or peers."""
+    pw = hashlib.blake2b(b"zenoh usrpwd", key=secret, digest_size=16, person=b"cosim-zenoh-pw2").hexdigest()
+    return ZENOH_USER, pw
+
+
 def config_tag(secret: bytes, key: str, challenge: bytes, message: bytes) -> bytes:
     """The tag of the CONFIG reply to a request with payload ``challenge`` on ``key`` (``cosim/R/config``)."""
     k = node_key(secret, SCHEDULER, ZERO_SALT)
@@ -380,4 +392,4 @@ def redact_toml(text: str, keys: tuple[str, ...] = ("password",)) -> str:
 __all__ = ["CHALLENGE_BYTES", "Integrity", "IntegrityError", "NONCE_BYTES", "REDACTED", "Rejection", "Rejections",
            "SECRET_ENV", "TAG_BYTES", "config_tag", "decode_secret", "decode_session", "encode_secret", "new_challenge", "new_secret",
            "new_session", "node_key", "read_secret_file", "redact_toml", "secret_from_env", "sender_of",
-           "version_reason", "write_secret_file"]
+           "version_reason", "write_secret_file", "zenoh_credentials"]

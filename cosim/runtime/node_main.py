@@ -21,6 +21,8 @@ from typing import Any, List, Optional, Union, get_args, get_origin
 from cosim.errors import CosimError
 
 DEFAULT_NODE_STARTUP_S = 600.0
+#: the launcher's Zenoh user/password dictionary (runs whose authentication is derived from the secret)
+AUTH_DICTIONARY_ENV = "COSIM_ZENOH_DICTIONARY"
 NODE_ROLES = ("plant", "controller", "worker")
 
 
@@ -45,6 +47,7 @@ class NodeArgs:
     secret_env: str | None
     config_timeout: float | None
     startup_timeout: float | None
+    auth_from_secret: bool = False
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,7 @@ SHARED_FLAGS: tuple[Flag, ...] = (
     Flag("secret_env", "--secret-env", Optional[str]),
     Flag("config_timeout", "--config-timeout", Optional[float], hidden=True),  # old name of --startup-timeout
     Flag("startup_timeout", "--startup-timeout", Optional[float]),
+    Flag("auth_from_secret", "--auth-from-secret", bool, False),
 )
 
 #: each role's own options
@@ -162,10 +166,27 @@ def _secret(secret_file: str | None, secret_env: str | None) -> bytes | None:
     return secret
 
 
-def network_options(a: NodeArgs):
-    """The Zenoh options of a node (:class:`~cosim.runtime.transport.NetworkOptions`)."""
-    from cosim.runtime.transport import network_options_from
+def network_options(a: NodeArgs, secret: bytes | None = None, auth_dir: str | None = None):
+    """The Zenoh options of a node (:class:`~cosim.runtime.transport.NetworkOptions`). With
+    ``--auth-from-secret`` the Zenoh user/password are derived from the run secret; a node that listens
+    (a mesh peer) also accepts only them (a dictionary file in ``auth_dir``)."""
+    from dataclasses import replace
 
+    from cosim.runtime.transport import network_options_from, write_auth_dictionary
+
+    if a.auth_from_secret:
+        from cosim.runtime.integrity import zenoh_credentials
+
+        if secret is None:
+            raise NodeUsageError("--auth-from-secret needs the run secret (--secret-file or --secret-env)")
+        user, password = zenoh_credentials(secret)
+        opts = network_options(replace(a, auth_from_secret=False, user=None, password_env=None))
+        dic = None
+        if auth_dir and a.listen:
+            dic = os.path.join(auth_dir, "users.txt")
+            if not os.path.isfile(dic):
+                write_auth_dictionary(dic, user, password)
+        return replace(opts, user=user, password=password, auth_dictionary=dic)
     password = None
     if a.password_env:
         password = os.environ.get(a.password_env)
@@ -188,12 +209,30 @@ def hosted(role: str, own: dict[str, Any]) -> tuple[str, list[str], list[str]]:
 
 def run_node(name: str, a: NodeArgs, plants: list[str], controllers: list[str]) -> int:
     """Run one node process to its end; its exit status (2: the command cannot start as given)."""
+    import tempfile
+
+    # a listening node (mesh peer) needs a user/password dictionary file: the launcher's (in the run's
+    # temporary folder, which the scheduler removes), else a private one of this process
+    shared = os.environ.get(AUTH_DICTIONARY_ENV)
+    auth_dir = None
+    if a.auth_from_secret and a.listen and not (shared and os.path.isfile(shared)):
+        auth_dir = tempfile.TemporaryDirectory(prefix="cosim-node-auth-")
+    try:
+        where = auth_dir.name if auth_dir else (os.path.dirname(shared) if shared else None)
+        return _run_node(name, a, plants, controllers, where)
+    finally:
+        if auth_dir is not None:
+            auth_dir.cleanup()
+
+
+def _run_node(name: str, a: NodeArgs, plants: list[str], controllers: list[str], auth_dir: str | None) -> int:
     from cosim.runtime.host import run_host
     from cosim.runtime.launch import die_with_parent
     from cosim.runtime.transport import TransportError
 
     try:
-        opts, secret = network_options(a), _secret(a.secret_file, a.secret_env)
+        secret = _secret(a.secret_file, a.secret_env)
+        opts = network_options(a, secret, auth_dir)
     except NodeUsageError as exc:
         sys.stderr.write(f"cosim node: error: {exc}\n")
         return 2

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import threading
 import time
 from collections import deque
@@ -37,6 +38,7 @@ from cosim.errors import CosimError, OptionsError
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
+from cosim.runtime.diagnosis import UNCHALLENGED, RejectionWatch
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.transport import Transport
 
@@ -176,14 +178,45 @@ class Scheduler:
         self._delays: deque = deque()  # (time, delay) of the main loop's late wake-ups
         self._config = config_payload
         self._grant_pub = transport.publisher(keys.grant)
-        transport.queryable(keys.config, lambda _k: self._config)
+        transport.queryable(keys.config, lambda _k: self._config, on_unchallenged=self._on_unchallenged)
         transport.watch_liveliness(keys.alive_all, self._on_alive)
         # issue 9: input from the network never raises into Zenoh (no traceback); nodes' REJECT reports
         self.node_rejections: dict[tuple[str, str, str], dict[str, Any]] = {}
+        self.diag = RejectionWatch(transport.integrity, self.node_rejections)  # issue 21
         transport.subscribe(keys.node_all, S.guard(self._on_node, self._bad_input))
 
     # ---------------------------------------------------------------- zenoh callbacks
-    def _count_reject(self, key: str, sender: str, reason: str) -> None:
+    def _on_unchallenged(self, key: str) -> None:
+        """A CONFIG request without the challenge of protocol 2 (a protocol-1 node), counted (issue 21)."""
+        self.diag.last_unchallenged = time.monotonic()
+        self._count_reject(key, None, UNCHALLENGED)
+
+    def _senders(self) -> dict[str, str]:
+        """Claimed sender -> node name, for the run's nodes and their processes (``process plant-3``)."""
+        out = {}
+        for n in self.nodes:
+            name = P.node_name(*n)
+            out[name] = name
+            out["process " + self.process_of.get(n, name.replace(" ", "-"))] = name
+        return out
+
+    def _tell_rejections(self) -> None:
+        """One warning, on the run's first rejected message (issue 21): stderr and the log."""
+        w = self.diag.first_warning()
+        if w is not None:
+            sys.stderr.write(f"cosim: warning: {w}\n")
+            if self.on_event is not None:
+                self.on_event("warning", w, None)
+
+    def _rejection_cause(self) -> tuple[tuple[str, str], str] | None:
+        """``(node, text)`` when messages claiming to be from one of the run's nodes are being rejected."""
+        found = self.diag.cause(self._senders())
+        if found is None:
+            return None
+        role, _, agent = found[0].partition(" ")
+        return (role, agent), found[1]
+
+    def _count_reject(self, key: str, sender: str | None, reason: str) -> None:
         """A message that passed the tag check but is dropped all the same (a replayed heartbeat)."""
         integ = self.t.integrity
         if integ is not None:
@@ -347,6 +380,12 @@ class Scheduler:
             shown.update(len(self.nodes) - len(missing))
             if not missing:
                 return
+            self._tell_rejections()
+            verdict = self.diag.startup_verdict([P.node_name(*n) for n in missing],
+                                                {P.node_name(*n) for n in self.alive}, self._senders(),
+                                                time.monotonic())
+            if verdict is not None:  # issue 21: a node that can never become ready, named
+                raise RunFailure(f"start-up failed: {verdict}", P.node_name(*missing[0]), 0)
             if self.child_check is not None:
                 exited = self.child_check()
                 if exited:
@@ -357,8 +396,10 @@ class Scheduler:
                 raise self.failure
             if time.monotonic() > deadline:
                 names = ", ".join(P.node_name(*n) for n in missing[:8]) + (" ..." if len(missing) > 8 else "")
+                cause = self._rejection_cause()
+                why = f"; {cause[1]}" if cause else ""
                 raise RunFailure(f"start-up: {len(missing)} node(s) not alive and ready after {timeout_s:g} s: "
-                                 f"{names} (on a busy machine raise {L.knob_hint('startup', timeout_s)})")
+                                 f"{names}{why} (on a busy machine raise {L.knob_hint('startup', timeout_s)})")
             self._wake.wait(0.05)
             self._wake.clear()
 
@@ -406,6 +447,7 @@ class Scheduler:
                     self.recorder.drain(m)
                 if fail is not None:
                     raise fail
+                self._tell_rejections()
                 if m >= self.steps:
                     bar.update(m)
                     status = "completed"
@@ -545,6 +587,11 @@ class Scheduler:
         if now - last_any > self.stall_timeout:
             computing = [p for p, b in busy.items() if b > 0 and silence.get(p, 1e9) < self.heartbeat_timeout]
             if not computing:
+                cause = self._rejection_cause()  # issue 21: the node whose messages are dropped, not the slowest
+                if cause is not None:
+                    self._fail(f"run stalled at step {m + 1}: {cause[1]}; no node made progress for "
+                               f"{now - last_any:.1f} s", cause[0], m + 1)
+                    return
                 slow = min(self.acked, key=lambda n: self.acked[n])
                 responding = sum(1 for v in silence.values() if v < self.heartbeat_timeout)
                 self._fail(f"run stalled at step {m + 1}: no node made progress for {now - last_any:.1f} s "

@@ -79,6 +79,9 @@ class NetworkOptions:
     tls_verify_name: bool = False
     lease_ms: int = DEFAULT_LEASE_MS
     connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS
+    # Zenoh user/password derived from the run secret (integrity.zenoh_credentials): a node is told
+    # ``--auth-from-secret`` and derives them itself (no password on a command line or in the environment)
+    auth_from_secret: bool = False
     # batching: fewer syscalls and wake-ups per message than the low-latency transport (DISTRIBUTED.md)
     lowlatency: bool = os.environ.get("COSIM_ZENOH_LOWLATENCY", "0") == "1"
     extra: dict[str, Any] = field(default_factory=dict)  # raw "a/b/c": value config insertions
@@ -90,9 +93,11 @@ class NetworkOptions:
             args += ["--connect", ep]
         for ep in self.listen:
             args += ["--listen", ep]
-        if self.user is not None:
+        if self.auth_from_secret:
+            args += ["--auth-from-secret"]
+        elif self.user is not None:
             args += ["--user", self.user]
-        if self.password is not None:
+        if self.password is not None and not self.auth_from_secret:
             args += ["--password-env", "COSIM_ZENOH_PASSWORD"]
         for flag, val in (("--tls-root-ca", self.tls_root_ca), ("--tls-certificate", self.tls_certificate),
                           ("--tls-private-key", self.tls_private_key)):
@@ -547,6 +552,13 @@ class Publisher:
             return bool(self._pub.matching_status.matching)
         except Exception as exc:  # noqa: BLE001
             raise TransportError(self._t.node, "Publisher.matching_status", self.key, exc) from exc
+
+
+def write_auth_dictionary(path: str, user: str, password: str) -> str:
+    """A Zenoh user/password dictionary (``user:password``, mode 0600) at ``path``; returns ``path``."""
+    with open(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
+        f.write(f"{user}:{password}\n")
+    return path
 
 
 def network_options_from(

@@ -54,7 +54,9 @@ def test_distributed_log_and_config_have_no_secret(tmp_path):
         z = Transport("reader", NetworkOptions(mode="client", connect=tuple(info["connect"]), user="alice",
                                                password=PASSWORD))
         try:
-            seen["config"] = z.get(info["keys"].config, timeout_s=10.0)
+            # protocol 2: the request carries a 16-byte challenge (docs/PROTOCOL.md, section 3a)
+            oks = [r.ok for r in z.session.get(info["keys"].config, payload=bytes(16), timeout=10.0) if r.ok]
+            seen["config"] = oks[0].payload.to_bytes() if oks else None
         finally:
             z.close()
         seen["run_id"] = info["run_id"]
