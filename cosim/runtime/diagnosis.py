@@ -5,9 +5,9 @@ Messages are dropped where they arrive (:mod:`cosim.runtime.integrity`): at the 
 transport counts them) and at the nodes (they report counts with REJECT). Dropping alone never ends a
 run: a stranger without the run secret could otherwise end any run by sending junk. What ends a run
 is what would end it anyway (a start-up that cannot complete, a stall); the rejections then name the
-cause instead of "the slowest node". One exception, at start-up: a node whose every message is
-rejected (or that asks for CONFIG in protocol 1) while every other node is ready is named after
-:data:`STARTUP_GRACE_S` -- it can never become ready (``docs/DISTRIBUTED.md``, Access control).
+cause instead of "the slowest node". One exception, at start-up: a node whose messages are rejected while it is not
+ready (or, with no token, while CONFIG requests of protocol 1 arrive), with no other node becoming
+ready for :data:`STARTUP_GRACE_S`, is named -- it can never become ready (``docs/DISTRIBUTED.md``, Access control).
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ class RejectionWatch:
         self.warned = False
         self.first_seen: dict[str, float] = {}  # claimed sender -> when its first rejection was seen
         self.last_unchallenged = 0.0
+        self._missing: tuple[frozenset, float] = (frozenset(), 0.0)  # the missing nodes, and since when
 
     def rows(self) -> list[dict[str, Any]]:
         out: list[dict[str, Any]] = []
@@ -54,6 +55,9 @@ class RejectionWatch:
             return None
         self.warned = True
         r = min(rows, key=lambda r: (r["at"] != "scheduler", r["key"]))
+        if r["reason"] == UNCHALLENGED:
+            return (f"{r['at']} got a CONFIG request on {r['key']} without the challenge of protocol 2: a node that "
+                    f"speaks protocol 1, this run protocol {PROTOCOL_VERSION} (it was answered with an error)")
         who = r.get("sender") or "no cosim node (a key nobody publishes on)"
         return (f"{r['at']} dropped a message on {r['key']} claiming to be from {who}: {r['reason']} (counts: the "
                 "log's 'rejected' events at the end)")
@@ -95,24 +99,30 @@ class RejectionWatch:
         else None (keep waiting)."""
         if not missing:
             return None
+        key = frozenset(missing)
+        if self._missing[0] != key:  # readiness still progressing: nodes may just be starting
+            self._missing = (key, now)
+        if now - self._missing[1] < STARTUP_GRACE_S:
+            return None
         texts = []
         for node in missing:
             mine = {s for s, n in senders.items() if n == node}
             rows = self.claims(mine)
-            if rows and now - min(self.first_seen.get(s, now) for s in mine if s in self.first_seen) >= STARTUP_GRACE_S:
+            if rows and now - min(self.first_seen.get(s, now) for s in mine) >= STARTUP_GRACE_S:
                 texts.append(self.describe(node, rows))
-        if len(texts) == len(missing):
+        if texts:  # the other missing nodes wait for these (a node is READY once its partners' tokens are seen)
             return "; ".join(texts)
-        # protocol-1 nodes cannot read CONFIG: they never declare a token; name the missing nodes
+        # protocol-1 nodes cannot read CONFIG, so they never declare a token: the nodes without one are named
         n = self.unchallenged()
+        gone = [m for m in missing if m not in alive]
         recent = now - self.last_unchallenged < STARTUP_GRACE_S
-        since = self.first_seen.get("None", now)
-        if n and recent and now - since >= STARTUP_GRACE_S and not (set(missing) & alive):
-            if len(missing) == 1:
-                return (f"{missing[0]} speaks protocol 1, this run protocol {PROTOCOL_VERSION} (the one node that "
+        others_up = bool(alive)  # some nodes connected and none since: the rest are not merely starting late
+        if n and recent and gone and others_up and now - self.first_seen.get("None", now) >= STARTUP_GRACE_S:
+            if len(gone) == 1:
+                return (f"{gone[0]} speaks protocol 1, this run protocol {PROTOCOL_VERSION} (the one node that "
                         f"never connected, while {n} CONFIG request(s) without the challenge of protocol 2 arrived; "
                         "docs/PROTOCOL.md, Changelog)")
-            return (f"{', '.join(missing)} never connected while {n} CONFIG request(s) without the challenge of "
+            return (f"{', '.join(gone)} never connected while {n} CONFIG request(s) without the challenge of "
                     f"protocol 2 arrived: a node that speaks protocol 1, this run protocol {PROTOCOL_VERSION}")
         return None
 

@@ -382,7 +382,7 @@ class Scheduler:
                 return
             self._tell_rejections()
             verdict = self.diag.startup_verdict([P.node_name(*n) for n in missing],
-                                                {P.node_name(*n) for n in self.alive}, self._senders(),
+                                                {P.node_name(*n) for n in self.alive & self.node_set}, self._senders(),
                                                 time.monotonic())
             if verdict is not None:  # issue 21: a node that can never become ready, named
                 raise RunFailure(f"start-up failed: {verdict}", P.node_name(*missing[0]), 0)

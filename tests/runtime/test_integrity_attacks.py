@@ -1,9 +1,12 @@
-"""Attacks on a stepping distributed run by a local stranger (issue 9), with real node processes.
+"""Attacks on a stepping distributed run by a local stranger (issues 9 and 21), with real node processes.
 
 The stranger has what ``ps`` shows (run id, every node's ``--listen`` port, the scheduler's endpoint)
-and an ordinary Zenoh session, but not the run secret. Whatever it publishes must be dropped: the run
-ends ``completed`` with a log equal to the in-process log, the drops are counted as ``rejected``
-events (which proves the forged messages did arrive), and nothing prints a traceback.
+and an ordinary Zenoh session, but not the run secret. By default (Zenoh user/password derived from the
+run secret) it cannot even open a session to the run. With Zenoh authentication off (``zenoh_auth =
+"none"``) whatever it publishes must be dropped: the run ends ``completed`` with a log equal to the
+in-process log, the drops are counted as ``rejected`` events (which proves the forged messages did
+arrive), and nothing prints a traceback. Also here: what the scheduler says about nodes whose
+messages are rejected (a wrong tag key, protocol 1), replays across runs and of heartbeats.
 """
 
 from __future__ import annotations
@@ -70,7 +73,7 @@ def _no_tracebacks(capfd, node_logs: Path) -> None:
         assert "Traceback" not in text, (f.name, text[-2000:])
 
 
-def _run_attacked(tmp_path, scenario, attack):
+def _run_attacked(tmp_path, scenario, attack, **kw):
     """Run ``scenario`` distributed; ``attack(info)`` runs once every node is ready, before the
     first grant (so a forged y for step 0 would beat the real one), and again from a thread while
     the run steps."""
@@ -90,7 +93,7 @@ def _run_attacked(tmp_path, scenario, attack):
         threads.append(th)
 
     result = run_distributed(scenario, out=out, progress=False, on_started=on_started,
-                             node_log_dir=tmp_path / "nodes")
+                             node_log_dir=tmp_path / "nodes", **kw)
     for th in threads:
         th.join(30)
     assert_no_leftovers(info["run_id"])
@@ -121,7 +124,7 @@ def test_injected_measurements_and_forged_control_through_a_node_port_are_droppe
         time.sleep(0.3)  # delivered before the run goes on
 
     try:
-        result, out, _ = _run_attacked(tmp_path, s, attack)
+        result, out, _ = _run_attacked(tmp_path, s, attack, zenoh_auth="none")
     finally:
         for z in sessions:
             z.close()
@@ -171,7 +174,7 @@ def test_forged_completion_fail_and_malformed_messages_at_the_scheduler_are_drop
         time.sleep(0.3)
 
     try:
-        result, out, _ = _run_attacked(tmp_path, s, attack)
+        result, out, _ = _run_attacked(tmp_path, s, attack, zenoh_auth="none")
     finally:
         for z in sessions:
             z.close()
@@ -244,3 +247,290 @@ def test_hand_started_worker_with_the_secret_file_or_variable(tmp_path):
     assert log.complete and log.summary["status"] == "completed"
     assert not secret.exists()  # the scheduler removes the secret it wrote
     assert_no_leftovers(rid)
+
+
+# ------------------------------------------------------------------------------------ issue 21
+
+N_FLOOD = 20_000
+
+
+def _slow_subscriber(z, keys, agents, n_keys: int = 1000):
+    """Subscriptions on every key of the run (and more under its root: ``n_keys`` in all), each with a
+    callback that sleeps: a reader that cannot keep up."""
+    slow = lambda _k, _b: time.sleep(0.01)  # noqa: E731
+    own = [keys.all] + [f(a) for a in agents for f in (keys.y, keys.u, keys.v, keys.x)]
+    own += [keys.node(r, a) for a in agents for r in ("plant", "controller")] + [keys.grant, keys.stop]
+    for k in own + [f"{keys.root}/other/{i}" for i in range(n_keys - len(own))]:
+        z.subscribe(k, slow)
+
+
+def _flood(z, root: str, prefix: str, n: int = N_FLOOD):
+    """``n`` messages on ``n`` distinct keys under ``root/prefix``."""
+    for i in range(n):
+        z.put(f"{root}/{prefix}{i}", b"cz\x02\x01junk-junk-junk-junk")
+
+
+def test_without_the_secret_a_stranger_cannot_open_a_session_slow_reader_and_flood_included(
+        tmp_path, paper_observer, capfd):
+    """Default launched run (Zenoh user/password derived from the run secret): a stranger's client session
+    to the hub is refused, its peer session to a node's port gets no link; its slow subscriptions on
+    1,000 keys and a 20,000-key flood reach nobody; the run's log equals the clean one."""
+    from cosim.runtime.transport import TransportError
+
+    s = paper_observer.with_overrides(t_end=T_END)
+    sessions, seen = [], {}
+
+    def attack(info, round_):
+        keys = info["keys"]
+        with pytest.raises(TransportError, match="open failed"):
+            from cosim.runtime.transport import NetworkOptions, Transport
+
+            Transport("stranger", NetworkOptions(mode="client", connect=tuple(info["connect"]),
+                                                 connect_timeout_ms=1500))
+        z = _stranger(_listen_port_of(info["pids"], "controller --agent 1"), peer=True)
+        sessions.append(z)
+        _slow_subscriber(z, keys, s.agent_names)
+        time.sleep(1.0)  # a link would be up by now
+        seen[round_] = z.peers()
+        _flood(z, keys.root, "ctl/junk" if round_ else "node/plant/junk")
+
+    try:
+        result, out, _ = _run_attacked(tmp_path, s, attack)
+    finally:
+        for z in sessions:
+            z.close()
+    assert seen == {0: [], 1: []}, seen  # no Zenoh session reached the run
+    from cosim.log import read_log
+
+    log = read_log(out)
+    assert log.summary["status"] == "completed" and log.meta["zenoh_auth"] == "usrpwd from the run secret"
+    assert log.summary["rejected_messages"] == "0"  # nothing even arrived
+    _assert_same(out, _inprocess_log(s, tmp_path / "ref.mcap"))
+    _no_tracebacks(capfd, tmp_path / "nodes")
+
+
+def test_a_flood_of_distinct_keys_is_dropped_cheaply_without_zenoh_auth(tmp_path, paper_observer, capfd):
+    """Zenoh authentication off: 20,000 distinct junk keys through a node's port and 20,000 through the hub
+    arrive and are dropped; counting is bounded, so the log holds a bounded number of 'rejected' events, the
+    nodes' stderr a bounded number of lines, and the run completes with the clean log."""
+    s = paper_observer.with_overrides(t_end=T_END)
+    sessions = []
+
+    def attack(info, round_):
+        keys = info["keys"]
+        via_node = _stranger(_listen_port_of(info["pids"], "controller --agent 1"), peer=True)
+        via_hub = _stranger(info["connect"][0], peer=False)
+        sessions.extend([via_node, via_hub])
+        time.sleep(0.3)
+        _flood(via_node, keys.root, f"ctl/junk{round_}-")
+        _flood(via_hub, keys.root, f"node/plant/junk{round_}-")
+        time.sleep(0.3)
+
+    try:
+        _result, out, _ = _run_attacked(tmp_path, s, attack, zenoh_auth="none")
+    finally:
+        for z in sessions:
+            z.close()
+    _assert_same(out, _inprocess_log(s, tmp_path / "ref.mcap"))
+    rej = _rejected(out)
+    at_c1 = sum(e["count"] for e in rej if e["at"] == "controller-1")
+    at_sched = sum(e["count"] for e in rej if e["at"] == "scheduler")
+    assert at_c1 >= 2 * N_FLOOD and at_sched >= 2 * N_FLOOD, (at_c1, at_sched)  # they did arrive
+    assert len(rej) < 400, len(rej)  # bounded: 64 keys per receiver, then one entry per reason
+    clean = (tmp_path / "ref.mcap").stat().st_size
+    assert out.stat().st_size < 3 * clean + 200_000, (out.stat().st_size, clean)
+    for f in (tmp_path / "nodes").glob("*.log"):
+        assert len(f.read_text(errors="replace").splitlines()) < 200, f.name
+    err = capfd.readouterr().err
+    assert len(err.splitlines()) < 50 and err.count("cosim: warning: ") <= 3, err[-3000:]
+    assert "Traceback" not in err
+
+
+def _external_run(tmp_path, plant3_cmd, extra_env=None, t_end=T_END):
+    """A run with hand-started nodes: the scheduler, one worker with every node but plant 3, and
+    ``plant3_cmd`` (a list, ``{hub}``, ``{rid}``, ``{secret}`` filled in) as plant 3. Returns the
+    scheduler's ``(returncode, stderr)`` and plant 3's stderr."""
+    import uuid
+
+    from cosim.runtime.transport import free_tcp_port
+
+    rid = f"ext-{uuid.uuid4().hex[:8]}"
+    hub = f"tcp/127.0.0.1:{free_tcp_port()}"
+    secret = tmp_path / "run.secret"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), **(extra_env or {}))
+    env.pop("COSIM_RUN_SECRET", None)
+    agents = [str(i) for i in range(1, 9)]
+    sched = subprocess.Popen([sys.executable, "-m", "cosim", "node", "scheduler", str(EXAMPLES / "paper_observer.toml"),
+                              "--external", "--t-end", str(t_end), "--listen", hub, "--run-id", rid,
+                              "--secret-file", str(secret), "-o", str(tmp_path / "ext.mcap"), "--no-progress",
+                              "--startup-timeout", "600"],
+                             cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    procs = [sched]
+    try:
+        deadline = time.monotonic() + 120
+        while not secret.exists() and time.monotonic() < deadline:  # hang guard only
+            assert sched.poll() is None, sched.stderr.read()
+            time.sleep(0.05)
+        time.sleep(0.2)
+        common = ["--run-id", rid, "--connect", hub, "--secret-file", str(secret)]
+        rest = ",".join(a for a in agents if a != "3")
+        procs.append(subprocess.Popen([sys.executable, "-m", "cosim", "node", "worker", "--name", "rest", "--plants",
+                                       rest, "--controllers", ",".join(agents), *common],
+                                      cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        fill = {"{hub}": hub, "{rid}": rid, "{secret}": str(secret)}
+        plant3 = subprocess.Popen([fill.get(a, a) for a in plant3_cmd], cwd=tmp_path, env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        procs.append(plant3)
+        _, err = sched.communicate(timeout=600)  # hang guard only
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+    return sched.returncode, err, plant3.stderr.read()
+
+
+@pytest.mark.parametrize("node, cause", [
+    ("wrong-key", "plant 3's messages fail the integrity check (bad MAC: not from "),
+    ("protocol-1", "plant 3 speaks protocol 1, this run protocol 2"),
+])
+def test_a_node_with_a_wrong_tag_key_or_protocol_1_is_named_in_one_line(tmp_path, node, cause):
+    """A third party's plant 3 with a bug in its tag key, or written against protocol 1: the scheduler
+    warns once at the first rejected message and ends the start-up with one line naming the node and
+    the cause (not a start-up time-out naming nobody)."""
+    protocol = Path(__file__).resolve().parents[1] / "protocol"
+    if node == "wrong-key":
+        cmd = [sys.executable, str(protocol / "broken_plant.py"), "wrong-key"]
+    else:
+        cmd = [sys.executable, str(Path(__file__).with_name("protocol1_plant.py"))]
+    cmd += ["--agent", "3", "--run-id", "{rid}", "--connect", "{hub}", "--secret-file", "{secret}", "--timeout", "300"]
+    rc, err, plant_err = _external_run(tmp_path, cmd)
+    assert rc == 1, err[-3000:]
+    errors = [line for line in err.splitlines() if line.startswith("cosim: error: ")]
+    assert len(errors) == 1 and f"start-up failed: {cause}" in errors[0], err[-3000:]
+    said = "claiming to be from" if node == "wrong-key" else "CONFIG request on"
+    assert err.count("cosim: warning: ") == 1 and said in err, err[-3000:]  # one warning, at the first
+    assert "Traceback" not in err
+
+
+def test_a_previous_runs_acks_and_stop_replayed_into_a_run_with_the_same_id_and_secret_are_rejected(
+        tmp_path, paper_observer):
+    """Run A and then run B (another scenario) with the same run id and the same secret file, Zenoh
+    authentication off: an intruder that recorded A's ACKs and STOP replays them into B. The session
+    nonce makes every one fail the check: B completes with its own data, the replays counted."""
+    import threading
+    import uuid
+
+    from cosim.log import read_log
+    from cosim.runtime import run_distributed
+    from cosim.runtime.integrity import new_secret, write_secret_file
+
+    rid = f"replay-{uuid.uuid4().hex[:8]}"
+    secret = write_secret_file(tmp_path / "fixed.secret", new_secret())
+    recorded: list[tuple[str, bytes]] = []
+    lock = threading.Lock()
+    sessions = []
+
+    def record(info):
+        z = _stranger(info["connect"][0], peer=False)
+        sessions.append(z)
+        for key in (info["keys"].node_all, info["keys"].stop):
+            z.subscribe(key, lambda k, b: (lock.acquire(), recorded.append((k, b)), lock.release()))
+
+    a = paper_observer.with_overrides(t_end=T_END)
+    run_distributed(a, out=tmp_path / "a.mcap", progress=False, run_id=rid, secret_file=secret,
+                    zenoh_auth="none", on_started=record)
+    time.sleep(0.5)
+    for z in sessions:
+        z.close()
+    acks = [(k, b) for k, b in recorded if "/node/" in k and b[3] == 5]
+    stops = [(k, b) for k, b in recorded if k.endswith("/ctl/stop")]
+    assert len(acks) >= 16 and stops, (len(acks), len(stops))
+    assert secret.exists()  # the user's file: kept
+
+    b_s = paper_observer.with_overrides(t_end=T_END, step=0.002)  # another scenario: other data
+
+    def replay(info, round_):
+        via_hub = _stranger(info["connect"][0], peer=False)
+        via_node = _stranger(_listen_port_of(info["pids"], "plant --agent 2"), peer=True)
+        sessions.extend([via_hub, via_node])
+        time.sleep(0.3)
+        for k, msg in acks:
+            via_hub.put(k, msg)
+        for k, msg in stops:
+            via_hub.put(k, msg)
+            via_node.put(k, msg)
+        time.sleep(0.3)
+
+    try:
+        result, out, _ = _run_attacked(tmp_path, b_s, replay, run_id=rid, secret_file=secret, zenoh_auth="none")
+    finally:
+        for z in sessions:
+            z.close()
+    log = read_log(out)
+    assert result.steps == b_s.steps and log.summary["status"] == "completed"
+    _assert_same(out, _inprocess_log(b_s, tmp_path / "ref_b.mcap"))
+    rej = _rejected(out)
+    acks_rej = sum(e["count"] for e in rej if e["at"] == "scheduler" and "/node/" in e["key"])
+    stop_rej = sum(e["count"] for e in rej if e["key"].endswith("/ctl/stop"))
+    assert acks_rej >= 2 * len(acks) and stop_rej >= 2, rej  # two rounds, each dropped
+    assert all("bad MAC" in e["reason"] for e in rej if e["key"].endswith("/ctl/stop")), rej
+    assert int(log.summary["rejected_messages"]) >= 2 * len(acks) + 2
+
+
+def test_a_heartbeat_replay_does_not_hide_a_hanging_controller(tmp_path, paper_observer):
+    """A stranger (Zenoh authentication off) records controller 3's heartbeats and replays them while
+    controller 3 hangs (the fault manipulator): the replays carry old sequence numbers and are dropped,
+    so the hang is named (step_timeout 1 s; the time is a hang guard only)."""
+    import threading
+
+    from cosim.log import read_log
+    from cosim.runtime import RunFailure, run_distributed
+    from runtime_helpers import with_manipulators
+
+    s = with_manipulators(paper_observer, """
+[[manipulators]]
+kind = "fault"
+action = "hang"
+role = "controller"
+agents = ["3"]
+step = 400
+""").with_overrides(t_end=50.0)
+    recorded: list[tuple[str, bytes]] = []
+    stop = threading.Event()
+    sessions, t_seen, info = [], {}, {}
+
+    def replay_loop(z):
+        while not stop.is_set() and len(recorded) < 5:
+            time.sleep(0.05)
+        while not stop.wait(0.01):  # bounded by the run's end
+            for k, b in list(recorded[:50]):
+                z.put(k, b)
+
+    def on_started(i):
+        info.update(i)
+        z = _stranger(i["connect"][0], peer=False)
+        sessions.append(z)
+        z.subscribe(i["keys"].node("process", "controller-3"), lambda k, b: recorded.append((k, b)))
+        threading.Thread(target=replay_loop, args=(z,), daemon=True).start()
+
+    def on_tick(m):
+        if m >= 400 - 64 and "t" not in t_seen:
+            t_seen["t"] = time.monotonic()
+
+    try:
+        with pytest.raises(RunFailure, match="controller 3 hung at step 400") as ei:
+            run_distributed(s, out=tmp_path / "h.mcap", progress=False, step_timeout=1.0, zenoh_auth="none",
+                            on_started=on_started, on_tick=on_tick)
+        t_named = time.monotonic()
+    finally:
+        stop.set()
+        for z in sessions:
+            z.close()
+    assert ei.value.node == "controller 3"
+    assert t_named - t_seen.get("t", t_named) < 60.0  # hang guard only
+    assert_no_leftovers(info["run_id"])
+    rej = _rejected(tmp_path / "h.mcap")
+    replays = [e for e in rej if e["reason"] == "replayed heartbeat"]
+    assert replays and sum(e["count"] for e in replays) > 0, rej
+    assert read_log(tmp_path / "h.mcap").summary["status"] == "failed"

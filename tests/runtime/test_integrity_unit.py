@@ -149,3 +149,31 @@ def test_redact_toml_keeps_everything_but_the_password():
     assert 's3cr' not in out and "'x'" not in out
     assert 'username = "alice"' in out and "# the password" in out and 'name = "password"' in out
     assert out.count('"<redacted>"') == 2
+
+
+def test_a_secret_file_left_by_a_killed_scheduler_is_refused(tmp_path, monkeypatch):
+    """issue 21: the scheduler that writes a secret file records itself in FILE.owner and removes both at
+    its end; a file whose owner is gone (SIGKILL) is not silently reused, one the user made is."""
+    import subprocess
+    import sys
+
+    from cosim.errors import OptionsError
+    from cosim.runtime import execution as E
+
+    monkeypatch.chdir(tmp_path)
+    secret, path, made = E._run_secret(True, None, "demo1")
+    assert made and path.exists() and E._owner_file(path).exists()
+    E._forget_secret(path, made)
+    assert not path.exists() and not E._owner_file(path).exists()
+    # a scheduler killed before its end: its files stay behind, its pid is gone
+    secret, path, made = E._run_secret(True, None, "demo1")
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    E._owner_file(path).write_text(f"{dead.pid} {E._start_ticks(os.getpid())}\n")
+    with pytest.raises(OptionsError, match=r"left by a cosim scheduler \(pid \d+\) that ended without removing it"):
+        E._run_secret(True, None, "demo1")
+    E._owner_file(path).write_text(f"{os.getpid()} {E._start_ticks(os.getpid())}\n")  # one that still runs
+    with pytest.raises(OptionsError, match="of a running cosim scheduler"):
+        E._run_secret(False, path, "demo1")
+    E._owner_file(path).unlink()  # now a file of the user's own: reused on purpose
+    assert E._run_secret(True, path, "demo1") == (secret, path, False)
