@@ -14,6 +14,9 @@ FAULTS = {
     "late-heartbeat": ("while not done.wait(0.1):", "while not done.wait(1.5):"),
     # a key bug: tags its own messages with the key of "plant-3" instead of "plant 3" (CONFIG is still read)
     "wrong-key": ("key=node_key(sender, SESSION)", "key=node_key(sender.replace(' ', '-'), SESSION)"),
+    # the same key bug on its measurements y only (READY, ACK and heartbeats are right)
+    "wrong-y-key": ("key=node_key(sender, SESSION)",
+                    "key=node_key(sender.replace(' ', '-') if key.endswith('/y') else sender, SESSION)"),
     # tags every message with zeros instead of its BLAKE2b tag
     "bad-tag": ("return msg + tag(key, sender, msg) if SECRET else msg", "return msg + bytes(16) if SECRET else msg"),
     # publishes y(t_k) as soon as it has it, granted or not

@@ -346,7 +346,7 @@ def test_a_flood_of_distinct_keys_is_dropped_cheaply_without_zenoh_auth(tmp_path
     assert "Traceback" not in err
 
 
-def _external_run(tmp_path, plant3_cmd, extra_env=None, t_end=T_END):
+def _external_run(tmp_path, plant3_cmd, extra_env=None, t_end=T_END, sched_args=()):
     """A run with hand-started nodes: the scheduler, one worker with every node but plant 3, and
     ``plant3_cmd`` (a list, ``{hub}``, ``{rid}``, ``{secret}`` filled in) as plant 3. Returns the
     scheduler's ``(returncode, stderr)`` and plant 3's stderr."""
@@ -363,7 +363,7 @@ def _external_run(tmp_path, plant3_cmd, extra_env=None, t_end=T_END):
     sched = subprocess.Popen([sys.executable, "-m", "cosim", "node", "scheduler", str(EXAMPLES / "paper_observer.toml"),
                               "--external", "--t-end", str(t_end), "--listen", hub, "--run-id", rid,
                               "--secret-file", str(secret), "-o", str(tmp_path / "ext.mcap"), "--no-progress",
-                              "--startup-timeout", "600"],
+                              "--startup-timeout", "600", *sched_args],
                              cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     procs = [sched]
     try:
@@ -411,6 +411,22 @@ def test_a_node_with_a_wrong_tag_key_or_protocol_1_is_named_in_one_line(tmp_path
     said = "claiming to be from" if node == "wrong-key" else "CONFIG request on"
     assert err.count("cosim: warning: ") == 1 and said in err, err[-3000:]  # one warning, at the first
     assert "Traceback" not in err
+
+
+def test_a_stall_while_a_nodes_messages_are_rejected_names_that_node(tmp_path):
+    """plant 3 tags its measurements with a wrong key (READY, ACK, heartbeats right): controller 3 drops
+    every y_3, nothing progresses, and the stall is blamed on plant 3 and its rejected messages, not on
+    the slowest node."""
+    protocol = Path(__file__).resolve().parents[1] / "protocol"
+    cmd = [sys.executable, str(protocol / "broken_plant.py"), "wrong-y-key", "--agent", "3", "--run-id", "{rid}",
+           "--connect", "{hub}", "--secret-file", "{secret}", "--timeout", "300"]
+    rc, err, _ = _external_run(tmp_path, cmd, sched_args=("--stall-timeout", "5"))
+    assert rc == 1, err[-3000:]
+    errors = [line for line in err.splitlines() if line.startswith("cosim: error: ")]
+    assert len(errors) == 1, err[-3000:]
+    assert "run stalled at step" in errors[0] and "plant 3's messages fail the integrity check (bad MAC: not from " \
+        "plant 3" in errors[0] and "/agent/3/y" in errors[0] and "slowest" not in errors[0], errors[0]
+    assert err.count("cosim: warning: ") == 1 and "claiming to be from plant 3" in err, err[-3000:]
 
 
 def test_a_previous_runs_acks_and_stop_replayed_into_a_run_with_the_same_id_and_secret_are_rejected(
