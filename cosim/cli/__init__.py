@@ -162,6 +162,7 @@ def run(
                                           help="run the nodes on the workers of the running Dask scheduler at "
                                                "ADDRESS, e.g. tcp://HOST:8786 (default: the scenario's [network] "
                                                "cluster; docs/DISTRIBUTED.md)"),
+    zenoh_auth: Optional[str] = typer.Option(None, "--zenoh-auth", help=_node_help("ZENOH_AUTH")),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.analysis.metrics import write_metrics
@@ -193,7 +194,8 @@ def run(
                     out=out, progress=progress, connect=connect, listen=listen, group_size=group_size, pacing=pacing,
                     rt_factor=rt_factor, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
                     stall_timeout=stall_timeout, startup_timeout=startup_timeout, live=view,
-                    log_finish=[write_metrics], cluster=cluster, topology=topology))
+                    log_finish=[write_metrics], cluster=cluster, topology=topology,
+                    zenoh_auth=zenoh_auth))
     except StepSizeError as exc:
         fail(str(exc))
     except runstop.Terminated:
