@@ -260,6 +260,7 @@ class _DistributedRun:
         self.user = opts.user if opts.user is not None else net.username
         self.password = opts.password if opts.password is not None else net.password
         self.log = self.hub = self.sched = None
+        self._local: dict[str, int] = {}  # hand-started processes on this host: name -> pid
         self.stats = DistributedStats(processes=0 if opts.external else len(self.procs))
         self.status = "failed"
         self.failure: BaseException | None = None
@@ -462,11 +463,17 @@ class _DistributedRun:
             config_payload=self.config_payload, recorder=self.recorder, pacing=self.pace, step_timeout=tmo.step,
             heartbeat_timeout=tmo.heartbeat, stall_timeout=tmo.stall,
             child_check=None if o.external else self._child_check,
-            probe=None if o.external else (lambda proc: launcher.state(proc.replace("-", " ", 1))), on_event=on_event)
+            probe=None if o.external else (lambda proc: launcher.state(proc.replace("-", " ", 1))), on_event=on_event,
+            locate=self._locate)
         t_start = time.perf_counter()
+        launcher.on_exit = sched.wake  # issue 21: a node's exit reaches the scheduler's loop at once
         if not o.external:
             self._launch()
         sched.wait_ready(tmo.startup, o.progress)
+        if o.external:  # issue 21: hand-started nodes on this host are watched through /proc too
+            self._local = L.local_processes(sched.ready, self.run_id)
+            if self._local:
+                sched.probe = self._external_state
         self.stats.startup_s = time.perf_counter() - t_start
         self.recorder.register()
         if o.on_started is not None:
@@ -483,7 +490,27 @@ class _DistributedRun:
         self.stats.steps_per_s = (self.steps + 1) / max(wall, 1e-9)
         self.stats.scheduler_delay_max_s = sched.own_delay_max
 
+    def _locate(self, proc: str) -> tuple[int, Path | None] | None:
+        """(pid, stderr file) of a process this host's OS shows (launched, or hand-started here)."""
+        if not self.opts.external:
+            return self.launcher.locate(proc.replace("-", " ", 1))
+        pid = self._local.get(proc)
+        return (pid, None) if pid is not None and L.is_run_process(pid, self.run_id) else None
+
+    def _external_state(self, proc: str) -> L.ProcState:
+        """What the OS says of a hand-started process of this run on this host (it is not our child:
+        gone, or its pid reused by another program, is an exit)."""
+        pid = self._local.get(proc)
+        if pid is None:
+            return L.UNKNOWN
+        if not L.is_run_process(pid, self.run_id):
+            return L.ProcState("exited", "process gone")
+        return L.proc_state(pid, None)
+
     def _child_check(self) -> tuple[str, tuple[str, str] | None] | None:
+        gone = self.launcher.server_failure()  # issue 21: its nodes died with it; it, not they, is named
+        if gone is not None:
+            return f"{gone}: every node process it forked died with it", None
         for c in self.launcher.exited():
             tail = self.launcher.stderr_tail(c.name).strip().splitlines()
             why = f": {tail[-1]}" if tail else ""
@@ -524,9 +551,11 @@ class _DistributedRun:
         out = self.opts.out
         exit_faults: list[str] = []
         if not self.opts.external:
-            # completed: every node ends by itself at once; the bound only matters for one that does not
-            self.launcher.wait_all(10.0 if self.status == "completed" else 0.1)
+            # completed: every node ends by itself at once; the bound only matters for one that does not.
+            # Otherwise the run's data is final and the nodes are ended now (issue 21: the command's exit
+            # waits for this)
             if self.status == "completed":
+                self.launcher.wait_all(10.0)
                 exit_faults = self._exit_faults()
             self.launcher.shutdown(grace_s=0.5)
         try:

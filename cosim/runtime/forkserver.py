@@ -32,6 +32,7 @@ import json
 import os
 import queue
 import select
+import signal
 import subprocess
 import sys
 import threading
@@ -49,8 +50,12 @@ def _report(obj: dict) -> None:
     os.write(1, (json.dumps(obj) + "\n").encode())
 
 
-def _run_child(req: dict, alive_fd: int) -> None:
+def _run_child(req: dict, alive_fd: int, wake_fds: tuple[int, int]) -> None:
     """In the forked child: become the node process of ``req`` and run it to its end (never returns)."""
+    signal.set_wakeup_fd(-1)  # the server's SIGCHLD wake-up is not the node's
+    signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+    for fd in wake_fds:
+        os.close(fd)
     os.setsid()
     os.dup2(alive_fd, 0)  # EOF when the launching process is gone (die_with_parent's watchdog)
     devnull = os.open(os.devnull, os.O_WRONLY)
@@ -88,7 +93,8 @@ def _reap(children: set[int]) -> None:
 
 
 def serve(parent_pid: int, alive_fd: int) -> int:
-    """The server's loop: requests on stdin, reports on stdout, children reaped every 50 ms."""
+    """The server's loop: requests on stdin, reports on stdout, each child reported as it ends (SIGCHLD
+    wakes the loop at once, so the scheduler learns of a death in milliseconds; issue 21)."""
     from cosim.runtime.launch import die_with_parent_signal
 
     die_with_parent_signal(parent_pid)
@@ -96,17 +102,31 @@ def serve(parent_pid: int, alive_fd: int) -> int:
 
     for name in PRELOAD:
         importlib.import_module(name)
+    wake_r, wake_w = os.pipe()
+    os.set_blocking(wake_r, False)
+    os.set_blocking(wake_w, False)
+    signal.signal(signal.SIGCHLD, lambda *_: None)  # a handler, so that the wake-up fd is written
+    signal.set_wakeup_fd(wake_w, warn_on_full_buffer=False)
     _report({"ready": True})
     children: set[int] = set()
     buf = b""
     while True:
-        readable, _, _ = select.select([0], [], [], 0.05)
+        readable, _, _ = select.select([0, wake_r], [], [], 0.5)
+        if wake_r in readable:
+            try:
+                os.read(wake_r, 4096)
+            except BlockingIOError:
+                pass
         _reap(children)
-        if not readable:
+        if 0 not in readable:
             continue
         chunk = os.read(0, 65536)
         if not chunk:  # the launcher closed the pipe (or is gone)
-            return 0
+            _reap(children)
+            # issue 21: the end of every run waits for this exit. Everything the server says went out
+            # with os.write and it holds no other resource, while the interpreter's teardown of its
+            # preloaded modules (numpy, zenoh, fmpy) costs ~0.4 s of CPU (seconds on a loaded machine)
+            os._exit(0)
         buf += chunk
         while b"\n" in buf:
             line, buf = buf.split(b"\n", 1)
@@ -117,7 +137,7 @@ def serve(parent_pid: int, alive_fd: int) -> int:
                 continue
             pid = os.fork()
             if pid == 0:
-                _run_child(req, alive_fd)
+                _run_child(req, alive_fd, (wake_r, wake_w))
             children.add(pid)
             _report({"spawned": pid})
 
@@ -153,7 +173,7 @@ class ForkServerClient:
     """Starts the server (``python -m cosim.runtime.forkserver``) and forks nodes from it."""
 
     def __init__(self, env: dict[str, str], log_path: Path | None, label: str = "",
-                 ready_timeout_s: float = 300.0) -> None:
+                 ready_timeout_s: float = 300.0, on_exit=None) -> None:
         self._alive_r, self._alive_w = os.pipe()  # the nodes' stdin; this process holds the writer
         err = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
         try:
@@ -168,6 +188,8 @@ class ForkServerClient:
                 err.close()
             os.close(self._alive_r)
         self.log_path = log_path
+        self.on_exit = on_exit  # called (on the reader thread) when a child or the server ends
+        self.closing = False  # close() began: the server's end is expected
         self._children: dict[int, ForkedProcess] = {}
         self._exits: dict[int, int] = {}  # reported before spawn() registered the pid
         self._replies: queue.Queue = queue.Queue()
@@ -188,6 +210,8 @@ class ForkServerClient:
                         self._exits[msg["exited"]] = msg["code"]
                 if child is not None:
                     child._exited(msg["code"])
+                if self.on_exit is not None:
+                    self.on_exit()
             else:
                 self._replies.put(msg)
         self._replies.put({"error": "the fork server ended"})
@@ -195,6 +219,21 @@ class ForkServerClient:
             orphans = [c for c in self._children.values() if c.returncode is None]
         for c in orphans:  # nobody reports their statuses now: they died with the server (PDEATHSIG, SIGKILL)
             c._exited(-9)
+        if self.on_exit is not None:
+            self.on_exit()
+
+    def failure(self) -> str | None:
+        """How the server ended (``{at}`` marks where the step goes), if it ended while the run still
+        needed it (``None``: it runs, or
+        :meth:`close` ended it): its nodes died with it, and the run must say so, not blame one of them."""
+        if self.closing:
+            return None
+        code = self.proc.poll()
+        if code is None:
+            return None
+        from cosim.runtime.liveness import exit_detail
+
+        return f"the fork server of this run (pid {self.proc.pid}) died {{at}}({exit_detail(code)})"
 
     def _reply(self, what: str) -> dict:
         try:
@@ -226,6 +265,7 @@ class ForkServerClient:
 
     def close(self, timeout_s: float = 5.0) -> None:
         """End the server (after its children: the launcher ends those first) and the nodes' stdin pipe."""
+        self.closing = True
         try:
             if self.proc.stdin is not None:
                 self.proc.stdin.close()

@@ -151,6 +151,7 @@ class Launcher:
         self._lock = threading.Lock()
         self.method = launch_method()
         self._server = None
+        self.on_exit = None  # called when a forked child (or the fork server) ends: wakes the scheduler
 
     def _log_path(self, name: str) -> Path | None:
         if self.log_dir is None:
@@ -163,7 +164,8 @@ class Launcher:
         if self.method == "fork" and self._server is None:
             from cosim.runtime.forkserver import ForkServerClient
 
-            self._server = ForkServerClient(self.env, self._log_path("forkserver"), self.label)
+            self._server = ForkServerClient(self.env, self._log_path("forkserver"), self.label,
+                                            on_exit=lambda: self.on_exit() if self.on_exit is not None else None)
 
     def spawn(self, name: str, args: list[str]) -> Child:
         """Start node process ``name``: ``cosim node ARGS --parent-pid P`` (P: the process that starts it)."""
@@ -205,6 +207,17 @@ class Launcher:
         if c is None:
             return UNKNOWN
         return proc_state(c.proc.pid, c.proc.poll())
+
+    def locate(self, name: str) -> tuple[int, Path | None] | None:
+        """``(pid, stderr file)`` of child ``name`` while it runs (for /proc and stack dumps), else ``None``."""
+        c = self.child(name)
+        if c is None or c.proc.poll() is not None:
+            return None
+        return c.proc.pid, self._log_path(name)
+
+    def server_failure(self) -> str | None:
+        """``"the fork server of this run (pid N) died {at}(killed by SIGKILL)"`` if it ended mid-run, else ``None``."""
+        return self._server.failure() if self._server is not None else None
 
     def exited(self) -> list[Child]:
         """Children that have ended (non-blocking)."""

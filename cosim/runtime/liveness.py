@@ -119,6 +119,80 @@ def proc_state(pid: int, returncode: int | None) -> ProcState:
     return ProcState("running", f"process state {state}")
 
 
+@dataclass(frozen=True)
+class Activity:
+    """What ``/proc/PID/task/*/stat`` says about a live process's threads: its CPU time (utime +
+    stime, clock ticks), how many threads are runnable (state ``R``) and every thread's state."""
+
+    cpu_ticks: int
+    runnable: int
+    states: str  # one letter per thread, e.g. "SSRS"
+
+    def describe(self, base: Activity | None = None) -> str:
+        """``"threads SSRS, 1 runnable, CPU +0.42 s"`` (the CPU time since ``base``)."""
+        text = f"threads {self.states or '?'}, {self.runnable} runnable"
+        if base is not None:
+            text += f", CPU +{(self.cpu_ticks - base.cpu_ticks) / _CLK_TCK:.2f} s"
+        return text
+
+
+_CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def task_activity(pid: int) -> Activity | None:
+    """The threads of process ``pid`` as the OS sees them (``None``: it cannot be read, e.g. it is gone
+    or on another host). A thread waiting for the GIL sleeps, but the thread holding it is runnable or
+    gains CPU time: a process that is only slow always shows one of the two."""
+    base = f"/proc/{pid}/task"
+    try:
+        tids = os.listdir(base)
+    except OSError:
+        return None
+    cpu, runnable, states = 0, 0, []
+    for tid in tids:
+        try:
+            with open(f"{base}/{tid}/stat", "rb") as f:
+                fields = f.read().decode(errors="replace").rsplit(")", 1)[-1].split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        if len(fields) < 13:
+            continue
+        st = fields[0]
+        states.append(st)
+        runnable += st == "R"
+        cpu += int(fields[11]) + int(fields[12])  # utime, stime (fields 14 and 15 of stat)
+    return Activity(cpu, runnable, "".join(states))
+
+
+def progressing(now: Activity | None, base: Activity | None) -> bool:
+    """The OS shows the process making progress: a runnable thread now, or CPU time gained since ``base``."""
+    if now is None:
+        return False
+    return now.runnable > 0 or (base is not None and now.cpu_ticks > base.cpu_ticks)
+
+
+def is_run_process(pid: int, run_id: str) -> bool:
+    """Process ``pid`` on this host is a node of run ``run_id`` (its command line names the run)."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            words = f.read().split(b"\0")
+    except OSError:
+        return False
+    return run_id.encode() in words and b"node" in words
+
+
+def local_processes(ready: dict, run_id: str) -> dict[str, int]:
+    """The processes of hand-started nodes that run on this host: ``{process name: pid}`` from their
+    READY messages (``pid``, ``process``), kept only where ``/proc`` shows that pid running a node of this
+    run (a pid of another host names another program here, or none)."""
+    out: dict[str, int] = {}
+    for info in ready.values():
+        pid, proc = info.get("pid"), info.get("process")
+        if isinstance(pid, int) and isinstance(proc, str) and pid > 0 and is_run_process(pid, run_id):
+            out[proc] = pid
+    return out
+
+
 def _pid_exists(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -144,7 +218,8 @@ def silence_excess(silence: float, others: list[float], own_delay: float) -> flo
     return silence - max(median(others), own_delay, 0.0)
 
 
-__all__ = ["DEFAULT_HEARTBEAT_TIMEOUT_S", "DEFAULT_LEASE_S", "DEFAULT_STALL_TIMEOUT_S", "DEFAULT_STEP_TIMEOUT_S",
+__all__ = ["Activity", "DEFAULT_HEARTBEAT_TIMEOUT_S", "DEFAULT_LEASE_S", "DEFAULT_STALL_TIMEOUT_S", "DEFAULT_STEP_TIMEOUT_S",
            "HUNG_HEARTBEATS", "KNOBS", "ProcState", "STARTUP_BASE_S", "STARTUP_EXTERNAL_S",
-           "STARTUP_PER_PROCESS_S", "STOP_PROBE_S", "Timeouts", "UNKNOWN", "exit_detail", "knob_hint",
-           "median", "proc_state", "silence_excess"]
+           "STARTUP_PER_PROCESS_S", "STOP_PROBE_S", "Timeouts", "UNKNOWN", "exit_detail", "is_run_process", "knob_hint",
+           "local_processes",
+           "median", "proc_state", "progressing", "silence_excess", "task_activity"]

@@ -190,6 +190,7 @@ def run_node(name: str, a: NodeArgs, plants: list[str], controllers: list[str]) 
     """Run one node process to its end; its exit status (2: the command cannot start as given)."""
     from cosim.runtime.host import run_host
     from cosim.runtime.launch import die_with_parent
+    from cosim.runtime.stackdump import arm
     from cosim.runtime.transport import TransportError
 
     try:
@@ -199,6 +200,7 @@ def run_node(name: str, a: NodeArgs, plants: list[str], controllers: list[str]) 
         return 2
     config_timeout = a.startup_timeout or a.config_timeout
     die_with_parent(a.parent_pid)
+    arm()  # SIGUSR1: every thread's stack to stderr, which the scheduler asks for when it suspects us
     if a.nice:
         os.nice(a.nice)
     try:

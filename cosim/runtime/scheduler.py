@@ -38,9 +38,13 @@ from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
+from cosim.runtime.stackdump import StackDumps
 from cosim.runtime.transport import Transport
 
 POLL_S = 0.02
+#: a process silent (relative to the rest) this fraction of heartbeat_timeout is suspected: the
+#: scheduler notes what the OS shows of it and asks it for a stack dump (issue 21)
+SUSPECT_AT = 0.5
 #: no progress this long: the scheduler sends its last GRANT again (docs/PROTOCOL.md, Recovery)
 RESEND_AFTER_S = 1.0
 
@@ -136,7 +140,8 @@ class Scheduler:
                  stall_timeout: float = L.DEFAULT_STALL_TIMEOUT_S,
                  child_check: Callable[[], tuple[str, tuple[str, str] | None] | None] | None = None,
                  probe: Callable[[str], L.ProcState] | None = None,
-                 on_event: Callable[[str, str, str | None], None] | None = None) -> None:
+                 on_event: Callable[[str, str, str | None], None] | None = None,
+                 locate: Callable[[str], tuple[int, Any] | None] | None = None) -> None:
         self.t = transport
         self.keys = keys
         self.nodes = list(nodes)
@@ -150,6 +155,12 @@ class Scheduler:
         self.child_check = child_check
         self.probe = probe
         self.on_event = on_event
+        # issue 21: (pid, stderr file or None) of a process the OS of this host shows: its threads
+        # (/proc/PID/task) tell slow from blocked, and SIGUSR1 asks it for a stack dump
+        self.locate = locate
+        self.dumps = StackDumps()
+        self._suspects: dict[str, tuple[float, L.Activity | None]] = {}  # process -> (since, OS view then)
+        self._slow_told: set[str] = set()
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self.alive: set[tuple[str, str]] = set()
@@ -192,6 +203,10 @@ class Scheduler:
         who = P.node_name(*node) if node else key
         self._fail(f"refused a message from {who} on {key}: {S.describe(exc)}",
                    node if node in self.node_set else None, getattr(exc, "step", None))
+
+    def wake(self) -> None:
+        """Run the main loop's checks now (the launcher calls it when a node process ends)."""
+        self._wake.set()
 
     def _fail(self, message: str, node: tuple[str, str] | None = None, step: int | None = None) -> None:
         with self._lock:
@@ -447,6 +462,8 @@ class Scheduler:
             name = P.node_name(*node)
             st = self.probe(proc) if self.probe is not None else L.UNKNOWN
             if st.kind == "exited":
+                if self._child_failed(m):  # the launcher's account (e.g. the fork server died) comes first
+                    return
                 self._fail(f"{name} died at step {k} ({st.detail}; its liveliness token disappeared)", node, k)
                 return
             if st.kind == "stopped":
@@ -468,16 +485,13 @@ class Scheduler:
 
     def _watch(self, now: float, m: int) -> None:
         """The failure rules of :mod:`cosim.runtime.liveness`, once per loop."""
+        if self.dumps.requests:
+            self.log_dumps(now)
+        if self._child_failed(m):
+            return
         self._check_tokens(now, m)
         if self.failure is not None:
             return
-        if self.child_check is not None:
-            exited = self.child_check()
-            if exited:
-                msg, node = exited
-                k = self._step_of(node, self.process_of.get(node) if node else None, m)
-                self._fail(msg.replace('{at}', f'at step {k} '), node, k)
-                return
         with self._lock:
             procs = dict(self.last_hb)
             busy = dict(self.busy)
@@ -502,24 +516,33 @@ class Scheduler:
             # late relative to the rest, and not progressing
             others = [v for p, v in silence.items() if p != proc]
             excess = L.silence_excess(sil, others, own)
-            if excess > self.heartbeat_timeout and now - progress.get(proc, 0.0) > self.heartbeat_timeout:
+            quiet = now - progress.get(proc, 0.0)
+            if min(excess, quiet) > SUSPECT_AT * self.heartbeat_timeout:
+                self._suspect(proc, f"no heartbeat for {sil:.1f} s at step {k}", now)
+            elif proc in self._suspects and sil < L.STOP_PROBE_S:
+                self._suspects.pop(proc, None)  # it answers again: a later silence is a new episode
+                self._slow_told.discard(proc)
+            if excess > self.heartbeat_timeout and quiet > self.heartbeat_timeout:
+                if self._os_sees_alive(proc, node, k, sil, now):
+                    continue  # slow or blocked, not dead: only the OS's word or the stall rule ends the run
                 st = self.probe(proc) if self.probe is not None else L.UNKNOWN
                 state = f"; {st.detail}" if st.detail else ""
                 self._fail(f"{self._who(node, proc)} is not responding at step {k}: no heartbeat for {sil:.1f} s "
-                           f"while the other processes' came {L.median(others):.1f} s ago{state} (frozen or "
-                           f"hung outside Python; if the machine is this slow, raise "
-                           f"{L.knob_hint('heartbeat', self.heartbeat_timeout)})", node, k)
+                           f"while the other processes' came {L.median(others):.1f} s ago{state} (frozen, hung "
+                           f"outside Python or cut off; if the machine is this slow, raise "
+                           f"{L.knob_hint('heartbeat', self.heartbeat_timeout)}){self._dump_note(proc)}", node, k)
                 return
             # one step far too long while the process keeps responding
             b = busy.get(proc, 0.0)
             if b > self.step_timeout and sil < L.STOP_PROBE_S:
+                self._suspect(proc, f"computing step {k} for {b:.1f} s", now)
                 first = self._busy_over.setdefault(proc, (counts.get(proc, 0), steps.get(proc, -1)))
                 if first[1] != steps.get(proc, -1):
                     self._busy_over[proc] = (counts.get(proc, 0), steps.get(proc, -1))
                 elif counts.get(proc, 0) - first[0] >= L.HUNG_HEARTBEATS:
                     self._fail(f"{self._who(node, proc).split(' (process')[0]} hung at step {k}: computing one "
                                f"step for {b:.1f} s while its process keeps responding (step timeout: "
-                               f"{L.knob_hint('step', self.step_timeout)})", node, k)
+                               f"{L.knob_hint('step', self.step_timeout)}){self._dump_note(proc)}", node, k)
                     return
             else:
                 self._busy_over.pop(proc, None)
@@ -530,10 +553,83 @@ class Scheduler:
             if not computing:
                 slow = min(self.acked, key=lambda n: self.acked[n])
                 responding = sum(1 for v in silence.values() if v < self.heartbeat_timeout)
+                cause, proc = f"slowest node {P.node_name(*slow)}", None
+                if responding < len(silence):  # issue 21: the silent process is the cause, not the slowest
+                    proc = max(silence, key=silence.get)
+                    node = self._node_of_process(proc)
+                    slow = node or slow
+                    cause = (f"{self._who(node, proc)} silent for {silence[proc]:.1f} s"
+                             f"{self._os_note(proc)}")
                 self._fail(f"run stalled at step {m + 1}: no node made progress for {now - last_any:.1f} s "
-                           f"({responding} of {len(silence)} processes responding, none computing; slowest "
-                           f"node {P.node_name(*slow)}; for nodes this slow raise "
-                           f"{L.knob_hint('stall', self.stall_timeout)})", slow, m + 1)
+                           f"({responding} of {len(silence)} processes responding, none computing; {cause}; "
+                           f"for nodes this slow raise {L.knob_hint('stall', self.stall_timeout)})"
+                           f"{self._dump_note(proc) if proc else ''}", slow, m + 1)
+
+    def _child_failed(self, m: int) -> bool:
+        """A launched process (or the fork server) ended: fail the run with the launcher's account."""
+        exited = self.child_check() if self.child_check is not None else None
+        if not exited:
+            return False
+        msg, node = exited
+        k = self._step_of(node, self.process_of.get(node) if node else None, m)
+        self._fail(msg.replace('{at}', f'at step {k} '), node, k)
+        return True
+
+    def _activity(self, proc: str) -> tuple[int, L.Activity | None] | None:
+        loc = self.locate(proc) if self.locate is not None else None
+        return None if loc is None else (loc[0], L.task_activity(loc[0]))
+
+    def _suspect(self, proc: str, why: str, now: float) -> None:
+        """First suspicion of ``proc`` in an episode: note what the OS shows, ask for a stack dump (once)."""
+        if proc in self._suspects:
+            return
+        seen = self._activity(proc)
+        self._suspects[proc] = (now, seen[1] if seen else None)
+        loc = self.locate(proc) if seen is not None and self.locate is not None else None
+        if loc is not None:
+            self.dumps.ask(proc, loc[0], loc[1], why)
+
+    def _os_sees_alive(self, proc: str, node: tuple[str, str] | None, k: int, sil: float, now: float) -> bool:
+        """The rule of docs/PROTOCOL.md section 6: a silent process that this host's OS shows alive
+        (neither exited nor stopped: the probe said so before) is waited for. Runnable threads or CPU
+        time gained mean it is slow; neither means it is blocked (the stall rule bounds that wait).
+        ``False``: the OS cannot see it (a node on another host)."""
+        seen = self._activity(proc)
+        if seen is None or seen[1] is None:
+            return False
+        act = seen[1]
+        since, base = self._suspects.get(proc, (now, None))
+        if proc not in self._slow_told:
+            self._slow_told.add(proc)
+            slow = L.progressing(act, base)
+            what = "slow, not dead" if slow else "blocked (no runnable thread, no CPU time gained)"
+            if self.on_event is not None:
+                self.on_event("warning", f"{self._who(node, proc)}: no heartbeat for {sil:.1f} s at step {k}, but "
+                              f"its process lives ({act.describe(base)} in {now - since:.1f} s): {what}; waiting",
+                              P.node_name(*node) if node else proc)
+        return True
+
+    def _os_note(self, proc: str) -> str:
+        seen = self._activity(proc)
+        if seen is None or seen[1] is None:
+            return ""
+        base = self._suspects.get(proc, (0.0, None))[1]
+        return f" ({seen[1].describe(base)})"
+
+    def _dump_note(self, proc: str | None) -> str:
+        """The stack dump asked of ``proc`` (if any), for the error message."""
+        text = self.dumps.text(proc) if proc else ""
+        if not text:
+            return ""
+        return f"\nstack dump of {proc.replace('-', ' ', 1)} (all threads, {self.dumps.requests[proc].why}):\n{text}"
+
+    def log_dumps(self, now: float) -> None:
+        """Put every stack dump that came in into the log (an event ``stackdump``)."""
+        for proc, why, text in self.dumps.poll(now):
+            node = self._node_of_process(proc)
+            who = P.node_name(*node) if node else proc
+            if self.on_event is not None:
+                self.on_event("stackdump", f"{self._who(node, proc)} ({why}): stack dump of all threads:\n{text}", who)
 
     def _step_of(self, node: tuple[str, str] | None, proc: str | None, m: int) -> int:
         """The step a failed node was in: its last heartbeat's, at least its last ACK + 1."""
