@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 import time
 import uuid
 from dataclasses import dataclass, field, replace
@@ -31,6 +30,7 @@ from cosim.runtime.nodeconfig import node_section
 from cosim.runtime.nodes import RunConfig
 from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
+from cosim.runtime.rundir import make_run_dir
 from cosim.runtime.scheduler import RunFailure, RunTerminated, Scheduler, make_pacing
 from cosim.stepping import DivergenceError
 from cosim.runtime.transport import NetworkOptions, Transport, free_tcp_port, free_tcp_ports, wait_accepting
@@ -367,7 +367,7 @@ class _DistributedRun:
         """Everything before the hub opens; on failure the temporary folder and the secret file go."""
         o = self.opts
         _prebuild_fmus(self.s)
-        self.tmpdir = tempfile.TemporaryDirectory(prefix="cosim-run-")
+        self.tmpdir = make_run_dir()  # issue 21: and the folders of killed runs go
         self.secret_path, self.made_secret = None, False
         try:
             self._network()
@@ -464,7 +464,7 @@ class _DistributedRun:
             heartbeat_timeout=tmo.heartbeat, stall_timeout=tmo.stall,
             child_check=None if o.external else self._child_check,
             probe=None if o.external else (lambda proc: launcher.state(proc.replace("-", " ", 1))), on_event=on_event,
-            locate=self._locate)
+            locate=self._locate, lease_s=tmo.lease)
         t_start = time.perf_counter()
         launcher.on_exit = sched.wake  # issue 21: a node's exit reaches the scheduler's loop at once
         if not o.external:

@@ -141,7 +141,8 @@ class Scheduler:
                  child_check: Callable[[], tuple[str, tuple[str, str] | None] | None] | None = None,
                  probe: Callable[[str], L.ProcState] | None = None,
                  on_event: Callable[[str, str, str | None], None] | None = None,
-                 locate: Callable[[str], tuple[int, Any] | None] | None = None) -> None:
+                 locate: Callable[[str], tuple[int, Any] | None] | None = None,
+                 lease_s: float = L.DEFAULT_LEASE_S) -> None:
         self.t = transport
         self.keys = keys
         self.nodes = list(nodes)
@@ -158,6 +159,7 @@ class Scheduler:
         # issue 21: (pid, stderr file or None) of a process the OS of this host shows: its threads
         # (/proc/PID/task) tell slow from blocked, and SIGUSR1 asks it for a stack dump
         self.locate = locate
+        self.lease_s = float(lease_s)
         self.dumps = StackDumps()
         self._suspects: dict[str, tuple[float, L.Activity | None]] = {}  # process -> (since, OS view then)
         self._slow_told: set[str] = set()
@@ -403,6 +405,8 @@ class Scheduler:
                 if fail is None:
                     self.recorder.drain(m)
                 if fail is not None:
+                    if self.dumps.requests:  # issue 21: the dumps asked for go into the log too
+                        self.log_dumps(now, final=True)
                     raise fail
                 if m >= self.steps:
                     bar.update(m)
@@ -477,6 +481,16 @@ class Scheduler:
                                       f"lives ({st.detail}): a lapsed Zenoh lease on a busy machine; waiting "
                                       f"(the lease is {L.KNOBS['lease'][0]})", name)
                 continue
+            with self._lock:
+                t_hb = self.last_hb.get(proc)
+            if t_hb is not None and t_lost - t_hb < 0.5 * self.lease_s - self.own_delay() \
+                    and now - max(t_lost, t_hb) > L.STOP_PROBE_S:
+                # issue 21: heartbeats were arriving when the token went, so no lease lapsed: its link was
+                # closed (the process ended, or its connection was reset), and none came since
+                self._fail(f"{name} lost at step {k}: its liveliness token vanished {now - t_lost:.1f} s ago while "
+                           f"its heartbeats were arriving (its link was closed: the process ended or its "
+                           f"connection was reset), and no heartbeat came since", node, k)
+                return
             if now - t_lost > self.heartbeat_timeout:
                 self._fail(f"{name} lost at step {k}: its liveliness token has been gone for {now - t_lost:.1f} s "
                            f"(the process was killed, or a network fault cut it off; on a slow network raise "
@@ -623,9 +637,9 @@ class Scheduler:
             return ""
         return f"\nstack dump of {proc.replace('-', ' ', 1)} (all threads, {self.dumps.requests[proc].why}):\n{text}"
 
-    def log_dumps(self, now: float) -> None:
+    def log_dumps(self, now: float, final: bool = False) -> None:
         """Put every stack dump that came in into the log (an event ``stackdump``)."""
-        for proc, why, text in self.dumps.poll(now):
+        for proc, why, text in self.dumps.poll(now, final):
             node = self._node_of_process(proc)
             who = P.node_name(*node) if node else proc
             if self.on_event is not None:

@@ -71,8 +71,9 @@ class StackDumps:
         self.requests[name] = _Request(pid, path, offset, time.monotonic(), why)
         return True
 
-    def poll(self, now: float | None = None) -> list[tuple[str, str, str]]:
-        """``(name, why, dump)`` of the dumps completed since the last call."""
+    def poll(self, now: float | None = None, final: bool = False) -> list[tuple[str, str, str]]:
+        """``(name, why, dump)`` of the dumps completed since the last call (``final``: the run ends,
+        take what has come of the others too)."""
         now = time.monotonic() if now is None else now
         out = []
         for name, r in self.requests.items():
@@ -86,7 +87,7 @@ class StackDumps:
             if size != r.size:
                 r.size, r.grown = size, now
             settled = size > r.offset and now - r.grown >= DUMP_SETTLE_S
-            if settled or now - r.asked > DUMP_WAIT_S:
+            if settled or final or now - r.asked > DUMP_WAIT_S:
                 r.text = _read(r.path, r.offset, size)
                 r.done = True
                 if r.text:
