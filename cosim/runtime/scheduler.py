@@ -124,6 +124,51 @@ def make_pacing(kind: str, h_s: float, factor: float = 1.0):
 # ------------------------------------------------------------------------------------ scheduler
 
 
+class GrantSender:
+    """Publishes the GRANTs that ACKs unlock, on its own thread (issue 21).
+
+    A Zenoh put with BLOCK congestion control waits while a receiver's link is full; made from the
+    receive callback, it held one of the session's two runtime threads, so the scheduler stopped
+    receiving from *every* node (heartbeats, ACKs) until the slow node drained its link: every
+    link's lease lapsed at once, and the node whose heartbeats were queued longest was called not
+    responding. Here the callback only records the target; grants are monotone, so the latest suffices.
+    """
+
+    def __init__(self, put: Callable[[bytes], None], on_error: Callable[[BaseException], None]) -> None:
+        self._put, self._on_error = put, on_error
+        self._ev = threading.Event()
+        self._lock = threading.Lock()
+        self._latest = self._sent = -1
+        self._stopped = False
+        self._thread = threading.Thread(target=self._run, name="cosim-grant-sender", daemon=True)
+        self._thread.start()
+
+    def send(self, step: int) -> None:
+        with self._lock:
+            self._latest = max(self._latest, step)
+        self._ev.set()
+
+    def _run(self) -> None:
+        while not self._stopped:
+            self._ev.wait(0.5)  # bounded: the flag is re-checked
+            self._ev.clear()
+            with self._lock:
+                step = self._latest
+            if step > self._sent:
+                try:
+                    self._put(P.encode_control(P.Kind.GRANT, step))
+                except BaseException as exc:  # noqa: BLE001 - the run fails with it, naming the call
+                    self._on_error(exc)
+                    return
+                self._sent = step
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        self._stopped = True
+        self._ev.set()
+        self._thread.join(timeout_s)
+
+
+
 class Scheduler:
     """Runs the handshake and the granted-window lockstep for the ``nodes`` (role, agent) pairs.
 
@@ -264,7 +309,7 @@ class Scheduler:
                         self.min_acked = min(c)
                         grant = self._grant_target_locked(time.monotonic())
             if grant is not None:
-                self._grant_pub.put(P.encode_control(P.Kind.GRANT, grant))
+                self._grants.send(grant)  # never a put on the receive thread (GrantSender)
             if self.min_acked >= self.steps:
                 self._wake.set()
         elif kind == P.Kind.HEARTBEAT:
@@ -374,6 +419,8 @@ class Scheduler:
         self.recorder.lateness_of = self.pacing.lateness
         mono0 = time.monotonic()
         self.pacing.start(mono0)
+        self._grants = GrantSender(self._grant_pub.put,
+                                   lambda exc: self._fail(f"the scheduler could not send a GRANT: {exc}"))
         with self._lock:
             self.started = True
             now = time.monotonic()
@@ -431,6 +478,7 @@ class Scheduler:
             status = "interrupted"
             raise
         finally:
+            self._grants.close()
             stop.__exit__(None, None, None)
             bar.close(status)
 
