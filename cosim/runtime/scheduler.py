@@ -38,7 +38,7 @@ from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
-from cosim.runtime.stackdump import StackDumps
+from cosim.runtime.stackdump import StackDumps, own_stacks
 from cosim.runtime.transport import Transport
 
 POLL_S = 0.02
@@ -208,6 +208,7 @@ class Scheduler:
         self.dumps = StackDumps()
         self._suspects: dict[str, tuple[float, L.Activity | None]] = {}  # process -> (since, OS view then)
         self._slow_told: set[str] = set()
+        self._own_dumped = False
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self.alive: set[tuple[str, str]] = set()
@@ -581,7 +582,7 @@ class Scheduler:
             quiet = now - progress.get(proc, 0.0)
             if min(excess, quiet) > SUSPECT_AT * self.heartbeat_timeout:
                 self._suspect(proc, f"no heartbeat for {sil:.1f} s at step {k}", now)
-            elif proc in self._suspects and sil < L.STOP_PROBE_S:
+            elif proc in self._suspects and sil < L.STOP_PROBE_S and busy.get(proc, 0.0) <= self.step_timeout:
                 self._suspects.pop(proc, None)  # it answers again: a later silence is a new episode
                 self._slow_told.discard(proc)
             if excess > self.heartbeat_timeout and quiet > self.heartbeat_timeout:
@@ -646,6 +647,10 @@ class Scheduler:
         if proc in self._suspects:
             return
         seen = self._activity(proc)
+        if not self._own_dumped and self.on_event is not None:  # the first suspicion of the run: our side too
+            self._own_dumped = True
+            self.on_event("stackdump", f"scheduler (first suspicion: {proc.replace('-', ' ', 1)}, {why}): stack "
+                          f"dump of all threads:\n{own_stacks()}", None)
         self._suspects[proc] = (now, seen[1] if seen else None)
         loc = self.locate(proc) if seen is not None and self.locate is not None else None
         if loc is not None:

@@ -36,6 +36,18 @@ def arm() -> None:
         pass
 
 
+def own_stacks() -> str:
+    """Every thread's stack in this process (the scheduler's side of a suspicion), as faulthandler writes it."""
+    import faulthandler
+    import tempfile
+
+    with tempfile.TemporaryFile() as f:
+        faulthandler.dump_traceback(f, all_threads=True)
+        f.seek(0)
+        text = f.read().decode(errors="replace").strip()
+    return text if len(text) <= DUMP_MAX_CHARS else text[:DUMP_MAX_CHARS] + "\n  ..."
+
+
 @dataclass
 class _Request:
     pid: int
@@ -123,4 +135,4 @@ def _read(path: Path, offset: int, size: int) -> str:
     return text if len(text) <= DUMP_MAX_CHARS else text[:DUMP_MAX_CHARS] + "\n  ..."
 
 
-__all__ = ["DUMP_SIGNAL", "DUMP_WAIT_S", "StackDumps", "arm"]
+__all__ = ["DUMP_SIGNAL", "DUMP_WAIT_S", "StackDumps", "arm", "own_stacks"]
