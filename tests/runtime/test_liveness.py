@@ -218,3 +218,150 @@ def test_hand_started_node_waits_for_the_hub_and_leaves_when_the_scheduler_is_go
                 p.kill()
                 p.wait(30)
     assert_no_leftovers(rid)
+
+
+# ------------------------------------------------------------------------------- issue 21: slow is not dead
+
+
+def test_os_view_tells_a_spinning_process_from_a_sleeping_one():
+    """/proc/PID/task: a busy process shows a runnable thread or CPU time gained (slow, never dead);
+    a sleeping one neither (blocked)."""
+    from cosim.runtime.liveness import progressing, task_activity
+
+    spin = subprocess.Popen([sys.executable, "-c", "while 1: pass"])
+    nap = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    try:
+        time.sleep(0.5)
+        a0, n0 = task_activity(spin.pid), task_activity(nap.pid)
+        deadline = time.monotonic() + 60  # hang guard: a starved spinner still gains a tick at last
+        a1 = task_activity(spin.pid)
+        while not progressing(a1, a0) and time.monotonic() < deadline:
+            time.sleep(0.05)
+            a1 = task_activity(spin.pid)
+        assert progressing(a1, a0), (a0, a1)
+        time.sleep(0.3)
+        n1 = task_activity(nap.pid)
+        assert n1.runnable == 0 and not progressing(n1, n0), (n0, n1)
+        assert task_activity(2 ** 22 + 12345) is None  # no such process
+    finally:
+        for p in (spin, nap):
+            p.kill()
+            p.wait(30)
+
+
+def test_stale_run_folders_of_dead_owners_are_removed(tmp_path):
+    from cosim.runtime.rundir import OWNER_FILE, clean_stale
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait(60)
+    gone = tmp_path / "cosim-run-gone"
+    gone.mkdir()
+    (gone / OWNER_FILE).write_text(f"{dead.pid} 1\n")
+    (gone / "nodes").mkdir()
+    mine = tmp_path / "cosim-run-mine"
+    mine.mkdir()
+    from cosim.runtime.rundir import _start_ticks
+
+    (mine / OWNER_FILE).write_text(f"{os.getpid()} {_start_ticks(os.getpid())}\n")
+    young = tmp_path / "cosim-run-young"  # being made: no owner file yet
+    young.mkdir()
+    assert clean_stale(tmp_path) == [gone]
+    assert not gone.exists() and mine.exists() and young.exists()
+
+
+def test_a_hung_node_is_named_with_its_stack_dump_in_the_error_and_the_log(tmp_path, paper_observer):
+    """The first suspicion asks the node for a stack dump of all its threads (SIGUSR1, faulthandler):
+    the error and the log show where the hung step is (the fault manipulator's busy loop)."""
+    from cosim.log import read_log
+    from cosim.runtime import RunFailure, run_distributed
+    from runtime_helpers import with_manipulators
+
+    s = with_manipulators(paper_observer, """
+[[manipulators]]
+kind = "fault"
+action = "hang"
+role = "controller"
+agents = ["3"]
+step = 400
+""").with_overrides(t_end=50.0)
+    info: dict = {}
+    with pytest.raises(RunFailure, match="controller 3 hung at step 400") as ei:
+        run_distributed(s, out=tmp_path / "h.mcap", progress=False, step_timeout=1.0, on_started=info.update)
+    assert "stack dump of controller 3" in str(ei.value) and " in fire" in str(ei.value), str(ei.value)
+    dumps = [e for e in read_log(tmp_path / "h.mcap").events if e["kind"] == "stackdump"]
+    assert any(e.get("node") == "controller 3" and " in fire" in e["message"] for e in dumps), dumps
+    assert_no_leftovers(info["run_id"])
+
+
+def test_killing_the_fork_server_is_named_as_such(tmp_path, paper_observer):
+    """The nodes die with their fork server: the error names the server, not one of them."""
+    from runtime_helpers import procs_with
+
+    from cosim.runtime import RunFailure, run_distributed
+
+    s = paper_observer.with_overrides(t_end=50.0)
+    info: dict = {}
+    fired: dict = {}
+
+    def on_tick(m):
+        if m >= 300 and not fired:
+            servers = [p for p in procs_with("cosim.runtime.forkserver") if info["run_id"] in cmdline(p)]
+            assert len(servers) == 1, servers
+            fired["pid"] = servers[0]
+            os.kill(servers[0], signal.SIGKILL)
+
+    with pytest.raises(RunFailure) as ei:
+        run_distributed(s, out=tmp_path / "f.mcap", progress=False, on_started=info.update, on_tick=on_tick)
+    msg = str(ei.value)
+    assert fired and f"fork server of this run (pid {fired['pid']}) died" in msg and "SIGKILL" in msg, msg
+    assert ei.value.node is None
+    assert_no_leftovers(info["run_id"])
+
+
+def test_sigkilled_cosim_run_leaves_a_folder_that_the_next_run_removes(tmp_path):
+    """A SIGKILLed `cosim run` cannot remove its temporary folder (its nodes die with it); the next run does."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp))
+    cmd = [sys.executable, "-m", "cosim", "run", str(EXAMPLES / "paper_observer.toml")]
+    p = subprocess.Popen(cmd + ["--t-end", "50", "--out", str(tmp_path / "a.mcap")], cwd=tmp_path, env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 600
+        line = ""
+        while not line.startswith("cosim: stepping:") and time.monotonic() < deadline and p.poll() is None:
+            line = p.stderr.readline()
+        assert line.startswith("cosim: stepping:"), line
+        left = list(tmp.glob("cosim-run-*"))
+        assert len(left) == 1, left
+        p.kill()
+        p.wait(60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(60)
+    assert left[0].exists()  # nobody removed it
+    q = subprocess.run(cmd + ["--t-end", "0.05", "--out", str(tmp_path / "b.mcap"), "--no-progress"], cwd=tmp_path,
+                       env=env, capture_output=True, text=True, timeout=900)
+    assert q.returncode == 0, q.stderr[-2000:]
+    assert not left[0].exists() and not list(tmp.glob("cosim-run-*"))
+
+
+@pytest.mark.slow
+def test_concurrent_runs_beside_cpu_hogs_each_give_the_in_process_log(tmp_path, paper_observer):
+    """Three `cosim run`s started at once beside 4 CPU hogs (~55 processes on the machine's cores):
+    every one exits 0 and its log equals the in-process log."""
+    from cosim.inprocess import run_inprocess
+
+    ref = tmp_path / "ref.mcap"
+    run_inprocess(paper_observer.with_overrides(t_end=2.0), out=ref, progress=False)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    with cpu_hogs(4):
+        runs = [subprocess.Popen([sys.executable, "-m", "cosim", "run", str(EXAMPLES / "paper_observer.toml"),
+                                  "--t-end", "2", "--out", str(tmp_path / f"c{i}.mcap"), "--no-progress"],
+                                 cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                for i in range(3)]
+        errs = [p.communicate(timeout=1800)[1] for p in runs]  # hang guard
+    for i, p in enumerate(runs):
+        assert p.returncode == 0, (i, errs[i][-3000:])
+        _same(tmp_path / f"c{i}.mcap", ref)
