@@ -266,6 +266,13 @@ _register_groups(sys.argv)
 
 def main() -> None:
     """Run the CLI; the process ends with its exit status through the ordinary interpreter exit."""
+    import atexit
+    import gc
+
+    # issue 21: the exit does not collect the command's objects one by one (after a distributed run
+    # 0.7 s of CPU, seconds on a loaded machine, measured); every log and file is closed explicitly
+    # before, and the OS frees the memory. Registered first, so it runs after every other atexit hook.
+    atexit.register(gc.freeze)
     app()
 
 
