@@ -228,6 +228,7 @@ def run_node(name: str, a: NodeArgs, plants: list[str], controllers: list[str]) 
 def _run_node(name: str, a: NodeArgs, plants: list[str], controllers: list[str], auth_dir: str | None) -> int:
     from cosim.runtime.host import run_host
     from cosim.runtime.launch import die_with_parent
+    from cosim.runtime.stackdump import arm
     from cosim.runtime.transport import TransportError
 
     try:
@@ -238,6 +239,7 @@ def _run_node(name: str, a: NodeArgs, plants: list[str], controllers: list[str],
         return 2
     config_timeout = a.startup_timeout or a.config_timeout
     die_with_parent(a.parent_pid)
+    arm()  # SIGUSR1: every thread's stack to stderr, which the scheduler asks for when it suspects us
     if a.nice:
         os.nice(a.nice)
     try:
