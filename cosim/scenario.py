@@ -513,9 +513,11 @@ def _too_deep(text: str) -> str | None:
     for n, line in enumerate(text.splitlines(), 1):
         if depth == 0 and "=" in line:
             key = line.split("=", 1)[0].strip()
+        escaped = False
         for ch in line:
-            if quote:
-                quote = "" if ch == quote else quote
+            if quote:  # in a string: only its closing quote matters (a basic string escapes with a backslash)
+                quote = "" if ch == quote and not escaped else quote
+                escaped = quote == '"' and ch == "\\" and not escaped
             elif ch in "\"'":
                 quote = ch
             elif ch == "#":
