@@ -22,7 +22,7 @@ def _framework_error_classes() -> list[type]:
     from cosim.fmu import build as fbuild, info
     from cosim.live import server
     from cosim.log import reader, schema
-    from cosim.runtime import execution, host, integrity, node_main, protocol, scheduler, senders, transport
+    from cosim.runtime import cluster, execution, host, integrity, node_main, placement, protocol, scheduler, senders, transport
     from cosim.study import spec
 
     return [scenario.ScenarioError, E.PlantError, E.PlantTerminated, replay.ReplayError, host.NodeFailure,
@@ -31,7 +31,8 @@ def _framework_error_classes() -> list[type]:
             transport.TransportError, execution.OptionsError, scheduler.RunFailure, scheduler.RunTerminated, fbuild.FMUBuildError,
             fbuild.CompilerNotFoundError, info.FMUReadError, info.ElementError, build.StepSizeError,
             build.NominalModelError, server.LiveViewError, spec.StudyError, ce.ControlError, ce.GraphError,
-            ce.DesignError, ce.InfeasibleLMIError, ce.UnstabilizableError, ce.UndetectableError]
+            ce.DesignError, ce.InfeasibleLMIError, ce.UnstabilizableError, ce.UndetectableError, cluster.ClusterError,
+            placement.PlacementError]
 
 
 def _instance(cls: type) -> BaseException:
