@@ -1,7 +1,8 @@
 """Runs whose nodes run on a Dask cluster (``cosim run --cluster``, docs/DISTRIBUTED.md).
 
 * A hand-started local cluster (``dask scheduler`` + two ``dask worker`` on 127.0.0.1, no root): the log
-  equals the in-process log, a killed node is named with its worker, Ctrl-C leaves nothing running.
+  equals the in-process log, a killed node and a killed worker are named, a failing node's stderr reaches
+  the log, Ctrl-C leaves nothing running, bad addresses and placements are clear errors.
 * Network namespaces as hosts (root; skipped with the reason otherwise): the Dask scheduler and the cosim
   scheduler in one namespace, a worker in each of two others, plants on one host and controllers on the
   other; the log equals the in-process log; a killed controller is named with its host.
@@ -10,6 +11,7 @@
 from __future__ import annotations
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -236,3 +238,24 @@ def test_a_failing_node_s_stderr_reaches_the_log(tmp_path, local_cluster):
     assert p.returncode == 1 and "controller 3 on worker w1" in se, se[-2000:]
     texts = [e["message"] for e in read_log(out).events if e.get("node") == "controller 3" and e["kind"] == "info"]
     assert texts and texts[0].startswith("stderr of controller 3 on worker w1:\ncosim node: "), texts
+
+
+@pytest.mark.timeout(900)
+def test_a_worker_that_dies_mid_run_is_named(tmp_path):
+    """SIGKILL of a whole `dask worker` process (a host going down): its nodes die with it (PDEATHSIG chain),
+    the run names the worker, and nothing of the run is left."""
+    cluster = DaskCluster(None, "127.0.0.1", {"w1": (None, "127.0.0.1"), "w2": (None, "127.0.0.1")}, tmp_path)
+    try:
+        path, name = _scenario(tmp_path)
+        p = _cosim(["run", str(path), "--cluster", cluster.address, "--t-end", "30", "--out",
+                    str(tmp_path / "w.mcap")], tmp_path)
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and "stepping:" not in p.stderr.readline():
+            assert p.poll() is None
+        cluster.kill_worker("w2")
+        _, se = p.communicate(timeout=300)
+        assert p.returncode == 1, se[-3000:]
+        assert re.search(r"(plant|controller) \d on worker w2 died at step \d+ \(", se), se[-3000:]
+        assert_no_leftovers(f"{name}-", timeout_s=10.0)
+    finally:
+        cluster.close()
