@@ -83,6 +83,31 @@ def reachable(listen: list[str], address: str) -> list[str]:
     return out
 
 
+#: how long one request to the Dask scheduler may take before the run says so [s]
+CALL_TIMEOUT_S = 60.0
+
+
+def bounded(what: str, timeout_s: float, fn, *args: Any, **kwargs: Any) -> Any:
+    """``fn(*args, **kwargs)`` (a blocking Dask call), or :class:`ClusterError` naming ``what`` after
+    ``timeout_s``: a Dask client waits for an unreachable scheduler without bound."""
+    box: dict[str, Any] = {}
+
+    def call() -> None:
+        try:
+            box["value"] = fn(*args, **kwargs)
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread below
+            box["error"] = exc
+
+    t = threading.Thread(target=call, name="cosim-dask-call", daemon=True)
+    t.start()
+    t.join(timeout_s)
+    if t.is_alive():
+        raise ClusterError(f"the Dask cluster did not answer {what} within {timeout_s:g} s")
+    if "error" in box:
+        raise box["error"]
+    return box.get("value")
+
+
 class RemoteProc:
     """A node process on a worker, with the part of ``subprocess.Popen`` the run uses (``pid``,
     ``returncode``, ``poll``, ``wait``); ``detail`` says how it ended when no exit status is known."""
@@ -135,7 +160,8 @@ class ClusterLauncher:
         self._asked: set[str] = set()
         self._closed = threading.Event()
         try:
-            self.workers = workers_from_info(self.client.scheduler_info(n_workers=-1))
+            self.workers = workers_from_info(bounded("the list of its workers", CALL_TIMEOUT_S,
+                                                     self.client.scheduler_info, n_workers=-1))
             tables = placement.model_dump() if placement is not None else {}
             self.where = place_nodes(agents, self.workers, tables.get("controllers"), tables.get("plants"))
         except BaseException:
@@ -162,7 +188,8 @@ class ClusterLauncher:
             by_worker.setdefault(w.address, []).append(name)
         out: dict[str, str] = {}
         for addr, names in by_worker.items():
-            eps = self.client.run(W.free_endpoints, len(names), workers=[addr])[addr]
+            eps = bounded(f"a request for free ports on {self.where[names[0]].label}", CALL_TIMEOUT_S,
+                          self.client.run, W.free_endpoints, len(names), workers=[addr])[addr]
             out.update(zip(names, eps))
         return out
 
@@ -299,20 +326,26 @@ class ClusterLauncher:
         (bounded) for their tasks, cancel what is left, close the Dask connection."""
         try:
             if any(c.proc.poll() is None for c in self.children):
-                self.client.run(W.stop_run, self.run_id, grace_s, on_error="ignore")
+                bounded("the request to stop the run's nodes", CALL_TIMEOUT_S / 4, self.client.run, W.stop_run,
+                        self.run_id, grace_s, on_error="ignore")
             self.wait_all(grace_s + 10.0)
             with self._lock:
                 left = [f for name, f in self._futures.items() if not f.done()]
             if left:
-                self.client.cancel(left, force=True)
-            # the tasks' ends reach the callbacks before the client closes
-            for c in self.children:
+                bounded("the cancellation of the node tasks", CALL_TIMEOUT_S / 4, self.client.cancel, left,
+                        force=True)
+        except ClusterError:  # teardown: Dask unreachable; the nodes leave once the scheduler's session is gone
+            pass
+        finally:
+            for c in self.children:  # what never reported its end is called so (the run's detector is done)
                 if c.proc.poll() is None:
                     c.proc.finish(-9, "", f"its Dask task on worker {c.proc.worker.label} did not end")
-        finally:
             self._closed.set()
             self._watcher.join(5.0)
-            self.client.close(timeout=10)
+            try:
+                bounded("closing the connection", 15.0, self.client.close, timeout=10)
+            except ClusterError:  # teardown: the connection's threads are daemons
+                pass
 
 
 __all__ = ["ClusterError", "ClusterLauncher", "RemoteProc", "hub_endpoints_for", "local_address_towards",
