@@ -159,6 +159,7 @@ class ClusterLauncher:
         self._probes: dict[str, tuple[float, ProcState]] = {}
         self._asked: set[str] = set()
         self._closed = threading.Event()
+        self._closing = threading.Event()  # shutdown() began: a cancelled task is this run's doing
         try:
             self.workers = workers_from_info(bounded("the list of its workers", CALL_TIMEOUT_S,
                                                      self.client.scheduler_info, n_workers=-1))
@@ -225,6 +226,10 @@ class ClusterLauncher:
             proc.pid = r.get("pid")
             ended = proc.finish(int(r["code"]), r.get("stderr", ""))
         elif fut.status == "cancelled":
+            if not self._closing.is_set():
+                # not by this run: the client lost the Dask scheduler (the node itself may well be running);
+                # the detector goes on with tokens and heartbeats, as for nodes started by hand
+                return
             ended = proc.finish(-15, "", f"its Dask task on worker {w} was cancelled")
         else:
             exc = fut.exception()
@@ -324,6 +329,7 @@ class ClusterLauncher:
     def shutdown(self, grace_s: float = 1.0) -> None:
         """End every node on every worker (``stop_run``: SIGCONT, SIGTERM, SIGKILL after ``grace_s``), wait
         (bounded) for their tasks, cancel what is left, close the Dask connection."""
+        self._closing.set()
         try:
             if any(c.proc.poll() is None for c in self.children):
                 bounded("the request to stop the run's nodes", CALL_TIMEOUT_S / 4, self.client.run, W.stop_run,
