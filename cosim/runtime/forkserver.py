@@ -190,6 +190,7 @@ class ForkServerClient:
         self.log_path = log_path
         self.on_exit = on_exit  # called (on the reader thread) when a child or the server ends
         self.closing = False  # close() began: the server's end is expected
+        self.ended = False  # its report pipe closed (it exits, or is gone)
         self._children: dict[int, ForkedProcess] = {}
         self._exits: dict[int, int] = {}  # reported before spawn() registered the pid
         self._replies: queue.Queue = queue.Queue()
@@ -214,6 +215,7 @@ class ForkServerClient:
                     self.on_exit()
             else:
                 self._replies.put(msg)
+        self.ended = True  # before the orphans are marked: the run must name the server, not them
         self._replies.put({"error": "the fork server ended"})
         with self._lock:
             orphans = [c for c in self._children.values() if c.returncode is None]
@@ -229,8 +231,13 @@ class ForkServerClient:
         if self.closing:
             return None
         code = self.proc.poll()
-        if code is None:
+        if code is None and not self.ended:
             return None
+        if code is None:  # its pipe closes as it exits, a moment before it can be reaped
+            try:
+                code = self.proc.wait(2.0)
+            except subprocess.TimeoutExpired:
+                return f"the fork server of this run (pid {self.proc.pid}) closed its report pipe {{at}}(it is ending)"
         from cosim.runtime.liveness import exit_detail
 
         return f"the fork server of this run (pid {self.proc.pid}) died {{at}}({exit_detail(code)})"

@@ -570,7 +570,8 @@ class Scheduler:
             if sil > L.STOP_PROBE_S and self.probe is not None:
                 st = self.probe(proc)
                 if st.kind == "exited":
-                    self._fail(f"{self._who(node, proc)} died at step {k} ({st.detail})", node, k)
+                    if not self._child_failed(m):  # the launcher's account (the fork server died) first
+                        self._fail(f"{self._who(node, proc)} died at step {k} ({st.detail})", node, k)
                     return
                 if st.kind == "stopped":
                     self._fail(f"{self._who(node, proc)} is stopped at step {k} ({st.detail}, e.g. SIGSTOP; "

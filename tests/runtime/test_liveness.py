@@ -229,9 +229,11 @@ def test_os_view_tells_a_spinning_process_from_a_sleeping_one():
     from cosim.runtime.liveness import progressing, task_activity
 
     spin = subprocess.Popen([sys.executable, "-c", "while 1: pass"])
-    nap = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    nap = subprocess.Popen([sys.executable, "-c", "import time; print('in', flush=True); time.sleep(120)"],
+                           stdout=subprocess.PIPE, text=True)
     try:
-        time.sleep(0.5)
+        assert nap.stdout.readline().strip() == "in"  # it sleeps from now on
+        time.sleep(0.3)
         a0, n0 = task_activity(spin.pid), task_activity(nap.pid)
         deadline = time.monotonic() + 60  # hang guard: a starved spinner still gains a tick at last
         a1 = task_activity(spin.pid)
