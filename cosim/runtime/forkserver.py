@@ -58,6 +58,7 @@ def _run_child(req: dict, alive_fd: int) -> None:
     if req.get("stderr"):
         err = os.open(req["stderr"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         os.dup2(err, 2)
+        os.dup2(err, 1)  # an FMU's prints (stdout) go where the node's stderr goes
         os.close(err)
     os.close(devnull)
     os.close(alive_fd)

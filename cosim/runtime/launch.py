@@ -177,7 +177,7 @@ class Launcher:
             path = self._log_path(name)
             stderr = open(path, "wb") if path is not None else subprocess.DEVNULL  # noqa: SIM115
             proc = subprocess.Popen(
-                argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=stderr, env=self.env,
+                argv, stdin=subprocess.PIPE, stdout=stderr, stderr=stderr, env=self.env,  # FMU prints: to stderr
                 start_new_session=True, close_fds=True,
             )
             if stderr is not subprocess.DEVNULL:

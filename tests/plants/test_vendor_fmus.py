@@ -271,3 +271,18 @@ def test_fmu_stdout_goes_to_stderr_not_into_the_json_summary(tmp_path):
     summary = json.loads(res.stdout)
     assert summary["steps"] == 50
     assert "chatty FMU: step at t = 0.000" in res.stderr
+
+
+@pytest.mark.distributed
+def test_fmu_stdout_of_a_distributed_plant_lands_in_the_nodes_stderr(tmp_path):
+    """A distributed run with the printing pythonfmu plant: its prints are in plant 3's stderr file (the
+    node's stdout goes where its stderr goes), not dropped."""
+    from cosim.runtime import run_distributed
+
+    plant = source("chatty.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=0.05)
+    r = run_distributed(s, out=tmp_path / "d.mcap", progress=False, node_log_dir=tmp_path / "nodes")
+    assert r.steps == s.steps
+    logs = {p.name: p.read_text() for p in (tmp_path / "nodes").glob("*.log")}
+    said = [n for n, text in logs.items() if "chatty FMU: step at t = 0.049" in text]
+    assert said and all("3" in n for n in said), sorted(logs)
