@@ -111,8 +111,9 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
     plants = build_plants(s, maps)
     for p in plants.values():  # e.g. plant.internal_step overriding an FMU's declaration
         warnings += list(getattr(p, "warnings", []))
-    # FMU plants run native code in this process: flush the log every 0.25 s so that a native crash keeps
-    # everything up to the last flush, and let faulthandler name the agent (FMUPlant.step's frame name)
+    # FMU plants run native code in this process: flush the log at every recorded step so that a native
+    # crash keeps every step recorded before it (a wall-clock period kept nothing of a short run), and let
+    # faulthandler name the agent (FMUPlant.step's frame name)
     native = any(a.plant.type == "fmu" for a in s.spec.agents)
     if native:
         import faulthandler
@@ -121,7 +122,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
         if not faulthandler.is_enabled():
             faulthandler.enable(file=sys.stderr)
     log = RunLogWriter(out, run_meta=run_meta(s, "inprocess", run_id, every), scenario_text=redacted_source(s),
-                       design=design.to_dict(), flush_every_s=0.25 if native else None, tap=live,
+                       design=design.to_dict(), flush_every_s=0.0 if native else None, tap=live,
                        on_finish=log_finish) if out is not None else None
     wall0 = time.perf_counter()
     k = 0

@@ -130,7 +130,8 @@ class RunLogWriter:
         False uses mcap's stock chunk builder.
     flush_every_s
         If set, :meth:`write_timing` closes the chunk in progress when this much wall-clock time
-        passed since the last flush (bounds the loss on a crash in real-time runs).
+        passed since the last flush (bounds the loss on a crash in real-time runs); 0 flushes at every
+        :meth:`write_timing` (every recorded step is on disk before the next step runs).
     tap
         A :class:`LogTap` (the live view, :mod:`cosim.live`): told every channel, and fed the
         messages of one recorded step whenever its ``due()`` says so (asked once per step, at

@@ -182,9 +182,28 @@ def test_native_crash_in_process_names_the_agent_and_keeps_the_log(tmp_path):
     assert res.returncode == -11, (res.returncode, res.stderr[-2000:])
     assert "Fatal Python error: Segmentation fault" in res.stderr
     assert "in step_of_agent_3" in res.stderr
-    log = read_log(out)  # no footer: read up to the last flushed chunk
+    log = read_log(out)  # no footer: read up to the last flushed chunk, the step before the crash
     t, y = log.signals("1", "y")
-    assert len(t) > 0 and t[-1] < 15e9
+    assert len(t) > 0 and t[-1] == 15e9
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the test FMU is built for linux64")
+def test_native_crash_in_process_early_in_the_run_keeps_every_recorded_step(tmp_path):
+    """The crash at t = 1 s of a 3 s run (well under a second of wall time): the log still holds every
+    recorded step up to the one before the crashing doStep (t = 1 s), for every agent."""
+    fmu = _segv_fmu(tmp_path)
+    plant = f'type = "fmu"\npath = "{fmu}"\ninputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant + "parameters = { crash_at = 1.0 }\n", t_end=3.0)
+    out = tmp_path / "c.mcap"
+    res = subprocess.run([sys.executable, "-m", "cosim", "run", str(tmp_path / "s.toml"), "--mode", "inprocess",
+                          "--out", str(out), "--no-progress"], capture_output=True, text=True, timeout=600,
+                         env=dict(os.environ, CI="true"), stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == -11, (res.returncode, res.stderr[-2000:])
+    log = read_log(out)
+    every = s.log_every()
+    for agent in s.agent_names:
+        t, _ = log.signals(agent, "x")
+        np.testing.assert_array_equal(t, np.arange(0, 1000 // every + 1) * every * 1_000_000)
 
 
 def test_leader_input_from_a_signal_fmu_equals_the_analytic_input(tmp_path):
