@@ -229,8 +229,16 @@ def load_run(source: str | Path | RunLog) -> RunData:
     warns += w
     agents = followers + leaders
     missing = [a for a in agents if not (log.has(a, "x") or log.has(a, "y"))]
-    if missing:
+    # a log that ends early (a crash, a failed run) lacks channels because they were never written:
+    # the graph is not at fault, so it is not checked against what is left
+    cut_short = bool(missing) and (not log.complete or str((log.summary or {}).get("status")) in ("failed",
+                                                                                                   "interrupted"))
+    if cut_short:
+        warns.append(f"{log.path}: {log_end(log)}; agents {missing} have no samples in it (left out; xi is not "
+                     "computed and the graph is not checked against the agents left)")
+    elif missing:
         warns.append(f"{log.path}: agents {missing} have no x or y channel; left out")
+    if missing:
         followers = [a for a in followers if a not in missing]
         leaders = [a for a in leaders if a not in missing]
         agents = followers + leaders
@@ -257,7 +265,7 @@ def load_run(source: str | Path | RunLog) -> RunData:
         dd = {f: (t_common, v[1][i][:, 0]) for (f, v), i in zip(dser.items(), idx[len(series) :])}
     else:
         t_common, X, dd = np.zeros(0, np.int64), np.zeros((0, 0, 0)), {}
-    W, wsrc, w = _hull_weights(log, followers, leaders)
+    W, wsrc, w = _hull_weights(log, followers, leaders) if not cut_short else (None, "", [])
     warns += w
     h_ns = log.h_ns
     horizon = None
@@ -400,6 +408,21 @@ def _events(log: RunLog) -> dict[str, Any]:
     }
 
 
+def log_end(log: RunLog) -> str:
+    """Where a log's record ends: ``the log ends at step k (t = ... s)`` (its last timing record, else its
+    last sample), or ``the log holds no samples``."""
+    steps = log.timing.get("step")
+    if steps is not None and steps.size:
+        return f"the log ends at step {int(steps[-1])} (t = {int(log.timing['t_ns'][-1]) * 1e-9:.9g} s)"
+    last = [int(t[-1]) for a in log.agents for sig in log.agent_signals(a) for t in (log.signals(a, sig)[0],)
+            if t.size]
+    if not last:
+        return "the log holds no samples"
+    t_ns = max(last)
+    step = f"step {t_ns // log.h_ns} " if log.h_ns else ""
+    return f"the log ends at {step}(t = {t_ns * 1e-9:.9g} s)"
+
+
 def _outcome(log: RunLog) -> dict[str, Any]:
     """``status`` (completed | failed | interrupted | unknown: no summary, the writer did not finish)
     and, for a run that did not complete, the ``banner`` a report puts first."""
@@ -416,8 +439,11 @@ def _outcome(log: RunLog) -> dict[str, Any]:
             text += f" (the log holds every step up to {last})"
         out["banner"] = text
     elif status == "unknown" and not log.complete:
-        out["banner"] = ("run did not finish: the log is incomplete (the writer was stopped); "
+        out["banner"] = (f"run did not finish: the log is incomplete (the writer was stopped); {log_end(log)}; "
                          "analysed up to its last complete record")
+    elif not log.complete:  # the summary is written before the last chunk: a cut there keeps the status
+        out["banner"] = (f"the log is truncated: {log_end(log)} (the run {status}); analysed up to its last "
+                         "complete record")
     return out
 
 
@@ -649,7 +675,8 @@ def analyze(
         from cosim.analysis.ultimate import follower_entry
 
         for i, f in enumerate(run.followers):
-            followers[f]["entry_time_s"] = follower_entry(t, series["hull_distance"][:, i], verdict["window_s"], tol)[1]
+            followers[f]["entry_time_s"] = follower_entry(t, series["hull_distance"][:, i], verdict.get("window_s"),
+                                                          tol)[1]
     return Analysis(
         path=str(log.path),
         run=run_info,

@@ -134,6 +134,8 @@ def verdict(t: np.ndarray, dist: np.ndarray, xi: np.ndarray | None, tol: float, 
     worst = dist.max(axis=1)
     if window is None or not t.size or window <= 0:
         return {"contained": False, "entry_time_s": None, "reason": "no record to judge"}
+    if t.size < 2:  # e.g. a run that crashed before its second recorded step: no band to measure
+        return {"contained": False, "entry_time_s": None, "reason": "one recorded step: nothing to judge"}
     j = _judge(t, worst, window, tol)
     b = j["band"]
     if not finished:

@@ -74,3 +74,42 @@ def test_replay_cli_errors(app, syn):
     assert r.exit_code == 2 and "42" in r.stderr
     r = invoke(app, "replay", syn[0], "--agent", "1", "--mode", "sideways")
     assert r.exit_code == 2
+
+
+def test_analyze_a_log_cut_short_says_where_it_ends_and_reports_no_graph_problems(app, tmp_path):
+    """A real in-process run's log cut inside its first data chunk (as a crash leaves it): no agent has a
+    channel. analyze says the log holds no samples and does not check the scenario's graph against the
+    (missing) agents; cut inside its second chunk, it names the step the log ends at."""
+    from pathlib import Path
+
+    from mcap.reader import make_reader
+
+    from cosim.inprocess import run_inprocess
+    from cosim.log import read_log
+    from cosim.scenario import parse_scenario
+
+    root = Path(__file__).resolve().parents[2]
+    text = (root / "examples" / "paper_static.toml").read_text().replace("t_end = 50.0", "t_end = 1.0")
+    full = tmp_path / "full.mcap"
+    run_inprocess(parse_scenario(text, tmp_path / "s.toml"), out=full, progress=False)
+    data = full.read_bytes()
+    with open(full, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) >= 2
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:chunks[0].chunk_start_offset + chunks[0].chunk_length // 2])
+    assert read_log(cut).agents == [] and not read_log(cut).complete
+    r = invoke(app, "analyze", cut)
+    assert r.exit_code == 0, r.output
+    assert "the log holds no samples" in r.stdout
+    assert "problem(s)" not in r.output and "unknown agent" not in r.output
+    assert "the log holds no samples; agents ['1', '2', '3', '4', '5', '6', '7', '8'] have no samples" in r.stderr
+    cut.write_bytes(data[:chunks[1].chunk_start_offset + chunks[1].chunk_length // 2])
+    log = read_log(cut)
+    k, t_end = int(log.timing["step"][-1]), int(log.timing["t_ns"][-1])
+    assert 0 < k < 1000
+    r = invoke(app, "analyze", cut, "--json")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert f"the log ends at step {k} (t = {t_end * 1e-9:.9g} s)" in d["run"]["banner"]
+    assert d["run"]["t_last_s"] == pytest.approx(t_end * 1e-9)

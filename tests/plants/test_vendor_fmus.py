@@ -4,6 +4,7 @@ terminate, an autonomous leader FMU, and a native crash in process."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -204,6 +205,33 @@ def test_native_crash_in_process_early_in_the_run_keeps_every_recorded_step(tmp_
     for agent in s.agent_names:
         t, _ = log.signals(agent, "x")
         np.testing.assert_array_equal(t, np.arange(0, 1000 // every + 1) * every * 1_000_000)
+    # analyze says where the log ends; the record is judged as far as it goes
+    res = subprocess.run([sys.executable, "-m", "cosim", "analyze", str(out), "--json"], capture_output=True,
+                         text=True, timeout=600, stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "the log ends at step 1000 (t = 1 s)" in json.loads(res.stdout)["run"]["banner"]
+    assert "problem(s)" not in res.stdout + res.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the test FMU is built for linux64")
+def test_analyze_after_a_crash_before_the_second_recorded_step(tmp_path):
+    """A native crash at t = 5 ms in process leaves one recorded step (t = 0): analyze reads it and says
+    there is nothing to judge, instead of failing on an empty window."""
+    fmu = _segv_fmu(tmp_path)
+    plant = f'type = "fmu"\npath = "{fmu}"\ninputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    scenario(tmp_path, "3", plant + "parameters = { crash_at = 0.005 }\n", t_end=1.0)
+    out = tmp_path / "c.mcap"
+    res = subprocess.run([sys.executable, "-m", "cosim", "run", str(tmp_path / "s.toml"), "--mode", "inprocess",
+                          "--out", str(out), "--no-progress"], capture_output=True, text=True, timeout=600,
+                         env=dict(os.environ, CI="true"), stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == -11, (res.returncode, res.stderr[-2000:])
+    assert read_log(out).signals("1", "x")[0].tolist() == [0]
+    res = subprocess.run([sys.executable, "-m", "cosim", "analyze", str(out), "--json"], capture_output=True,
+                         text=True, timeout=600, stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    run = json.loads(res.stdout)
+    assert "the log ends at step 0 (t = 0 s)" in run["run"]["banner"]
+    assert run["verdict"]["reason"] == "one recorded step: nothing to judge"
 
 
 def test_leader_input_from_a_signal_fmu_equals_the_analytic_input(tmp_path):
