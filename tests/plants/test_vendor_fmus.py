@@ -333,3 +333,36 @@ def test_fmu_stdout_of_a_distributed_plant_lands_in_the_nodes_stderr(tmp_path):
     logs = {p.name: p.read_text() for p in (tmp_path / "nodes").glob("*.log")}
     said = [n for n, text in logs.items() if "chatty FMU: step at t = 0.049" in text]
     assert said and all("3" in n for n in said), sorted(logs)
+
+
+@pytest.mark.parametrize("mode", ["inprocess", "isolate", pytest.param("distributed", marks=pytest.mark.distributed)])
+def test_fmu_error_at_one_second_keeps_every_recorded_step_in_a_finished_log(tmp_path, mode):
+    """A pythonfmu plant whose doStep raises at t = 1 s of a 3 s run (an error status, not a native crash):
+    the run fails naming agent 3, and the log is finished (status failed) with every recorded step up to
+    the failing one, for every agent; analyze says where it ends and lists no graph problems."""
+    from cosim.runtime import run_distributed
+
+    plant = source("raising.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    plant += "isolate = true\n" if mode == "isolate" else ""
+    s = scenario(tmp_path, "3", plant, t_end=3.0)
+    out = tmp_path / "r.mcap"
+    run = run_distributed if mode == "distributed" else run_inprocess
+    with pytest.raises(Exception) as e:
+        run(s, out=out, progress=False)
+    assert "3" in str(e.value)
+    log = read_log(out)
+    assert log.complete and log.summary["status"] == "failed"
+    last = int(log.summary["last_complete_step"])
+    every = s.log_every()
+    assert log.summary["failed_step"] == "1000"
+    # in process every step before the failing doStep is in the log; distributed, every step all nodes
+    # acknowledged (docs/PROTOCOL.md)
+    assert last == 999 if mode != "distributed" else 0 < last <= 999
+    for agent in s.agent_names:  # the recorded steps 0, every, ... up to the one after the last complete step
+        t, _ = log.signals(agent, "x")
+        np.testing.assert_array_equal(t, np.arange(0, (last + 1) // every + 1) * every * 1_000_000)
+    res = subprocess.run([sys.executable, "-m", "cosim", "analyze", str(out), "--json"], capture_output=True,
+                         text=True, timeout=600, stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert json.loads(res.stdout)["run"]["banner"].startswith("run failed at step")
+    assert "problem(s)" not in res.stdout + res.stderr
