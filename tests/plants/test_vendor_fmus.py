@@ -4,6 +4,7 @@ terminate, an autonomous leader FMU, and a native crash in process."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -182,9 +183,55 @@ def test_native_crash_in_process_names_the_agent_and_keeps_the_log(tmp_path):
     assert res.returncode == -11, (res.returncode, res.stderr[-2000:])
     assert "Fatal Python error: Segmentation fault" in res.stderr
     assert "in step_of_agent_3" in res.stderr
-    log = read_log(out)  # no footer: read up to the last flushed chunk
+    log = read_log(out)  # no footer: read up to the last flushed chunk, the step before the crash
     t, y = log.signals("1", "y")
-    assert len(t) > 0 and t[-1] < 15e9
+    assert len(t) > 0 and t[-1] == 15e9
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the test FMU is built for linux64")
+def test_native_crash_in_process_early_in_the_run_keeps_every_recorded_step(tmp_path):
+    """The crash at t = 1 s of a 3 s run (well under a second of wall time): the log still holds every
+    recorded step up to the one before the crashing doStep (t = 1 s), for every agent."""
+    fmu = _segv_fmu(tmp_path)
+    plant = f'type = "fmu"\npath = "{fmu}"\ninputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant + "parameters = { crash_at = 1.0 }\n", t_end=3.0)
+    out = tmp_path / "c.mcap"
+    res = subprocess.run([sys.executable, "-m", "cosim", "run", str(tmp_path / "s.toml"), "--mode", "inprocess",
+                          "--out", str(out), "--no-progress"], capture_output=True, text=True, timeout=600,
+                         env=dict(os.environ, CI="true"), stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == -11, (res.returncode, res.stderr[-2000:])
+    log = read_log(out)
+    every = s.log_every()
+    for agent in s.agent_names:
+        t, _ = log.signals(agent, "x")
+        np.testing.assert_array_equal(t, np.arange(0, 1000 // every + 1) * every * 1_000_000)
+    # analyze says where the log ends; the record is judged as far as it goes
+    res = subprocess.run([sys.executable, "-m", "cosim", "analyze", str(out), "--json"], capture_output=True,
+                         text=True, timeout=600, stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "the log ends at step 1000 (t = 1 s)" in json.loads(res.stdout)["run"]["banner"]
+    assert "problem(s)" not in res.stdout + res.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the test FMU is built for linux64")
+def test_analyze_after_a_crash_before_the_second_recorded_step(tmp_path):
+    """A native crash at t = 5 ms in process leaves one recorded step (t = 0): analyze reads it and says
+    there is nothing to judge, instead of failing on an empty window."""
+    fmu = _segv_fmu(tmp_path)
+    plant = f'type = "fmu"\npath = "{fmu}"\ninputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    scenario(tmp_path, "3", plant + "parameters = { crash_at = 0.005 }\n", t_end=1.0)
+    out = tmp_path / "c.mcap"
+    res = subprocess.run([sys.executable, "-m", "cosim", "run", str(tmp_path / "s.toml"), "--mode", "inprocess",
+                          "--out", str(out), "--no-progress"], capture_output=True, text=True, timeout=600,
+                         env=dict(os.environ, CI="true"), stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == -11, (res.returncode, res.stderr[-2000:])
+    assert read_log(out).signals("1", "x")[0].tolist() == [0]
+    res = subprocess.run([sys.executable, "-m", "cosim", "analyze", str(out), "--json"], capture_output=True,
+                         text=True, timeout=600, stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    run = json.loads(res.stdout)
+    assert "the log ends at step 0 (t = 0 s)" in run["run"]["banner"]
+    assert run["verdict"]["reason"] == "one recorded step: nothing to judge"
 
 
 def test_leader_input_from_a_signal_fmu_equals_the_analytic_input(tmp_path):
@@ -271,3 +318,51 @@ def test_fmu_stdout_goes_to_stderr_not_into_the_json_summary(tmp_path):
     summary = json.loads(res.stdout)
     assert summary["steps"] == 50
     assert "chatty FMU: step at t = 0.000" in res.stderr
+
+
+@pytest.mark.distributed
+def test_fmu_stdout_of_a_distributed_plant_lands_in_the_nodes_stderr(tmp_path):
+    """A distributed run with the printing pythonfmu plant: its prints are in plant 3's stderr file (the
+    node's stdout goes where its stderr goes), not dropped."""
+    from cosim.runtime import run_distributed
+
+    plant = source("chatty.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant, t_end=0.05)
+    r = run_distributed(s, out=tmp_path / "d.mcap", progress=False, node_log_dir=tmp_path / "nodes")
+    assert r.steps == s.steps
+    logs = {p.name: p.read_text() for p in (tmp_path / "nodes").glob("*.log")}
+    said = [n for n, text in logs.items() if "chatty FMU: step at t = 0.049" in text]
+    assert said and all("3" in n for n in said), sorted(logs)
+
+
+@pytest.mark.parametrize("mode", ["inprocess", "isolate", pytest.param("distributed", marks=pytest.mark.distributed)])
+def test_fmu_error_at_one_second_keeps_every_recorded_step_in_a_finished_log(tmp_path, mode):
+    """A pythonfmu plant whose doStep raises at t = 1 s of a 3 s run (an error status, not a native crash):
+    the run fails naming agent 3, and the log is finished (status failed) with every recorded step up to
+    the failing one, for every agent; analyze says where it ends and lists no graph problems."""
+    from cosim.runtime import run_distributed
+
+    plant = source("raising.py") + 'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    plant += "isolate = true\n" if mode == "isolate" else ""
+    s = scenario(tmp_path, "3", plant, t_end=3.0)
+    out = tmp_path / "r.mcap"
+    run = run_distributed if mode == "distributed" else run_inprocess
+    with pytest.raises(Exception) as e:
+        run(s, out=out, progress=False)
+    assert "3" in str(e.value)
+    log = read_log(out)
+    assert log.complete and log.summary["status"] == "failed"
+    last = int(log.summary["last_complete_step"])
+    every = s.log_every()
+    assert log.summary["failed_step"] == "1000"
+    # in process every step before the failing doStep is in the log; distributed, every step all nodes
+    # acknowledged (docs/PROTOCOL.md)
+    assert last == 999 if mode != "distributed" else 0 < last <= 999
+    for agent in s.agent_names:  # the recorded steps 0, every, ... up to the one after the last complete step
+        t, _ = log.signals(agent, "x")
+        np.testing.assert_array_equal(t, np.arange(0, (last + 1) // every + 1) * every * 1_000_000)
+    res = subprocess.run([sys.executable, "-m", "cosim", "analyze", str(out), "--json"], capture_output=True,
+                         text=True, timeout=600, stdin=subprocess.DEVNULL, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert json.loads(res.stdout)["run"]["banner"].startswith("run failed at step")
+    assert "problem(s)" not in res.stdout + res.stderr
