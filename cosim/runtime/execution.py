@@ -366,7 +366,7 @@ class _DistributedRun:
                      "topology": self.topology,
                      # issue 9: what protected the run (never the secrets themselves)
                      "integrity": "blake2b-mac16 per-sender keys" if I.enabled() else "off",
-                     "zenoh_auth": {"secret": "usrpwd from the run secret", "password": "usrpwd"}.get(self.zenoh_auth, "none"), "tls": "on" if self.tls_on else "off"})
+                     "zenoh_auth": _AUTH_META.get(self.zenoh_auth, "none"), "tls": "on" if self.tls_on else "off"})
         try:
             return RunLogWriter(o.out, run_meta=meta, scenario_text=redacted_source(s), design=self.design.to_dict(),
                                 flush_every_s=1.0, tap=o.live, on_finish=o.log_finish)
@@ -629,6 +629,10 @@ class _DistributedRun:
 
 def _terminated_message(failure: RunTerminated, k_done: int) -> str:
     return (f"run ended at step {failure.step} (t = {failure.t:.9g} s), recorded to step {k_done}: {failure}")
+
+
+#: the log's ``zenoh_auth`` metadata per access-control mode
+_AUTH_META = {"secret": "usrpwd from the run secret", "password": "usrpwd"}
 
 
 def _zenoh_auth(o: DistributedOptions, user: str | None, password: str | None) -> str:

@@ -335,7 +335,9 @@ def test_a_flood_of_distinct_keys_is_dropped_cheaply_without_zenoh_auth(tmp_path
     rej = _rejected(out)
     at_c1 = sum(e["count"] for e in rej if e["at"] == "controller-1")
     at_sched = sum(e["count"] for e in rej if e["at"] == "scheduler")
-    assert at_c1 >= 2 * N_FLOOD and at_sched >= 2 * N_FLOOD, (at_c1, at_sched)  # they did arrive
+    # they did arrive: at least the flood sent before the first grant (the one sent while the run steps
+    # is cut off when the run ends)
+    assert at_c1 >= N_FLOOD and at_sched >= N_FLOOD, (at_c1, at_sched)
     assert len(rej) < 400, len(rej)  # bounded: 64 keys per receiver, then one entry per reason
     clean = (tmp_path / "ref.mcap").stat().st_size
     assert out.stat().st_size < 3 * clean + 200_000, (out.stat().st_size, clean)
@@ -346,7 +348,7 @@ def test_a_flood_of_distinct_keys_is_dropped_cheaply_without_zenoh_auth(tmp_path
     assert "Traceback" not in err
 
 
-def _external_run(tmp_path, plant3_cmd, extra_env=None, t_end=T_END, sched_args=()):
+def _external_run(tmp_path, plant3_cmd, extra_env=None, t_end=T_END, sched_args=(), node_args=()):
     """A run with hand-started nodes: the scheduler, one worker with every node but plant 3, and
     ``plant3_cmd`` (a list, ``{hub}``, ``{rid}``, ``{secret}`` filled in) as plant 3. Returns the
     scheduler's ``(returncode, stderr)`` and plant 3's stderr."""
@@ -372,7 +374,7 @@ def _external_run(tmp_path, plant3_cmd, extra_env=None, t_end=T_END, sched_args=
             assert sched.poll() is None, sched.stderr.read()
             time.sleep(0.05)
         time.sleep(0.2)
-        common = ["--run-id", rid, "--connect", hub, "--secret-file", str(secret)]
+        common = ["--run-id", rid, "--connect", hub, "--secret-file", str(secret), *node_args]
         rest = ",".join(a for a in agents if a != "3")
         procs.append(subprocess.Popen([sys.executable, "-m", "cosim", "node", "worker", "--name", "rest", "--plants",
                                        rest, "--controllers", ",".join(agents), *common],
@@ -387,6 +389,8 @@ def _external_run(tmp_path, plant3_cmd, extra_env=None, t_end=T_END, sched_args=
             if p.poll() is None:
                 p.kill()
                 p.wait(10)
+    if sched.returncode == 0:
+        assert plant3.wait(60) == 0, plant3.stderr.read()[-2000:]
     return sched.returncode, err, plant3.stderr.read()
 
 
@@ -411,6 +415,20 @@ def test_a_node_with_a_wrong_tag_key_or_protocol_1_is_named_in_one_line(tmp_path
     said = "claiming to be from" if node == "wrong-key" else "CONFIG request on"
     assert err.count("cosim: warning: ") == 1 and said in err, err[-3000:]  # one warning, at the first
     assert "Traceback" not in err
+
+
+def test_hand_started_nodes_with_zenoh_auth_from_the_secret(tmp_path):
+    """docs/DISTRIBUTED.md, Access control: ``--zenoh-auth secret`` on the scheduler, ``--auth-from-secret``
+    on the nodes: the run completes (that a session without them is refused: the default-mode test above)."""
+    from cosim.log import read_log
+
+    cmd = [sys.executable, "-m", "cosim", "node", "plant", "--agent", "3", "--run-id", "{rid}", "--connect", "{hub}",
+           "--secret-file", "{secret}", "--auth-from-secret"]
+    rc, err, _ = _external_run(tmp_path, cmd, sched_args=("--zenoh-auth", "secret"), node_args=("--auth-from-secret",))
+    assert rc == 0, err[-3000:]
+    assert "--auth-from-secret" in err  # the scheduler's start line says how to start nodes
+    log = read_log(tmp_path / "ext.mcap")
+    assert log.summary["status"] == "completed" and log.meta["zenoh_auth"] == "usrpwd from the run secret"
 
 
 def test_a_stall_while_a_nodes_messages_are_rejected_names_that_node(tmp_path):
