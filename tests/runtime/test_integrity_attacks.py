@@ -562,6 +562,7 @@ step = 400
         for z in sessions:
             z.close()
     assert ei.value.node == "controller 3"
+    print(f"named after the hang began: {ei.value}")  # 'computing one step for X s': the detection time
     assert t_named - t_seen.get("t", t_named) < 60.0  # hang guard only
     assert_no_leftovers(info["run_id"])
     rej = _rejected(tmp_path / "h.mcap")
