@@ -640,8 +640,9 @@ def _zenoh_auth(o: DistributedOptions, user: str | None, password: str | None) -
     mode = o.zenoh_auth or ("password" if (user or password) else ("none" if o.external else "secret"))
     if mode not in ("secret", "password", "none"):
         raise OptionsError(f"zenoh_auth {mode!r}: use 'secret', 'password' or 'none'")
-    if mode == "password" and not (user and password):
-        raise OptionsError("zenoh_auth 'password' needs a user name and a password (network.username/password)")
+    if mode == "password" and not (user or password):
+        raise OptionsError("zenoh_auth 'password': Zenoh user/password authentication needs both a user name and a "
+                           "password (network.username, network.password)")
     if mode == "secret" and (user or password):
         raise OptionsError("zenoh_auth 'secret' derives the user and password from the run secret; give no "
                            "user name or password with it")
