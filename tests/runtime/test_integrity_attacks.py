@@ -265,9 +265,16 @@ def _slow_subscriber(z, keys, agents, n_keys: int = 1000):
 
 
 def _flood(z, root: str, prefix: str, n: int = N_FLOOD):
-    """``n`` messages on ``n`` distinct keys under ``root/prefix``."""
+    """``n`` messages on ``n`` distinct keys under ``root/prefix`` (until the run's end closes the session)."""
+    from cosim.runtime.transport import TransportError
+
     for i in range(n):
-        z.put(f"{root}/{prefix}{i}", b"cz\x02\x01junk-junk-junk-junk")
+        try:
+            z.put(f"{root}/{prefix}{i}", b"cz\x02\x01junk-junk-junk-junk")
+        except TransportError as exc:  # the test closed the stranger's session: the run is over
+            if "session closed" not in str(exc):
+                raise
+            return
 
 
 def test_without_the_secret_a_stranger_cannot_open_a_session_slow_reader_and_flood_included(
