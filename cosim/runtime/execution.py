@@ -380,7 +380,7 @@ class _DistributedRun:
                      "topology": self.topology,
                      # issue 9: what protected the run (never the secrets themselves)
                      "integrity": "blake2b-mac16 per-sender keys" if I.enabled() else "off",
-                     "zenoh_auth": {"secret": "usrpwd from the run secret", "password": "usrpwd"}.get(self.zenoh_auth, "none"), "tls": "on" if self.tls_on else "off"})
+                     "zenoh_auth": _AUTH_META.get(self.zenoh_auth, "none"), "tls": "on" if self.tls_on else "off"})
         if self.cluster:
             meta["cluster"] = self.cluster
         try:
@@ -704,13 +704,18 @@ def _terminated_message(failure: RunTerminated, k_done: int) -> str:
     return (f"run ended at step {failure.step} (t = {failure.t:.9g} s), recorded to step {k_done}: {failure}")
 
 
+#: the log's ``zenoh_auth`` metadata per access-control mode
+_AUTH_META = {"secret": "usrpwd from the run secret", "password": "usrpwd"}
+
+
 def _zenoh_auth(o: DistributedOptions, user: str | None, password: str | None) -> str:
     """The run's Zenoh access control (docs/DISTRIBUTED.md, Access control): ``secret``, ``password``, ``none``."""
     mode = o.zenoh_auth or ("password" if (user or password) else ("none" if o.external else "secret"))
     if mode not in ("secret", "password", "none"):
         raise OptionsError(f"zenoh_auth {mode!r}: use 'secret', 'password' or 'none'")
-    if mode == "password" and not (user and password):
-        raise OptionsError("zenoh_auth 'password' needs a user name and a password (network.username/password)")
+    if mode == "password" and not (user or password):
+        raise OptionsError("zenoh_auth 'password': Zenoh user/password authentication needs both a user name and a "
+                           "password (network.username, network.password)")
     if mode == "secret" and (user or password):
         raise OptionsError("zenoh_auth 'secret' derives the user and password from the run secret; give no "
                            "user name or password with it")
