@@ -283,6 +283,10 @@ class ClusterLauncher:
                 return c
         return None
 
+    def server_failure(self) -> str | None:
+        """None: each worker's fork server is watched by its own node tasks, whose ends name the worker."""
+        return None
+
     def state(self, name: str) -> ProcState:
         """What is known about node ``name`` without waiting: its task's end, its worker leaving, else the
         last answer of its worker's ``/proc`` (asked again in the background when older than PROBE_FRESH_S)."""
