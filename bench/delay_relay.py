@@ -3,10 +3,10 @@
     python bench/delay_relay.py --listen IP:PORT --to IP:PORT --delay-ms D [--max-s S]
     python bench/delay_relay.py --probe --delay-ms D      # the relay's own round trip on loopback
 
-Each accepted connection gets a connection to ``--to``; in both directions a reader thread timestamps each
-chunk it reads (``t_read``) and a writer thread writes it out at ``t_read + D`` (order kept), so every byte
-crosses the relay D later than it arrived, whatever the traffic: a fixed one-way delay per pass, like netem's
-``delay D`` on one interface, plus the relay's own cost (a read, a queue hand-over, a write; measured by
+Each accepted connection gets a connection to ``--to``; in both directions the relay timestamps each
+chunk it reads (``t_read``) and writes it out at ``t_read + D`` (order kept; one thread, one ``select``
+loop), so every byte crosses the relay D later than it arrived, whatever the traffic: a fixed one-way delay
+per pass, like netem's ``delay D`` on one interface, plus the relay's own cost (a read, a queue hand-over, a write; measured by
 ``--probe``). The relay exits after ``--max-s`` seconds (a bound; default 3600) or on SIGTERM.
 
 Used by ``bench/bench_cluster.py`` on kernels without ``sch_netem``.
@@ -15,7 +15,8 @@ Used by ``bench/bench_cluster.py`` on kernels without ``sch_netem``.
 from __future__ import annotations
 
 import argparse
-import queue
+import collections
+import select
 import signal
 import socket
 import statistics
@@ -26,68 +27,81 @@ import time
 _CHUNK = 65536
 
 
-def _pump(src: socket.socket, dst: socket.socket, delay_s: float) -> None:
-    """Copy ``src`` to ``dst``, each chunk written ``delay_s`` after it was read."""
-    q: queue.Queue = queue.Queue()
+class _Relay:
+    """One thread, one ``select`` loop (microsecond time-outs, no GIL hand-offs between threads): every chunk
+    read from one socket of a pair is queued with its due time ``t_read + delay`` and written to the other."""
 
-    def reader() -> None:
+    def __init__(self, srv: socket.socket, to: tuple[str, int], delay_s: float) -> None:
+        self.srv, self.to, self.delay = srv, to, delay_s
+        self.peer: dict[socket.socket, socket.socket] = {}
+        self.queue: dict[socket.socket, collections.deque] = {}  # destination -> (due, data), in order
+
+    def _accept(self) -> None:
+        conn, _ = self.srv.accept()
         try:
-            while True:
-                data = src.recv(_CHUNK)
-                q.put((time.perf_counter() + delay_s, data))
+            up = socket.create_connection(self.to, timeout=10)
+        except OSError:
+            conn.close()
+            return
+        for s in (conn, up):
+            s.settimeout(None)
+            s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.queue[s] = collections.deque()
+        self.peer[conn], self.peer[up] = up, conn
+
+    def _close(self, s: socket.socket) -> None:
+        for x in (s, self.peer.get(s)):
+            if x is not None and x in self.peer:
+                self.peer.pop(x)
+                self.queue.pop(x, None)
+                x.close()
+
+    def _flush(self, now: float) -> float | None:
+        """Write every chunk that is due; the time until the next one [s] (None: nothing queued)."""
+        nxt = None
+        for dst, q in list(self.queue.items()):
+            while q and q[0][0] <= now:
+                try:
+                    dst.sendall(q.popleft()[1])
+                except OSError:
+                    self._close(dst)
+                    break
+            if q:
+                nxt = q[0][0] - now if nxt is None else min(nxt, q[0][0] - now)
+        return nxt
+
+    def loop(self, end: float) -> None:
+        while time.monotonic() < end:
+            wait = self._flush(time.perf_counter())
+            ready, _, _ = select.select([self.srv, *self.peer], [], [], 0.5 if wait is None else max(wait, 0.0))
+            now = time.perf_counter()
+            for s in ready:
+                if s is self.srv:
+                    self._accept()
+                    continue
+                if s not in self.peer:
+                    continue
+                try:
+                    data = s.recv(_CHUNK)
+                except OSError:
+                    data = b""
                 if not data:
-                    return
-        except OSError:
-            q.put((0.0, b""))
-
-    threading.Thread(target=reader, daemon=True).start()
-    try:
-        while True:
-            due, data = q.get()
-            if not data:
-                break
-            wait = due - time.perf_counter()
-            if wait > 0:
-                time.sleep(wait)
-            dst.sendall(data)
-    except OSError:
-        pass
-    for s in (dst, src):  # one side closed: close both so the other pump ends too
-        try:
-            s.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-
-
-def _handle(conn: socket.socket, to: tuple[str, int], delay_s: float) -> None:
-    try:
-        up = socket.create_connection(to, timeout=10)
-    except OSError:
-        conn.close()
-        return
-    up.settimeout(None)
-    for s in (conn, up):
-        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    threading.Thread(target=_pump, args=(conn, up, delay_s), daemon=True).start()
-    threading.Thread(target=_pump, args=(up, conn, delay_s), daemon=True).start()
+                    self._close(s)
+                    continue
+                self.queue[self.peer[s]].append((now + self.delay, data))
 
 
 def serve(listen: tuple[str, int], to: tuple[str, int], delay_s: float, max_s: float,
           ready: threading.Event | None = None) -> None:
     """Accept on ``listen`` and relay to ``to`` with ``delay_s`` each way, for at most ``max_s`` seconds."""
-    srv = socket.create_server(listen, reuse_port=False)
-    srv.settimeout(0.5)
+    srv = socket.create_server(listen)
     if ready is not None:
         ready.set()
-    end = time.monotonic() + max_s
     print(f"relay {listen[0]}:{listen[1]} -> {to[0]}:{to[1]}, {delay_s * 1e3:g} ms each way", flush=True)
-    while time.monotonic() < end:
-        try:
-            conn, _ = srv.accept()
-        except TimeoutError:
-            continue
-        _handle(conn, to, delay_s)
-    srv.close()
+    try:
+        _Relay(srv, to, delay_s).loop(time.monotonic() + max_s)
+    finally:
+        srv.close()
 
 
 def probe(delay_s: float, n: int = 200) -> tuple[float, float]:
