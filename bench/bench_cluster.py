@@ -1,7 +1,7 @@
 """Lockstep speed over a network with a delay: the paper example on a Dask cluster whose scheduler and two
 workers are network namespaces ("hosts") joined by a bridge, with ``tc netem`` delays (root only).
 
-    sudo python bench/bench_cluster.py [--rtt 0,0.1,1,5] [--t-end 2] [--repeats 1]
+    sudo python bench/bench_cluster.py [--rtt 0,0.1,1,5] [--t-end 2] [--repeats 1] [--delay auto|netem|relay]
 
 For each round-trip time (ms, between any two hosts) and placement it prints steps/s, the per-step latency
 (median, p99) and the physical bound of the pattern, the fewest steps/s a lockstep step can be shorter than:
