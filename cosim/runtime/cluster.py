@@ -298,11 +298,6 @@ class ClusterLauncher:
                 self._asked.add(name)
         return st
 
-    def server_failure(self) -> str | None:
-        """Always ``None``: a worker's fork server is not watched from here; when it dies, its nodes' tasks end
-        and :meth:`exited` names them with their worker (the local launcher's counterpart names the server)."""
-        return None
-
     def exited(self) -> list[Child]:
         return [c for c in self.children if c.proc.poll() is not None]
 
