@@ -299,7 +299,11 @@ def test_without_the_secret_a_stranger_cannot_open_a_session_slow_reader_and_flo
         _slow_subscriber(z, keys, s.agent_names)
         time.sleep(1.0)  # a link would be up by now
         seen[round_] = z.peers()
-        _flood(z, keys.root, "ctl/junk" if round_ else "node/plant/junk")
+        # the flood from a session of its own: the slow reader's own subscription on the run's root would
+        # otherwise take every one of its puts locally (0.01 s each), making it a slow trickle
+        zf = _stranger(_listen_port_of(info["pids"], "controller --agent 1"), peer=True)
+        sessions.append(zf)
+        _flood(zf, keys.root, "ctl/junk" if round_ else "node/plant/junk")
 
     try:
         result, out, _ = _run_attacked(tmp_path, s, attack)
