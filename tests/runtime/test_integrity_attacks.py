@@ -294,14 +294,15 @@ def test_without_the_secret_a_stranger_cannot_open_a_session_slow_reader_and_flo
 
             Transport("stranger", NetworkOptions(mode="client", connect=tuple(info["connect"]),
                                                  connect_timeout_ms=1500))
-        z = _stranger(_listen_port_of(info["pids"], "controller --agent 1"), peer=True)
+        port = _listen_port_of(info["pids"], "controller --agent 1")
+        z = _stranger(port, peer=True)
         sessions.append(z)
         _slow_subscriber(z, keys, s.agent_names)
         time.sleep(1.0)  # a link would be up by now
         seen[round_] = z.peers()
         # the flood from a session of its own: the slow reader's own subscription on the run's root would
         # otherwise take every one of its puts locally (0.01 s each), making it a slow trickle
-        zf = _stranger(_listen_port_of(info["pids"], "controller --agent 1"), peer=True)
+        zf = _stranger(port, peer=True)  # the port found above: the run may have ended by now
         sessions.append(zf)
         _flood(zf, keys.root, "ctl/junk" if round_ else "node/plant/junk")
 
