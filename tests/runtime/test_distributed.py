@@ -195,9 +195,12 @@ def test_two_runs_at_once_do_not_interfere(tmp_path, paper_observer):
 def test_ctrl_c_stops_cleanly(tmp_path):
     out = tmp_path / "int.mcap"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    err_path = tmp_path / "stderr.txt"
+    err = open(err_path, "w")
     p = subprocess.Popen([sys.executable, "-m", "cosim", "run", str(EXAMPLES / "paper_observer.toml"),
                           "--out", str(out)], cwd=tmp_path, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=err, text=True)
+    err.close()
     deadline = time.monotonic() + 90
     rid = None
     while time.monotonic() < deadline and rid is None:
@@ -209,15 +212,14 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     assert rid, "the node processes never appeared"
     from cosim.log import read_log
 
-    while time.monotonic() < deadline:  # let it run a little
+    # let it step a little: the progress line says stepping has begun (the log's size does not: what it
+    # holds before the first step grows with the scenario, the design and the start-up events)
+    while time.monotonic() < deadline and "cosim: stepping:" not in err_path.read_text():
         time.sleep(0.3)
-        try:
-            if out.exists() and out.stat().st_size > 20000:
-                break
-        except OSError:
-            pass
+    time.sleep(0.5)
     p.send_signal(signal.SIGINT)
-    so, se = p.communicate(timeout=30)
+    p.communicate(timeout=30)
+    se = err_path.read_text()
     assert p.returncode == 130, se[-2000:]
     assert "interrupted" in se
     # no terminal: a line at start-up, one when stepping starts, one at the end
