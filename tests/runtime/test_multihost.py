@@ -22,6 +22,9 @@ import pytest
 
 from runtime_helpers import EXAMPLES, ROOT, assert_no_leftovers
 
+sys.path.insert(0, str(ROOT / "bench"))
+from netns_hosts import netns_unavailable  # noqa: E402  (one probe for every namespace test)
+
 pytestmark = pytest.mark.distributed
 
 
@@ -54,21 +57,8 @@ def _sh(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     return subprocess.run(list(args), capture_output=True, text=True, check=check, timeout=20)
 
 
-def _netns_possible() -> str | None:
-    if shutil.which("ip") is None:
-        return "iproute2 (ip) is not installed"
-    if os.geteuid() != 0:
-        return "creating network namespaces needs root"
-    name = f"cosimprobe{os.getpid()}"
-    r = _sh("ip", "netns", "add", name, check=False)
-    if r.returncode != 0:
-        return f"ip netns add failed: {r.stderr.strip()}"
-    _sh("ip", "netns", "del", name, check=False)
-    return None
-
-
 def test_nodes_on_two_hosts_with_auth(tmp_path, paper_observer):
-    why = _netns_possible()
+    why = netns_unavailable()
     if why:
         pytest.skip(f"no network namespaces here ({why}); test_auth_rejects_a_wrong_password covers auth")
     tag = f"{os.getpid() % 10000}{random.randint(0, 99)}"
