@@ -596,7 +596,7 @@ class Design:
         return d
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "Design":
+    def from_dict(cls, d: Mapping[str, Any]) -> Design:
         arr = lambda v: None if v is None else np.asarray(v, dtype=float)  # noqa: E731
         return cls(
             law_kind=str(d["law_kind"]),

@@ -86,7 +86,7 @@ class LeaderSignal:
         self._rows = tuple((o, f, tuple(a.tolist())) for o, f, a in zip(om, ph, self._amps))
 
     @classmethod
-    def from_spec(cls, spec: Iterable[Mapping[str, Any] | SignalTerm], p: int = 1) -> "LeaderSignal":
+    def from_spec(cls, spec: Iterable[Mapping[str, Any] | SignalTerm], p: int = 1) -> LeaderSignal:
         """From ``[{kind, amplitude, omega, phase}, ...]`` (the scenario's ``input`` list)."""
         return cls([s if isinstance(s, SignalTerm) else SignalTerm(**dict(s)) for s in spec], p=p)
 

@@ -79,7 +79,7 @@ _SIGNAL_RUNS: dict[tuple, np.ndarray] = {}
 def _fmu_signal(s: Scenario, name: str, terms, analytic: LeaderSignal, p: int) -> LeaderSignal:
     """w_j(t) with signal-FMU terms: each FMU sampled at the macro steps (cached), plus the analytic terms."""
     from cosim.plants.base import PlantError
-    from cosim.plants.factory import resolve_fmu_path, _vendor_fmu
+    from cosim.plants.factory import _vendor_fmu, resolve_fmu_path
     from cosim.plants.leader import TabulatedSignal, sample_signal_fmu
     from cosim.plants.spec import PlantSpec
 
@@ -217,7 +217,6 @@ def check_macro_step(s: Scenario, design: Design, graph: ContainmentGraph | None
 
     A refusal raises ``StepSizeError`` unless the scenario sets ``law.step_check = "warn"`` or ``"off"``.
     """
-    from controllers.advisor import advise_step, check_step
 
     graph = graph or build_graph(s)
     law = s.spec.law

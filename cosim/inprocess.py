@@ -12,16 +12,16 @@ from __future__ import annotations
 import math
 import time
 import uuid
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from controllers.laws import AgentLaw
-from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step, zoh_maps
 from cosim import runstop
+from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step, zoh_maps
 from cosim.log.writer import LogTap, RunLogWriter
 from cosim.plants.base import Plant, PlantTerminated
 from cosim.progress import StepProgress

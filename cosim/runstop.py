@@ -18,9 +18,10 @@ from __future__ import annotations
 import errno
 import signal
 import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from cosim.errors import CosimError
 
@@ -99,7 +100,7 @@ class StopBetweenSteps:
         self.pending: int | None = None
         self._old: dict[int, Any] = {}
 
-    def __enter__(self) -> "StopBetweenSteps":
+    def __enter__(self) -> StopBetweenSteps:
         if threading.current_thread() is threading.main_thread():
             for sig, raising in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, _raise_terminated)):
                 old = signal.getsignal(sig)

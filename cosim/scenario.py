@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 
 from cosim.errors import CosimError
 from cosim.plants.spec import Matrix, PlantSpec, reject_booleans
+
 LawKind = Literal["discontinuous", "static", "adaptive", "observer", "observer_adaptive"]
 OBSERVER_LAWS = ("observer", "observer_adaptive")
 ADAPTIVE_LAWS = ("adaptive", "observer_adaptive")
@@ -61,7 +62,7 @@ class LogSpec(_Strict):
     max_records: int = Field(20_000, ge=2)
 
     @model_validator(mode="after")
-    def _one_of(self) -> "LogSpec":
+    def _one_of(self) -> LogSpec:
         if self.every is not None and self.interval is not None:
             raise ValueError("give either 'every' or 'interval', not both")
         return self
@@ -151,7 +152,7 @@ class SignalTermSpec(_Strict):
     output: str | list[str] | None = None
 
     @model_validator(mode="after")
-    def _fields_of_kind(self) -> "SignalTermSpec":
+    def _fields_of_kind(self) -> SignalTermSpec:
         if self.kind == "fmu":
             if (self.path is None) == (self.source is None):
                 raise ValueError("a signal term with kind = 'fmu' needs exactly one of path = '....fmu' or "
@@ -331,7 +332,7 @@ class Scenario:
             return max(1, round(log.interval * NS_PER_S / self.h_ns))
         return max(1, -(-self.steps // log.max_records))
 
-    def with_overrides(self, *, t_end: float | None = None, step: float | None = None) -> "Scenario":
+    def with_overrides(self, *, t_end: float | None = None, step: float | None = None) -> Scenario:
         """The same scenario with another horizon and/or macro step (CLI --t-end / --step)."""
         data = self.spec.model_dump()
         if t_end is not None:

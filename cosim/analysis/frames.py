@@ -15,9 +15,8 @@ export writes it as Parquet column metadata and as a ``<family>.csv.json`` sidec
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd

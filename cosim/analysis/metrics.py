@@ -81,7 +81,7 @@ def _write(writer_channel, write_sample, t_ns: np.ndarray, followers: list[str],
             write_sample(cid, t, col[k:k + 1])
 
 
-def write_metrics(writer: "RunLogWriter") -> None:
+def write_metrics(writer: RunLogWriter) -> None:
     """``on_finish`` callback: read back what the writer wrote (up to the last chunk, now closed),
     compute the metrics and add them as ``/metrics/...`` channels before the file is finished."""
     from cosim.log import read_log

@@ -12,9 +12,9 @@ and the adaptive gains rise as ``d_i(t) = 1 + g_i (1 - exp(-t / 2))``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 

@@ -6,7 +6,7 @@ import json
 import os
 import sys
 import time
-from enum import Enum
+from enum import Enum, StrEnum
 from pathlib import Path
 from typing import Optional
 
@@ -45,7 +45,7 @@ def _group() -> None:
     # typer turns an app of one command into that command, and ``cosim run X`` would take "run" for X
 
 
-class Mode(str, Enum):
+class Mode(StrEnum):
     distributed = "distributed"
     inprocess = "inprocess"
 
@@ -127,48 +127,48 @@ def run(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     mode: Mode = typer.Option(Mode.distributed, help="distributed: one process per plant and controller "
                               "over Zenoh; inprocess: everything in this process"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="MCAP log (default logs/NAME-TIME.mcap)"),
+    out: Path | None = typer.Option(None, "--out", "-o", help="MCAP log (default logs/NAME-TIME.mcap)"),
     as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON on stdout"),
-    t_end: Optional[float] = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
-    step: Optional[float] = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
+    t_end: float | None = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
+    step: float | None = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
+    progress: bool | None = typer.Option(None, "--progress/--no-progress",
                                             help="progress bar (default: only on a terminal; without one, a line "
                                                  "at the start, every 10 % and at the end)"),
-    connect: Optional[list[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to, e.g. "
+    connect: list[str] | None = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to, e.g. "
                                                 "tcp/HOST:7447"),
-    listen: Optional[list[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) the scheduler listens "
+    listen: list[str] | None = typer.Option(None, "--listen", help="Zenoh endpoint(s) the scheduler listens "
                                                "on (default: the scenario's [network] listen)"),
-    group_size: Optional[int] = typer.Option(None, "--group-size", help="plant and controller nodes hosted per "
+    group_size: int | None = typer.Option(None, "--group-size", help="plant and controller nodes hosted per "
                                              "worker process (default: the scenario's, 1 = a process each)"),
-    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap (as fast as the slowest node) | realtime"),
-    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="with --pacing realtime: simulated "
+    pacing: str | None = typer.Option(None, "--pacing", help="asap (as fast as the slowest node) | realtime"),
+    rt_factor: float | None = typer.Option(None, "--rt-factor", help="with --pacing realtime: simulated "
                                               "seconds per wall-clock second (2 = twice as fast)"),
-    heartbeat_timeout: Optional[float] = typer.Option(None, "--heartbeat-timeout", help=_node_help("HEARTBEAT")),
-    lease: Optional[float] = typer.Option(None, "--lease", help=_node_help("LEASE")),
-    step_timeout: Optional[float] = typer.Option(None, "--step-timeout", help=_node_help("STEP")),
-    stall_timeout: Optional[float] = typer.Option(None, "--stall-timeout", help=_node_help("STALL")),
-    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to be "
+    heartbeat_timeout: float | None = typer.Option(None, "--heartbeat-timeout", help=_node_help("HEARTBEAT")),
+    lease: float | None = typer.Option(None, "--lease", help=_node_help("LEASE")),
+    step_timeout: float | None = typer.Option(None, "--step-timeout", help=_node_help("STEP")),
+    stall_timeout: float | None = typer.Option(None, "--stall-timeout", help=_node_help("STALL")),
+    startup_timeout: float | None = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to be "
                                                     "alive and ready (default: the scenario's network.startup_timeout, else "
                                                     "120 + 2 per process)"),
-    live: Optional[str] = typer.Option(None, "--live", metavar="[HOST:PORT]",
+    live: str | None = typer.Option(None, "--live", metavar="[HOST:PORT]",
                                        help="serve the run to Foxglove over WebSocket while it runs; the "
                                             f"value is optional, in any position (default {LIVE_DEFAULT}; "
                                             "docs/FOXGLOVE.md)"),
     live_rate: float = typer.Option(50.0, "--live-rate", help="live view: steps served per second"),
-    topology: Optional[str] = typer.Option(None, "--topology", help="mesh (nodes linked directly; the default "
+    topology: str | None = typer.Option(None, "--topology", help="mesh (nodes linked directly; the default "
                                            "without authentication or TLS) | hub (every node a client of the "
                                            "scheduler's session, which routes all messages)"),
-    cluster: Optional[str] = typer.Option(None, "--cluster", metavar="ADDRESS",
+    cluster: str | None = typer.Option(None, "--cluster", metavar="ADDRESS",
                                           help="run the nodes on the workers of the running Dask scheduler at "
                                                "ADDRESS, e.g. tcp://HOST:8786 (default: the scenario's [network] "
                                                "cluster; docs/DISTRIBUTED.md)"),
-    zenoh_auth: Optional[str] = typer.Option(None, "--zenoh-auth", help=_node_help("ZENOH_AUTH")),
+    zenoh_auth: str | None = typer.Option(None, "--zenoh-auth", help=_node_help("ZENOH_AUTH")),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
     from cosim.analysis.metrics import write_metrics
     from cosim.build import StepSizeError
-    from cosim.fmu.stdio import StdoutToStderr
     from cosim.errors import ControlError, CosimError
+    from cosim.fmu.stdio import StdoutToStderr
     from cosim.paths import OutputPathError, check_output_file
 
     s = load_or_exit(scenario, t_end, step)

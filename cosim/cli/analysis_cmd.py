@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -39,13 +38,13 @@ def _read(path: Path):
 def analyze_cmd(
     log: Path = typer.Argument(..., help="MCAP run log"),
     as_json: bool = typer.Option(False, "--json", help="print the analysis as JSON"),
-    plots: Optional[Path] = typer.Option(None, "--plots", help="write the figures (PNG) into this directory"),
-    html: Optional[Path] = typer.Option(None, "--html", help="write a self-contained HTML report"),
+    plots: Path | None = typer.Option(None, "--plots", help="write the figures (PNG) into this directory"),
+    html: Path | None = typer.Option(None, "--html", help="write a self-contained HTML report"),
     tol: float = typer.Option(DEFAULT_TOL, "--tol", help="tolerance band for the hull distance and ||xi|| (in the state's units)"),
-    transient: Optional[float] = typer.Option(
+    transient: float | None = typer.Option(
         None, "--transient", help="time excluded from the post-transient maxima [s] (default: 20 % of the horizon)"
     ),
-    window: Optional[float] = typer.Option(
+    window: float | None = typer.Option(
         None, "--window", help="window of the ultimate band and the verdict [s] (default: the leaders' common "
         "input period; docs/STUDIES.md, The containment verdict)"),
     write_back: bool = typer.Option(False, "--write-back",
@@ -100,8 +99,8 @@ def analyze_cmd(
 
 def export_cmd(
     log: Path = typer.Argument(..., help="MCAP run log"),
-    csv: Optional[Path] = typer.Option(None, "--csv", help="write one CSV per signal family into this directory"),
-    parquet: Optional[Path] = typer.Option(None, "--parquet", help="write one Parquet file per signal family"),
+    csv: Path | None = typer.Option(None, "--csv", help="write one CSV per signal family into this directory"),
+    parquet: Path | None = typer.Option(None, "--parquet", help="write one Parquet file per signal family"),
 ) -> None:
     """Export the log's signals as DataFrames (index: t in seconds; columns like 1.x[1], components from 1) to CSV or Parquet."""
     from cosim.analysis.frames import export

@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import typer
@@ -149,9 +149,9 @@ def _jsonable(obj):
 def design_cmd(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     as_json: bool = typer.Option(False, "--json", help="print everything as JSON"),
-    t_end: Optional[float] = typer.Option(None, "--t-end", help="override the horizon [s] (the design does not "
+    t_end: float | None = typer.Option(None, "--t-end", help="override the horizon [s] (the design does not "
                                           "depend on it: gamma_j bounds the leaders' inputs over all time)"),
-    step: Optional[float] = typer.Option(None, "--step", help="override the macro step [s] for the step check"),
+    step: float | None = typer.Option(None, "--step", help="override the macro step [s] for the step check"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="announce the phases on stderr"),
 ) -> None:
     """Graph analysis (Assumption 1, L1, hull weights) and every designed quantity of a scenario."""

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -45,7 +44,7 @@ def build_cmd(
     p: int = typer.Option(..., "--p", help="number of inputs"),
     q: int = typer.Option(..., "--q", help="number of outputs"),
     fmi: int = typer.Option(2, "--fmi", help="FMI version: 2 or 3"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="output .fmu (default: the cache, fmus/build/)"),
+    out: Path | None = typer.Option(None, "--out", "-o", help="output .fmu (default: the cache, fmus/build/)"),
     force: bool = typer.Option(False, "--force", help="rebuild even if a matching FMU exists"),
     arrays: bool = typer.Option(False, "--arrays", help="FMI 3: arrays sized by the structural parameters n, m, r "
                                 "(set in Configuration Mode; --n/--p/--q are their start values)"),
@@ -64,9 +63,9 @@ def build_cmd(
 
 @fmu_app.command("build-vendor")
 def build_vendor_cmd(
-    script: Optional[Path] = typer.Option(None, "--script", help="pythonfmu model script "
+    script: Path | None = typer.Option(None, "--script", help="pythonfmu model script "
                                           "(default fmus/vendor/vendor_plant.py)"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="output .fmu (default: the cache)"),
+    out: Path | None = typer.Option(None, "--out", "-o", help="output .fmu (default: the cache)"),
     force: bool = typer.Option(False, "--force", help="rebuild even if cached"),
 ) -> None:
     """Build (cached) a third-party Co-Simulation FMU from a pythonfmu script."""
@@ -102,13 +101,13 @@ def info_cmd(
 @fmu_app.command("linearize")
 def linearize_cmd(
     file: Path = typer.Argument(..., help="the .fmu file"),
-    at: Optional[List[str]] = typer.Option(None, "--at", help="operating point NAME=VALUE (inputs, states)"),
-    state: Optional[List[str]] = typer.Option(None, "--state", help="state variable NAME or NAME:START "
+    at: list[str] | None = typer.Option(None, "--at", help="operating point NAME=VALUE (inputs, states)"),
+    state: list[str] | None = typer.Option(None, "--state", help="state variable NAME or NAME:START "
                                               "(Co-Simulation FMUs; ME FMUs use their continuous states)"),
-    input_: Optional[List[str]] = typer.Option(None, "--input", help="input variables (default: all)"),
-    output: Optional[List[str]] = typer.Option(None, "--output", help="output variables (default: all)"),
-    param: Optional[List[str]] = typer.Option(None, "--param", help="parameter NAME=VALUE set before init"),
-    structural: Optional[List[str]] = typer.Option(None, "--structural", help="FMI 3 structural parameter "
+    input_: list[str] | None = typer.Option(None, "--input", help="input variables (default: all)"),
+    output: list[str] | None = typer.Option(None, "--output", help="output variables (default: all)"),
+    param: list[str] | None = typer.Option(None, "--param", help="parameter NAME=VALUE set before init"),
+    structural: list[str] | None = typer.Option(None, "--structural", help="FMI 3 structural parameter "
                                                    "NAME=VALUE, set in Configuration Mode (array sizes follow)"),
     event_limit: int = typer.Option(100, "--event-limit", help="bound of every event iteration (calls)"),
     proceed: bool = typer.Option(False, "--proceed-after-event-limit", help="go on after the bound (FMUs that "

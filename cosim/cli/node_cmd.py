@@ -15,8 +15,9 @@ from __future__ import annotations
 import functools
 import inspect
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, List, Optional
+from typing import Any
 
 import typer
 
@@ -126,36 +127,36 @@ def worker(
 @node_app.command()
 def scheduler(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="MCAP log (default logs/NAME-TIME.mcap)"),
-    listen: Optional[List[str]] = typer.Option(None, "--listen", help="Zenoh endpoint(s) to listen on, e.g. "
+    out: Path | None = typer.Option(None, "--out", "-o", help="MCAP log (default logs/NAME-TIME.mcap)"),
+    listen: list[str] | None = typer.Option(None, "--listen", help="Zenoh endpoint(s) to listen on, e.g. "
                                                "tcp/0.0.0.0:7447 (default: the scenario's [network] listen)"),
-    connect: Optional[List[str]] = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to"),
+    connect: list[str] | None = typer.Option(None, "--connect", help="Zenoh endpoint(s) to connect to"),
     external: bool = typer.Option(False, "--external/--launch",
                                   help="wait for nodes started by hand instead of launching them"),
-    run_id: Optional[str] = typer.Option(None, "--run-id", help="run id (default: NAME-random)"),
-    t_end: Optional[float] = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
-    step: Optional[float] = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
-    group_size: Optional[int] = typer.Option(None, "--group-size", help="plant and controller nodes hosted per "
+    run_id: str | None = typer.Option(None, "--run-id", help="run id (default: NAME-random)"),
+    t_end: float | None = typer.Option(None, "--t-end", help="override the scenario's horizon [s]"),
+    step: float | None = typer.Option(None, "--step", help="override the scenario's macro step [s]"),
+    group_size: int | None = typer.Option(None, "--group-size", help="plant and controller nodes hosted per "
                                              "worker process (default: the scenario's, 1 = a process each)"),
-    pacing: Optional[str] = typer.Option(None, "--pacing", help="asap (as fast as the slowest node) | realtime"),
-    rt_factor: Optional[float] = typer.Option(None, "--rt-factor", help="with --pacing realtime: simulated "
+    pacing: str | None = typer.Option(None, "--pacing", help="asap (as fast as the slowest node) | realtime"),
+    rt_factor: float | None = typer.Option(None, "--rt-factor", help="with --pacing realtime: simulated "
                                               "seconds per wall-clock second (2 = twice as fast)"),
-    user: Optional[str] = _USER,
-    password_env: Optional[str] = _PASSWORD_ENV,
-    startup_timeout: Optional[float] = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to "
+    user: str | None = _USER,
+    password_env: str | None = _PASSWORD_ENV,
+    startup_timeout: float | None = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to "
                                                     "be alive and ready (default: the scenario's network.startup_timeout, else 600 "
                                                     "with --external)"),
-    heartbeat_timeout: Optional[float] = typer.Option(None, "--heartbeat-timeout", help=HELP_HEARTBEAT),
-    lease: Optional[float] = typer.Option(None, "--lease", help=HELP_LEASE),
-    step_timeout: Optional[float] = typer.Option(None, "--step-timeout", help=HELP_STEP),
-    stall_timeout: Optional[float] = typer.Option(None, "--stall-timeout", help=HELP_STALL),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="progress bar (default: only "
+    heartbeat_timeout: float | None = typer.Option(None, "--heartbeat-timeout", help=HELP_HEARTBEAT),
+    lease: float | None = typer.Option(None, "--lease", help=HELP_LEASE),
+    step_timeout: float | None = typer.Option(None, "--step-timeout", help=HELP_STEP),
+    stall_timeout: float | None = typer.Option(None, "--stall-timeout", help=HELP_STALL),
+    progress: bool | None = typer.Option(None, "--progress/--no-progress", help="progress bar (default: only "
                                             "on a terminal; without one, a line at the start, every 10 % and at "
                                             "the end)"),
-    secret_file: Optional[Path] = typer.Option(None, "--secret-file", help="the run secret for hand-started nodes: "
+    secret_file: Path | None = typer.Option(None, "--secret-file", help="the run secret for hand-started nodes: "
                                                "read if the file exists, else written there (mode 0600; default "
                                                "RUN_ID.secret here, removed at the end)"),
-    zenoh_auth: Optional[str] = typer.Option(None, "--zenoh-auth", help=HELP_ZENOH_AUTH),
+    zenoh_auth: str | None = typer.Option(None, "--zenoh-auth", help=HELP_ZENOH_AUTH),
 ) -> None:
     """The master scheduler (+ recorder) of one run; prints the run id and how to start nodes."""
     import time as _time
@@ -242,7 +243,7 @@ def generate(
     out: Path = typer.Option(..., "--out", "-o", help="scenario TOML to write"),
     law: str = typer.Option("observer", "--law", help="law kind (observer, static, adaptive, ...)"),
     t_end: float = typer.Option(10.0, "--t-end", help="horizon [s]"),
-    step: Optional[float] = typer.Option(None, "--step", help="macro step [s] (default: the law's usual)"),
+    step: float | None = typer.Option(None, "--step", help="macro step [s] (default: the law's usual)"),
     extra_edges: float = typer.Option(1.0, "--extra-edges", help="random extra follower edges per follower"),
     kappa: float = typer.Option(0.1, "--kappa", help="boundary-layer width of the law"),
     step_check: str = typer.Option("warn", "--step-check", help="law.step_check: refuse | warn | off"),

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -24,13 +23,13 @@ def check(
     role: str = typer.Argument(..., help="plant | controller: the role of the node under test"),
     scenario: Path = typer.Argument(..., help="scenario TOML file the run is made of"),
     agent: str = typer.Option(..., "--agent", help="agent name of the node under test"),
-    node_cmd: Optional[str] = typer.Option(
+    node_cmd: str | None = typer.Option(
         None, "--node-cmd", help="command that starts the node under test; {run_id}, {endpoint}, {agent} and "
         "{secret_file} are replaced. Without it: start the node by hand when told"),
-    end: Optional[List[str]] = typer.Option(None, "--end", help="stop | vanish: how each session ends (repeat for "
+    end: list[str] | None = typer.Option(None, "--end", help="stop | vanish: how each session ends (repeat for "
                                             "several; default: stop and vanish with --node-cmd, else stop)"),
-    listen: Optional[str] = typer.Option(None, "--listen", help="the checker's endpoint (default tcp/127.0.0.1:<free>)"),
-    connect: Optional[List[str]] = typer.Option(None, "--connect", help="endpoint(s) the checker connects to "
+    listen: str | None = typer.Option(None, "--listen", help="the checker's endpoint (default tcp/127.0.0.1:<free>)"),
+    connect: list[str] | None = typer.Option(None, "--connect", help="endpoint(s) the checker connects to "
                                                 "(e.g. a device's Zenoh router)"),
     t_end: float = typer.Option(0.1, "--t-end", help="horizon of the check run [s]"),
     window: int = typer.Option(16, "--window", help="granted window [steps]"),

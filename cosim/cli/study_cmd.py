@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import typer
 
@@ -45,17 +45,17 @@ def parse_sets(items: list[str] | None) -> dict[str, Any]:
 @study_app.command("run")
 def run_cmd(
     study: Path = typer.Argument(..., help="study TOML file"),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler",
+    scheduler: str | None = typer.Option(None, "--scheduler",
                                             help="address of a running Dask scheduler (default: a LocalCluster "
                                                  "on 127.0.0.1)"),
-    workers: Optional[int] = typer.Option(None, "--workers", min=1,
+    workers: int | None = typer.Option(None, "--workers", min=1,
                                           help="LocalCluster worker processes (default: one per core)"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="study folder (default logs/studies/NAME)"),
-    limit: Optional[int] = typer.Option(None, "--limit", min=1, help="run only N runs spread over the study"),
-    sets: Optional[list[str]] = typer.Option(None, "--set", help="KEY=VALUE override of every run's scenario, "
+    out: Path | None = typer.Option(None, "--out", "-o", help="study folder (default logs/studies/NAME)"),
+    limit: int | None = typer.Option(None, "--limit", min=1, help="run only N runs spread over the study"),
+    sets: list[str] | None = typer.Option(None, "--set", help="KEY=VALUE override of every run's scenario, "
                                              "e.g. --set run.t_end=1.0, or of the [study] table, e.g. "
                                              "--set study.transient=0.5 (repeatable)"),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
+    progress: bool | None = typer.Option(None, "--progress/--no-progress",
                                             help="progress bar (default: on a terminal; else a line every 5 %)"),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="run the failed runs again (diverged runs "
                                       "are results and stay)"),
@@ -104,7 +104,7 @@ def scenario_cmd(
 @study_app.command("report")
 def report_cmd(
     directory: Path = typer.Argument(..., help="study folder"),
-    html: Optional[Path] = typer.Option(None, "--html", help="write a self-contained HTML report"),
+    html: Path | None = typer.Option(None, "--html", help="write a self-contained HTML report"),
     as_json: bool = typer.Option(False, "--json", help="print the summary as JSON"),
 ) -> None:
     """Per-factor summary (mean / worst / share contained), the step map's verdict, and figures."""

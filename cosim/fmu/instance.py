@@ -34,12 +34,13 @@ import shutil
 import sys
 import tempfile
 from collections import deque
+from collections.abc import Mapping
 from ctypes import POINTER, byref, c_bool, c_char_p, c_double, c_int, c_uint, c_void_p
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
-from cosim.fmu.info import FMUReadError, element_count, find_variable, flatten, kinds, read_md
 from cosim.errors import PlantError
+from cosim.fmu.info import FMUReadError, element_count, find_variable, flatten, kinds, read_md
 
 log = logging.getLogger("cosim.fmu")
 
@@ -284,8 +285,12 @@ class FMUInstance:
             modname = (self._dir / "resources" / "slavemodule.txt").read_text().strip()
             sys.modules.pop(modname, None)
         if self.fmi == 2:
-            from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                                   fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+            from fmpy.fmi2 import (
+                fmi2CallbackAllocateMemoryTYPE,
+                fmi2CallbackFreeMemoryTYPE,
+                fmi2CallbackFunctions,
+                fmi2CallbackLoggerTYPE,
+            )
 
             def logger(env, inst, status, category, message):  # noqa: ARG001 - ctypes signature
                 self._log_message(status, category, message)

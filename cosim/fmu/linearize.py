@@ -35,16 +35,17 @@ Every FMI call goes through ``cosim.fmu.instance.FMUInstance.call`` (errors name
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from ctypes import c_double, c_uint
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping, Sequence
+from typing import Any, Literal
 
 import numpy as np
 
+from cosim.errors import PlantError
 from cosim.fmu.info import FLOAT_TYPES, element_count, find_variable, read_md, settable_before_init
 from cosim.fmu.instance import FMUInstance, choose_kind
-from cosim.errors import PlantError
 
 Method = Literal["auto", "directional", "fd", "cs"]
 

@@ -14,7 +14,7 @@ class StdoutToStderr:
     def __init__(self) -> None:
         self._saved: int | None = None
 
-    def __enter__(self) -> "StdoutToStderr":
+    def __enter__(self) -> StdoutToStderr:
         try:
             sys.stdout.flush()
             self._saved = os.dup(1)

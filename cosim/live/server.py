@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import TYPE_CHECKING, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cosim.errors import CosimError
 from cosim.analysis.metrics import HULL_DISTANCE, HULL_DISTANCE_MAX, XI_NORM, containment_metrics
+from cosim.errors import CosimError
 from cosim.log.schema import SAMPLE_SCHEMA_NAME, decode_sample, encode_sample, file_descriptor_set
 from cosim.log.writer import ChannelInfo, metric_topic
 
@@ -105,8 +106,8 @@ class LiveView:
             self._metric(None, HULL_DISTANCE_MAX)
 
     @classmethod
-    def for_scenario(cls, s: "Scenario", host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
-                     **kw) -> "LiveView":
+    def for_scenario(cls, s: Scenario, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+                     **kw) -> LiveView:
         """A live view that knows the scenario's followers, leaders and hull weights (Lemma 1)."""
         from cosim.build import build_graph
 
@@ -167,7 +168,7 @@ class LiveView:
         if server is not None:
             server.stop()
 
-    def __enter__(self) -> "LiveView":
+    def __enter__(self) -> LiveView:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -32,6 +32,8 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, Metadata, Schema
 
+from cosim.errors import CosimError
+
 from .schema import (
     SAMPLE_SCHEMA_NAME,
     TIMING_FIELDS,
@@ -51,8 +53,6 @@ from .writer import (
     SUMMARY_METADATA,
     TIMING_TOPIC,
 )
-
-from cosim.errors import CosimError
 
 MAGIC = b"\x89MCAP0\r\n"
 SIGNAL_ORDER = ("y", "u", "v", "x", "d")

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import json
 import struct
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -62,7 +62,7 @@ class SchemaDecodeError(CosimError, ValueError):
 # schema bytes
 
 
-@lru_cache(maxsize=None)
+@cache
 def file_descriptor_set() -> bytes:
     """Serialized ``FileDescriptorSet`` holding ``cosim/log.proto`` (both messages)."""
     from google.protobuf import descriptor_pb2
@@ -112,7 +112,7 @@ def _varint(n: int) -> bytes:
             return bytes(out)
 
 
-@lru_cache(maxsize=None)
+@cache
 def sample_value_prefix(dim: int) -> bytes:
     """Bytes between ``t`` and the packed doubles of a Sample with ``dim`` values."""
     return b"\x12" + _varint(8 * dim)

@@ -9,15 +9,19 @@ import hashlib
 import json
 import time
 import traceback
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Callable, Mapping, Protocol, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from ._fast_chunk import install as install_fast_chunks
+from ._fast_chunk import sample_writer
 from .schema import (
+    _T_PACK,  # noqa: PLC2701 - the hot path packs (tag, t) itself
     EVENT_SCHEMA_NAME,
     SAMPLE_SCHEMA_NAME,
     TIMING_SCHEMA_NAME,
@@ -26,9 +30,6 @@ from .schema import (
     file_descriptor_set,
     sample_value_prefix,
 )
-from ._fast_chunk import install as install_fast_chunks
-from ._fast_chunk import sample_writer
-from .schema import _T_PACK  # noqa: PLC2701 - the hot path packs (tag, t) itself
 
 LOG_FORMAT = "1"
 TIMING_TOPIC = "/run/timing"
@@ -161,7 +162,7 @@ class RunLogWriter:
         flush_every_s: float | None = None,
         fast_chunks: bool = True,
         tap: LogTap | None = None,
-        on_finish: Sequence[Callable[["RunLogWriter"], None]] = (),
+        on_finish: Sequence[Callable[[RunLogWriter], None]] = (),
     ) -> None:
         comp = {
             "zstd": CompressionType.ZSTD,
@@ -228,7 +229,7 @@ class RunLogWriter:
             raise
 
     # ------------------------------------------------------------------ context manager
-    def __enter__(self) -> "RunLogWriter":
+    def __enter__(self) -> RunLogWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:

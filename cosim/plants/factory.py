@@ -22,8 +22,9 @@ is then the "true" plant), else the statespace overrides, else ``[model]``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -321,7 +322,7 @@ def check_plant_spec(agent: str, spec: PlantSpec, model: Model, x0: np.ndarray, 
         if not path.exists():
             return probs + [f"path: FMU file not found: {path} (relative paths are relative to {base_dir})"]
 
-    from cosim.fmu.info import FMUReadError, find_variable, read_md
+    from cosim.fmu.info import FMUReadError, read_md
     from cosim.fmu.instance import choose_kind
     from cosim.plants.fmu import check_mapping, mapped_size
 

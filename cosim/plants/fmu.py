@@ -31,9 +31,10 @@ from __future__ import annotations
 
 import math
 import types
+from collections.abc import Mapping, Sequence
 from ctypes import byref, c_bool, c_double, c_int, c_uint
 from pathlib import Path
-from typing import Any, Literal, Mapping, Sequence
+from typing import Any, Literal
 
 import numpy as np
 
@@ -419,7 +420,7 @@ class FMUPlant:
             inst, self._inst = self._inst, None
             inst.free()
 
-    def __enter__(self) -> "FMUPlant":
+    def __enter__(self) -> FMUPlant:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -7,7 +7,6 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-
 MAX_ENTRY = 1e150  # largest |entry| of a matrix: its square still fits a float64
 
 

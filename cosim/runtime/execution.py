@@ -14,9 +14,10 @@ import os
 import re
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,17 +26,23 @@ from cosim.errors import OptionsError
 from cosim.runtime import integrity as I
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
+from cosim.runtime import senders as S
 from cosim.runtime.launch import Launcher, process_age_s
+from cosim.runtime.node_main import AUTH_DICTIONARY_ENV
 from cosim.runtime.nodeconfig import node_section
 from cosim.runtime.nodes import RunConfig
-from cosim.runtime import senders as S
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.rundir import make_run_dir
 from cosim.runtime.scheduler import RunFailure, RunTerminated, Scheduler, make_pacing
+from cosim.runtime.transport import (
+    NetworkOptions,
+    Transport,
+    free_tcp_port,
+    free_tcp_ports,
+    wait_accepting,
+    write_auth_dictionary,
+)
 from cosim.stepping import DivergenceError
-from cosim.runtime.node_main import AUTH_DICTIONARY_ENV
-from cosim.runtime.transport import (NetworkOptions, Transport, free_tcp_port, free_tcp_ports, wait_accepting,
-                                     write_auth_dictionary)
 
 if TYPE_CHECKING:
     from cosim.result import RunResult
@@ -228,7 +235,7 @@ class DistributedOptions:
     log_finish: Any = ()
 
 
-def run_distributed(scenario, options: DistributedOptions | None = None, /, **overrides: Any) -> "RunResult":
+def run_distributed(scenario, options: DistributedOptions | None = None, /, **overrides: Any) -> RunResult:
     """Run ``scenario`` with every plant and controller in its own process (or ``group_size`` nodes
     per worker process) over Zenoh; write the MCAP log to ``options.out``. Returns a
     :class:`~cosim.result.RunResult` (with ``.stats``: :class:`DistributedStats`).

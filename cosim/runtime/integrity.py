@@ -379,7 +379,7 @@ def redact_toml(text: str, keys: tuple[str, ...] = ("password",)) -> str:
     import re
 
     out = []
-    pat = re.compile(r'^(\s*(?:%s)\s*=\s*)("(?:[^"\\]|\\.)*"|\'[^\']*\'|[^#\s]+)(.*)$' % "|".join(map(re.escape, keys)))
+    pat = re.compile(r'^(\s*(?:{})\s*=\s*)("(?:[^"\\]|\\.)*"|\'[^\']*\'|[^#\s]+)(.*)$'.format("|".join(map(re.escape, keys))))
     for line in text.splitlines(keepends=True):
         m = pat.match(line.rstrip("\r\n"))
         if m:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 import sys
 from dataclasses import dataclass
-from typing import Any, List, Optional, Union, get_args, get_origin
+from typing import Any, Optional, Union, get_args, get_origin
 
 from cosim.errors import CosimError
 
@@ -65,8 +65,8 @@ class Flag:
 #: the shared options, in NodeArgs order (the typer commands list them in this order too)
 SHARED_FLAGS: tuple[Flag, ...] = (
     Flag("run_id", "--run-id", str, ...),
-    Flag("connect", "--connect", List[str], ...),
-    Flag("listen", "--listen", Optional[List[str]]),
+    Flag("connect", "--connect", list[str], ...),
+    Flag("listen", "--listen", Optional[list[str]]),
     Flag("user", "--user", Optional[str]),
     Flag("password_env", "--password-env", Optional[str]),
     Flag("tls_root_ca", "--tls-root-ca", Optional[str]),
@@ -97,7 +97,7 @@ def _base_type(annotation: Any) -> tuple[Any, bool]:
     """``(scalar type, repeatable)`` of an annotation such as ``Optional[List[str]]``."""
     if get_origin(annotation) is Union:
         annotation = next(a for a in get_args(annotation) if a is not type(None))
-    if get_origin(annotation) in (list, List):
+    if get_origin(annotation) in (list, list):
         return get_args(annotation)[0], True
     return annotation, False
 

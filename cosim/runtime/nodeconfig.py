@@ -31,8 +31,14 @@ def _rows(M) -> list[list[float]] | None:
 
 def _law_entry(s, law, h: float) -> dict[str, Any]:
     """The ``law`` entry of one agent, from the law object the runners step (controllers.laws)."""
-    from controllers.laws import (AdaptiveLaw, DiscontinuousLaw, ObserverLeaderLaw, StateObserverLeaderLaw,
-                                  StaticLaw, adaptive_zoh)
+    from controllers.laws import (
+        AdaptiveLaw,
+        DiscontinuousLaw,
+        ObserverLeaderLaw,
+        StateObserverLeaderLaw,
+        StaticLaw,
+        adaptive_zoh,
+    )
     from cosim.plants.leader import TabulatedSignal
 
     e: dict[str, Any] = dict.fromkeys(LAW_KEYS)

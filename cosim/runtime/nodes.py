@@ -22,8 +22,9 @@ import json
 import os
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -66,7 +67,7 @@ class RunConfig:
         return json.dumps(self.__dict__, separators=(",", ":"))
 
     @classmethod
-    def from_json(cls, text: str) -> "RunConfig":
+    def from_json(cls, text: str) -> RunConfig:
         return cls(**json.loads(text))
 
     def scenario(self, base_dir: str | None = None):
@@ -86,7 +87,7 @@ class Node:
 
     role = "node"
 
-    def __init__(self, host: "Host", agent: str) -> None:
+    def __init__(self, host: Host, agent: str) -> None:
         self.host = host
         self.agent = P.check_name("agent", agent)
         self.name = P.node_name(self.role, agent)
@@ -159,7 +160,7 @@ class PlantNode(Node):
 
     role = "plant"
 
-    def __init__(self, host: "Host", agent: str, plant: Any, part: PlantParticipant | None = None) -> None:
+    def __init__(self, host: Host, agent: str, plant: Any, part: PlantParticipant | None = None) -> None:
         super().__init__(host, agent)
         self.plant = plant
         self.part = part if part is not None else PlantParticipant(plant)
@@ -251,7 +252,7 @@ class ControllerNode(Node):
 
     role = "controller"
 
-    def __init__(self, host: "Host", agent: str, law: ControllerParticipant, adaptive: bool) -> None:
+    def __init__(self, host: Host, agent: str, law: ControllerParticipant, adaptive: bool) -> None:
         super().__init__(host, agent)
         self.law = law
         cfg = host.cfg

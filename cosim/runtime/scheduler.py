@@ -31,7 +31,8 @@ import sys
 import threading
 import time
 from collections import deque
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from cosim import runstop
 from cosim.errors import CosimError, OptionsError

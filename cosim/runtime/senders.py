@@ -16,7 +16,8 @@ scheduler receives an ACK only up to the highest step it granted.
 from __future__ import annotations
 
 import json
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from cosim.runtime.protocol import ProtocolError
 

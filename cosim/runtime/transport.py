@@ -21,8 +21,9 @@ import re
 import socket
 import threading
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable
+from typing import Any
 
 from cosim.errors import CosimError
 from cosim.runtime.integrity import CHALLENGE_BYTES as I_CHALLENGE_BYTES
@@ -298,7 +299,7 @@ class Transport:
             raise TransportError(node, "open", None, f"{exc} (endpoints: {eps})") from exc
 
     # ------------------------------------------------------------------ entities
-    def publisher(self, key: str, remote_only: bool = False) -> "Publisher":
+    def publisher(self, key: str, remote_only: bool = False) -> Publisher:
         """A reliable BLOCK publisher. ``remote_only``: Zenoh does not deliver to this session's
         own subscribers (a host delivers in-process messages itself)."""
         z = self._z
@@ -509,7 +510,7 @@ class Transport:
         except Exception:  # noqa: BLE001
             pass
 
-    def __enter__(self) -> "Transport":
+    def __enter__(self) -> Transport:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -16,7 +16,6 @@ import hashlib
 import itertools
 import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np

@@ -18,8 +18,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from cosim.errors import CosimError
 from cosim.analysis.containment import DEFAULT_TOL
+from cosim.errors import CosimError
 
 # scenario tables a factor may change (the agents are varied by [initial_states] and [graphs])
 SCENARIO_TABLES = ("run", "log", "model", "law", "design", "graph", "network")
@@ -59,7 +59,7 @@ class Distribution(_Strict):
     values: list[Any] | None = None
 
     @model_validator(mode="after")
-    def _params(self) -> "Distribution":
+    def _params(self) -> Distribution:
         if self.dist in ("uniform", "loguniform"):
             if self.low is None or self.high is None:
                 raise ValueError(f"{self.dist} needs low and high")
@@ -84,7 +84,7 @@ class InitialStates(_Strict):
     agents: Literal["followers", "all"] = "followers"
 
     @model_validator(mode="after")
-    def _box(self) -> "InitialStates":
+    def _box(self) -> InitialStates:
         if not self.low < self.high:
             raise ValueError("low must be < high")
         return self
