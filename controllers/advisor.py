@@ -47,9 +47,11 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from .design import ADAPTIVE_KINDS, LAW_KINDS, OBSERVER_KINDS, Design
+from .design import Design
 from .errors import DesignError
 from .graph import ContainmentGraph
+from . import registry
+from .registry import LAW_KINDS
 
 __all__ = ["StepAdvice", "advise_step", "check_step", "sampled_spectral_radius"]
 
@@ -79,11 +81,17 @@ class StepAdvice:
 
 
 def _layer_gains(kind: str, design: Design, kappa: float, d_max: Mapping[str, float] | None) -> np.ndarray:
-    """Scalar in-layer coupling ``u_i = G_i K e_i`` per follower."""
+    """Scalar in-layer coupling ``u_i = G_i K e_i`` per follower (the law kind's ``in_layer_gain``)."""
     fol = design.followers
-    if kind in ADAPTIVE_KINDS:
-        return np.array([d_max[f] + d_max[f] ** 2 / kappa for f in fol])
-    return np.full(len(fol), design.c1 + design.c2 / kappa)
+    rec = registry.law_kind(kind)
+    gain = rec.in_layer_gain
+    if gain is None:
+        raise DesignError(f"law {kind!r} has no finite in-layer gain (it chatters at any h)")
+    if rec.adaptive:
+        if d_max is None:
+            raise DesignError(f"law {kind!r}: the in-layer gain needs d_max")
+        return np.array([gain(design.c1, design.c2, kappa, d_max[f]) for f in fol])
+    return np.full(len(fol), gain(design.c1, design.c2, kappa, None))
 
 
 def sampled_spectral_radius(kind: str, design: Design, graph: ContainmentGraph, G: np.ndarray, h: float) -> float:
@@ -95,8 +103,10 @@ def sampled_spectral_radius(kind: str, design: Design, graph: ContainmentGraph, 
     Ad, Bd = E[:n, :n], E[:n, n:]
     Lg = np.diag(G) @ graph.L1
     I = np.eye(M)
-    if kind in OBSERVER_KINDS:
+    if registry.law_kind(kind).observer:
         C, L = design.C, design.L
+        if C is None or L is None:
+            raise DesignError(f"law {kind!r} needs C and L in the design (design kind {design.law_kind!r})")
         q = C.shape[0]
         Z = np.zeros((n + p + q, n + p + q))
         Z[:n, :n] = A + L @ C; Z[:n, n:n + p] = B; Z[:n, n + p:] = -L
@@ -141,24 +151,25 @@ def advise_step(
     """Estimate the largest faithful macro step and the chatter/divergence limit (module docstring)."""
     kind = design.law_kind if law_kind is None else law_kind
     if kind not in LAW_KINDS:
-        raise DesignError(f"law kind {kind!r} is unknown; use one of {LAW_KINDS}")
+        raise DesignError(f"law kind {kind!r} is unknown; use one of {tuple(LAW_KINDS)}")
+    rec = registry.law_kind(kind)
     kappa = design.kappa if kappa is None else float(kappa)
     fol = list(graph.followers)
     L1 = graph.L1
     KB = float(np.linalg.norm(design.K @ design.B, 2))
     deg = {f: float(L1[k, k]) for k, f in enumerate(fol)}
 
-    if kind == "discontinuous":
+    if rec.in_layer_gain is None:  # eq. (sscdis): infinite gain at w = 0
         per = {f: math.inf for f in fol}
         c2 = design.c2 if design.c2 is not None else float("nan")
         return StepAdvice(
             kind, 0.0, math.inf, math.inf, per,
-            "the discontinuous law (sscdis) has infinite gain at w = 0: any sampled run chatters, with amplitude "
+            f"the {rec.label} has infinite gain at w = 0: any sampled run chatters, with amplitude "
             f"about c2 |KB| L1_ii h = {c2 * KB * max(deg.values()):.3g} * h in u; no macro step is faithful. "
             "Use the static law (ssc) with a boundary layer for a faithful co-simulation.",
             kappa=kappa,
         )
-    if kind in ADAPTIVE_KINDS:
+    if rec.adaptive:
         if d_max is None:
             # the gains follow the leaders' steady input level: use the state-feedback bounds when the
             # design has them (observer kinds: gamma_j includes the observer transient from v(0))
@@ -184,7 +195,7 @@ def advise_step(
     h_f = min(1.0 / gain, h_u)
     h_run = None
     extra = ""
-    if kind in ADAPTIVE_KINDS:
+    if rec.adaptive:
         h_run = min(2.0 * design.phi[f] / (KB * deg[f]) for f in fol)
         h_u = min(h_u, h_run)
         h_f = min(h_f, h_u)
@@ -209,7 +220,7 @@ def check_step(h: float, advice: StepAdvice) -> tuple[str, str]:
     """
     if not h > 0:
         return "refuse", f"macro step h = {h} must be > 0"
-    if advice.law_kind == "discontinuous":
+    if math.isinf(advice.loop_gain):  # no finite in-layer gain (the discontinuous law): chatters at any h
         return "warn", f"h = {h:g} s: " + advice.reason
     if h <= advice.h_faithful:
         return "ok", f"h = {h:g} s <= h_faithful = {advice.h_faithful:.3g} s (loop gain {advice.loop_gain:.4g} 1/s)"

@@ -50,6 +50,8 @@ from .errors import (
     UnstabilizableError,
 )
 from .graph import ContainmentGraph
+from .registry import kinds_where
+from .registry import law_kind as law_kind_record
 from .signals import LeaderSignal, leader_input_analysis
 
 __all__ = [
@@ -73,14 +75,15 @@ __all__ = [
     "theorem3_bound",
 ]
 
-LAW_KINDS = ("discontinuous", "static", "adaptive", "observer", "observer_adaptive")
-STATE_FEEDBACK_KINDS = ("discontinuous", "static", "adaptive")
-OBSERVER_KINDS = ("observer", "observer_adaptive")
+#: the registered law kinds (controllers.registry; live views: a plug-in kind registered later is in them)
+LAW_KINDS = kinds_where(lambda k: True)
+STATE_FEEDBACK_KINDS = kinds_where(lambda k: not k.observer)
+OBSERVER_KINDS = kinds_where(lambda k: k.observer)
 #: what a leader feeds back under the observer laws: its state (u_j = K_j x_j + w_j, the paper's Section 6
 #: example) or its own observer estimate (u_j = K_j v_j + w_j); state-feedback laws always use the state
 LEADER_FEEDBACK = ("state", "estimate")
-FIXED_GAIN_KINDS = ("discontinuous", "static", "observer")
-ADAPTIVE_KINDS = ("adaptive", "observer_adaptive")
+FIXED_GAIN_KINDS = kinds_where(lambda k: k.fixed_gains)
+ADAPTIVE_KINDS = kinds_where(lambda k: k.adaptive)
 P_FOR_K = ("min_bound", "centre")
 GAMMA_MARGIN = 1.05  # default safety factor of c2 = "auto" over max_j gamma_j (a design option)
 GAMMA_RTOL = 1e-6    # relative accuracy of the certified gamma_j (leader_input_analysis)
@@ -648,7 +651,7 @@ def _check_model(A, B, C, law_kind: str) -> tuple[np.ndarray, np.ndarray, np.nda
     B = _mat(B, "B", (n, None))
     if C is not None:
         C = _mat(C, "C", (None, n))
-    if law_kind in OBSERVER_KINDS:
+    if law_kind_record(law_kind).observer:
         if C is None:
             raise DesignError(f"law {law_kind!r} needs the output matrix C (q x n); got None")
     elif C is not None and not (C.shape == (n, n) and np.allclose(C, np.eye(n))):
@@ -661,7 +664,7 @@ def _check_model(A, B, C, law_kind: str) -> tuple[np.ndarray, np.ndarray, np.nda
 
 def _bound_for(law_kind: str) -> str:
     """The residual-set bound a law reports (and a hand-given K's P minimises): D1 or D2 (paper form)."""
-    return "D2" if law_kind in ADAPTIVE_KINDS else "D1"
+    return law_kind_record(law_kind).bound
 
 
 def _design_gains(A, B, P, K, Gamma, law_kind: str, rho: float, P_for_K: str, lmi_margin_min: float,
@@ -793,7 +796,7 @@ def _coupling_gains(law_kind: str, lam: float, gamma_max: float | None, c1, c2, 
                     gamma_margin: float, leader_names: list[str], leaders: Mapping[str, tuple]
                     ) -> tuple[float | None, float | None]:
     """c1, c2 of Theorem 1: ``c1 >= 1/lambda_min(L1)``, ``c2 >= max_j gamma_j`` (auto: ``gamma_margin`` times it)."""
-    if law_kind not in FIXED_GAIN_KINDS:
+    if not law_kind_record(law_kind).fixed_gains:
         return None, None
     if c1_factor < 1.0:
         raise DesignError(f"c1_factor = {c1_factor} must be >= 1 (Theorem 1: c1 >= 1/lambda_min(L1))")
@@ -849,37 +852,45 @@ def _residual_bounds(law_kind: str, P, alpha: float, M: int, kappa: float, gamma
         }
     else:
         bounds["reason"] = "leaders' (K_j, signal, x0) not given: gamma_j unknown, no residual-set numbers"
-    bounds["applies"] = {
-        "discontinuous": "theorem1", "static": "theorem2_D1", "adaptive": "theorem3_D2",
-        "observer": "theorem4", "observer_adaptive": "theorem4",
-    }[law_kind]
+    bounds["applies"] = law_kind_record(law_kind).theorem
     return bounds
 
 
+def _check_options(law_kind: str, kappa: float, gamma_margin: float, leader_feedback: str, observer: bool) -> None:
+    """The scalar options of :func:`design_containment` (kappa, gamma_margin, leader_feedback) for ``law_kind``."""
+    if not kappa > 0:
+        raise DesignError(f"kappa = {kappa} must be > 0 (boundary-layer width of eq. (satu))")
+    if not gamma_margin >= 1.0:
+        raise DesignError(f"gamma_margin = {gamma_margin} must be >= 1 (c2 = gamma_margin max_j gamma_j, Theorem 1)")
+    if leader_feedback not in LEADER_FEEDBACK:
+        raise DesignError(f"leader_feedback = {leader_feedback!r}; use one of {LEADER_FEEDBACK}")
+    if leader_feedback == "estimate" and not observer:
+        raise DesignError(f"leader_feedback = 'estimate' needs an observer law; law {law_kind!r} is state feedback "
+                          "(its leaders feed back x_j). Fix: leader_feedback = 'state'")
+
+
+def _add_bound_details(bounds: dict[str, Any], gamma_details: dict[str, Any], law_kind: str,
+                       d0: float | Mapping[str, float], followers: list[str]) -> None:
+    """How each gamma_j was found and (adaptive kinds) the initial gains d0, into ``bounds``."""
+    if gamma_details:
+        bounds["leader_inputs"] = {
+            "method": "sup over all t >= 0 of ||u_j(t)||: closed-form steady state plus the decaying transient, "
+            f"certified to a relative {GAMMA_RTOL:g} (controllers.signals.leader_input_analysis); no horizon",
+            **gamma_details,
+        }
+    d0_d = _per_follower(d0, followers, "d0") if law_kind_record(law_kind).adaptive else {}
+    if d0_d:
+        bounds["d0"] = d0_d
+
+
 def design_containment(
-    A: np.ndarray,
-    B: np.ndarray,
-    C: np.ndarray | None,
-    graph: ContainmentGraph,
-    law_kind: str,
-    *,
-    kappa: float = 0.1,
-    phi: float | Mapping[str, float] = 0.005,
-    tau: float | Mapping[str, float] = 5.0,
-    leaders: Mapping[str, tuple] | None = None,
-    K: np.ndarray | None = None,
-    Gamma: np.ndarray | None = None,
-    P: np.ndarray | None = None,
-    L: np.ndarray | None = None,
-    c1: float | str = "auto",
-    c2: float | str = "auto",
-    c1_factor: float = 1.0,
-    gamma_margin: float = GAMMA_MARGIN,
-    P_for_K: str = "min_bound",
-    observer_poles: Sequence[complex] | None = None,
-    lmi_margin_min: float = 1e-6,
-    d0: float | Mapping[str, float] = 1.0,
-    leader_feedback: str = "state",
+    A: np.ndarray, B: np.ndarray, C: np.ndarray | None, graph: ContainmentGraph, law_kind: str, *,
+    kappa: float = 0.1, phi: float | Mapping[str, float] = 0.005, tau: float | Mapping[str, float] = 5.0,
+    leaders: Mapping[str, tuple] | None = None, K: np.ndarray | None = None, Gamma: np.ndarray | None = None,
+    P: np.ndarray | None = None, L: np.ndarray | None = None, c1: float | str = "auto", c2: float | str = "auto",
+    c1_factor: float = 1.0, gamma_margin: float = GAMMA_MARGIN, P_for_K: str = "min_bound",
+    observer_poles: Sequence[complex] | None = None, lmi_margin_min: float = 1e-6,
+    d0: float | Mapping[str, float] = 1.0, leader_feedback: str = "state",
 ) -> Design:
     """Design a containment law of the paper (Theorems 1-4) and its residual-set bounds.
 
@@ -887,10 +898,8 @@ def design_containment(
     ----------
     A, B, C:
         Agent model eq. (1). ``C`` is used by the observer kinds (``None`` or ``I`` for state feedback).
-    graph:
-        Validated :class:`ContainmentGraph` (Assumption 1).
-    law_kind:
-        One of :data:`LAW_KINDS`.
+    graph, law_kind:
+        Validated :class:`ContainmentGraph` (Assumption 1); one of :data:`LAW_KINDS` (controllers.registry).
     kappa, phi, tau:
         Boundary layer width; sigma-modification ``phi_i`` and adaptation rate ``tau_i`` (scalar or
         per follower) of eq. (acons).
@@ -923,27 +932,16 @@ def design_containment(
         State-feedback kinds always feed back the state.
     """
     A, B, C = _check_model(A, B, C, law_kind)
-    if not kappa > 0:
-        raise DesignError(f"kappa = {kappa} must be > 0 (boundary-layer width of eq. (satu))")
-    if not gamma_margin >= 1.0:
-        raise DesignError(f"gamma_margin = {gamma_margin} must be >= 1 (c2 = gamma_margin max_j gamma_j, Theorem 1)")
+    observer = law_kind_record(law_kind).observer
+    _check_options(law_kind, kappa, gamma_margin, leader_feedback, observer)
     notes: list[str] = []
-    observer = law_kind in OBSERVER_KINDS
-    if leader_feedback not in LEADER_FEEDBACK:
-        raise DesignError(f"leader_feedback = {leader_feedback!r}; use one of {LEADER_FEEDBACK}")
-    if leader_feedback == "estimate" and not observer:
-        raise DesignError(f"leader_feedback = 'estimate' needs an observer law; law {law_kind!r} is state feedback "
-                          "(its leaders feed back x_j). Fix: leader_feedback = 'state'")
     followers = list(graph.followers); leader_names = list(graph.leaders)
-    phi_d = _per_follower(phi, followers, "phi")
-    tau_d = _per_follower(tau, followers, "tau")
+    phi_d, tau_d = _per_follower(phi, followers, "phi"), _per_follower(tau, followers, "tau")
     rho = min(phi_d[f] * tau_d[f] for f in followers)
     P, K, Gamma = _design_gains(A, B, P, K, Gamma, law_kind, rho, P_for_K, lmi_margin_min, notes)
-    margin = lmi_margin(A, B, P)
-    alpha = alpha_of(A, B, P)
+    margin, alpha = lmi_margin(A, B, P), alpha_of(A, B, P)
     L = _observer_gain(A, C, L, observer, observer_poles, notes)
-    leaders = dict(leaders or {})
-    estimate = leader_feedback == "estimate"
+    leaders, estimate = dict(leaders or {}), leader_feedback == "estimate"
     gammas, gammas_state, gamma_details = _leader_bounds(A, B, C, L, leaders, leader_names, estimate)
     if observer:
         notes.append("leaders feed back " + ("their observer estimate: u_j = K_j v_j + w_j" if estimate else
@@ -956,15 +954,7 @@ def design_containment(
     bounds = _residual_bounds(law_kind, P, alpha, graph.M, kappa, gamma_max, lam,
                               [phi_d[f] for f in followers], [tau_d[f] for f in followers], observer,
                               leader_feedback)
-    if gamma_details:
-        bounds["leader_inputs"] = {
-            "method": "sup over all t >= 0 of ||u_j(t)||: closed-form steady state plus the decaying transient, "
-            f"certified to a relative {GAMMA_RTOL:g} (controllers.signals.leader_input_analysis); no horizon",
-            **gamma_details,
-        }
-    d0_d = _per_follower(d0, followers, "d0") if law_kind in ADAPTIVE_KINDS else {}
-    if d0_d:
-        bounds["d0"] = d0_d
+    _add_bound_details(bounds, gamma_details, law_kind, d0, followers)
     return Design(
         law_kind=law_kind, A=A, B=B, C=C, P=P, K=K, Gamma=Gamma, alpha=alpha, lmi_margin=margin, L=L,
         c1=c1_v, c2=c2_v, gammas=gammas, lambda_min_L1=lam, hull_weights=graph.hull_weights,

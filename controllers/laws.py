@@ -51,19 +51,23 @@ methods, so every runner computes the same bits. ``exchanged_values`` returns th
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from operator import mul
 
 import numpy as np
 
-from .design import FIXED_GAIN_KINDS, LAW_KINDS, OBSERVER_KINDS, Design
+from .design import Design
 from .errors import DesignError
 from .floatops import affine
 from .graph import ContainmentGraph
+from .registry import LAW_KINDS, LawKind, law_kind
 from .signals import LeaderSignal
 
 __all__ = [
     "AgentLaw",
+    "FollowerLaw",
+    "FollowerSetup",
     "LeaderLaw",
     "ObserverLeaderLaw",
     "StateObserverLeaderLaw",
@@ -195,7 +199,17 @@ class AgentLaw:
         self.advance_values(h, _floats(y), _floats(u))
 
     def internals(self) -> dict[str, np.ndarray | float]:
+        """The internal states by name (observer ``v``, adaptive gain ``d``, a plug-in law's own)."""
         return {}
+
+    def internal_scalars(self, names: Sequence[str]) -> tuple[float, ...]:
+        """The scalar internal states ``names`` (a law kind's ``logged_internals``: what the recorders log)."""
+        vals = self.internals()
+        missing = [n for n in names if n not in vals]
+        if missing:
+            raise DesignError(f"{type(self).__name__} {self.agent}: no internal state {missing} (it has "
+                              f"{sorted(vals)}); its law kind's logged_internals must name its internals()")
+        return tuple(float(vals[n]) for n in names)  # type: ignore[arg-type]  # logged internals are scalars
 
     def get_state(self) -> np.ndarray:
         return np.zeros(0)
@@ -354,6 +368,56 @@ class StateObserverLeaderLaw(ObserverLeaderLaw):
 
 
 # ---------------------------------------------------------------------------- followers
+@dataclass(frozen=True)
+class FollowerSetup:
+    """One follower's view, from which its law kind's class builds its law (``for_follower``, the registry).
+
+    ``neighbors``/``weights``: its in-neighbours ``j`` and ``a_ij`` (graph order); ``kappa`` the boundary
+    layer; ``phi``/``tau``/``d0`` its adaptive parameters (adaptive kinds; else None); ``v0`` its observer's
+    initial state and ``zoh`` its observer maps ``{h: matrix}`` (None: zeros / computed with scipy).
+    """
+
+    agent: str
+    neighbors: tuple[str, ...]
+    weights: np.ndarray
+    design: Design
+    kappa: float
+    phi: float | None = None
+    tau: float | None = None
+    d0: float | None = None
+    v0: np.ndarray | None = None
+    zoh: Mapping[float, np.ndarray] | None = None
+
+    @property
+    def c1(self) -> float:
+        """The designed c1 (fixed-gain kinds)."""
+        return _designed(self.design.c1, "c1", self.design)
+
+    @property
+    def c2(self) -> float:
+        """The designed c2 (fixed-gain kinds)."""
+        return _designed(self.design.c2, "c2", self.design)
+
+    def adaptive(self) -> tuple[float, float, float]:
+        """``(phi_i, tau_i, d0_i)`` (adaptive kinds)."""
+        if self.phi is None or self.tau is None or self.d0 is None:
+            raise DesignError(f"follower {self.agent}: phi, tau and d0 are not given (adaptive kinds only)")
+        return self.phi, self.tau, self.d0
+
+    def observer(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C, L)`` of the design (observer kinds)."""
+        d = self.design
+        if d.C is None or d.L is None:
+            raise DesignError(f"follower {self.agent}: the design (kind {d.law_kind!r}) has no C and L")
+        return d.A, d.B, d.C, d.L
+
+
+def _designed(value: float | None, name: str, design: Design) -> float:
+    if value is None:
+        raise DesignError(f"the design (kind {design.law_kind!r}) has no {name}; redesign for a fixed-gain law")
+    return value
+
+
 class _FollowerLaw(AgentLaw):
     """Common part: ``w_i = K sum_j a_ij (s_i - s_j) = Kd . s_i - KA . vec(V)``."""
 
@@ -387,6 +451,15 @@ class _FollowerLaw(AgentLaw):
         """``e_i = sum_j a_ij (own - V_j)`` (not on the hot path)."""
         return np.array(self._e(_floats(np.asarray(own, float)), _floats(np.asarray(neighbor_values, float))))
 
+    @classmethod
+    def for_follower(cls, f: FollowerSetup) -> AgentLaw:
+        """This follower's law from its :class:`FollowerSetup` (each law kind's class defines it)."""
+        raise NotImplementedError(f"{cls.__name__} defines no for_follower")
+
+
+#: the public base of follower laws (a plug-in law subclasses it: ``w_i = K e_i`` and ``e_i`` are here)
+FollowerLaw = _FollowerLaw
+
 
 class DiscontinuousLaw(_FollowerLaw):
     """eq. (sscdis), Theorem 1: ``u_i = c1 w + c2 g_hat(w)``, ``w = K sum_j a_ij (x_i - x_j)``.
@@ -399,6 +472,10 @@ class DiscontinuousLaw(_FollowerLaw):
     def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray, c1: float, c2: float) -> None:
         super().__init__(agent, neighbors, weights, K)
         self.c1, self.c2 = float(c1), float(c2)
+
+    @classmethod
+    def for_follower(cls, f: FollowerSetup) -> AgentLaw:
+        return cls(f.agent, f.neighbors, f.weights, f.design.K, f.c1, f.c2)
 
     def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         if self._p1:
@@ -423,6 +500,10 @@ class StaticLaw(_FollowerLaw):
                  c1: float, c2: float, kappa: float) -> None:
         super().__init__(agent, neighbors, weights, K)
         self.c1, self.c2, self.kappa = float(c1), float(c2), float(kappa)
+
+    @classmethod
+    def for_follower(cls, f: FollowerSetup) -> AgentLaw:
+        return cls(f.agent, f.neighbors, f.weights, f.design.K, f.c1, f.c2, f.kappa)
 
     def _u(self, own, V) -> tuple[float, ...]:
         kappa = self.kappa
@@ -467,6 +548,10 @@ class AdaptiveLaw(_FollowerLaw):
         self._hd = -1.0
         self._ad = 1.0
         self._bd = 0.0
+
+    @classmethod
+    def for_follower(cls, f: FollowerSetup) -> AgentLaw:
+        return cls(f.agent, f.neighbors, f.weights, f.design.K, f.design.Gamma, f.kappa, *f.adaptive())
 
     def _u(self, own, V) -> tuple[float, ...]:
         d = self.d
@@ -535,6 +620,10 @@ class ObserverLaw(_ObserverMixin, StaticLaw):
         StaticLaw.__init__(self, agent, neighbors, weights, K, c1, c2, kappa)
         self._init_observer(A, B, C, L, v0, zoh)
 
+    @classmethod
+    def for_follower(cls, f: FollowerSetup) -> AgentLaw:
+        return cls(f.agent, f.neighbors, f.weights, f.design.K, f.c1, f.c2, f.kappa, *f.observer(), f.v0, f.zoh)
+
     def exchanged_values(self, y):
         return self._v
 
@@ -583,6 +672,11 @@ class ObserverAdaptiveLaw(_ObserverMixin, AdaptiveLaw):
                  zoh: Mapping[float, np.ndarray] | None = None) -> None:
         AdaptiveLaw.__init__(self, agent, neighbors, weights, K, Gamma, kappa, phi, tau, d0)
         self._init_observer(A, B, C, L, v0, zoh)
+
+    @classmethod
+    def for_follower(cls, f: FollowerSetup) -> AgentLaw:
+        return cls(f.agent, f.neighbors, f.weights, f.design.K, f.design.Gamma, f.kappa, *f.adaptive(),
+                   *f.observer(), f.v0, f.zoh)
 
     def exchanged_values(self, y):
         return self._v
@@ -648,23 +742,10 @@ def make_laws(
     (measurement = the leader's state), ``"estimate"`` -> :class:`ObserverLeaderLaw`. ``zoh`` maps an agent to
     its observer maps ``{h: matrix}`` (:meth:`_ObserverMixin.observer_map`; default: computed with scipy).
     """
-    if kind not in LAW_KINDS:
-        raise DesignError(f"law kind {kind!r} is unknown; use one of {LAW_KINDS}")
-    if list(graph.followers) != list(design.followers) or list(graph.leaders) != list(design.leaders):
-        raise DesignError(
-            f"design was made for followers {design.followers} / leaders {design.leaders}, the graph has "
-            f"{list(graph.followers)} / {list(graph.leaders)}; redesign for this graph"
-        )
-    A, B, C, L, K = design.A, design.B, design.C, design.L, design.K
-    n, p = A.shape[0], B.shape[1]
-    observer = kind in OBSERVER_KINDS
-    if observer and (C is None or L is None):
-        raise DesignError(f"law {kind!r} needs C and L in the design (design kind {design.law_kind!r}); redesign with it")
-    if kind in FIXED_GAIN_KINDS and (design.c1 is None or design.c2 is None):
-        raise DesignError(f"law {kind!r} needs c1, c2 in the design (design kind {design.law_kind!r}); redesign with it")
+    rec = _law_record(kind, design, graph)
     kappa = design.kappa if kappa is None else float(kappa)
     feedback = design.leader_feedback if leader_feedback is None else leader_feedback
-    if observer and feedback not in ("state", "estimate"):
+    if rec.observer and feedback not in ("state", "estimate"):
         raise DesignError(f"leader_feedback = {feedback!r}; use 'state' or 'estimate'")
     v0 = dict(v0 or {})
     zoh = dict(zoh or {})
@@ -675,31 +756,37 @@ def make_laws(
     laws: dict[str, AgentLaw] = {}
     for i in graph.followers:
         nb = graph.in_neighbors(i)
-        names = tuple(j for j, _ in nb)
-        w = np.array([a for _, a in nb])
-        vi = v0.get(i)
-        if kind == "discontinuous":
-            laws[i] = DiscontinuousLaw(i, names, w, K, design.c1, design.c2)
-        elif kind == "static":
-            laws[i] = StaticLaw(i, names, w, K, design.c1, design.c2, kappa)
-        elif kind == "observer":
-            laws[i] = ObserverLaw(i, names, w, K, design.c1, design.c2, kappa, A, B, C, L, vi, zoh.get(i))
-        else:
-            ph = _per(phi, "phi", i, design.phi.get(i))
-            ta = _per(tau, "tau", i, design.tau.get(i))
-            di = _per(d0, "d0", i, None)
-            if kind == "adaptive":
-                laws[i] = AdaptiveLaw(i, names, w, K, design.Gamma, kappa, ph, ta, di)
-            else:
-                laws[i] = ObserverAdaptiveLaw(i, names, w, K, design.Gamma, kappa, ph, ta, di, A, B, C, L, vi,
-                                              zoh.get(i))
+        adaptive = (_per(phi, "phi", i, design.phi.get(i)), _per(tau, "tau", i, design.tau.get(i)),
+                    _per(d0, "d0", i, None)) if rec.adaptive else (None, None, None)
+        laws[i] = rec.build(FollowerSetup(i, tuple(j for j, _ in nb), np.array([a for _, a in nb]), design, kappa,
+                                          *adaptive, v0.get(i), zoh.get(i)))
+    A, B, C, L = design.A, design.B, design.C, design.L
+    n, p = A.shape[0], B.shape[1]
     for j in graph.leaders:
         spec = tuple(leaders[j])
         Kj = np.asarray(spec[0], float).reshape(p, n)
         sig = spec[1] if isinstance(spec[1], LeaderSignal) else LeaderSignal.from_spec(spec[1], p=p)
-        if observer:
+        if rec.observer:
+            assert C is not None and L is not None  # _law_record checked them
             cls = StateObserverLeaderLaw if feedback == "state" else ObserverLeaderLaw
             laws[j] = cls(j, Kj, sig, A, B, C, L, v0.get(j), zoh.get(j))
         else:
             laws[j] = LeaderLaw(j, Kj, sig, n)
     return laws
+
+
+def _law_record(kind: str, design: Design, graph: ContainmentGraph) -> LawKind:
+    """The registry's record of ``kind``, checked against the design it is to run with and the graph."""
+    if kind not in LAW_KINDS:
+        raise DesignError(f"law kind {kind!r} is unknown; use one of {tuple(LAW_KINDS)} (controllers.registry)")
+    rec = law_kind(kind)
+    if list(graph.followers) != list(design.followers) or list(graph.leaders) != list(design.leaders):
+        raise DesignError(
+            f"design was made for followers {design.followers} / leaders {design.leaders}, the graph has "
+            f"{list(graph.followers)} / {list(graph.leaders)}; redesign for this graph"
+        )
+    if rec.observer and (design.C is None or design.L is None):
+        raise DesignError(f"law {kind!r} needs C and L in the design (design kind {design.law_kind!r}); redesign with it")
+    if rec.fixed_gains and (design.c1 is None or design.c2 is None):
+        raise DesignError(f"law {kind!r} needs c1, c2 in the design (design kind {design.law_kind!r}); redesign with it")
+    return rec

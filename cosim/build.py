@@ -11,10 +11,11 @@ import numpy as np
 from controllers.design import Design, design_containment
 from controllers.graph import ContainmentGraph
 from controllers.laws import AgentLaw, make_laws
+from controllers.registry import law_kind
 from controllers.signals import LeaderSignal, SignalTerm
 from cosim.errors import CosimError
 from cosim.plants.base import Plant
-from cosim.scenario import OBSERVER_LAWS, Scenario
+from cosim.scenario import Scenario
 
 
 def _matrix_or_none(value):
@@ -123,7 +124,7 @@ def build_design(s: Scenario, graph: ContainmentGraph | None = None) -> Design:
         v0 = np.asarray(a.v0, dtype=float) if a.v0 is not None else np.zeros(len(a.x0))
         leaders[name] = (gains[name], signals[name], np.asarray(a.x0, dtype=float), v0)
     design = design_containment(
-        m["A"], m["B"], m["C"] if law.kind in OBSERVER_LAWS else None, graph, law.kind,
+        m["A"], m["B"], m["C"] if law_kind(law.kind).observer else None, graph, law.kind,
         kappa=law.kappa, phi=law.phi, tau=law.tau, leaders=leaders,
         P=_matrix_or_none(d.P), K=_matrix_or_none(d.K), Gamma=_matrix_or_none(d.Gamma),
         L=_matrix_or_none(d.L), c1=law.c1, c2=law.c2, observer_poles=d.observer_poles, d0=law.d0,
@@ -150,7 +151,7 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
 
     h = s.h_ns * 1e-9
     model = s.model_matrices()
-    observer = s.spec.law.kind in OBSERVER_LAWS
+    observer = law_kind(s.spec.law.kind).observer
     out: ZohMaps = {}
     for name in s.agent_names:
         spec = s.agent(name).plant
@@ -209,7 +210,7 @@ def measures_state(s: Scenario, name: str) -> bool:
     """Whether agent ``name``'s measurement is its full state: a leader under an observer law with
     ``law.leader_feedback = "state"`` (its controller applies u_j = K_j x_j + w_j; cosim.plants.measured)."""
     law = s.spec.law
-    return law.kind in OBSERVER_LAWS and law.leader_feedback == "state" and s.agent(name).role == "leader"
+    return law_kind(law.kind).observer and law.leader_feedback == "state" and s.agent(name).role == "leader"
 
 
 def check_macro_step(s: Scenario, design: Design, graph: ContainmentGraph | None = None) -> tuple[str, str]:

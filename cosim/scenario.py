@@ -13,14 +13,28 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 
+from controllers.errors import DesignError
+from controllers.registry import LAW_KINDS, import_law_module, kinds_where
 from cosim.errors import CosimError
 from cosim.plants.spec import Matrix, PlantSpec, reject_booleans
 
-LawKind = Literal["discontinuous", "static", "adaptive", "observer", "observer_adaptive"]
-OBSERVER_LAWS = ("observer", "observer_adaptive")
-ADAPTIVE_LAWS = ("adaptive", "observer_adaptive")
+#: a law kind is a name registered in controllers.registry (the five of the paper, or a plug-in's)
+LawKind = str
+#: live views of the registry (controllers.registry.kinds_where): a plug-in kind registered later is in them
+OBSERVER_LAWS = kinds_where(lambda k: k.observer)
+ADAPTIVE_LAWS = kinds_where(lambda k: k.adaptive)
 NS_PER_S = 1_000_000_000
 MAX_STATE = 1e150  # largest |x0| entry: its square (in x^T P x) still fits a float64
 
@@ -79,6 +93,9 @@ ScalarOrPerAgent = float | dict[str, float]
 
 
 class LawSpec(_Strict):
+    # a plug-in law's module (docs/SCENARIO.md, [law]): imported before `kind` is checked, so it registers the
+    # kind; every process reading the scenario (the in-process runner, each node, the replay) imports it
+    module: str | None = None
     kind: LawKind
     kappa: float = Field(0.1, gt=0, description="boundary-layer width")
     phi: ScalarOrPerAgent = 0.005
@@ -89,6 +106,32 @@ class LawSpec(_Strict):
     step_check: Literal["refuse", "warn", "off"] = "refuse"
     # observer laws: a leader feeds back its state (u_j = K_j x_j + w_j) or its own estimate (K_j v_j + w_j)
     leader_feedback: Literal["state", "estimate"] = "state"
+
+    @field_validator("module")
+    @classmethod
+    def _import_module(cls, v: str | None) -> str | None:
+        if v is not None:
+            try:
+                import_law_module(v)
+            except DesignError as exc:
+                raise ValueError(str(exc)) from None
+        return v
+
+    @field_validator("kind")
+    @classmethod
+    def _registered(cls, v: str) -> str:
+        if v not in LAW_KINDS:
+            raise ValueError(f"law kind {v!r} is not registered; use one of {tuple(LAW_KINDS)}, or name the module "
+                             "that registers it in [law] module = 'package.module' (controllers.registry)")
+        return v
+
+    @model_serializer(mode="wrap")
+    def _without_unused_module(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """No ``module`` key when none is given: the dump (a node's CONFIG) is what it was before plug-ins."""
+        d: dict[str, Any] = handler(self)
+        if d.get("module") is None:
+            d.pop("module", None)
+        return d
 
     @field_validator("c1", "c2")
     @classmethod
@@ -414,13 +457,43 @@ def _time_problems(run: RunSpec) -> list[str]:
 
 def _semantic_problems(spec: ScenarioModel) -> list[str]:
     """Checks across tables: time grid, matrix shapes, roles, graph names, law requirements, Assumption 1."""
-    from controllers.errors import GraphError
-    from controllers.graph import ContainmentGraph
-
     p: list[str] = _time_problems(spec.run)
     if spec.law.leader_feedback == "estimate" and spec.law.kind not in OBSERVER_LAWS:
         p.append(f"law.leader_feedback: 'estimate' needs an observer law (law.kind = {spec.law.kind!r} is state "
                  "feedback: its leaders feed back their state x_j); remove it or use 'state'")
+    dims = _model_problems(spec, p)
+    if dims is None:
+        return p
+    n, m, q = dims
+    names = [a.name for a in spec.agents]
+    dup = sorted({x for x in names if names.count(x) > 1})
+    if dup:
+        p.append(f"agents: duplicate names {dup}")
+    for i, a in enumerate(spec.agents):
+        p += _agent_problems(spec, i, a, n, m)
+    followers = [a.name for a in spec.agents if a.role == "follower"]
+    leaders = [a.name for a in spec.agents if a.role == "leader"]
+    if not followers:
+        p.append("agents: no follower (role defaults to 'follower')")
+    if not leaders:
+        p.append("agents: no leader (give some agents role = 'leader')")
+    p += _per_follower_problems(spec.law, followers)
+    d = spec.design
+    for key, shape in (("P", (n, n)), ("K", (m, n)), ("Gamma", (n, n)), ("L", (n, q))):
+        val = getattr(d, key)
+        if val != "auto" and _shape(val) != shape:
+            p.append(f"design.{key}: must have shape {shape}, got {_shape(val)}")
+    p += _graph_problems(spec, names, followers, leaders, bool(dup))
+    if spec.manipulators and not dup:
+        from cosim.manipulators import manipulator_problems
+
+        p += manipulator_problems(spec)
+    return p
+
+
+def _model_problems(spec: ScenarioModel, p: list[str]) -> tuple[int, int, int] | None:
+    """Shapes of ``[model]`` and what the law kind needs of C, appended to ``p``; ``(n, m, q)``, or None (and
+    ``p`` replaced by the one problem) for a ragged matrix."""
     A, B = spec.model.A, spec.model.B
     try:
         n = _shape(A)[0]
@@ -430,7 +503,8 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
             p.append(f"model.B: must have {n} rows (n of A), got shape {_shape(B)}")
         m = _shape(B)[1] if len(_shape(B)) == 2 else 1
     except ValueError as exc:
-        return [f"model: ragged matrix ({exc})"]
+        p[:] = [f"model: ragged matrix ({exc})"]
+        return None
     C = spec.model.C if spec.model.C is not None else np.eye(n).tolist()
     if _shape(C)[1:] != (n,):
         p.append(f"model.C: must have {n} columns, got shape {_shape(C)}")
@@ -443,58 +517,66 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
                  " (use law.kind = 'observer' or 'observer_adaptive' for output feedback)")
     if kind in OBSERVER_LAWS and spec.model.C is None:
         p.append(f"model.C: the output-feedback law {kind!r} needs the measurement matrix C")
+    return n, m, q
 
-    names = [a.name for a in spec.agents]
-    dup = sorted({x for x in names if names.count(x) > 1})
-    if dup:
-        p.append(f"agents: duplicate names {dup}")
-    for i, a in enumerate(spec.agents):
-        where = f"agents[{i} (name {a.name!r})]"
-        if len(a.x0) != n:
-            p.append(f"{where}.x0: must have {n} entries (n of model.A), got {len(a.x0)}")
-        if a.v0 is not None and len(a.v0) != n:
-            p.append(f"{where}.v0: must have {n} entries, got {len(a.v0)}")
-        if a.role == "leader":
-            own_motion = a.plant.type == "fmu" and a.plant.inputs == []  # an autonomous FMU: no K_j, no w_j
-            if own_motion:
-                pass
-            elif a.K is None:
-                p.append(f"{where}.K: a leader needs its feedback gain K_j (shape ({m}, {n}))")
-            elif _shape(a.K) != (m, n):
-                p.append(f"{where}.K: must have shape ({m}, {n}), got {_shape(a.K)}")
-            if not a.input and not own_motion:
-                p.append(f"{where}.input: a leader needs a bounded input signal w_j(t) (nonzero, Assumption 2)")
-            for k, term in enumerate(a.input):
-                if abs(term.omega) * spec.run.step > np.pi:  # w_j is sampled at the macro steps
-                    p.append(f"{where}.input[{k}].omega: {term.omega:g} rad/s is above the macro step's Nyquist "
-                             f"frequency pi/h = {np.pi / spec.run.step:g} rad/s: the run would sample an aliased "
-                             "signal")
-                if term.amplitude is None:
-                    continue
-                amp = np.atleast_1d(np.asarray(term.amplitude, dtype=float))
-                if amp.size not in (1, m):
-                    p.append(f"{where}.input[{k}].amplitude: must be a number or {m} numbers, got {amp.size}")
-        else:
-            if a.K is not None:
-                p.append(f"{where}.K: only leaders take a gain K_j (followers use the designed K)")
-            if a.input:
-                p.append(f"{where}.input: only leaders take an input signal")
-        nom = a.plant.nominal
-        if nom is not None and (_shape(nom.A) != _shape(A) or not np.allclose(nom.A, A)
-                                or _shape(nom.B) != _shape(B) or not np.allclose(nom.B, B)):
-            p.append(f"{where}.plant.nominal: differs from [model]; the paper's laws are designed for identical "
-                     "agents, so one design (from [model]) serves all: make [model] the nominal model")
-        for key in ("A", "B", "C", "D"):
-            if getattr(a.plant, key) is not None and a.plant.type != "statespace":
-                p.append(f"{where}.plant.{key}: only a statespace plant takes matrices (use plant.nominal for an FMU)")
-    followers = [a.name for a in spec.agents if a.role == "follower"]
-    leaders = [a.name for a in spec.agents if a.role == "leader"]
-    if not followers:
-        p.append("agents: no follower (role defaults to 'follower')")
-    if not leaders:
-        p.append("agents: no leader (give some agents role = 'leader')")
+
+def _agent_problems(spec: ScenarioModel, i: int, a: AgentSpec, n: int, m: int) -> list[str]:
+    """One agent's entries against the model's n and m and its role."""
+    p: list[str] = []
+    A, B = spec.model.A, spec.model.B
+    where = f"agents[{i} (name {a.name!r})]"
+    if len(a.x0) != n:
+        p.append(f"{where}.x0: must have {n} entries (n of model.A), got {len(a.x0)}")
+    if a.v0 is not None and len(a.v0) != n:
+        p.append(f"{where}.v0: must have {n} entries, got {len(a.v0)}")
+    if a.role == "leader":
+        p += _leader_problems(spec, where, a, n, m)
+    else:
+        if a.K is not None:
+            p.append(f"{where}.K: only leaders take a gain K_j (followers use the designed K)")
+        if a.input:
+            p.append(f"{where}.input: only leaders take an input signal")
+    nom = a.plant.nominal
+    if nom is not None and (_shape(nom.A) != _shape(A) or not np.allclose(nom.A, A)
+                            or _shape(nom.B) != _shape(B) or not np.allclose(nom.B, B)):
+        p.append(f"{where}.plant.nominal: differs from [model]; the paper's laws are designed for identical "
+                 "agents, so one design (from [model]) serves all: make [model] the nominal model")
+    for key in ("A", "B", "C", "D"):
+        if getattr(a.plant, key) is not None and a.plant.type != "statespace":
+            p.append(f"{where}.plant.{key}: only a statespace plant takes matrices (use plant.nominal for an FMU)")
+    return p
+
+
+def _leader_problems(spec: ScenarioModel, where: str, a: AgentSpec, n: int, m: int) -> list[str]:
+    """A leader's K_j and input signal w_j (Assumption 2)."""
+    p: list[str] = []
+    own_motion = a.plant.type == "fmu" and a.plant.inputs == []  # an autonomous FMU: no K_j, no w_j
+    if own_motion:
+        pass
+    elif a.K is None:
+        p.append(f"{where}.K: a leader needs its feedback gain K_j (shape ({m}, {n}))")
+    elif _shape(a.K) != (m, n):
+        p.append(f"{where}.K: must have shape ({m}, {n}), got {_shape(a.K)}")
+    if not a.input and not own_motion:
+        p.append(f"{where}.input: a leader needs a bounded input signal w_j(t) (nonzero, Assumption 2)")
+    for k, term in enumerate(a.input):
+        if abs(term.omega) * spec.run.step > np.pi:  # w_j is sampled at the macro steps
+            p.append(f"{where}.input[{k}].omega: {term.omega:g} rad/s is above the macro step's Nyquist "
+                     f"frequency pi/h = {np.pi / spec.run.step:g} rad/s: the run would sample an aliased "
+                     "signal")
+        if term.amplitude is None:
+            continue
+        amp = np.atleast_1d(np.asarray(term.amplitude, dtype=float))
+        if amp.size not in (1, m):
+            p.append(f"{where}.input[{k}].amplitude: must be a number or {m} numbers, got {amp.size}")
+    return p
+
+
+def _per_follower_problems(law: LawSpec, followers: list[str]) -> list[str]:
+    """``law.phi`` / ``tau`` / ``d0`` given per follower name every follower once."""
+    p: list[str] = []
     for key in ("phi", "tau", "d0"):
-        val = getattr(spec.law, key)
+        val = getattr(law, key)
         if isinstance(val, dict):
             extra = sorted(set(val) - set(followers))
             missing = sorted(set(followers) - set(val))
@@ -502,26 +584,26 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
                 p.append(f"law.{key}: {extra} are not followers")
             if missing:
                 p.append(f"law.{key}: no value for followers {missing}")
-    d = spec.design
-    for key, shape in (("P", (n, n)), ("K", (m, n)), ("Gamma", (n, n)), ("L", (n, q))):
-        val = getattr(d, key)
-        if val != "auto" and _shape(val) != shape:
-            p.append(f"design.{key}: must have shape {shape}, got {_shape(val)}")
+    return p
+
+
+def _graph_problems(spec: ScenarioModel, names: list[str], followers: list[str], leaders: list[str],
+                    dup: bool) -> list[str]:
+    """The graph's edges name agents and satisfy Assumption 1 (controllers.graph)."""
+    from controllers.errors import GraphError
+    from controllers.graph import ContainmentGraph
+
     known = set(names)
     edges = spec.graph.directed_edges()
     unknown = sorted({x for e in edges for x in e if x not in known})
     if unknown:
-        p.append(f"graph: edges name unknown agents {unknown} (agents are {names})")
-    elif followers and leaders and not dup:
+        return [f"graph: edges name unknown agents {unknown} (agents are {names})"]
+    if followers and leaders and not dup:
         try:
             ContainmentGraph(followers, leaders, edges)
         except GraphError as exc:
-            p += [f"graph: {msg}" for msg in getattr(exc, "problems", [str(exc)])]
-    if spec.manipulators and not dup:
-        from cosim.manipulators import manipulator_problems
-
-        p += manipulator_problems(spec)
-    return p
+            return [f"graph: {msg}" for msg in getattr(exc, "problems", [str(exc)])]
+    return []
 
 
 MAX_NESTING = 16  # arrays and inline tables in one value (a list of matrices needs 3)
