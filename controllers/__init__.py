@@ -39,10 +39,12 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "ControlError", "CosimError", "DesignError", "DesignWarning", "GraphError", "InfeasibleLMIError", "UndetectableError",
+    "ControlError", "CosimError", "DesignError", "DesignWarning", "GraphError", "InfeasibleLMIError",
+    "UndetectableError",
     "UnstabilizableError", "ContainmentGraph", "LeaderSignal", "SignalTerm", "leader_input_bound", "LAW_KINDS",
     "Design", "P_from_K", "alpha_of", "check_detectable", "check_stabilizable", "design_containment",
     "design_observer", "gains_from_P", "lmi_margin", "solve_lmi", "AdaptiveLaw", "AgentLaw", "DiscontinuousLaw",
-    "LeaderLaw", "ObserverAdaptiveLaw", "ObserverLaw", "ObserverLeaderLaw", "StateObserverLeaderLaw", "StaticLaw", "make_laws",
+    "LeaderLaw", "ObserverAdaptiveLaw", "ObserverLaw", "ObserverLeaderLaw", "StateObserverLeaderLaw", "StaticLaw",
+    "make_laws",
     "StepAdvice", "advise_step", "check_step",
 ]

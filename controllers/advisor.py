@@ -30,7 +30,8 @@ A-priori ``d_max`` for the adaptive laws (if not given): ``max(d0, 2 beta)`` wit
 (``Design.gammas_state``, bounds over all time, so the verdict does not depend on the horizon; for the
 observer kinds these exclude the observer transient) (Theorem 3: the gains settle near the level beta
 the proof needs; the transient overshoot on the paper example is about 2x: observed max d = 10.2 with
-the auto design, 14.6 with the paper's K, 9.2 for the observer-adaptive law, beta = 4.71). It is an estimate, not a bound: pass
+the auto design, 14.6 with the paper's K, 9.2 for the observer-adaptive law, beta = 4.71). It is an estimate, not
+a bound: pass
 ``d_max`` measured from a previous run to sharpen the advice.
 
 Calibration (paper example, kappa = 0.1, auto design): static faithful at 1e-3 and refused at 1e-2;
@@ -47,10 +48,10 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from . import registry
 from .design import Design
 from .errors import DesignError
 from .graph import ContainmentGraph
-from . import registry
 from .registry import LAW_KINDS
 
 __all__ = ["StepAdvice", "advise_step", "check_step", "sampled_spectral_radius"]
@@ -102,22 +103,24 @@ def sampled_spectral_radius(kind: str, design: Design, graph: ContainmentGraph, 
     E = sla.expm(np.block([[A, B], [np.zeros((p, n + p))]]) * h)
     Ad, Bd = E[:n, :n], E[:n, n:]
     Lg = np.diag(G) @ graph.L1
-    I = np.eye(M)
+    Im = np.eye(M)
     if registry.law_kind(kind).observer:
         C, L = design.C, design.L
         if C is None or L is None:
             raise DesignError(f"law {kind!r} needs C and L in the design (design kind {design.law_kind!r})")
         q = C.shape[0]
         Z = np.zeros((n + p + q, n + p + q))
-        Z[:n, :n] = A + L @ C; Z[:n, n:n + p] = B; Z[:n, n + p:] = -L
+        Z[:n, :n] = A + L @ C
+        Z[:n, n:n + p] = B
+        Z[:n, n + p:] = -L
         Eo = sla.expm(Z * h)
         Phi, Gu, Gy = Eo[:n, :n], Eo[:n, n:n + p], Eo[:n, n + p:]
         Ku = np.kron(Lg, K)  # u_f = Ku v_f
-        top = np.hstack([np.kron(I, Ad), np.kron(I, Bd) @ Ku])
-        bot = np.hstack([np.kron(I, Gy @ C), np.kron(I, Phi) + np.kron(I, Gu) @ Ku])
+        top = np.hstack([np.kron(Im, Ad), np.kron(Im, Bd) @ Ku])
+        bot = np.hstack([np.kron(Im, Gy @ C), np.kron(Im, Phi) + np.kron(Im, Gu) @ Ku])
         T = np.vstack([top, bot])
     else:
-        T = np.kron(I, Ad) + np.kron(I, Bd) @ np.kron(Lg, K)
+        T = np.kron(Im, Ad) + np.kron(Im, Bd) @ np.kron(Lg, K)
     return float(np.max(np.abs(np.linalg.eigvals(T))))
 
 

@@ -100,9 +100,10 @@ def _mat(X: Any, name: str, shape: tuple[int | None, int | None] | None = None) 
     if M.ndim != 2:
         raise DesignError(f"{name} must be a 2-D matrix, got shape {M.shape}")
     if shape is not None:
-        for k, (got, want) in enumerate(zip(M.shape, shape)):
+        for got, want in zip(M.shape, shape, strict=True):
             if want is not None and got != want:
-                raise DesignError(f"{name} has shape {M.shape}; expected {tuple('*' if s is None else s for s in shape)}")
+                want_s = tuple('*' if s is None else s for s in shape)
+                raise DesignError(f"{name} has shape {M.shape}; expected {want_s}")
     if not np.all(np.isfinite(M)):
         raise DesignError(f"{name} contains non-finite entries")
     return M
@@ -131,7 +132,8 @@ def gains_from_P(B: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return K, Gamma
 
 
-def _pbh_modes(A: np.ndarray, M_other: np.ndarray, side: str, tol: float = 1e-9) -> list[tuple[complex, np.ndarray, int]]:
+def _pbh_modes(A: np.ndarray, M_other: np.ndarray, side: str,
+               tol: float = 1e-9) -> list[tuple[complex, np.ndarray, int]]:
     """Eigenvalues with Re >= 0 failing the PBH rank test (side "B": [A - s I, B]; "C": [A - s I; C])."""
     n = A.shape[0]
     bad = []
@@ -174,7 +176,8 @@ def check_stabilizable(A: np.ndarray, B: np.ndarray) -> None:
 
     Remark 1: LMI (7) is feasible iff (A, B) is stabilizable.
     """
-    A = _mat(A, "A"); B = _mat(B, "B", (A.shape[0], None))
+    A = _mat(A, "A")
+    B = _mat(B, "B", (A.shape[0], None))
     bad = _pbh_modes(A, B, "B")
     if bad:
         parts = [
@@ -191,7 +194,8 @@ def check_stabilizable(A: np.ndarray, B: np.ndarray) -> None:
 
 def check_detectable(C: np.ndarray, A: np.ndarray) -> None:
     """PBH test: raise :class:`UndetectableError` naming each mode with Re >= 0 that C cannot see (Thm 4)."""
-    A = _mat(A, "A"); C = _mat(C, "C", (None, A.shape[0]))
+    A = _mat(A, "A")
+    C = _mat(C, "C", (None, A.shape[0]))
     bad = _pbh_modes(A, C, "C")
     if bad:
         parts = [
@@ -240,19 +244,20 @@ def solve_lmi(A: np.ndarray, B: np.ndarray, margin: float = 1e-6) -> np.ndarray:
     """
     import cvxpy as cp
 
-    A = _mat(A, "A"); n = A.shape[0]
+    A = _mat(A, "A")
+    n = A.shape[0]
     if A.shape != (n, n):
         raise DesignError(f"A has shape {A.shape}; it must be square")
     B = _mat(B, "B", (n, None))
     if margin <= 0:
         raise DesignError(f"solve_lmi: margin = {margin} must be > 0 (LMI (7) is strict)")
     check_stabilizable(A, B)
-    I = np.eye(n)
+    In = np.eye(n)
     BB = B @ B.T
     P = cp.Variable((n, n), symmetric=True)
     t = cp.Variable()
     lmi = A @ P + P @ A.T - 2.0 * BB
-    prob = _problem = cp.Problem(cp.Maximize(t), [lmi << -t * I, P >> t * I, P << I])
+    prob = _problem = cp.Problem(cp.Maximize(t), [lmi << -t * In, P >> t * In, P << In])
     status = _solve(prob, "max-margin")
     if t.value is None or prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or float(t.value) < margin:
         raise InfeasibleLMIError(
@@ -264,7 +269,7 @@ def solve_lmi(A: np.ndarray, B: np.ndarray, margin: float = 1e-6) -> np.ndarray:
     t1 = max(margin, 0.5 * float(t.value))
     P2 = cp.Variable((n, n), symmetric=True)
     lmi2 = A @ P2 + P2 @ A.T - 2.0 * BB
-    obj = cp.log_det(-lmi2 - t1 * I) + cp.log_det(P2 - t1 * I) + cp.log_det(I - P2)
+    obj = cp.log_det(-lmi2 - t1 * In) + cp.log_det(P2 - t1 * In) + cp.log_det(In - P2)
     prob2 = cp.Problem(cp.Maximize(obj))
     status2 = _solve(prob2, "analytic centre")
     Pv = None if P2.value is None else _sym(np.asarray(P2.value))
@@ -292,16 +297,19 @@ def P_from_K(A: np.ndarray, B: np.ndarray, K: np.ndarray, margin: float = 1e-9) 
     """
     import cvxpy as cp
 
-    A = _mat(A, "A"); n = A.shape[0]; B = _mat(B, "B", (n, None)); p = B.shape[1]
+    A = _mat(A, "A")
+    n = A.shape[0]
+    B = _mat(B, "B", (n, None))
+    p = B.shape[1]
     K = _mat(K, "K", (p, n))
-    I = np.eye(n)
+    In = np.eye(n)
     KK = K.T @ K
     mu = 1e3 * (1.0 + float(np.linalg.norm(K, 2)))
     X = cp.Variable((n, n), symmetric=True)
     t = cp.Variable()
     lmi = X @ A + A.T @ X - 2.0 * KK
     cons_eq = [B.T @ X == -K]
-    prob = cp.Problem(cp.Maximize(t), [lmi << -t * I, X >> t * I, X << mu * I] + cons_eq)
+    prob = cp.Problem(cp.Maximize(t), [lmi << -t * In, X >> t * In, X << mu * In] + cons_eq)
     status = _solve(prob, "K-LMI")
     if t.value is None or prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or float(t.value) <= margin:
         raise InfeasibleLMIError(
@@ -313,7 +321,7 @@ def P_from_K(A: np.ndarray, B: np.ndarray, K: np.ndarray, margin: float = 1e-9) 
     t1 = 0.5 * float(t.value)
     X2 = cp.Variable((n, n), symmetric=True)
     lmi2 = X2 @ A + A.T @ X2 - 2.0 * KK
-    obj = cp.log_det(-lmi2 - t1 * I) + cp.log_det(X2 - t1 * I) + cp.log_det(mu * I - X2)
+    obj = cp.log_det(-lmi2 - t1 * In) + cp.log_det(X2 - t1 * In) + cp.log_det(mu * In - X2)
     prob2 = cp.Problem(cp.Maximize(obj), [B.T @ X2 == -K])
     status2 = _solve(prob2, "K-LMI centre")
     Xv = X2.value if X2.value is not None else X.value
@@ -324,7 +332,8 @@ def P_from_K(A: np.ndarray, B: np.ndarray, K: np.ndarray, margin: float = 1e-9) 
     Xv = _sym(Xv + Bp @ R + (Bp @ R).T - Bp @ B.T @ Bp @ R)
     P = _sym(np.linalg.inv(Xv))
     if lmi_margin(A, B, P) <= 0:
-        raise InfeasibleLMIError(f"the given K = {K.tolist()}: recovered P violates LMI (7) (margin {lmi_margin(A, B, P):.3g})",
+        raise InfeasibleLMIError(f"the given K = {K.tolist()}: recovered P violates LMI (7) "
+                                 f"(margin {lmi_margin(A, B, P):.3g})",
                                  status=status2)
     return P
 
@@ -335,7 +344,8 @@ def _sym_nullspace_basis(B: np.ndarray) -> list[np.ndarray]:
     idx = [(a, b) for a in range(n) for b in range(a, n)]
     cols = []
     for a, b in idx:
-        E = np.zeros((n, n)); E[a, b] = E[b, a] = 1.0
+        E = np.zeros((n, n))
+        E[a, b] = E[b, a] = 1.0
         cols.append((B.T @ E).ravel())
     Mmap = np.array(cols).T  # (p n) x (number of symmetric entries)
     _, sv, vh = np.linalg.svd(Mmap)
@@ -343,7 +353,7 @@ def _sym_nullspace_basis(B: np.ndarray) -> list[np.ndarray]:
     basis = []
     for v in vh[rank:]:
         N = np.zeros((n, n))
-        for c, (a, b) in zip(v, idx):
+        for c, (a, b) in zip(v, idx, strict=True):
             N[a, b] = N[b, a] = c
         basis.append(N)
     return basis
@@ -387,7 +397,10 @@ def P_minimising_bound(A: np.ndarray, B: np.ndarray, K: np.ndarray, which: str =
     """
     from scipy.optimize import minimize, minimize_scalar
 
-    A = _mat(A, "A"); n = A.shape[0]; B = _mat(B, "B", (n, None)); K = _mat(K, "K", (B.shape[1], n))
+    A = _mat(A, "A")
+    n = A.shape[0]
+    B = _mat(B, "B", (n, None))
+    K = _mat(K, "K", (B.shape[1], n))
     Pc = P_from_K(A, B, K) if P_start is None else _sym(np.asarray(P_start, float))
     Xc = _sym(np.linalg.inv(Pc))
     basis = _sym_nullspace_basis(B)
@@ -395,7 +408,7 @@ def P_minimising_bound(A: np.ndarray, B: np.ndarray, K: np.ndarray, which: str =
         return Pc
 
     def X_of(theta) -> np.ndarray:
-        return Xc + sum(t * N for t, N in zip(np.atleast_1d(theta), basis))
+        return Xc + sum(t * N for t, N in zip(np.atleast_1d(theta), basis, strict=True))
 
     def f(theta) -> float:
         X = X_of(theta)
@@ -442,7 +455,9 @@ def design_observer(A: np.ndarray, C: np.ndarray, poles: Sequence[complex] | Non
     """
     import control  # local import keeps module import light
 
-    A = _mat(A, "A"); n = A.shape[0]; C = _mat(C, "C", (None, n))
+    A = _mat(A, "A")
+    n = A.shape[0]
+    C = _mat(C, "C", (None, n))
     check_detectable(C, A)
     if poles is None:
         w0 = max(1.0, float(np.max(np.abs(np.linalg.eigvals(A)))))
@@ -455,8 +470,9 @@ def design_observer(A: np.ndarray, C: np.ndarray, poles: Sequence[complex] | Non
     pp = poles.real if np.allclose(poles.imag, 0) else poles
     try:
         Kd = np.asarray(control.place(A.T, C.T, pp))  # eig(A^T - C^T Kd) = poles
-    except Exception as exc:  # control / scipy raise ValueError for impossible placements
-        raise DesignError(f"observer pole placement at {poles.tolist()} failed: {exc}. Fix: give distinct poles") from None
+    except (ValueError, TypeError, ArithmeticError, np.linalg.LinAlgError) as exc:  # impossible placements
+        raise DesignError(f"observer pole placement at {poles.tolist()} failed: {exc}. "
+                          "Fix: give distinct poles") from None
     L = -Kd.T
     _check_observer(A, C, L)
     return L
@@ -472,7 +488,8 @@ def _check_observer(A: np.ndarray, C: np.ndarray, L: np.ndarray) -> None:
 
 
 # ---------------------------------------------------------------------------- residual sets
-def theorem2_bound(P: np.ndarray, alpha: float, M: int, kappa: float, gamma_max: float, lambda_min_L1: float) -> dict[str, Any]:
+def theorem2_bound(P: np.ndarray, alpha: float, M: int, kappa: float, gamma_max: float,
+                   lambda_min_L1: float) -> dict[str, Any]:
     """Theorem 2's residual set D1 (eq. (d)): ``||xi||^2 <= 2 lambda_max(P) M kappa gamma / (alpha lambda_min(L1))``.
 
     From ``V1' <= -alpha V1 + M kappa gamma`` (eq. (lyasc13)) and
@@ -507,7 +524,8 @@ def theorem3_bound(
       ``||xi||^2 <= lambda_max(P) [sum beta^2 phi_i + M kappa / 2] / (lambda_min(L1) rho')``.
     """
     lmax = float(np.linalg.eigvalsh(P)[-1])
-    phi = np.asarray(phi, float); tau = np.asarray(tau, float)
+    phi = np.asarray(phi, float)
+    tau = np.asarray(tau, float)
     M = phi.size
     core = float((beta**2 * phi).sum() + 0.5 * M * kappa)
     rho = float((phi * tau).min())
@@ -523,14 +541,16 @@ def theorem3_bound(
         }
     else:
         out["paper"] = None
-        out["paper_reason"] = f"rho = min phi_i tau_i = {rho:.4g} >= alpha = {alpha:.4g}: Theorem 3's rate condition fails"
+        out["paper_reason"] = (f"rho = min phi_i tau_i = {rho:.4g} >= alpha = {alpha:.4g}: "
+                               "Theorem 3's rate condition fails")
     rho_r = min(alpha, rho)
     r2r = lmax * core / (lambda_min_L1 * rho_r)
     out["rigorous"] = {
         "radius_sq": r2r,
         "xi_norm": math.sqrt(r2r),
         "rate": rho_r,
-        "formula": "||xi||^2 <= lambda_max(P) [sum_i beta^2 phi_i + M kappa/2] / (lambda_min(L1) min(alpha, min_i phi_i tau_i))",
+        "formula": "||xi||^2 <= lambda_max(P) [sum_i beta^2 phi_i + M kappa/2] "
+        "/ (lambda_min(L1) min(alpha, min_i phi_i tau_i))",
     }
     return out
 
@@ -631,7 +651,8 @@ def _per_follower(value: float | Mapping[str, float], followers: Sequence[str], 
         missing = [f for f in followers if f not in value]
         extra = [k for k in value if k not in followers]
         if missing or extra:
-            raise DesignError(f"{name} per follower: missing {missing}, not followers {extra}; give every follower once")
+            raise DesignError(f"{name} per follower: missing {missing}, not followers {extra}; "
+                              "give every follower once")
         out = {f: float(value[f]) for f in followers}
     else:
         out = {f: float(value) for f in followers}
@@ -645,7 +666,8 @@ def _check_model(A, B, C, law_kind: str) -> tuple[np.ndarray, np.ndarray, np.nda
     """A, B, C of eq. (1) validated for ``law_kind`` (state feedback needs ``y = x``)."""
     if law_kind not in LAW_KINDS:
         raise DesignError(f"law kind {law_kind!r} is unknown; use one of {LAW_KINDS}")
-    A = _mat(A, "A"); n = A.shape[0]
+    A = _mat(A, "A")
+    n = A.shape[0]
     if A.shape != (n, n):
         raise DesignError(f"A has shape {A.shape}; it must be square")
     B = _mat(B, "B", (n, None))
@@ -709,7 +731,8 @@ def _design_gains(A, B, P, K, Gamma, law_kind: str, rho: float, P_for_K: str, lm
     else:
         P = solve_lmi(A, B, margin=lmi_margin_min)
         K, _ = gains_from_P(B, P)
-        notes.append("P from solve_lmi: max-margin then analytic centre of {A P + P A^T - 2BB^T <= -t1 I, t1 I <= P <= I}")
+        notes.append("P from solve_lmi: max-margin then analytic centre of "
+                     "{A P + P A^T - 2BB^T <= -t1 I, t1 I <= P <= I}")
     KK = K.T @ K
     if Gamma is None:
         Gamma = _sym(KK)  # = P^-1 B B^T P^-1 when K = -B^T P^-1 (Theorem 3)
@@ -905,7 +928,8 @@ def design_containment(
         per follower) of eq. (acons).
     leaders:
         ``{name: (K_j, signal, x0)}`` or ``(K_j, signal, x0, v0)``: leader ``u_j = K_j x_j + w_j(t)``
-        (or ``K_j v_j + w_j`` for the observer kinds with ``leader_feedback = "estimate"``). Used for ``gamma_j`` (Assumption 2, bounded over
+        (or ``K_j v_j + w_j`` for the observer kinds with ``leader_feedback = "estimate"``). Used for ``gamma_j``
+        (Assumption 2, bounded over
         all ``t >= 0``: no horizon), ``c2 = "auto"`` and the bounds. May be omitted for the adaptive
         kinds with ``c2`` unused.
     K, Gamma, P, L:
@@ -935,7 +959,7 @@ def design_containment(
     observer = law_kind_record(law_kind).observer
     _check_options(law_kind, kappa, gamma_margin, leader_feedback, observer)
     notes: list[str] = []
-    followers = list(graph.followers); leader_names = list(graph.leaders)
+    followers, leader_names = list(graph.followers), list(graph.leaders)
     phi_d, tau_d = _per_follower(phi, followers, "phi"), _per_follower(tau, followers, "tau")
     rho = min(phi_d[f] * tau_d[f] for f in followers)
     P, K, Gamma = _design_gains(A, B, P, K, Gamma, law_kind, rho, P_for_K, lmi_margin_min, notes)

@@ -40,7 +40,7 @@ def dot_rows(M: np.ndarray, parts: Sequence[tuple[str, int]]) -> list[str]:
         raise ValueError("matrix entries must be finite")
     rows = []
     for r in M.tolist():
-        terms = [_term(c, ref) for c, ref in zip(r, refs) if c != 0.0]
+        terms = [_term(c, ref) for c, ref in zip(r, refs, strict=True) if c != 0.0]
         if not terms:
             rows.append("0.0")
             continue

@@ -57,7 +57,7 @@ class ContainmentGraph:
         check: bool = True,
     ) -> None:
         self.followers: tuple[str, ...] = tuple(str(f) for f in followers)
-        self.leaders: tuple[str, ...] = tuple(str(l) for l in leaders)
+        self.leaders: tuple[str, ...] = tuple(str(j) for j in leaders)
         self.names: tuple[str, ...] = self.followers + self.leaders
         self.M = len(self.followers)
         self.N = len(self.names)

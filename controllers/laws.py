@@ -309,7 +309,7 @@ class LeaderLaw(AgentLaw):
     def _u(self, t: float, s) -> tuple[float, ...]:
         if self._p1:
             return (self._kf(s) + self._sig1(t),)
-        return tuple([a + w for a, w in zip(self._kf(s), self.signal.values(t))])
+        return tuple([a + w for a, w in zip(self._kf(s), self.signal.values(t), strict=True)])
 
     def command_values(self, t: float, y, neighbor_values) -> tuple[float, ...]:
         return self._u(t, y)
@@ -445,7 +445,7 @@ class _FollowerLaw(AgentLaw):
 
     def _e(self, own, V) -> list[float]:
         """``e_i = sum_j a_ij (own - V_j)``, as ``deg own - sum_j a_ij V_j``."""
-        return [self._deg * o - sum(map(mul, self._wts, col)) for o, col in zip(own, zip(*V))]
+        return [self._deg * o - sum(map(mul, self._wts, col)) for o, col in zip(own, zip(*V, strict=True), strict=True)]
 
     def relative_state(self, own: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
         """``e_i = sum_j a_ij (own - V_j)`` (not on the hot path)."""
@@ -469,7 +469,8 @@ class DiscontinuousLaw(_FollowerLaw):
 
     __slots__ = ("c1", "c2")
 
-    def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray, c1: float, c2: float) -> None:
+    def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray, c1: float,
+                 c2: float) -> None:
         super().__init__(agent, neighbors, weights, K)
         self.c1, self.c2 = float(c1), float(c2)
 
@@ -786,7 +787,9 @@ def _law_record(kind: str, design: Design, graph: ContainmentGraph) -> LawKind:
             f"{list(graph.followers)} / {list(graph.leaders)}; redesign for this graph"
         )
     if rec.observer and (design.C is None or design.L is None):
-        raise DesignError(f"law {kind!r} needs C and L in the design (design kind {design.law_kind!r}); redesign with it")
+        raise DesignError(f"law {kind!r} needs C and L in the design (design kind {design.law_kind!r}); "
+                          "redesign with it")
     if rec.fixed_gains and (design.c1 is None or design.c2 is None):
-        raise DesignError(f"law {kind!r} needs c1, c2 in the design (design kind {design.law_kind!r}); redesign with it")
+        raise DesignError(f"law {kind!r} needs c1, c2 in the design (design kind {design.law_kind!r}); "
+                          "redesign with it")
     return rec

@@ -101,7 +101,8 @@ def register(kind: LawKind) -> LawKind:
             return kind
         raise DesignError(f"law kind {kind.name!r} is already registered")
     if not isinstance(kind.logged_internals, tuple) or not all(isinstance(n, str) for n in kind.logged_internals):
-        raise DesignError(f"law kind {kind.name!r}: logged_internals = {kind.logged_internals!r}; give a tuple of names")
+        raise DesignError(f"law kind {kind.name!r}: logged_internals = {kind.logged_internals!r}; "
+                          "give a tuple of names")
     LAW_KINDS[kind.name] = kind
     return kind
 

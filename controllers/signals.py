@@ -73,17 +73,20 @@ class LeaderSignal:
         for t in self.terms:
             amps.append(t.amplitude_vector(self.p))
             if t.kind == "sin":
-                om.append(float(t.omega)); ph.append(float(t.phase))
+                om.append(float(t.omega))
+                ph.append(float(t.phase))
             elif t.kind == "cos":
-                om.append(float(t.omega)); ph.append(float(t.phase) + 0.5 * math.pi)
+                om.append(float(t.omega))
+                ph.append(float(t.phase) + 0.5 * math.pi)
             else:  # const: a * sin(pi/2)
-                om.append(0.0); ph.append(0.5 * math.pi)
+                om.append(0.0)
+                ph.append(0.5 * math.pi)
         self._amps = np.array(amps, dtype=float).reshape(len(amps), self.p)
         self._om = tuple(om)
         self._ph = tuple(ph)
         # hot-path data: one (omega, phase, amplitude-row) tuple per term; p == 1 uses floats
-        self._scalar_terms = tuple((o, f, float(a[0])) for o, f, a in zip(om, ph, self._amps))
-        self._rows = tuple((o, f, tuple(a.tolist())) for o, f, a in zip(om, ph, self._amps))
+        self._scalar_terms = tuple((o, f, float(a[0])) for o, f, a in zip(om, ph, self._amps, strict=True))
+        self._rows = tuple((o, f, tuple(a.tolist())) for o, f, a in zip(om, ph, self._amps, strict=True))
 
     @classmethod
     def from_spec(cls, spec: Iterable[Mapping[str, Any] | SignalTerm], p: int = 1) -> LeaderSignal:
@@ -107,7 +110,7 @@ class LeaderSignal:
         out = [0.0] * self.p
         for om, ph, a in self._rows:
             s = math.sin(om * t + ph)
-            out = [o + ai * s for o, ai in zip(out, a)]
+            out = [o + ai * s for o, ai in zip(out, a, strict=True)]
         return tuple(out)
 
     def __call__(self, t: float) -> np.ndarray:
@@ -156,7 +159,8 @@ def _sampled_input_estimate(Acl, Bw, Ku, z0, times: np.ndarray, W: np.ndarray, r
     exists for an arbitrary signal); the design says so where such a signal is used."""
     import scipy.linalg as sla  # design-time only: a node process never loads scipy (its ZOH maps come in CONFIG)
 
-    times = np.asarray(times, float); W = np.asarray(W, float).reshape(len(times), -1)
+    times = np.asarray(times, float)
+    W = np.asarray(W, float).reshape(len(times), -1)
     nz = Acl.shape[0]
     u = np.empty(len(times))
     z = np.asarray(z0, float).copy()
@@ -179,12 +183,14 @@ def _sampled_input_estimate(Acl, Bw, Ku, z0, times: np.ndarray, W: np.ndarray, r
 
 def _leader_closed_loop(A, B, K_j, x0, C, L, v0):
     """``(Acl, Bw, Ku, z0)``: the leader (and its observer) ``z' = Acl z + Bw w``, ``u = Ku z + w``."""
-    A = np.atleast_2d(np.asarray(A, float)); B = np.asarray(B, float).reshape(A.shape[0], -1)
+    A = np.atleast_2d(np.asarray(A, float))
+    B = np.asarray(B, float).reshape(A.shape[0], -1)
     n, p = B.shape
     K_j = np.asarray(K_j, float).reshape(p, n)
     x0 = np.asarray(x0, float).ravel()
     if C is not None and L is not None:
-        C = np.atleast_2d(np.asarray(C, float)); L = np.asarray(L, float).reshape(n, C.shape[0])
+        C = np.atleast_2d(np.asarray(C, float))
+        L = np.asarray(L, float).reshape(n, C.shape[0])
         v0 = np.zeros(n) if v0 is None else np.asarray(v0, float).ravel()
         # z = [x; v]:  x' = A x + B (K v + w),  v' = (A + L C + B K) v - L C x + B w
         Acl = np.block([[A, B @ K_j], [-L @ C, A + L @ C + B @ K_j]])
@@ -196,9 +202,9 @@ def _observable_part(Acl, Bw, Ku, z0):
     """The part of the loop that ``u`` sees (Kalman decomposition): modes unobservable from ``Ku``
     never reach ``u``, so a leader whose own state diverges along them still has a bounded input."""
     nz = Acl.shape[0]
-    O = np.vstack([Ku @ np.linalg.matrix_power(Acl, k) for k in range(nz)])
-    _, sv, vh = np.linalg.svd(O)
-    tol = max(O.shape) * np.finfo(float).eps * (sv[0] if sv.size else 0.0)
+    Obs = np.vstack([Ku @ np.linalg.matrix_power(Acl, k) for k in range(nz)])
+    _, sv, vh = np.linalg.svd(Obs)
+    tol = max(Obs.shape) * np.finfo(float).eps * (sv[0] if sv.size else 0.0)
     T = vh[: int((sv > tol).sum())]
     return T @ Acl @ T.T, T @ Bw, Ku @ T.T, T @ z0
 
@@ -220,7 +226,8 @@ def leader_input_analysis(
 
     The leader applies ``u_j = K_j x_j + w_j(t)`` (scenario ``law.leader_feedback = "state"``, and every
     leader of the state-feedback laws); with ``C`` and ``L`` given, ``u_j = K_j v_j + w_j`` with its own
-    observer, eq. (observer) (``"estimate"``): the design calls this for the feedback chosen. So ``z' = Acl z + Bw w``, ``u = Ku z + w`` is linear and its solution is
+    observer, eq. (observer) (``"estimate"``): the design calls this for the feedback chosen. So
+    ``z' = Acl z + Bw w``, ``u = Ku z + w`` is linear and its solution is
     known in closed form: ``u(t) = u_ss(t) + Ku e^{Acl t} (z0 - z_ss(0))``, where the steady state of each
     term ``a sin(omega t + phi)`` of ``w`` is ``Im(H(i omega) a e^{i(omega t + phi)})`` with
     ``H(s) = I + Ku (s I - Acl)^{-1} Bw`` (only the part of the loop observable from ``u`` is used; it
@@ -237,7 +244,6 @@ def leader_input_analysis(
     import scipy.linalg as sla  # design-time only: a node process never loads scipy (its ZOH maps come in CONFIG)
 
     Acl, Bw, Ku, z0 = _leader_closed_loop(A, B, K_j, x0, C, L, v0)
-    p = Ku.shape[0]
     who = f"leader {name}: " if name else ""
     table = signal.samples()
     if table is not None:
@@ -251,18 +257,7 @@ def leader_input_analysis(
             "bound: its closed loop has the mode(s) "
             f"{[complex(e) for e in eig[eig.real >= 0]]} seen by u_j, so no bound gamma_j over all time exists "
             "(Assumption 2). Fix: choose K_j with A + B K_j Hurwitz.")
-    # steady state: constant terms add up to one vector, each sinusoid contributes its amplitude
-    const = np.zeros(p)
-    terms = []  # (omega, c) with u_ss = sum Im(c e^{i omega t}) + const
-    zss0 = np.zeros(r)
-    for om, ph, a in zip(signal._om, signal._ph, signal._amps):
-        G = np.linalg.solve(1j * om * np.eye(r) - Ar, Br.astype(complex)) if r else np.zeros((0, p))
-        c = (Kr @ G + np.eye(p)) @ a * np.exp(1j * ph)
-        zss0 = zss0 + (G @ a * np.exp(1j * ph)).imag
-        if om == 0.0:
-            const = const + c.imag
-        else:
-            terms.append((om, c))
+    const, terms, zss0 = _steady_state(signal, Ar, Br, Kr)
     amp = [float(np.linalg.norm(np.column_stack([c.real, c.imag]), 2)) for _, c in terms]
     steady = float(np.linalg.norm(const)) + sum(amp)
     zeta0 = zr0 - zss0
@@ -273,7 +268,7 @@ def leader_input_analysis(
     lq, Vq = np.linalg.eigh(Q)
     Qmh = Vq @ np.diag(lq ** -0.5) @ Vq.T  # Q^{-1/2}
     gain_u, gain_du = np.linalg.norm(Kr @ Qmh, 2), np.linalg.norm(Kr @ Ar @ Qmh, 2)
-    lip = sum(om * a for (om, _), a in zip(terms, amp)) + gain_du * math.sqrt(float(zeta0 @ Q @ zeta0))
+    lip = sum(om * a for (om, _), a in zip(terms, amp, strict=True)) + gain_du * math.sqrt(float(zeta0 @ Q @ zeta0))
 
     def u_at(ts: np.ndarray, zetas: np.ndarray) -> np.ndarray:
         """||u(t)|| at times ts with the transient states zetas (r x len(ts))."""
@@ -281,6 +276,35 @@ def leader_input_analysis(
         for om, c in terms:
             U = U + (np.exp(1j * om * ts)[:, None] * c[None, :]).imag
         return np.sqrt((U * U).sum(axis=1))
+
+    gamma, best, t_best, t_settle, tail = _certified_sup(u_at, Ar, Q, zeta0, terms, steady, gain_u, lip, Kr, rtol)
+    return InputBound(gamma, steady, best, t_best, t_settle, tail, rtol)
+
+
+def _steady_state(signal: LeaderSignal, Ar: np.ndarray, Br: np.ndarray, Kr: np.ndarray
+                  ) -> tuple[np.ndarray, list[tuple[float, np.ndarray]], np.ndarray]:
+    """The steady state of ``u`` under ``w``'s terms: ``(const, [(omega, c)], z_ss(0))`` with
+    ``u_ss = sum Im(c e^{i omega t}) + const`` (constant terms add up to one vector)."""
+    p, r = Kr.shape[0], Ar.shape[0]
+    const = np.zeros(p)
+    terms = []  # (omega, c) with u_ss = sum Im(c e^{i omega t}) + const
+    zss0 = np.zeros(r)
+    for om, ph, a in zip(signal._om, signal._ph, signal._amps, strict=True):
+        G = np.linalg.solve(1j * om * np.eye(r) - Ar, Br.astype(complex)) if r else np.zeros((0, p))
+        c = (Kr @ G + np.eye(p)) @ a * np.exp(1j * ph)
+        zss0 = zss0 + (G @ a * np.exp(1j * ph)).imag
+        if om == 0.0:
+            const = const + c.imag
+        else:
+            terms.append((om, c))
+    return const, terms, zss0
+
+
+def _certified_sup(u_at, Ar: np.ndarray, Q: np.ndarray, zeta0: np.ndarray, terms, steady: float, gain_u: float,
+                   lip: float, Kr: np.ndarray, rtol: float) -> tuple[float, float, float, float, float]:
+    """``(gamma, best, t_best, t_settle, tail)`` of :func:`leader_input_analysis`: march the transient until
+    its tail bound is negligible, then certify the maximum of ``||u||`` on ``[0, t_settle]``."""
+    import scipy.linalg as sla
 
     fast = max(max((om for om, _ in terms), default=0.0), float(np.abs(np.linalg.eigvals(Ar)).max()), 1e-3)
     dt = 2.0 * math.pi / (64.0 * fast)
@@ -320,7 +344,7 @@ def leader_input_analysis(
         if width < 1e-12 * max(dt, 1.0):
             break
     gamma = max(best * (1.0 + rtol), steady + tail)
-    return InputBound(gamma, steady, best, t_best, t_settle, tail, rtol)
+    return gamma, best, t_best, t_settle, tail
 
 
 def leader_input_bound(

@@ -6,6 +6,8 @@ distributed nodes and the log replay all build exactly the same laws.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from controllers.design import Design, design_containment
@@ -66,8 +68,9 @@ def leader_signals(s: Scenario) -> dict[str, LeaderSignal]:
             out[name] = leader_run(s, name).signal
             continue
         a = s.agent(name)
-        terms = [SignalTerm(kind=t.kind, amplitude=t.amplitude, omega=t.omega, phase=t.phase)
-                 for t in a.input if t.kind != "fmu"]
+        # a sin/cos/const term has an amplitude (SignalTermSpec checks it on load)
+        terms = [SignalTerm(kind=t.kind, amplitude=t.amplitude if t.amplitude is not None else 0.0, omega=t.omega,
+                            phase=t.phase) for t in a.input if t.kind != "fmu"]
         analytic = LeaderSignal(terms, p)
         fmu_terms = [t for t in a.input if t.kind == "fmu"]
         out[name] = analytic if not fmu_terms else _fmu_signal(s, name, fmu_terms, analytic, p)
@@ -152,6 +155,7 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
     h = s.h_ns * 1e-9
     model = s.model_matrices()
     observer = law_kind(s.spec.law.kind).observer
+    C, L = design.C, design.L  # an observer design has both (make_laws refuses one without)
     out: ZohMaps = {}
     for name in s.agent_names:
         spec = s.agent(name).plant
@@ -159,8 +163,8 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
         if spec.type == "statespace":
             m = effective_model(spec, model)
             plant = np.hstack(zoh_discretize(m["A"], m["B"], h))
-        obs = agent_observer_zoh(design.A, design.B, design.C, design.L, h, measures_state(s, name)) \
-            if observer else None
+        obs = agent_observer_zoh(design.A, design.B, C, L, h, measures_state(s, name)) \
+            if observer and C is not None and L is not None else None
         out[name] = {"plant": plant, "observer": obs}
     return out
 
@@ -169,7 +173,12 @@ def _observer_zoh_of(s: Scenario, maps: ZohMaps | None) -> dict[str, dict[float,
     if maps is None:
         return None
     h = s.h_ns * 1e-9
-    return {a: {h: m["observer"]} for a, m in maps.items() if m.get("observer") is not None}
+    out: dict[str, dict[float, np.ndarray]] = {}
+    for a, m in maps.items():
+        obs = m.get("observer")
+        if obs is not None:
+            out[a] = {h: obs}
+    return out
 
 
 def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = None,
@@ -220,7 +229,6 @@ def check_macro_step(s: Scenario, design: Design, graph: ContainmentGraph | None
     """
 
     graph = graph or build_graph(s)
-    law = s.spec.law
     nominal = check_nominal_models(s)  # the design's model must be the plants' (before any step)
     if nominal:
         level, message = _check_step(s, design, graph)
@@ -269,7 +277,10 @@ def _base_and_picks(md, names: list[str]) -> tuple[list[str], list[int]]:
     picks: list[int] = []
     total = 0
     for nm in names:
-        v, elems = resolve(md, nm)
+        found = resolve(md, nm)
+        if found is None:  # the plant spec check on load names every unknown variable before this runs
+            raise CosimError(f"{nm!r} is not a variable of the FMU (nor an element of an FMI 3 array)")
+        v, elems = found
         if v.name not in offsets:
             offsets[v.name] = total
             bases.append(v.name)
@@ -302,7 +313,7 @@ def linearize_plant(s: Scenario, name: str):
     outs, ypick = _base_and_picks(md, list(spec.outputs or []))
     values = {**spec.parameters, **spec.start}
     x0 = np.asarray(a.x0, dtype=float)
-    opts = dict(structural=spec.structural, event_iteration_limit=spec.event_iteration_limit,
+    opts: dict[str, Any] = dict(structural=spec.structural, event_iteration_limit=spec.event_iteration_limit,
                 proceed_on_event_limit=spec.on_event_iteration_limit == "proceed")
     use_me = md.modelExchange is not None and spec.interface != "cs"
     if use_me:

@@ -24,7 +24,8 @@ _LEADER_K = ([[0.0, -2.0]], [[-1.0, -3.0]])
 
 
 def random_containment_graph(followers: list[str], leaders: list[str], rng: np.random.Generator,
-                             extra_edges: float = 1.0, locality: int = 6) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+                             extra_edges: float = 1.0, locality: int = 6
+                             ) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
     """``(undirected follower edges, directed leader -> follower edges)`` satisfying Assumption 1.
 
     The followers form an undirected ring (as in the paper's example), so the follower graph is

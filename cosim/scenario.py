@@ -55,7 +55,8 @@ class _Strict(BaseModel):
     @classmethod
     def _no_booleans(cls, v: Any, info: ValidationInfo) -> Any:
         """``true`` is not the number 1 (pydantic would take it as one)."""
-        return reject_booleans(v, cls.model_fields[info.field_name].annotation)
+        field = info.field_name
+        return v if field is None else reject_booleans(v, cls.model_fields[field].annotation)
 
 
 class RunSpec(_Strict):
@@ -71,9 +72,9 @@ class LogSpec(_Strict):
     """Logging interval: ``every`` k-th macro step, or a time ``interval`` [s]; neither means automatic
     (at most ``max_records`` recorded steps, so a 500,000-step run stays well under 100 MB)."""
 
-    every: int | None = Field(None, ge=1)
-    interval: float | None = Field(None, gt=0)
-    max_records: int = Field(20_000, ge=2)
+    every: int | None = Field(default=None, ge=1)
+    interval: float | None = Field(default=None, gt=0)
+    max_records: int = Field(default=20_000, ge=2)
 
     @model_validator(mode="after")
     def _one_of(self) -> LogSpec:
@@ -157,7 +158,7 @@ class DesignSpec(_Strict):
     Gamma: Matrix | Literal["auto"] = "auto"
     L: Matrix | Literal["auto"] = "auto"
     observer_poles: list[float] | None = None
-    gamma_margin: float = Field(1.05, ge=1.0, description="c2 = 'auto' is gamma_margin * max_j gamma_j")
+    gamma_margin: float = Field(default=1.05, ge=1.0, description="c2 = 'auto' is gamma_margin * max_j gamma_j")
     P_for_K: Literal["min_bound", "centre"] = "min_bound"
 
 
@@ -243,19 +244,19 @@ class NetworkSpec(_Strict):
     tls_root_ca: str | None = None
     tls_cert: str | None = None
     tls_key: str | None = None
-    group_size: int = Field(1, ge=1, description="nodes hosted per worker process")
-    step_timeout: float = Field(2.0, gt=0, description="seconds one step may compute, while its process keeps "
+    group_size: int = Field(default=1, ge=1, description="nodes hosted per worker process")
+    step_timeout: float = Field(default=2.0, gt=0, description="seconds one step may compute, while its process keeps "
                                 "responding, before the node is called hung")
     # failure detector knobs (docs/PROTOCOL.md, Failure semantics); None: the default
-    heartbeat_timeout: float | None = Field(None, gt=0, description="seconds a process's heartbeats may lag "
+    heartbeat_timeout: float | None = Field(default=None, gt=0, description="seconds a process's heartbeats may lag "
                                             "behind the other processes' before it is not responding (default 10)")
-    lease: float | None = Field(None, gt=0, description="Zenoh link lease [s]: a link silent this long is "
+    lease: float | None = Field(default=None, gt=0, description="Zenoh link lease [s]: a link silent this long is "
                                 "closed (default 10)")
-    startup_timeout: float | None = Field(None, gt=0, description="seconds for every node to be alive and ready "
-                                          "(default 120 + 2 per process; 600 for nodes started by hand)")
-    stall_timeout: float | None = Field(None, gt=0, description="seconds with no node progressing and none "
+    startup_timeout: float | None = Field(default=None, gt=0, description="seconds for every node to be alive and "
+                                          "ready (default 120 + 2 per process; 600 for nodes started by hand)")
+    stall_timeout: float | None = Field(default=None, gt=0, description="seconds with no node progressing and none "
                                         "computing before the run is stalled (default 30)")
-    cluster: str | None = Field(None, description="address of a running Dask scheduler (tcp://HOST:8786) whose "
+    cluster: str | None = Field(default=None, description="address of a running Dask scheduler (tcp://HOST:8786) whose "
                                 "workers run the nodes (docs/DISTRIBUTED.md); --cluster on the command line")
 
 
