@@ -204,7 +204,7 @@ def advise_step(
         h_f = min(h_f, h_u)
         extra = (f"; {d_note}, in-layer gain d + d^2/kappa = {max(G):.4g}; chatter-driven runaway of d_i beyond "
                  f"h_runaway = 2 phi_i / (|KB| L1_ii) = {h_run:.3g} s")
-    worst = max(per, key=per.get)
+    worst = max(per, key=per.__getitem__)
     reason = (
         f"{kind} law, kappa = {kappa:g}: in-layer loop gain (G_i |KB| L1_ii, |KB| = {KB:.4g}) up to {gain:.4g} 1/s "
         f"(follower {worst}); faithful (gain*h <= 1) for h <= {h_f:.3g} s; the ZOH-sampled linearised network "

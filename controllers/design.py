@@ -136,7 +136,7 @@ def _pbh_modes(A: np.ndarray, M_other: np.ndarray, side: str,
                tol: float = 1e-9) -> list[tuple[complex, np.ndarray, int]]:
     """Eigenvalues with Re >= 0 failing the PBH rank test (side "B": [A - s I, B]; "C": [A - s I; C])."""
     n = A.shape[0]
-    bad = []
+    bad: list[tuple[complex, np.ndarray, int]] = []
     for s in np.linalg.eigvals(A):
         if s.real < -tol:
             continue
@@ -462,16 +462,16 @@ def design_observer(A: np.ndarray, C: np.ndarray, poles: Sequence[complex] | Non
     if poles is None:
         w0 = max(1.0, float(np.max(np.abs(np.linalg.eigvals(A)))))
         poles = [-w0 * (k + 2) for k in range(n)]
-    poles = np.asarray(poles, dtype=complex)
-    if poles.size != n:
-        raise DesignError(f"observer_poles has {poles.size} entries; A + L C has n = {n} poles")
-    if np.any(poles.real >= 0):
-        raise DesignError(f"observer_poles {poles.tolist()} must all have negative real part")
-    pp = poles.real if np.allclose(poles.imag, 0) else poles
+    pa = np.asarray(poles, dtype=complex)
+    if pa.size != n:
+        raise DesignError(f"observer_poles has {pa.size} entries; A + L C has n = {n} poles")
+    if np.any(pa.real >= 0):
+        raise DesignError(f"observer_poles {pa.tolist()} must all have negative real part")
+    pp = pa.real if np.allclose(pa.imag, 0) else pa
     try:
         Kd = np.asarray(control.place(A.T, C.T, pp))  # eig(A^T - C^T Kd) = poles
     except (ValueError, TypeError, ArithmeticError, np.linalg.LinAlgError) as exc:  # impossible placements
-        raise DesignError(f"observer pole placement at {poles.tolist()} failed: {exc}. "
+        raise DesignError(f"observer pole placement at {pa.tolist()} failed: {exc}. "
                           "Fix: give distinct poles") from None
     L = -Kd.T
     _check_observer(A, C, L)
@@ -524,11 +524,11 @@ def theorem3_bound(
       ``||xi||^2 <= lambda_max(P) [sum beta^2 phi_i + M kappa / 2] / (lambda_min(L1) rho')``.
     """
     lmax = float(np.linalg.eigvalsh(P)[-1])
-    phi = np.asarray(phi, float)
-    tau = np.asarray(tau, float)
-    M = phi.size
-    core = float((beta**2 * phi).sum() + 0.5 * M * kappa)
-    rho = float((phi * tau).min())
+    phi_a = np.asarray(phi, float)
+    tau_a = np.asarray(tau, float)
+    M = phi_a.size
+    core = float((beta**2 * phi_a).sum() + 0.5 * M * kappa)
+    rho = float((phi_a * tau_a).min())
     out: dict[str, Any] = {"beta": beta, "rho": rho}
     if rho < alpha:
         r2 = lmax * core / (lambda_min_L1 * (alpha - rho))
@@ -621,17 +621,18 @@ class Design:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Design:
         arr = lambda v: None if v is None else np.asarray(v, dtype=float)  # noqa: E731
+        mat = lambda v: np.asarray(v, dtype=float)  # noqa: E731  # a matrix every design has
         return cls(
             law_kind=str(d["law_kind"]),
-            A=arr(d["A"]), B=arr(d["B"]), C=arr(d.get("C")),
-            P=arr(d["P"]), K=arr(d["K"]), Gamma=arr(d["Gamma"]),
+            A=mat(d["A"]), B=mat(d["B"]), C=arr(d.get("C")),
+            P=mat(d["P"]), K=mat(d["K"]), Gamma=mat(d["Gamma"]),
             alpha=float(d["alpha"]), lmi_margin=float(d["lmi_margin"]),
             L=arr(d.get("L")),
             c1=None if d.get("c1") is None else float(d["c1"]),
             c2=None if d.get("c2") is None else float(d["c2"]),
             gammas={str(k): float(v) for k, v in d.get("gammas", {}).items()},
             lambda_min_L1=float(d["lambda_min_L1"]),
-            hull_weights=arr(d["hull_weights"]),
+            hull_weights=mat(d["hull_weights"]),
             followers=[str(x) for x in d["followers"]], leaders=[str(x) for x in d["leaders"]],
             kappa=float(d["kappa"]),
             phi={str(k): float(v) for k, v in d["phi"].items()},

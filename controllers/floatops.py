@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from typing import Any
+
 import numpy as np
 
 __all__ = ["affine", "dot_rows"]
@@ -51,7 +53,7 @@ def dot_rows(M: np.ndarray, parts: Sequence[tuple[str, int]]) -> list[str]:
 
 
 def affine(M: np.ndarray, parts: Sequence[tuple[str, int]], *, scalar: bool = False,
-           args: str | None = None) -> Callable[..., object]:
+           args: str | None = None) -> Callable[..., Any]:
     """``f(*parts) = M [part_1; part_2; ...]`` as a tuple of floats (a float if ``scalar`` and M has 1 row).
 
     ``parts`` names the entries (``("x", 2)`` is ``x[0], x[1]``; a name may index, ``("V[1]", 2)`` is

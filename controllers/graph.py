@@ -81,8 +81,8 @@ class ContainmentGraph:
         weights = dict(weights or {})
         self.edges: list[tuple[str, str, float]] = []
         given: set[tuple[str, str]] = set()
-        for e in edges:
-            e = tuple(e)
+        for edge in edges:
+            e: tuple = tuple(edge)
             if len(e) not in (2, 3):
                 self._structural.append(f"edge {e!r} must be (from, to) or (from, to, weight)")
                 continue
@@ -204,7 +204,7 @@ class ContainmentGraph:
                     )
         # leaders have no in-neighbours
         for k in range(M, self.N):
-            for j in np.flatnonzero(A[k]):
+            for j in np.flatnonzero(A[k]).tolist():
                 probs.append(
                     f"leader {self.names[k]} has in-neighbour {self.names[j]} (edge {self.names[j]} -> "
                     f"{self.names[k]}); a leader receives from nobody: remove the edge or make "
@@ -216,7 +216,7 @@ class ContainmentGraph:
         reached[M:] = True
         while frontier:
             j = frontier.pop()
-            for i in np.flatnonzero(A[:, j]):  # i receives from j
+            for i in np.flatnonzero(A[:, j]).tolist():  # i receives from j
                 if not reached[i]:
                     reached[i] = True
                     frontier.append(int(i))

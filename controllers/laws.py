@@ -51,9 +51,10 @@ methods, so every runner computes the same bits. ``exchanged_values`` returns th
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from operator import mul
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -209,7 +210,7 @@ class AgentLaw:
         if missing:
             raise DesignError(f"{type(self).__name__} {self.agent}: no internal state {missing} (it has "
                               f"{sorted(vals)}); its law kind's logged_internals must name its internals()")
-        return tuple(float(vals[n]) for n in names)  # type: ignore[arg-type]  # logged internals are scalars
+        return tuple(float(vals[n]) for n in names)  # logged internals are scalars
 
     def get_state(self) -> np.ndarray:
         return np.zeros(0)
@@ -225,11 +226,20 @@ class AgentLaw:
     def __repr__(self) -> str:
         return f"{type(self).__name__}(agent={self.agent!r}, neighbors={self.neighbors})"
 
+    @classmethod
+    def for_follower(cls, f: FollowerSetup) -> AgentLaw:
+        """One follower's law from its :class:`FollowerSetup`: what a law kind's class defines (the registry's
+        :meth:`~controllers.registry.LawKind.build` calls it)."""
+        raise NotImplementedError(f"{cls.__name__} defines no for_follower: it is no follower law kind's class")
+
 
 class _ObserverMixin:
     """Observer ``v' = A v + B u + L (C v - y)`` (eq. (sdc) / (observer)), advanced exactly (ZOH)."""
 
-    __slots__ = ()
+    if not TYPE_CHECKING:  # the slots are the concrete classes' (two bases with slots cannot be combined)
+        __slots__ = ()
+    _v: tuple[float, ...]
+    _zoh: Callable[..., Any] | None
 
     _measures_state = False  # StateObserverLeaderLaw: y = x, the map's output columns are Gamma_y C
 
@@ -241,7 +251,7 @@ class _ObserverMixin:
         self._v = self._v0  # a tuple: replaced, never mutated, so values handed out stay valid
         self._h = -1.0
         self._zoh = None
-        self._zoh_cache: dict[float, object] = {}
+        self._zoh_cache: dict[float, Callable[..., Any]] = {}
         # maps handed in (a scheduler's scipy maps, from CONFIG): used as given, never recomputed
         self._maps: dict[float, np.ndarray] = {float(k): np.asarray(M, float) for k, M in (zoh or {}).items()}
 
@@ -275,6 +285,7 @@ class _ObserverMixin:
     def _advance_v(self, h: float, y, u) -> None:
         if h != self._h:
             self._set_h(h)
+        assert self._zoh is not None  # _set_h compiled it
         self._v = self._zoh(self._v, u, y)
 
     def _v_internals(self) -> dict[str, np.ndarray | float]:
@@ -450,11 +461,6 @@ class _FollowerLaw(AgentLaw):
     def relative_state(self, own: np.ndarray, neighbor_values: np.ndarray) -> np.ndarray:
         """``e_i = sum_j a_ij (own - V_j)`` (not on the hot path)."""
         return np.array(self._e(_floats(np.asarray(own, float)), _floats(np.asarray(neighbor_values, float))))
-
-    @classmethod
-    def for_follower(cls, f: FollowerSetup) -> AgentLaw:
-        """This follower's law from its :class:`FollowerSetup` (each law kind's class defines it)."""
-        raise NotImplementedError(f"{cls.__name__} defines no for_follower")
 
 
 #: the public base of follower laws (a plug-in law subclasses it: ``w_i = K e_i`` and ``e_i`` are here)
@@ -757,10 +763,12 @@ def make_laws(
     laws: dict[str, AgentLaw] = {}
     for i in graph.followers:
         nb = graph.in_neighbors(i)
-        adaptive = (_per(phi, "phi", i, design.phi.get(i)), _per(tau, "tau", i, design.tau.get(i)),
-                    _per(d0, "d0", i, None)) if rec.adaptive else (None, None, None)
-        laws[i] = rec.build(FollowerSetup(i, tuple(j for j, _ in nb), np.array([a for _, a in nb]), design, kappa,
-                                          *adaptive, v0.get(i), zoh.get(i)))
+        setup = FollowerSetup(i, tuple(j for j, _ in nb), np.array([a for _, a in nb]), design, kappa,
+                              v0=v0.get(i), zoh=zoh.get(i))
+        if rec.adaptive:  # phi_i, tau_i (default: the design's), d0_i
+            setup = replace(setup, phi=_per(phi, "phi", i, design.phi.get(i)),
+                            tau=_per(tau, "tau", i, design.tau.get(i)), d0=_per(d0, "d0", i, None))
+        laws[i] = rec.build(setup)
     A, B, C, L = design.A, design.B, design.C, design.L
     n, p = A.shape[0], B.shape[1]
     for j in graph.leaders:
