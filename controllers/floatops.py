@@ -16,7 +16,6 @@ arguments may be tuples, lists or 1-D arrays.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-
 from typing import Any
 
 import numpy as np

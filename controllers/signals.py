@@ -277,7 +277,8 @@ def leader_input_analysis(
             U = U + (np.exp(1j * om * ts)[:, None] * c[None, :]).imag
         return np.sqrt((U * U).sum(axis=1))
 
-    gamma, best, t_best, t_settle, tail = _certified_sup(u_at, Ar, Q, zeta0, terms, steady, float(gain_u), lip, Kr, rtol)
+    gamma, best, t_best, t_settle, tail = _certified_sup(u_at, Ar, Q, zeta0, terms, steady, float(gain_u), lip, Kr,
+                                                         rtol)
     return InputBound(gamma, steady, best, t_best, t_settle, tail, rtol)
 
 
