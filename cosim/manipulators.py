@@ -15,7 +15,7 @@ and the u the controller's observer uses are the shaped ones). ``switching`` rep
 window (the laws use the active graph's neighbours and weights). ``fault`` makes a node fail (raise,
 hang, or kill its process) at a step: the failure-detection tests' fault injection.
 
-Everything here is pure (no I/O, no Zenoh): the step driver (:mod:`cosim.stepping`) applies it the same
+Everything here is pure (no I/O, no Zenoh): the lockstep participants (:mod:`cosim.lockstep.participants`) applies it the same
 way in every runner, so a manipulated run gives the same log in process and distributed. Random draws
 are counter based -- a hash of (scenario seed, manipulator index, wire, step, component) -- so they do
 not depend on the order in which processes compute. docs/MANIPULATORS.md describes each kind.

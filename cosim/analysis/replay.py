@@ -130,7 +130,7 @@ def replay(
     if agent not in laws:
         raise ReplayError(f"{log.path}: no agent {agent!r} in the scenario (agents {list(laws)})")
     from cosim.build import build_graph
-    from cosim.stepping import make_controllers
+    from cosim.lockstep.participants import make_controllers
 
     ctrl = make_controllers(s, design, build_graph(s), laws, [agent])[agent]
     law = ctrl.law

@@ -23,6 +23,8 @@ import numpy as np
 
 from cosim import runstop
 from cosim.errors import OptionsError
+from cosim.lockstep.participants import DivergenceError
+from cosim.lockstep.rules import HEARTBEAT_S
 from cosim.runtime import integrity as I
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
@@ -42,7 +44,6 @@ from cosim.runtime.transport import (
     wait_accepting,
     write_auth_dictionary,
 )
-from cosim.stepping import DivergenceError
 
 if TYPE_CHECKING:
     from cosim.result import RunResult
@@ -71,7 +72,7 @@ class DistributedStats:
 
 class NodeDivergence(RunFailure, DivergenceError):
     """A node's signal became non-finite: a :class:`RunFailure` naming the node and the step, and the
-    :class:`~cosim.stepping.DivergenceError` every runner raises for a diverging loop."""
+    :class:`~cosim.lockstep.DivergenceError` every runner raises for a diverging loop."""
 
 
 def _run_id(name: str) -> str:
@@ -243,7 +244,7 @@ def run_distributed(scenario, options: DistributedOptions | None = None, /, **ov
     ``options`` (:class:`DistributedOptions`) says how; keyword ``overrides`` replace single fields
     (``run_distributed(s, out=path, progress=False)``). Raises
     :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails (:class:`NodeDivergence`,
-    also a :class:`~cosim.stepping.DivergenceError`, when its loop diverged), and
+    also a :class:`~cosim.lockstep.DivergenceError`, when its loop diverged), and
     :class:`~cosim.errors.OptionsError` for options that do not fit together.
     """
     opts = replace(options or DistributedOptions(), **overrides)
@@ -368,7 +369,7 @@ class _DistributedRun:
                         path=str(s.path.resolve()) if s.path is not None else None, design=self.design.to_dict(),
                         publish_state=self.opts.publish_state,
                         node=node_section(s, self.graph, design=self.design, **flow),
-                        liveness={"heartbeat_period_s": 0.1, "heartbeat_timeout_s": tmo.heartbeat,
+                        liveness={"heartbeat_period_s": HEARTBEAT_S, "heartbeat_timeout_s": tmo.heartbeat,
                                   "lease_ms": self.lease_ms, "step_timeout_s": tmo.step,
                                   "stall_timeout_s": tmo.stall, "startup_timeout_s": tmo.startup},
                         session=self.session.hex(), **flow)
@@ -479,7 +480,7 @@ class _DistributedRun:
             self.warnings.append(_terminated_message(failure, done))
         elif failure is not None:
             if type(failure) is RunFailure and ": DivergenceError: " in str(failure):
-                # a node's loop diverged: the exception type of every runner (cosim.stepping.DivergenceError)
+                # a node's loop diverged: the exception type of every runner (cosim.lockstep.DivergenceError)
                 raise NodeDivergence(str(failure), failure.node, failure.step) from None
             raise failure
         final, distance = _final(self.recorder.last, self.s)
@@ -585,7 +586,7 @@ class _DistributedRun:
         procs, lease_ms = self.procs, self.lease_ms
         per_proc = {name: self.node_opts for name, _, _ in procs}
         if self.topology == "mesh":
-            from cosim.stepping import union_graph
+            from cosim.lockstep.participants import union_graph
 
             partners = mesh_partners(procs, union_graph(self.s, self.graph))  # switching graphs' edges too
             if self.cluster:  # a free port on each node's worker (cosim.runtime.cluster)

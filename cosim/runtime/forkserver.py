@@ -41,7 +41,7 @@ from pathlib import Path
 # what every node process imports (cosim.runtime.node_main -> host, nodes, stepping, build, the laws, the
 # plants); preloaded here once. fmpy too: an FMU plant needs it and it is ~0.2 s of CPU on its own.
 PRELOAD = ("numpy", "zenoh", "fmpy", "cosim.runtime.node_main", "cosim.runtime.host", "cosim.runtime.nodes",
-           "cosim.runtime.transport", "cosim.scenario", "cosim.build", "cosim.stepping", "cosim.manipulators",
+           "cosim.runtime.transport", "cosim.scenario", "cosim.build", "cosim.lockstep", "cosim.manipulators",
            "controllers.laws", "controllers.design", "cosim.plants.factory", "cosim.plants.statespace",
            "cosim.plants.measured", "cosim.plants.leader", "cosim.fmu.instance", "setproctitle")
 

@@ -20,13 +20,13 @@ from typing import Any
 import numpy as np
 
 from cosim.errors import CosimError
+from cosim.lockstep.rules import HEARTBEAT_S  # heartbeat period of a host process (also in CONFIG)
 from cosim.runtime import integrity as I
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
 from cosim.runtime.nodes import ControllerNode, Node, PlantNode, RunConfig
 from cosim.runtime.transport import NetworkOptions, Transport
 
-HEARTBEAT_S = 0.1  # heartbeat period of a host process
 #: a host whose nodes made no progress this long re-sends what it retained (docs/PROTOCOL.md,
 #: Recovery): messages lost with a link whose lease lapsed on a busy machine are delivered again
 RESEND_AFTER_S = 1.0
@@ -278,8 +278,7 @@ class Host:
         """Build the hosted nodes (plants and laws exactly as :mod:`cosim.build` builds them)."""
         from controllers.design import Design
         from cosim.build import build_graph, build_laws, build_plant
-        from cosim.scenario import ADAPTIVE_LAWS
-        from cosim.stepping import in_neighbors, make_controllers, make_plant_participant
+        from cosim.lockstep.participants import in_neighbors, make_controllers, make_plant_participant
 
         cfg = self.cfg
         s = cfg.scenario(self.base_dir)
@@ -318,10 +317,9 @@ class Host:
                 if out_nbrs.get(i, set()) - hosted_c:
                     remote.add(self.keys.v(i))
             self._remote_keys = remote
-        adaptive = s.spec.law.kind in ADAPTIVE_LAWS
         # controllers first: their subscriptions exist before any local plant can publish
         for i in controllers:
-            self.nodes.append(ControllerNode(self, i, ctrls[i], adaptive))
+            self.nodes.append(ControllerNode(self, i, ctrls[i], s.spec.law.kind))
         for i in plants:
             plant = build_plant(s, i, maps)
             self.nodes.append(PlantNode(self, i, plant, make_plant_participant(s, plant)))

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.runtime.host import HEARTBEAT_S  # the heartbeat period of every host process
+from cosim.lockstep.rules import HEARTBEAT_S, controller_record_layout, plant_record_layout
 
 NODE_SECTION_FORMAT = 2
 
@@ -90,13 +90,11 @@ def node_section(s, graph, *, design, steps: int, h_ns: int, every: int, window:
     """The ``node`` section for scenario ``s``, its containment ``graph`` and ``design`` (``maps``: the run's
     :func:`cosim.build.zoh_maps`, computed here when not given)."""
     from cosim.build import build_laws, zoh_maps
-    from cosim.scenario import ADAPTIVE_LAWS
 
     maps = zoh_maps(s, design) if maps is None else maps
     laws = build_laws(s, design, graph, maps)
     h = s.h_ns * 1e-9
 
-    adaptive = s.spec.law.kind in ADAPTIVE_LAWS  # followers' controllers then record the gain d
     m = s.model_matrices()
     n, p = np.asarray(m["B"]).shape
     agents: dict[str, Any] = {}
@@ -110,14 +108,15 @@ def node_section(s, graph, *, design, steps: int, h_ns: int, every: int, window:
         plant = _plant_entry(s, i, maps[i]["plant"])
         state_out = measures_state(s, i)
         q = n if state_out else len(plant["C"]) if "C" in plant else int(np.asarray(m["C"]).shape[0])
-        ctl_rec = [["u", int(p)], ["v", int(n)]] + ([["d", 1]] if adaptive and i in s.followers else [])
+        role = "follower" if i in s.followers else "leader"
+        ctl_rec = [[sig, dim] for sig, dim in controller_record_layout(s.spec.law.kind, role, p, n)]
         agents[i] = {
-            "role": "follower" if i in s.followers else "leader",
+            "role": role,
             "plant": plant,
             "n_states": int(n), "n_inputs": int(p), "n_outputs": int(q), "exchange_dim": int(n),
             "in_neighbors": [[str(j), float(w)] for j, w in graph.in_neighbors(i)],
             "out_neighbors": out_nbrs[i],
-            "records": {"plant": [["y", int(q)], ["x", int(n)]], "controller": ctl_rec},
+            "records": {"plant": [[sig, dim] for sig, dim in plant_record_layout(q, n)], "controller": ctl_rec},
             # "state": the plant node publishes its state x_i as y_i (a leader with law.leader_feedback = "state")
             "measurement": "state" if state_out else "output",
             "law": _law_entry(s, laws[i], h),

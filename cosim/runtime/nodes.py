@@ -7,10 +7,11 @@
   ``y_i`` and to the exchanged values ``v_j`` of its graph in-neighbours, nothing else, and publishes
   ``u_i`` and ``v_i``. :attr:`Node.subscriptions` lists the declared key expressions.
 
-A node performs the Jacobi lockstep of ``docs/ARCHITECTURE.md`` by calling the step driver's participants
-(:mod:`cosim.stepping`, the same objects :func:`cosim.inprocess.run_inprocess` calls, manipulators
-included: per agent ``exchanged`` -> ``command`` -> record -> ``set_inputs``/``step``/``advance``), so
-the logs agree. Steps are data-driven: a plant
+A node performs the Jacobi lockstep of ``docs/ARCHITECTURE.md`` by calling the lockstep's participants
+(:mod:`cosim.lockstep.participants`, the same objects :func:`cosim.lockstep.run_steps` calls, manipulators
+included: per agent ``exchanged`` -> ``command`` -> record -> ``set_inputs``/``step``/``advance``) and
+following its rules (:mod:`cosim.lockstep.rules`: recorded steps, ACK cadence, record layouts), so the
+logs agree. Steps are data-driven: a plant
 executes step k when ``u_i(t_k)`` arrives, a controller when ``y_i(t_k)`` and every ``v_j(t_k)`` have
 arrived. The scheduler only bounds the lead: a plant publishes ``y_i(t_k)`` only for granted
 ``k <= K`` (see ``docs/PROTOCOL.md``).
@@ -28,9 +29,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cosim.lockstep.participants import ControllerParticipant, PlantParticipant, check_finite
+from cosim.lockstep.rules import ack_due, controller_record_layout, is_recorded, logged_internals, plant_record_layout
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
-from cosim.stepping import ControllerParticipant, PlantParticipant, check_finite
 
 if TYPE_CHECKING:  # the host runs the nodes: imported only for the type hints
     from cosim.runtime.host import Host
@@ -130,7 +132,7 @@ class Node:
             self._records.append(rec)
         self.busy_since = 0.0
         cfg = self.host.cfg
-        if (k + 1) % cfg.ack_every == 0 or k >= cfg.steps:
+        if ack_due(k, cfg.ack_every, cfg.steps):
             self.flush_ack(k)
 
     def flush_ack(self, k: int) -> None:
@@ -155,7 +157,7 @@ class Node:
 
 
 class PlantNode(Node):
-    """Owns one plant (its :class:`~cosim.stepping.PlantParticipant`); publishes ``y_i(t_k)``; steps when
+    """Owns one plant (its :class:`~cosim.lockstep.PlantParticipant`); publishes ``y_i(t_k)``; steps when
     ``u_i(t_k)`` arrives."""
 
     role = "plant"
@@ -169,9 +171,7 @@ class PlantNode(Node):
         self.granted = -1
         self.y: np.ndarray | None = None
         self.pending_u: dict[int, np.ndarray] = {}
-        self.record_layout = [("y", int(plant.n_outputs))]
-        if plant.n_states:
-            self.record_layout.append(("x", int(plant.n_states)))
+        self.record_layout = plant_record_layout(plant.n_outputs, plant.n_states)
         self.life.to(P.Phase.CONFIGURED)
         self.subscribe(self.keys.u(agent), self.on_u)
         self.pub_y = self.publisher(self.keys.y(agent))
@@ -181,7 +181,7 @@ class PlantNode(Node):
         self.published = -1  # last k whose y was published
 
     def _record(self, k: int) -> np.ndarray | None:
-        if k % self.every and k != self.steps:
+        if not is_recorded(k, self.every, self.steps):
             return None
         y = self.y
         x = self.plant.get_state() if self.plant.n_states else None
@@ -247,12 +247,12 @@ class PlantNode(Node):
 
 
 class ControllerNode(Node):
-    """Owns one controller (its :class:`~cosim.stepping.ControllerParticipant`, named ``law`` here);
+    """Owns one controller (its :class:`~cosim.lockstep.ControllerParticipant`, named ``law`` here);
     subscribes to ``y_i`` and the in-neighbours' ``v_j``; publishes ``v_i``, ``u_i``."""
 
     role = "controller"
 
-    def __init__(self, host: Host, agent: str, law: ControllerParticipant, adaptive: bool) -> None:
+    def __init__(self, host: Host, agent: str, law: ControllerParticipant, kind: str) -> None:
         super().__init__(host, agent)
         self.law = law
         cfg = host.cfg
@@ -261,7 +261,7 @@ class ControllerNode(Node):
         self.nbrs = tuple(law.neighbors)
         self.n_nbrs = len(self.nbrs)
         self.dim = int(law.exchange_dim)
-        self.adaptive = adaptive and "d" in law.internals()
+        self.logged = logged_internals(kind, law.role)  # the law kind's internal states to record (rules)
         self.early = bool(cfg.early_exchange)
         self.window = int(cfg.window)  # issue 9: no input beyond k + window is legitimate
         # inbox[k] = [y or None, V (n_nbrs, dim), count of v received, seen flags]
@@ -277,9 +277,7 @@ class ControllerNode(Node):
             self.subscribe(key, self.on_v)
         self.pub_u = self.publisher(self.keys.u(agent))
         self.pub_v = self.publisher(self.keys.v(agent))
-        self.record_layout = [("u", -1), ("v", self.dim)]  # u's dim: set by the host (set_input_dim)
-        if self.adaptive:
-            self.record_layout.append(("d", 1))
+        self.record_layout = controller_record_layout(kind, law.role, -1, self.dim)  # u's dim: set_input_dim
 
     def set_input_dim(self, p: int) -> None:
         self.record_layout[0] = ("u", int(p))
@@ -372,14 +370,17 @@ class ControllerNode(Node):
             u = law.command(t, y, s[1].tolist())
             self.pub_u(k, np.array(u, dtype=float))
             rec = None
-            if k % self.every == 0 or k == self.steps:
+            if is_recorded(k, self.every, self.steps):
                 if self.record_layout[0][1] < 0:
                     self.set_input_dim(np.asarray(u).size)
-                d = law.internals().get("d") if self.adaptive else None
-                check_finite(self.agent, k, t, u=u, d=d)
                 parts = [np.asarray(u, dtype=float).ravel(), np.asarray(v, dtype=float).ravel()]
-                if self.adaptive:
-                    parts.append(np.array([float(d)]))
+                if self.logged:
+                    internals = law.internals()
+                    vals = [internals[key] for key in self.logged]
+                    check_finite(self.agent, k, t, u=u, internals=tuple(zip(self.logged, vals, strict=True)))
+                    parts.append(np.array([float(val) for val in vals]))
+                else:
+                    check_finite(self.agent, k, t, u=u)
                 rec = np.concatenate(parts)
             if k < self.steps:
                 law.advance(self.h, y, u)

@@ -294,12 +294,12 @@ step = {step}
 
 
 def test_divergence_raises_the_same_exception_type_as_in_process(tmp_path):
-    """A diverging loop (the adaptive law at a step the advisor refuses) raises cosim.stepping.DivergenceError
+    """A diverging loop (the adaptive law at a step the advisor refuses) raises cosim.lockstep.DivergenceError
     distributed too (a RunFailure naming the node and step), as in process."""
     from cosim.inprocess import run_inprocess
     from cosim.runtime import RunFailure, run_distributed
     from cosim.scenario import load_scenario, parse_scenario
-    from cosim.stepping import DivergenceError
+    from cosim.lockstep import DivergenceError
 
     text = load_scenario(EXAMPLES / "paper_adaptive.toml").source_text
     s = parse_scenario(text.replace("d0 = 1.0", 'd0 = 1.0\nstep_check = "warn"'), EXAMPLES / "x.toml")

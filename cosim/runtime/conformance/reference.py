@@ -13,7 +13,7 @@ class Reference:
     def __init__(self, s) -> None:
         from cosim.build import build_design, build_graph, build_laws, build_plants
         from cosim.scenario import ADAPTIVE_LAWS
-        from cosim.stepping import make_controllers, make_plant_participant
+        from cosim.lockstep.participants import make_controllers, make_plant_participant
 
         self.s = s
         self.graph = build_graph(s)

@@ -1,4 +1,4 @@
-"""The step driver: the per-agent participants every runner steps (docs/ARCHITECTURE.md, Jacobi lockstep).
+"""The per-agent participants every runner steps (docs/ARCHITECTURE.md, Jacobi lockstep).
 
 One macro step k of agent i is, in every runner (in process, distributed nodes, replay):
 
@@ -36,8 +36,10 @@ class DivergenceError(CosimError, RuntimeError):
     """A signal became non-finite: names the agent, the signal and the step (every runner raises it)."""
 
 
-def check_finite(agent: str, k: int, t: float, y=None, u=None, x=None, d=None) -> None:
-    """Raise :class:`DivergenceError` if a recorded signal is not finite."""
+def check_finite(agent: str, k: int, t: float, y: Any = None, u: Any = None, x: Any = None, d: Any = None,
+                 internals: Sequence[tuple[str, Any]] = ()) -> None:
+    """Raise :class:`DivergenceError` if a recorded signal is not finite (``d``: the adaptive gain;
+    ``internals``: other logged internal states, ``(name, value)``)."""
     # one sum per signal: it is non-finite exactly when an entry is (or the loop overflowed)
     for sig, val in (("y", y), ("u", u), ("x", x)):
         if val is not None and not math.isfinite(sum(val)):
@@ -45,6 +47,10 @@ def check_finite(agent: str, k: int, t: float, y=None, u=None, x=None, d=None) -
                                   "diverged (macro step too large for the law's gain?)")
     if d is not None and not math.isfinite(d):
         raise DivergenceError(f"agent {agent}: adaptive gain d is not finite at step {k} (t = {t:g} s)")
+    for name, val in internals:
+        if not math.isfinite(val):
+            what = "adaptive gain d" if name == "d" else f"internal state {name}"
+            raise DivergenceError(f"agent {agent}: {what} is not finite at step {k} (t = {t:g} s)")
 
 
 def gather(idx: list[int]) -> Callable[[Sequence], tuple]:
@@ -194,7 +200,7 @@ class ControllerParticipant:
         self._switch(k)
         vw = self._vwires
         if vw is not None:
-            V = [v if w is None else w(k, v) for w, v in zip(vw, V)]
+            V = [v if w is None else w(k, v) for w, v in zip(vw, V, strict=True)]
         pick = self._pick[self._g]
         if pick is not None:
             V = pick(V)
