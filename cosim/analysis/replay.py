@@ -4,9 +4,12 @@ The law object is rebuilt exactly as the run built it -- :func:`cosim.build.buil
 scenario text and the design (``Design.from_dict``) stored in the log -- and fed, at every recorded
 step ``k``, the agent's own recorded measurement ``y_i(t_k)`` and its in-neighbours' recorded
 exchanged values ``v_j(t_k)`` (in ``law.neighbors`` order), following the lockstep of
-docs/ARCHITECTURE.md (``exchanged`` -> ``command`` -> ``advance``) through the step driver's controller
-participant (:mod:`cosim.stepping`, with the scenario's manipulators, as every runner). Its outputs are
-compared with the recorded ``u_i``, ``v_i`` and (adaptive laws) ``d_i``.
+docs/ARCHITECTURE.md (``exchanged`` -> ``command`` -> ``advance``): the lockstep's one loop
+(:func:`cosim.lockstep.run_steps`) over the recorded inputs (a :class:`~cosim.lockstep.StepInputs`
+source, which also sets the controller participant's step counter), with the controller participant of
+every runner (:mod:`cosim.lockstep.participants`, with the scenario's manipulators). Its outputs are
+compared with the recorded ``u_i``, ``v_i`` and the law's logged internal states (adaptive laws: ``d_i``;
+:func:`cosim.lockstep.rules.logged_internals`).
 
 Two modes:
 
@@ -23,6 +26,7 @@ Two modes:
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,6 +34,9 @@ from typing import Any
 import numpy as np
 
 from cosim.errors import CosimError
+from cosim.lockstep import Lane, LoopState, gather, run_steps
+from cosim.lockstep.participants import ControllerParticipant
+from cosim.lockstep.rules import logged_internals
 from cosim.log import RunLog, read_log
 
 DEFAULT_ATOL = 1e-9
@@ -135,22 +142,50 @@ def replay(
     ctrl = make_controllers(s, design, build_graph(s), laws, [agent])[agent]
     law = ctrl.law
     notes += list(log.warnings)
-    keys = [(agent, "y"), (agent, "u"), (agent, "v")]
-    internals0 = law.internals()
-    has_d = "d" in internals0 and log.has(agent, "d")
-    if has_d:
-        keys.append((agent, "d"))
+    kind_logged = logged_internals(s.spec.law.kind, law.role)
+    logged = [name for name in kind_logged if log.has(agent, name)]  # the internal states to compare
+    keys = [(agent, "y"), (agent, "u"), (agent, "v")] + [(agent, name) for name in logged]
     keys += [(j, "v") for j in ctrl.neighbors]
     missing = [f"/agent/{a}/{sg}" for a, sg in keys if not log.has(a, sg)]
     if missing:
         raise ReplayError(f"{log.path}: replay of agent {agent} needs channels {missing}, not in the log")
     t_ns, arrays = _aligned(log, keys)
     Y, U, Vown = arrays[0], arrays[1], arrays[2]
-    D = arrays[3][:, 0] if has_d else None
-    VN = np.stack(arrays[4 if has_d else 3 :], axis=1) if ctrl.neighbors else np.zeros((t_ns.size, 0, Y.shape[1]))
+    rec_int = {name: arrays[3 + i][:, 0] for i, name in enumerate(logged)}
+    first_v = 3 + len(logged)
+    VN = np.stack(arrays[first_v:], axis=1) if ctrl.neighbors else np.zeros((t_ns.size, 0, Y.shape[1]))
     h_ns = log.h_ns or s.h_ns
-    h = h_ns * 1e-9
     every_step = t_ns.size > 0 and t_ns[0] == 0 and bool(np.all(np.diff(t_ns) == h_ns))
+    mode = _mode(mode, every_step, log, notes)
+    exact = mode == "free" and every_step
+    if s.spec.manipulators and mode == "per-step":
+        notes.append("per-step check of a manipulated run: manipulators with memory (delay, loss, drop-out) see "
+                     "only the recorded steps")
+
+    T = t_ns.size
+    int_keys = list(law.internals())
+    for each in ctrl.laws:
+        each.reset()
+    source = _RecordedInputs(ctrl, t_ns, Y, VN, Vown, rec_int, int_keys if mode == "per-step" else None)
+    observed = _Replayed(ctrl, T, U.shape[1:], Vown.shape[1:], logged)
+    run_steps(source.lanes(mode == "free"), LoopState(1 + VN.shape[1], 0), steps=T - 1, h_ns=h_ns,
+              observer=observed, inputs=source)
+
+    checks = [("u", observed.u, U), ("v", observed.v, Vown)] + [(n, observed.internals[n], rec_int[n]) for n in logged]
+    if mode == "per-step":
+        set_from_log = [k for k in int_keys if k == "v" or k in kind_logged]
+        checks = [c for c in checks if c[0] not in set_from_log]
+        if set_from_log:
+            notes.append(f"per-step: {', '.join(set_from_log)} set from the log at each step, so not compared")
+    max_abs, first = _differences(checks, t_ns, atol)
+    return ReplayResult(
+        path=str(log.path), agent=agent, role=law.role, law=type(law).__name__, mode=mode, exact=exact,
+        steps=int(T), atol=atol, max_abs=max_abs, first_exceed_t=first, notes=notes,
+    )
+
+
+def _mode(mode: str, every_step: bool, log: RunLog, notes: list[str]) -> str:
+    """The replay mode ``auto`` stands for (with a note), or ``mode`` (with a note when not exact)."""
     if mode == "auto":
         mode = "free" if every_step else "per-step"
         if not every_step:
@@ -163,47 +198,82 @@ def replay(
     elif mode == "free" and not every_step:
         notes.append("free re-run on a log that skipped steps: NOT exact (the law advances over recorded steps only, "
                      "with h = the recorded spacing)")
-    exact = mode == "free" and every_step
-    if s.spec.manipulators and mode == "per-step":
-        notes.append("per-step check of a manipulated run: manipulators with memory (delay, loss, drop-out) see "
-                     "only the recorded steps")
+    return mode
 
+
+def _noop(*_args: Any) -> None:
+    return None
+
+
+def _no_command(_t: float, _y: Any, _V: Any) -> tuple[float, ...]:
+    return ()
+
+
+class _RecordedInputs:
+    """The log as :func:`run_steps`' input source: the recorded ``y_i`` of the replayed agent (lane 0) and
+    ``v_j`` of its in-neighbours (lanes 1..m, which only hand out their recorded value); in ``per-step``
+    mode the law's internal state is set from the log at each step (``int_keys``: the law's internals)."""
+
+    def __init__(self, ctrl: ControllerParticipant, t_ns: np.ndarray, Y: np.ndarray, VN: np.ndarray,
+                 Vown: np.ndarray, rec_int: dict[str, np.ndarray], int_keys: list[str] | None) -> None:
+        self.ctrl, self.Y, self.VN, self.Vown, self.rec_int, self.int_keys = ctrl, Y, VN, Vown, rec_int, int_keys
+        self.t_ns: Sequence[int] = [int(t) for t in t_ns]
+        self.j = 0
+
+    def begin(self, j: int) -> None:
+        self.j = j
+        if self.int_keys is None:
+            return
+        parts = []
+        for key in self.int_keys:
+            if key == "v":
+                parts.append(self.Vown[j])
+            elif key in self.rec_int:
+                parts.append([self.rec_int[key][j]])
+        if parts:
+            self.ctrl.law.set_state(np.concatenate([np.asarray(p, float).ravel() for p in parts]))
+
+    def lanes(self, free: bool) -> list[Lane]:
+        ctrl = self.ctrl
+        m = self.VN.shape[1]
+
+        def y() -> list[float]:
+            return self.Y[self.j].tolist()  # the participants take Python floats, as in every runner
+
+        def neighbour(r: int) -> Callable[[Any], Any]:
+            return lambda _y: self.VN[self.j, r].tolist()
+
+        own = Lane(0, gather(list(range(1, m + 1))), y, ctrl.exchanged, ctrl.command, _noop, _noop,
+                   ctrl.advance if free else _noop, ctrl)
+        return [own] + [Lane(1 + r, gather([]), _noop, neighbour(r), _no_command, _noop, _noop, _noop)
+                        for r in range(m)]
+
+
+class _Replayed:
+    """The replayed agent's ``u``, ``v`` and logged internal states at every step (lane 0)."""
+
+    def __init__(self, ctrl: ControllerParticipant, T: int, u_shape: tuple[int, ...], v_shape: tuple[int, ...],
+                 logged: list[str]) -> None:
+        self.ctrl, self.logged = ctrl, logged
+        self.u = np.empty((T, *u_shape))
+        self.v = np.empty((T, *v_shape))
+        self.internals = {name: np.empty(T) for name in logged}
+
+    def recorded(self, k: int, t_ns: int, t: float, Y: list[Any], V: list[Any], U: list[Any]) -> None:
+        self.v[k] = V[0]
+        self.u[k] = U[0]
+        if self.logged:
+            now = self.ctrl.internals()
+            for name in self.logged:
+                self.internals[name][k] = now[name]
+
+
+def _differences(checks: list[tuple[str, Any, Any]], t_ns: np.ndarray,
+                 atol: float) -> tuple[dict[str, float], dict[str, float | None]]:
+    """Per signal: max |replayed - recorded| and the first time it exceeds ``atol``."""
     T = t_ns.size
-    u_rep = np.empty_like(U)
-    v_rep = np.empty_like(Vown)
-    d_rep = np.empty(T) if has_d else None
-    for each in ctrl.laws:
-        each.reset()
-    int_keys = list(internals0)
-    for k in range(T):
-        tk = int(t_ns[k])
-        y = Y[k].tolist()  # the participants take Python floats, as in every runner
-        ctrl.k = tk // h_ns
-        if mode == "per-step":
-            parts = []
-            for key in int_keys:
-                if key == "v":
-                    parts.append(Vown[k])
-                elif key == "d" and has_d:
-                    parts.append([D[k]])
-            if parts:
-                ctrl.law.set_state(np.concatenate([np.asarray(p, float).ravel() for p in parts]))
-        v_rep[k] = ctrl.exchanged(y)
-        u = ctrl.command(tk * 1e-9, y, VN[k].tolist())
-        u_rep[k] = u
-        if has_d:
-            d_rep[k] = ctrl.internals()["d"]
-        if mode == "free" and k + 1 < T:
-            ctrl.advance((int(t_ns[k + 1]) - tk) * 1e-9 if not every_step else h, y, u)
-
     max_abs: dict[str, float] = {}
     first: dict[str, float | None] = {}
-    checks = [("u", u_rep, U), ("v", v_rep, Vown)] + ([("d", d_rep, D)] if has_d else [])
-    if mode == "per-step":
-        set_from_log = [k for k in int_keys if k in ("v", "d")]
-        checks = [c for c in checks if c[0] not in set_from_log]
-        if set_from_log:
-            notes.append(f"per-step: {', '.join(set_from_log)} set from the log at each step, so not compared")
     for name, rep, rec in checks:
         with np.errstate(invalid="ignore"):
             err = np.abs(np.asarray(rep) - np.asarray(rec))
@@ -212,10 +282,7 @@ def replay(
         max_abs[name] = float(per.max()) if T else 0.0
         bad = np.flatnonzero(per > atol)
         first[name] = float(t_ns[bad[0]] * 1e-9) if bad.size else None
-    return ReplayResult(
-        path=str(log.path), agent=agent, role=law.role, law=type(law).__name__, mode=mode, exact=exact,
-        steps=int(T), atol=atol, max_abs=max_abs, first_exceed_t=first, notes=notes,
-    )
+    return max_abs, first
 
 
 def format_text(r: ReplayResult) -> str:
@@ -225,7 +292,8 @@ def format_text(r: ReplayResult) -> str:
     ]
     for name, v in r.max_abs.items():
         ft = r.first_exceed_t[name]
-        lines.append(f"  {name}: max |replayed - recorded| = {v:.3e}" + (f"  (first above atol at t = {ft:.6g} s)" if ft is not None else ""))
+        above = f"  (first above atol at t = {ft:.6g} s)" if ft is not None else ""
+        lines.append(f"  {name}: max |replayed - recorded| = {v:.3e}" + above)
     for n in r.notes:
         lines.append(f"note: {n}")
     lines.append("MATCH" if r.passed else "DIFFER")
