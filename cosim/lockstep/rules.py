@@ -41,7 +41,8 @@ def next_recorded(k: int, every: int, steps: int) -> int:
 
 
 def recorded_steps(every: int, steps: int, first: int = 0, last: int | None = None) -> list[int]:
-    """The recorded steps ``k`` with ``first <= k <= last`` (``last`` defaults to ``steps``), in order."""
+    """The recorded steps ``k`` (:func:`is_recorded`) with ``first <= k <= last`` (``last`` defaults to
+    ``steps``; a run has no step beyond it), in order."""
     last = steps if last is None else min(last, steps)
     out = list(range(first + (-first) % every, last + 1, every))
     if last == steps and steps % every and steps >= first:

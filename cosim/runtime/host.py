@@ -276,19 +276,14 @@ class Host:
 
     def build(self, plants: list[str], controllers: list[str]) -> None:
         """Build the hosted nodes (plants and laws exactly as :mod:`cosim.build` builds them)."""
-        from controllers.design import Design
-        from cosim.build import build_graph, build_laws, build_plant
-        from cosim.lockstep.participants import in_neighbors, make_controllers, make_plant_participant
+        from cosim.build import build_graph
+        from cosim.lockstep.participants import in_neighbors
 
         cfg = self.cfg
+        assert cfg is not None, "configure() first"
         s = cfg.scenario(self.base_dir)
         hosted_p, hosted_c = set(plants), set(controllers)
         graph = build_graph(s)
-        maps = _zoh_maps(cfg.node)  # the scheduler's scipy maps: this process computes no exponential
-        if controllers:
-            design = Design.from_dict(cfg.design)
-            laws = build_laws(s, design, graph, maps)
-            ctrls = make_controllers(s, design, graph, laws, controllers, maps=maps)
         nbrs = in_neighbors(s, graph)  # with switching graphs: the union over the graphs
         out_nbrs: dict[str, set[str]] = {}
         for i in s.agent_names:
@@ -317,17 +312,7 @@ class Host:
                 if out_nbrs.get(i, set()) - hosted_c:
                     remote.add(self.keys.v(i))
             self._remote_keys = remote
-        # controllers first: their subscriptions exist before any local plant can publish
-        for i in controllers:
-            self.nodes.append(ControllerNode(self, i, ctrls[i], s.spec.law.kind))
-        for i in plants:
-            plant = build_plant(s, i, maps)
-            self.nodes.append(PlantNode(self, i, plant, make_plant_participant(s, plant)))
-        # the controller's u dimension: from its plant when hosted, else from the model's B
-        p = int(np.asarray(s.model_matrices()["B"]).shape[1])
-        for n in self.nodes:
-            if isinstance(n, ControllerNode):
-                n.set_input_dim(p)
+        self.nodes.extend(make_nodes(self, s, graph, plants, controllers))
         self._local.setdefault(self.keys.ctl, []).append(self._on_ctl)
         ctl = self.keys.ctl
         self.transport.subscribe(ctl, lambda _key, buf: self._deliver(ctl, -1, buf))
@@ -454,6 +439,35 @@ class Host:
         self.transport.close()
 
 
+def make_nodes(host: Any, s: Any, graph: Any, plants: list[str], controllers: list[str]) -> list[Node]:
+    """The plant and controller nodes of ``host`` (a :class:`Host`, or any object with its node-facing
+    interface: ``keys``, ``cfg``, ``name``, ``subscribe``, ``publisher``, ``send_node``) for scenario ``s``
+    and its ``graph``: the laws of the configuration's design, the scheduler's ZOH maps (this process
+    computes no exponential), controllers first (their subscriptions exist before a local plant publishes)."""
+    from controllers.design import Design
+    from cosim.build import build_laws, build_plant
+    from cosim.lockstep.participants import make_controllers, make_plant_participant
+
+    cfg = host.cfg
+    maps = _zoh_maps(cfg.node)
+    nodes: list[Node] = []
+    if controllers:
+        design = Design.from_dict(cfg.design)
+        laws = build_laws(s, design, graph, maps)
+        ctrls = make_controllers(s, design, graph, laws, controllers, maps=maps)
+        for i in controllers:
+            nodes.append(ControllerNode(host, i, ctrls[i], s.spec.law.kind))
+    for i in plants:
+        plant = build_plant(s, i, maps)
+        nodes.append(PlantNode(host, i, plant, make_plant_participant(s, plant)))
+    # the controller's u dimension: from its plant when hosted, else from the model's B
+    p = int(np.asarray(s.model_matrices()["B"]).shape[1])
+    for n in nodes:
+        if isinstance(n, ControllerNode):
+            n.set_input_dim(p)
+    return nodes
+
+
 def _zoh_maps(node: dict[str, Any]) -> dict[str, dict[str, np.ndarray | None]]:
     """The discrete-time maps of CONFIG's ``node`` section, per agent (``cosim.build.zoh_maps``'s layout)."""
     def arr(m: Any) -> np.ndarray | None:
@@ -504,4 +518,4 @@ def _run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], c
         host.close()
 
 
-__all__ = ["HEARTBEAT_S", "Host", "NodeFailure", "run_host"]
+__all__ = ["HEARTBEAT_S", "Host", "NodeFailure", "make_nodes", "run_host"]

@@ -9,6 +9,7 @@ from struct import error as struct_error  # a truncated ACK sub-header
 
 import numpy as np
 
+from cosim.lockstep.rules import controller_record_layout, next_ack, plant_record_layout, recorded_steps
 from cosim.runtime import protocol as P
 
 
@@ -83,8 +84,8 @@ class MessageChecks:
 
     def _layout(self) -> list[tuple[str, int]]:
         if self.role == "plant":
-            return [("y", self.q), ("x", self.n)]
-        return [("u", self.p), ("v", self.n)] + ([("d", 1)] if self.ref.adaptive[self.agent] else [])
+            return plant_record_layout(self.q, self.n)
+        return controller_record_layout(self.ref.kind, self.ref.roles[self.agent], self.p, self.n)
 
     def _on_ready(self, t: float, step: int, buf: bytes) -> None:
         rep, L = self.report, self.label
@@ -153,10 +154,7 @@ class MessageChecks:
                 rep.fail("ready", f"{L}publication {key}: not a key this {self.role} sends on")
 
     def _next_ack(self, prev: int) -> int:
-        k = prev + 1
-        while k < self.N and (k + 1) % self.A:
-            k += 1
-        return min(k, self.N)
+        return next_ack(prev, self.A, self.N)
 
     def _on_ack(self, t: float, buf: bytes) -> None:
         rep, L = self.report, self.label
@@ -188,7 +186,7 @@ class MessageChecks:
                          f"(got {end[0]:.3f}..{end[-1]:.3f}, now {now_wall:.3f})")
             if not np.all((comp >= 0) & (comp < 3600)):
                 rep.fail("ack", f"{L}ACK {last}: timing 'compute' must be seconds >= 0 (got {comp.min():g}..{comp.max():g})")
-        want_steps = [k for k in range(prev + 1, last + 1) if k % self.every == 0 or k == self.N]
+        want_steps = recorded_steps(self.every, self.N, prev + 1, last)
         if [int(s) for s in steps] != want_steps:
             rep.fail("ack", f"{L}ACK {last}: records for steps {[int(s) for s in steps]}, expected {want_steps} "
                      f"(k % every == 0 or k = N; every = {self.every})")
