@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.lockstep.rules import recorded_steps
 from cosim.log import RunLogWriter
 
 __all__ = ["SyntheticRun", "synthetic_run", "write_synthetic_log"]
@@ -172,9 +173,7 @@ def write_synthetic_log(
         w.event(0, "warning", "synthetic data")
         ws = w.write_sample
         overrun = {steps // 4, steps // 2, (3 * steps) // 4}
-        for k in range(0, steps + 1):
-            if k % every and k != steps:
-                continue
+        for k in recorded_steps(every, steps):
             t_ns = int(run.t_ns[k])
             for i, a in enumerate(names):
                 x = run.X[k, i]

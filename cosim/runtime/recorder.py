@@ -3,9 +3,10 @@
 It subscribes to the nodes' ACK messages (``cosim/R/node/**``), which carry each node's recorded
 signals and per-step timing in batches, and writes the MCAP log with exactly the channels and
 message order of :func:`cosim.inprocess.run_inprocess` (per recorded step, per agent in scenario
-order: ``y u v x d``), plus one ``/run/timing`` message per recorded step. A step is written once every
-node has acknowledged it, so the log always holds a prefix of complete steps: after a node crash it
-holds every step up to the failure, and the writer is always finished (see :meth:`close`).
+order: ``y u v x`` and the law's logged internal states, :mod:`cosim.lockstep.rules`), plus one
+``/run/timing`` message per recorded step. A step is written once every node has acknowledged it, so
+the log always holds a prefix of complete steps: after a node crash it holds every step up to the
+failure, and the writer is always finished (see :meth:`close`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.lockstep.rules import recorded_steps
 from cosim.log.writer import RunLogWriter
 from cosim.runtime import protocol as P
 
@@ -40,7 +42,8 @@ class Recorder:
 
     def register(self) -> None:
         """Once every node is READY: the channels, in the in-process order (``y u v``, ``x`` when
-        the plant has a state, ``d`` for adaptive laws), from the record layouts the nodes announced."""
+        the plant has a state, then the law's logged internal states: ``d`` for adaptive laws), from the record
+        layouts the nodes announced."""
         for a in self.agents:
             play = self.layouts.get(("plant", a))
             clay = self.layouts.get(("controller", a))
@@ -48,13 +51,16 @@ class Recorder:
                 raise P.ProtocolError(f"recorder: no record layout from the plant or controller of agent {a}")
             pd, cd = dict(play), dict(clay)
             ny, nx = pd["y"], pd.get("x", 0)
-            nu, nv, nd = cd["u"], cd["v"], cd.get("d", 0)
+            nu, nv = cd["u"], cd["v"]
             # (signal, node, start, stop)
             sl = [("y", "plant", 0, ny), ("u", "controller", 0, nu), ("v", "controller", nu, nu + nv)]
             if nx:
                 sl.append(("x", "plant", ny, ny + nx))
-            if nd:
-                sl.append(("d", "controller", nu + nv, nu + nv + nd))
+            lo = nu + nv  # then the law's logged internal states, in the controller's layout order (rules)
+            for sig, dim in (e for e in clay if e[0] not in ("u", "v")):
+                if dim:
+                    sl.append((sig, "controller", lo, lo + dim))
+                lo += dim
             self._slices[a] = sl
             if self.log is not None:
                 self.ch[a] = {sig: self.log.channel(a, sig) for sig, *_ in sl}
@@ -95,20 +101,16 @@ class Recorder:
         first = self.written + 1
         every, steps, h_ns = self.every, self.steps, self.h_ns
         last = self.last
-        for k in range(first - first % every, upto + 1, every):
-            if k >= first:
-                self._write_step(k, log, last)
-        if upto == steps and steps % every:
-            self._write_step(steps, log, last)
+        recorded = recorded_steps(every, steps, first, upto)
+        for k in recorded:
+            self._write_step(k, log, last)
         if log is not None:
             # timing at the recorded steps ([log] decimation), as the in-process runner writes it; the
             # summary's lateness figures still cover every step (execution.py)
             lat = self.lateness_of
             t0 = self.t0
             wt = log.write_timing
-            for k in range(first, upto + 1):
-                if k % every and k != steps:
-                    continue
+            for k in recorded:
                 wall = float(self.wall_end[k] - t0) if self.wall_end[k] else 0.0
                 late = float(lat(k, wall)) if lat is not None else 0.0
                 wt(k * h_ns, k, wall, float(self.compute[k]), late)
