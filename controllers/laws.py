@@ -51,7 +51,7 @@ methods, so every runner computes the same bits. ``exchanged_values`` returns th
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from operator import mul
 from typing import TYPE_CHECKING, Any
@@ -200,17 +200,9 @@ class AgentLaw:
         self.advance_values(h, _floats(y), _floats(u))
 
     def internals(self) -> dict[str, np.ndarray | float]:
-        """The internal states by name (observer ``v``, adaptive gain ``d``, a plug-in law's own)."""
+        """The internal states by name (observer ``v``, adaptive gain ``d``, a plug-in law's own); the recorders
+        log ``internals()[name]`` for each name of the law kind's ``logged_internals`` (a scalar each)."""
         return {}
-
-    def internal_scalars(self, names: Sequence[str]) -> tuple[float, ...]:
-        """The scalar internal states ``names`` (a law kind's ``logged_internals``: what the recorders log)."""
-        vals = self.internals()
-        missing = [n for n in names if n not in vals]
-        if missing:
-            raise DesignError(f"{type(self).__name__} {self.agent}: no internal state {missing} (it has "
-                              f"{sorted(vals)}); its law kind's logged_internals must name its internals()")
-        return tuple(float(vals[n]) for n in names)  # logged internals are scalars
 
     def get_state(self) -> np.ndarray:
         return np.zeros(0)

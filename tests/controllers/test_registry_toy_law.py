@@ -63,7 +63,7 @@ def test_registered_kind_is_read_by_every_consumer(toy_path):
     laws = build_laws(s, design, graph)
     for f in s.followers:
         assert type(laws[f]).__name__ == "LeakyStaticLaw"
-        assert laws[f].internal_scalars(rec.logged_internals) == (0.0,)
+        assert {name: laws[f].internals()[name] for name in rec.logged_internals} == {"z": 0.0}
     adv = advise_step(design, graph, "toy_leaky")
     assert adv.details["layer_gain"][0] == fixed_layer_gain(design.c1, design.c2, design.kappa, None)
     assert 'kind = "toy_leaky"' in generate_scenario(3, 2, law="toy_leaky")
@@ -82,8 +82,9 @@ def test_unknown_kind_and_missing_module_are_named_errors(toy_path):
 
 
 def _z_from_states(s, log, f):
-    from cosim.build import build_design, build_graph
     from toy_law import LEAK
+
+    from cosim.build import build_design, build_graph
 
     graph = build_graph(s)
     K = build_design(s, graph).K
