@@ -20,12 +20,13 @@ from .errors import (
 _EXPORTS = {
     "ContainmentGraph": "graph", "LeaderSignal": "signals", "SignalTerm": "signals",
     "leader_input_bound": "signals", "StepAdvice": "advisor", "advise_step": "advisor", "check_step": "advisor",
+    "LawKind": "registry", "register": "registry", "law_kind": "registry",
     **{name: "design" for name in ("LAW_KINDS", "Design", "P_from_K", "alpha_of", "check_detectable",
                                    "check_stabilizable", "design_containment", "design_observer", "gains_from_P",
                                    "lmi_margin", "solve_lmi")},
-    **{name: "laws" for name in ("AdaptiveLaw", "AgentLaw", "DiscontinuousLaw", "LeaderLaw", "ObserverAdaptiveLaw",
-                                 "ObserverLaw", "ObserverLeaderLaw", "StateObserverLeaderLaw", "StaticLaw",
-                                 "make_laws")},
+    **{name: "laws" for name in ("AdaptiveLaw", "AgentLaw", "DiscontinuousLaw", "FollowerLaw", "FollowerSetup",
+                                 "LeaderLaw", "ObserverAdaptiveLaw", "ObserverLaw", "ObserverLeaderLaw",
+                                 "StateObserverLeaderLaw", "StaticLaw", "make_laws")},
 }
 
 
@@ -45,6 +46,6 @@ __all__ = [
     "Design", "P_from_K", "alpha_of", "check_detectable", "check_stabilizable", "design_containment",
     "design_observer", "gains_from_P", "lmi_margin", "solve_lmi", "AdaptiveLaw", "AgentLaw", "DiscontinuousLaw",
     "LeaderLaw", "ObserverAdaptiveLaw", "ObserverLaw", "ObserverLeaderLaw", "StateObserverLeaderLaw", "StaticLaw",
-    "make_laws",
+    "make_laws", "FollowerLaw", "FollowerSetup", "LawKind", "register", "law_kind",
     "StepAdvice", "advise_step", "check_step",
 ]

@@ -56,6 +56,12 @@ def test_registered_kind_is_read_by_every_consumer(toy_path):
     s = _toy_scenario()
     rec = LAW_KINDS["toy_leaky"]
     assert rec.logged_internals == ("z",) and "toy_leaky" not in OBSERVER_LAWS and "toy_leaky" not in ADAPTIVE_LAWS
+    from controllers.design import FIXED_GAIN_KINDS, STATE_FEEDBACK_KINDS
+    from controllers.design import LAW_KINDS as DESIGN_KINDS
+
+    # the design's tuples are live views of the registry: the plug-in kind is in them
+    assert "toy_leaky" in DESIGN_KINDS and "toy_leaky" in FIXED_GAIN_KINDS and "toy_leaky" in STATE_FEEDBACK_KINDS
+    assert tuple(DESIGN_KINDS)[:5] == ("discontinuous", "static", "adaptive", "observer", "observer_adaptive")
     graph = build_graph(s)
     design = build_design(s, graph)
     assert design.law_kind == "toy_leaky" and design.bounds["applies"] == "theorem2_D1"
