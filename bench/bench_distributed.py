@@ -3,6 +3,11 @@
     python bench/bench_distributed.py                   # paper run + scaling 8..64 + 256 grouped
     python bench/bench_distributed.py --quick           # shorter horizons
     python bench/bench_distributed.py --sizes 8,16 --grouped 0 --t-end 3
+    python bench/bench_distributed.py --compare-with DIR [--repeats 3] [--t-end 2]
+
+``--compare-with DIR``: only the paper run (distributed and in process), alternately with the ``cosim``
+package of another checkout (e.g. a ``git worktree`` of an older commit) and with this one, each in a
+fresh child process (the order of the pair swapped every repeat); prints the medians and new/old ratios.
 
 First the paper run against its floor: the same messaging pattern over bare Zenoh with trivial nodes
 on the same graph and endpoints (``bench/zenoh_floor.py``), with steps/s, their ratio, start-up
@@ -123,7 +128,57 @@ def cli_to_first_step(path: Path, tmp: Path) -> tuple[float, float]:
     return float(read_log(out).summary["first_step_since_process_start_s"]), whole
 
 
-def main() -> None:
+_COMPARE_CHILD = """
+import json, sys, tempfile
+from pathlib import Path
+sys.path.insert(0, sys.argv[2])
+import bench_distributed as B
+sys.path.insert(0, sys.argv[1])  # after the import: this child's cosim is the checkout at argv[1]
+import cosim
+from cosim.scenario import load_scenario
+assert Path(cosim.__file__).resolve().is_relative_to(Path(sys.argv[1]).resolve()), cosim.__file__
+s = load_scenario(B.ROOT / "examples" / "paper_observer.toml").with_overrides(t_end=float(sys.argv[3]))
+tmp = Path(tempfile.mkdtemp(prefix="cosim-bench-cmp-"))
+ip = B.run_inproc(s, tmp / "inproc.mcap")
+d = B.run_one(s, tmp / "dist.mcap")
+from cosim.analysis.compare import compare_logs
+print(json.dumps({"dist": d["steps_per_s"], "cpu_us": d["cpu_per_node_step_us"], "inproc": ip["steps_per_s"],
+                  "equal": bool(compare_logs(tmp / "dist.mcap", tmp / "inproc.mcap").passed)}))
+"""
+
+
+def compare_child(root: str, t_end: float) -> dict:
+    """The paper run (distributed and in process) in a child process whose ``cosim`` is ``root``'s."""
+    import json
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run([sys.executable, "-c", _COMPARE_CHILD, str(Path(root).resolve()), str(ROOT / "bench"),
+                          str(t_end)], capture_output=True, text=True, check=True, cwd=root, env=env, timeout=3600)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def compare(old: str, repeats: int, t_end: float) -> None:
+    """``--compare-with``: old and new alternately, medians and new/old ratios."""
+    import statistics
+
+    runs: dict[str, list[dict]] = {"old": [], "new": []}
+    for rep in range(repeats):
+        order = [("old", old), ("new", str(ROOT))] if rep % 2 == 0 else [("new", str(ROOT)), ("old", old)]
+        for side, root in order:
+            runs[side].append(compare_child(root, t_end))
+            print(f"  repeat {rep + 1} {side}: {runs[side][-1]}", flush=True)
+    print(f"paper_observer, t_end {t_end:g} s, medians of {repeats} interleaved runs (ratio = new/old):")
+    for key, label in (("dist", "distributed steps/s"), ("cpu_us", "CPU per node-step [us]"),
+                       ("inproc", "in-process steps/s")):
+        o = statistics.median(r[key] for r in runs["old"])
+        n = statistics.median(r[key] for r in runs["new"])
+        print(f"  {label:<26} old {o:>10,.1f}  new {n:>10,.1f}  ratio {n / o:5.2f}")
+    print(f"  distributed log equal to in-process: old {all(r['equal'] for r in runs['old'])}, "
+          f"new {all(r['equal'] for r in runs['new'])}")
+
+
+def _parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--t-end", type=float, default=10.0, help="horizon of the paper run [s] (h = 1 ms)")
     ap.add_argument("--sizes", default="8,16,32,64", help="agent counts of the scaling runs (one process per node)")
@@ -138,7 +193,17 @@ def main() -> None:
     ap.add_argument("--hogs", type=int, default=0, help="also run the paper example with this many CPU hogs "
                     "beside it and print the slowdown (e.g. 4)")
     ap.add_argument("--startup-repeats", type=int, default=3, help="runs of `cosim run` measured for start-up")
-    a = ap.parse_args()
+    ap.add_argument("--compare-with", default=None, metavar="DIR",
+                    help="compare the paper run with another checkout's cosim (old/new, interleaved)")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per side with --compare-with")
+    return ap.parse_args()
+
+
+def main() -> None:
+    a = _parse_args()
+    if a.compare_with:
+        compare(a.compare_with, a.repeats, 2.0 if a.quick else a.t_end)
+        return
     if a.quick:
         a.t_end, a.scale_t_end, a.grouped_t_end = 2.0, 0.5, 0.3
     from cosim.scenario import load_scenario
@@ -166,7 +231,8 @@ def main() -> None:
     print(f"  log equal to in-process: {c.passed} (max |diff| {c.max_abs()})  "
           f"50 s at h = 1 ms would take {50_001 / d['steps_per_s']:.1f} s distributed, "
           f"{50_001 / ip['steps_per_s']:.1f} s in-process", flush=True)
-    print(f"  floor (bare Zenoh, trivial nodes, same graph and endpoints, {a.mesh_link} links): {fl['steps_per_s']:,.0f} steps/s; "
+    print(f"  floor (bare Zenoh, trivial nodes, same graph and endpoints, {a.mesh_link} links): "
+          f"{fl['steps_per_s']:,.0f} steps/s; "
           f"cosim / floor = {d['steps_per_s'] / fl['steps_per_s']:.2f}; target 1,000 steps/s: "
           f"{'met' if d['steps_per_s'] >= 1000 else 'not met'}", flush=True)
     print(f"  CPU per node-step: cosim {d['cpu_per_node_step_us']:.0f} us, floor {fl['cpu_per_node_step_us']:.0f} us",

@@ -1,9 +1,11 @@
 """In-process speed: macro steps per second of the 8-agent paper example (prints figures, asserts nothing).
 
-    python bench/bench_inprocess.py [--repeats 3] [--t-end 10] [--baseline DIR]
+    python bench/bench_inprocess.py [--repeats 3] [--t-end 10] [--compare-with DIR]
 
-``--baseline DIR``: also run every case with the ``cosim`` package of another checkout (e.g. a
-``git worktree`` of an older commit), interleaved with this one, and print the before/after ratios.
+``--compare-with DIR`` (or ``--baseline DIR``): run every case alternately with the ``cosim`` package of
+another checkout (e.g. a ``git worktree`` of an older commit) and with this one, each in a fresh child
+process (``sys.path`` led by that checkout), the order of the pair swapped every repeat, and print the
+medians and the new/old ratios.
 
 Target: >= 15,000 macro steps/s for ``examples/paper_observer.toml`` with logging (the 50 s run at
 h = 1 ms in under 3.4 s of loop), whatever the BLAS settings. Medians over interleaved repeats (the machine
@@ -81,7 +83,8 @@ print(json.dumps(one(sys.argv[3], None if sys.argv[4] == 'None' else float(sys.a
 
 
 def one_baseline(root: str, example: str, t_end: float | None, log: bool) -> tuple[float, float, float, int]:
-    """:func:`one` in a child process whose ``cosim`` is the checkout at ``root``."""
+    """:func:`one` in a child process whose ``cosim`` is the checkout at ``root`` (the examples are this
+    checkout's, so both sides run the same scenarios)."""
     import json
     import subprocess
     import sys
@@ -96,8 +99,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--t-end", type=float, default=None, help="shorter horizon for a quick look")
-    ap.add_argument("--baseline", default=None, help="another checkout to compare with (before/after)")
+    ap.add_argument("--compare-with", "--baseline", dest="baseline", default=None,
+                    help="another checkout to compare with (old/new, interleaved child processes)")
     args = ap.parse_args()
+    this = str(Path(__file__).resolve().parents[1])
     cases = [("paper_observer.toml", args.t_end, True), ("paper_observer.toml", args.t_end, False),
              ("paper_adaptive.toml", args.t_end if args.t_end else 10.0, True),
              ("paper_static.toml", args.t_end, True)]
@@ -107,14 +112,19 @@ def main() -> None:
     steps: dict[tuple, int] = {}
     base: dict[tuple, list[tuple[float, float]]] = {c: [] for c in cases}
     load0 = os.getloadavg()
-    for _ in range(args.repeats):  # interleaved, so drift on a shared machine hits every case alike
+    for rep in range(args.repeats):  # interleaved, so drift on a shared machine hits every case alike
         for c in cases:
-            wall, cpu, total, n = one(*c)
+            old_first = args.baseline and rep % 2 == 1
+            if old_first:
+                bw, bc, _, _ = one_baseline(args.baseline, *c)
+                base[c].append((bw, bc))
+            # compared: this checkout in a child process too, so both sides start alike
+            wall, cpu, total, n = one_baseline(this, *c) if args.baseline else one(*c)
             walls[c].append(wall)
             cpus[c].append(cpu)
             totals[c].append(total)
             steps[c] = n
-            if args.baseline:
+            if args.baseline and not old_first:
                 bw, bc, _, _ = one_baseline(args.baseline, *c)
                 base[c].append((bw, bc))
     load1 = os.getloadavg()
@@ -127,11 +137,13 @@ def main() -> None:
     for c in cases:
         med = statistics.median(walls[c])
         print(f"{c[0]:24s} {'yes' if c[2] else 'no':>4s} {steps[c]:7d} {med:9.3f} "
-              f"{statistics.median(totals[c]):9.3f} {steps[c] / med:9,.0f} {steps[c] / statistics.median(cpus[c]):12,.0f}")
+              f"{statistics.median(totals[c]):9.3f} {steps[c] / med:9,.0f} "
+              f"{steps[c] / statistics.median(cpus[c]):12,.0f}")
     if args.baseline:
-        print(f"before = {args.baseline}, after = this checkout (same runs, interleaved)")
-        print(f"{'example':24s} {'log':>4s} {'before steps/s':>15s} {'after':>9s} {'ratio':>6s} "
-              f"{'before steps/CPU-s':>19s} {'after':>9s} {'ratio':>6s}")
+        print("old = the --compare-with checkout, new = this checkout (medians of the same runs, interleaved; "
+              "ratio = new/old)")
+        print(f"{'example':24s} {'log':>4s} {'old steps/s':>15s} {'new':>9s} {'ratio':>6s} "
+              f"{'old steps/CPU-s':>19s} {'new':>9s} {'ratio':>6s}")
         for c in cases:
             bw = steps[c] / statistics.median(x[0] for x in base[c])
             bc = steps[c] / statistics.median(x[1] for x in base[c])
@@ -140,7 +152,8 @@ def main() -> None:
             print(f"{c[0]:24s} {'yes' if c[2] else 'no':>4s} {bw:15,.0f} {aw:9,.0f} {aw / bw:6.2f} "
                   f"{bc:19,.0f} {ac:9,.0f} {ac / bc:6.2f}")
     obs_log, obs_nolog = cases[0], cases[1]
-    print(f"logging overhead (observer): {statistics.median(walls[obs_log]) / statistics.median(walls[obs_nolog]):.2f}x")
+    overhead = statistics.median(walls[obs_log]) / statistics.median(walls[obs_nolog])
+    print(f"logging overhead (observer): {overhead:.2f}x")
     rate = steps[obs_log] / statistics.median(walls[obs_log])
     rate_cpu = steps[obs_log] / statistics.median(cpus[obs_log])
     print(f"target {TARGET:,} steps/s (observer, logging): {'met' if rate >= TARGET else 'NOT met'} "

@@ -140,7 +140,8 @@ class _Run:
         """The step in progress (0 before stepping)."""
         return self.state.k if self.state is not None else 0
 
-    def result(self, steps: int, wall: float, final: Any, distance: float, warnings: list[str]) -> RunResult:
+    def result(self, steps: int, wall: float, final: Any, distance: dict[str, float],
+               warnings: list[str]) -> RunResult:
         return RunResult(steps=steps, wall_s=wall, final=final, hull_distance_final=distance,
                          log_path=None if self.out is None else str(self.out), mode="inprocess", run_id=self.run_id,
                          warnings=warnings)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,7 +27,7 @@ class RunResult:
         return asdict(self)
 
 
-def final_summary(states: dict[str, np.ndarray], gains: dict[str, float], followers: list[str],
+def final_summary(states: Mapping[str, Any], gains: Mapping[str, float | None], followers: list[str],
                   leaders: list[str]) -> tuple[dict[str, dict], dict[str, float]]:
     """``final`` ({agent: {"x", "d"}}) and each follower's distance to the leaders' hull at the end."""
     final = {name: {"x": [float(v) for v in states[name]], "d": gains.get(name)} for name in states}

@@ -147,5 +147,5 @@ def close_log(log: Any) -> LogWriteError | None:
         return LogWriteError(getattr(log, "path", None), exc)
 
 
-__all__ = ["LogWriteError", "StopBetweenSteps", "Terminated", "WRITE_ERRNOS", "as_write_error", "close_log", "handle_sigterm", "interrupt_reason",
-           "is_write_error", "sigterm_as_interrupt"]
+__all__ = ["LogWriteError", "StopBetweenSteps", "Terminated", "WRITE_ERRNOS", "as_write_error", "close_log",
+           "handle_sigterm", "interrupt_reason", "is_write_error", "sigterm_as_interrupt"]

@@ -166,10 +166,10 @@ def replay(
     int_keys = list(law.internals())
     for each in ctrl.laws:
         each.reset()
-    source = _RecordedInputs(ctrl, t_ns, Y, VN, Vown, rec_int, int_keys if mode == "per-step" else None)
+    inputs = _RecordedInputs(ctrl, t_ns, Y, VN, Vown, rec_int, int_keys if mode == "per-step" else None)
     observed = _Replayed(ctrl, T, U.shape[1:], Vown.shape[1:], logged)
-    run_steps(source.lanes(mode == "free"), LoopState(1 + VN.shape[1], 0), steps=T - 1, h_ns=h_ns,
-              observer=observed, inputs=source)
+    run_steps(inputs.lanes(mode == "free"), LoopState(1 + VN.shape[1], 0), steps=T - 1, h_ns=h_ns,
+              observer=observed, inputs=inputs)
 
     checks = [("u", observed.u, U), ("v", observed.v, Vown)] + [(n, observed.internals[n], rec_int[n]) for n in logged]
     if mode == "per-step":

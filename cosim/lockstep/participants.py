@@ -102,6 +102,8 @@ class PlantParticipant:
         self._wire = manip.u_in if manip is not None else None
         self._fault = manip.plant_fault if manip is not None else None
         self._u = None
+        self.set_inputs: Callable[[Any], None]
+        self.step: Callable[[int, int], None]
         if self._wire is None and self._fault is None:
             self.set_inputs = plant.set_inputs
             self.step = plant.step
@@ -157,6 +159,9 @@ class ControllerParticipant:
         self._seen_k, self._seen = -1, None
         plain = (self._ywire is None and self._uwire is None and self._vwires is None and self._fault is None
                  and not self._schedule and self._pick[0] is None)
+        self.exchanged: Callable[[Any], Any]
+        self.command: Callable[[float, Any, Any], Any]
+        self.advance: Callable[[float, Any, Any], None]
         if plain:
             self.exchanged = base.exchanged_values
             self.command = base.command_values
@@ -251,10 +256,11 @@ def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],
     if not s.spec.manipulators:
         return {i: ControllerParticipant([laws[i]], h) for i in agents}
     nbrs = in_neighbors(s, graph)
-    manip = Manipulation(s, nbrs)
+    manip = Manipulation(s, {i: nb for i, nb in nbrs.items()})
     schedule = manip.graph_schedule()
     per_graph = [laws]
     for _idx, m in manip.switching:
+        assert m.graph is not None  # a switching manipulator names its graph (scenario validation)
         g = ContainmentGraph(s.followers, s.leaders, m.graph.directed_edges(), check=False)
         per_graph.append(build_laws(s, design, g, maps))
     out = {}

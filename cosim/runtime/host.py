@@ -51,7 +51,7 @@ class Host:
     FAILED at any point (FAIL sent with the node and step, then exit status 1).
     """
 
-    profiler = None  # a cProfile.Profile when COSIM_NODE_PROFILE is set (developer aid)
+    profiler: Any = None  # a cProfile.Profile when COSIM_NODE_PROFILE is set (developer aid)
 
     def __init__(self, name: str, run_id: str, opts: NetworkOptions, base_dir: str | None = None,
                  launched: bool = False, secret: bytes | None = None) -> None:
@@ -65,7 +65,7 @@ class Host:
         self.error: BaseException | None = None
         self._lock = threading.Lock()
         self._queue: deque = deque()
-        self._local: dict[str, list[Callable[[str, bytes], None]]] = {}
+        self._local: dict[str, list[Callable[[str, int, Any], None]]] = {}
         self._remote_subscribed: set[str] = set()
         self._pubs: dict[str, Any] = {}
         self._remote_keys: set[str] | None = None  # keys with a subscriber outside this host
@@ -103,7 +103,7 @@ class Host:
         local = self._local
         queue = self._queue
         remote = self._remote_keys
-        zput = pub.put
+        zput: Callable[[bytes], None] | None = pub.put
         if remote is not None and key not in remote:
             zput = None
 

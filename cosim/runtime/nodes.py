@@ -25,7 +25,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -33,10 +33,6 @@ from cosim.lockstep.participants import ControllerParticipant, PlantParticipant,
 from cosim.lockstep.rules import ack_due, controller_record_layout, is_recorded, logged_internals, plant_record_layout
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
-
-if TYPE_CHECKING:  # the host runs the nodes: imported only for the type hints
-    from cosim.runtime.host import Host
-
 
 # ------------------------------------------------------------------------------------ configuration
 
@@ -84,13 +80,31 @@ class RunConfig:
 # ------------------------------------------------------------------------------------ nodes
 
 
+class NodeHost(Protocol):
+    """What a node uses of the process hosting it: :class:`cosim.runtime.host.Host` (Zenoh), or
+    :class:`cosim.lockstep.loopback.LoopbackHost` (in-process delivery)."""
+
+    keys: P.Keys
+    cfg: RunConfig | None
+    name: str
+
+    def subscribe(self, key: str, handler: Callable[[str, int, np.ndarray], None]) -> None: ...
+
+    def publisher(self, key: str) -> Callable[[int, np.ndarray], None]: ...
+
+    def send_node(self, key: str, payload: bytes) -> None: ...
+
+
 class Node:
     """Common part of plant and controller nodes (one agent, one role)."""
 
     role = "node"
 
-    def __init__(self, host: Host, agent: str) -> None:
+    def __init__(self, host: NodeHost, agent: str) -> None:
+        if host.cfg is None:
+            raise P.ProtocolError(f"{host.name}: a node is built after CONFIGURE (no run configuration yet)")
         self.host = host
+        self.cfg: RunConfig = host.cfg
         self.agent = P.check_name("agent", agent)
         self.name = P.node_name(self.role, agent)
         self.keys = host.keys
@@ -100,8 +114,8 @@ class Node:
         self.k = 0  # next step to execute
         self.last_acked = -1
         # the ACKs the scheduler may not have yet (a flow-control window's worth), for re-sending
-        cfg = host.cfg
-        self.sent_acks: deque = deque(maxlen=(cfg.window // max(1, cfg.ack_every) + 3) if cfg else 8)
+        cfg = self.cfg
+        self.sent_acks: deque = deque(maxlen=cfg.window // max(1, cfg.ack_every) + 3)
         self.busy_since = 0.0  # wall time the current step's work began (0: waiting for input)
         self._timing: list[tuple[float, float]] = []
         self._rec_steps: list[int] = []
@@ -131,7 +145,7 @@ class Node:
             self._rec_steps.append(k)
             self._records.append(rec)
         self.busy_since = 0.0
-        cfg = self.host.cfg
+        cfg = self.cfg
         if ack_due(k, cfg.ack_every, cfg.steps):
             self.flush_ack(k)
 
@@ -162,14 +176,14 @@ class PlantNode(Node):
 
     role = "plant"
 
-    def __init__(self, host: Host, agent: str, plant: Any, part: PlantParticipant | None = None) -> None:
+    def __init__(self, host: NodeHost, agent: str, plant: Any, part: PlantParticipant | None = None) -> None:
         super().__init__(host, agent)
         self.plant = plant
         self.part = part if part is not None else PlantParticipant(plant)
-        cfg = host.cfg
+        cfg = self.cfg
         self.steps, self.h_ns, self.every = cfg.steps, cfg.h_ns, cfg.every
         self.granted = -1
-        self.y: np.ndarray | None = None
+        self.y: np.ndarray = np.zeros(0)  # y_i(t_k) of the next step (set once the plant is reset)
         self.pending_u: dict[int, np.ndarray] = {}
         self.record_layout = plant_record_layout(plant.n_outputs, plant.n_states)
         self.life.to(P.Phase.CONFIGURED)
@@ -234,10 +248,10 @@ class PlantNode(Node):
             if k >= self.steps:
                 self.life.to(P.Phase.DONE)
                 return
-            u = self.pending_u.pop(self.k, None)
-            if u is None:
+            u_next = self.pending_u.pop(self.k, None)
+            if u_next is None:
                 return
-            k = self.k
+            u, k = u_next, self.k
 
     def close(self) -> None:
         try:
@@ -252,10 +266,10 @@ class ControllerNode(Node):
 
     role = "controller"
 
-    def __init__(self, host: Host, agent: str, law: ControllerParticipant, kind: str) -> None:
+    def __init__(self, host: NodeHost, agent: str, law: ControllerParticipant, kind: str) -> None:
         super().__init__(host, agent)
         self.law = law
-        cfg = host.cfg
+        cfg = self.cfg
         self.steps, self.h_ns, self.every = cfg.steps, cfg.h_ns, cfg.every
         self.h = self.h_ns * 1e-9
         self.nbrs = tuple(law.neighbors)
@@ -395,4 +409,4 @@ class ControllerNode(Node):
                 return
 
 
-__all__ = ["ControllerNode", "Node", "PlantNode", "RunConfig"]
+__all__ = ["ControllerNode", "Node", "NodeHost", "PlantNode", "RunConfig"]

@@ -120,7 +120,7 @@ class Recorder:
         t_ns = k * self.h_ns
         for a in self.agents:
             recs = {"plant": self._take(("plant", a), k), "controller": self._take(("controller", a), k)}
-            chans = self.ch.get(a)
+            chans = self.ch.get(a, {})
             for sig, node, lo, hi in self._slices[a]:
                 val = recs[node][lo:hi]
                 last[(sig, a)] = val
