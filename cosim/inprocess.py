@@ -100,8 +100,8 @@ class _Recorded:
             x = state()
             if logged:
                 internals = ctrl.internals()
-                vals = tuple(internals[key] for key in logged)
-                check_finite(name, k, t, Y[i], u, x, internals=tuple(zip(logged, vals, strict=True)))
+                vals = [internals[key] for key in logged]
+                check_finite(name, k, t, Y[i], u, x, internals=zip(logged, vals, strict=True))
             else:
                 vals = ()
                 check_finite(name, k, t, Y[i], u, x)

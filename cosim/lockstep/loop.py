@@ -105,43 +105,46 @@ def run_steps(lanes: Sequence[Lane], state: LoopState, *, steps: int, h_ns: int,
     if times is not None:
         steps, every = len(times) - 1, 1
     rec = 0  # the next recorded step
-    for k in range(steps + 1):
-        state.k = k
-        if stop is not None and stop.pending is not None:
-            stop.check()
-        if times is None:
-            t_ns = k * h_ns
-        else:
-            t_ns = int(times[k])
-            inputs.begin(k)  # type: ignore[union-attr]  # times is inputs.t_ns
-            for c in counters:
-                c.k = t_ns // h_ns
-        t = t_ns * 1e-9
-        for i, _, output_values, exchanged, _, _, _, _ in hot:
-            y = output_values()
-            Y[i] = y
-            V[i] = exchanged(y)
-        if k == rec:  # recorded (with a log) and checked for divergence
-            rec = next_recorded(k, every, steps)
-            U = [command(t, Y[i], pick(V)) for i, pick, _, _, command, _, _, _ in hot]
-            if observer is not None:
-                observer.recorded(k, t_ns, t, Y, V, U)
-            if k == steps:
-                break
-            if times is not None:
-                h = (int(times[k + 1]) - t_ns) * 1e-9
-            for (i, _, _, _, _, set_inputs, step, advance), u in zip(hot, U, strict=True):
-                set_inputs(u)
-                step(t_ns, h_ns)
-                advance(h, Y[i], u)
-        else:
-            for i, pick, _, _, command, set_inputs, step, advance in hot:
-                y = Y[i]
-                u = command(t, y, pick(V))
-                set_inputs(u)
-                step(t_ns, h_ns)
-                advance(h, y, u)
-        if progress is not None and k % 1000 == 999:  # step k done: the plants are at t_{k+1}
-            progress(k + 1)
-        if on_step is not None:
-            on_step(k)
+    k = 0
+    try:
+        for k in range(steps + 1):
+            if stop is not None and stop.pending is not None:
+                stop.check()
+            if times is None:
+                t_ns = k * h_ns
+            else:
+                t_ns = int(times[k])
+                inputs.begin(k)  # type: ignore[union-attr]  # times is inputs.t_ns
+                for c in counters:
+                    c.k = t_ns // h_ns
+            t = t_ns * 1e-9
+            for i, _, output_values, exchanged, _, _, _, _ in hot:
+                y = output_values()
+                Y[i] = y
+                V[i] = exchanged(y)
+            if k == rec:  # recorded (with a log) and checked for divergence
+                rec = next_recorded(k, every, steps)
+                U = [command(t, Y[i], pick(V)) for i, pick, _, _, command, _, _, _ in hot]
+                if observer is not None:
+                    observer.recorded(k, t_ns, t, Y, V, U)
+                if k == steps:
+                    break
+                if times is not None:
+                    h = (int(times[k + 1]) - t_ns) * 1e-9
+                for (i, _, _, _, _, set_inputs, step, advance), u in zip(hot, U, strict=True):
+                    set_inputs(u)
+                    step(t_ns, h_ns)
+                    advance(h, Y[i], u)
+            else:
+                for i, pick, _, _, command, set_inputs, step, advance in hot:
+                    y = Y[i]
+                    u = command(t, y, pick(V))
+                    set_inputs(u)
+                    step(t_ns, h_ns)
+                    advance(h, y, u)
+            if progress is not None and k % 1000 == 999:  # step k done: the plants are at t_{k+1}
+                progress(k + 1)
+            if on_step is not None:
+                on_step(k)
+    finally:
+        state.k = k  # the step in progress when an exception left the loop (no store per step: speed)

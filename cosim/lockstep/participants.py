@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import operator
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -37,7 +37,7 @@ class DivergenceError(CosimError, RuntimeError):
 
 
 def check_finite(agent: str, k: int, t: float, y: Any = None, u: Any = None, x: Any = None, d: Any = None,
-                 internals: Sequence[tuple[str, Any]] = ()) -> None:
+                 internals: Iterable[tuple[str, Any]] = ()) -> None:
     """Raise :class:`DivergenceError` if a recorded signal is not finite (``d``: the adaptive gain;
     ``internals``: other logged internal states, ``(name, value)``)."""
     # one sum per signal: it is non-finite exactly when an entry is (or the loop overflowed)

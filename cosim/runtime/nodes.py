@@ -391,7 +391,7 @@ class ControllerNode(Node):
                 if self.logged:
                     internals = law.internals()
                     vals = [internals[key] for key in self.logged]
-                    check_finite(self.agent, k, t, u=u, internals=tuple(zip(self.logged, vals, strict=True)))
+                    check_finite(self.agent, k, t, u=u, internals=zip(self.logged, vals, strict=True))
                     parts.append(np.array([float(val) for val in vals]))
                 else:
                     check_finite(self.agent, k, t, u=u)
