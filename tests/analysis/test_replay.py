@@ -122,7 +122,7 @@ graph = { undirected = [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6]], edges = [[7, 1]
 
 @pytest.mark.parametrize("kind", ["adaptive", "observer_adaptive"])
 def test_free_replay_of_a_manipulated_run_is_exact(tmp_path, kind):
-    """Replay runs the step driver's controller with the scenario's manipulators: a manipulated run's
+    """Replay runs the lockstep's controller participant with the scenario's manipulators: a manipulated run's
     controller is reproduced bit for bit (and the manipulators did change it)."""
     from cosim.inprocess import run_inprocess
     from cosim.scenario import parse_scenario
