@@ -75,6 +75,15 @@ def test_registered_kind_is_read_by_every_consumer(toy_path):
     assert 'kind = "toy_leaky"' in generate_scenario(3, 2, law="toy_leaky")
 
 
+def test_module_key_is_in_the_dump_only_when_given(toy_path):
+    """A node's CONFIG carries ``spec`` (the scenario's dump): without a plug-in it is what it was before."""
+    from cosim.scenario import load_scenario
+
+    plain = load_scenario(EXAMPLES / "paper_static.toml").spec.model_dump(mode="json")["law"]
+    assert "module" not in plain and list(plain)[0] == "kind"
+    assert _toy_scenario().spec.model_dump(mode="json")["law"]["module"] == "toy_law"
+
+
 def test_unknown_kind_and_missing_module_are_named_errors(toy_path):
     from cosim.scenario import ScenarioError, parse_scenario
 
