@@ -27,10 +27,9 @@ from cosim.runtime import integrity as I
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
+from cosim.runtime.config_reply import Flow, config_reply, liveness_section
 from cosim.runtime.launch import Launcher, process_age_s
 from cosim.runtime.node_main import AUTH_DICTIONARY_ENV
-from cosim.runtime.nodeconfig import node_section
-from cosim.runtime.nodes import RunConfig
 from cosim.runtime.recorder import Recorder
 from cosim.runtime.rundir import make_run_dir
 from cosim.runtime.scheduler import RunFailure, RunTerminated, Scheduler, make_pacing
@@ -355,24 +354,11 @@ class _DistributedRun:
 
     def _config_payload(self) -> bytes:
         """The CONFIG reply (docs/PROTOCOL.md): the scenario, the design and the node section."""
-        from cosim.runinfo import redacted_source
-
-        s = self.s
-        spec = s.spec.model_dump(mode="json")
-        if spec["network"].get("password") is not None:
-            spec["network"]["password"] = I.REDACTED
-        flow = dict(steps=self.steps, h_ns=self.h_ns, every=self.every, window=self.window,
+        flow = Flow(steps=self.steps, h_ns=self.h_ns, every=self.every, window=self.window,
                     ack_every=self.ack_every, early_exchange=self.early)
-        tmo = self.tmo
-        cfg = RunConfig(run_id=self.run_id, spec=spec, source_text=redacted_source(s),
-                        path=str(s.path.resolve()) if s.path is not None else None, design=self.design.to_dict(),
-                        publish_state=self.opts.publish_state,
-                        node=node_section(s, self.graph, design=self.design, **flow),
-                        liveness={"heartbeat_period_s": 0.1, "heartbeat_timeout_s": tmo.heartbeat,
-                                  "lease_ms": self.lease_ms, "step_timeout_s": tmo.step,
-                                  "stall_timeout_s": tmo.stall, "startup_timeout_s": tmo.startup},
-                        session=self.session.hex(), **flow)
-        return P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
+        return config_reply(self.s, run_id=self.run_id, design=self.design, graph=self.graph, flow=flow,
+                            liveness=liveness_section(self.tmo, self.lease_ms, self.tmo.startup),
+                            session=self.session.hex(), publish_state=self.opts.publish_state)
 
     def _open_log(self):
         from cosim.log.writer import RunLogWriter
@@ -478,7 +464,7 @@ class _DistributedRun:
             done = max(self.recorder.written, 0)
             self.warnings.append(_terminated_message(failure, done))
         elif failure is not None:
-            if type(failure) is RunFailure and ": DivergenceError: " in str(failure):
+            if type(failure) is RunFailure and failure.kind is P.FailKind.DIVERGENCE:
                 # a node's loop diverged: the exception type of every runner (cosim.stepping.DivergenceError)
                 raise NodeDivergence(str(failure), failure.node, failure.step) from None
             raise failure

@@ -32,12 +32,6 @@ HEARTBEAT_S = 0.1  # heartbeat period of a host process
 RESEND_AFTER_S = 1.0
 
 
-def _is_termination(exc: BaseException) -> bool:
-    """An FMU's request to end the simulation (``cosim.plants.base.PlantTerminated``), by type name:
-    a node process need not import the plant package to tell."""
-    return any(c.__name__ == "PlantTerminated" for c in type(exc).__mro__) and hasattr(exc, "t")
-
-
 class NodeFailure(CosimError, RuntimeError):
     """A node of this host failed; the message names the node and the step."""
 
@@ -200,14 +194,12 @@ class Host:
         node = self._current_node(exc)
         step = node.k if node is not None else -1
         who = node.name if node is not None else self.name
-        terminated = _is_termination(exc)
-        if terminated:  # the plant's model asked to end the run (docs/PROTOCOL.md, FAIL): not an error
-            msg = f"{P.TERMINATED_PREFIX} {exc.t!r}: {exc}"  # type: ignore[attr-defined]
-        else:
-            msg = f"{who} failed at step {step}: {type(exc).__name__}: {exc}"
+        fail = P.failure_of(exc, who, node.role if node is not None else None, step)  # docs/PROTOCOL.md, 6a
+        terminated = fail.kind is P.FailKind.TERMINATED  # the plant's model asked to end the run: not an error
+        msg = fail.text()
         try:
             key = node._node_key if node is not None else self.keys.node("process", self.name.replace(" ", "-"))
-            self.transport.put(key, P.encode_control(P.Kind.FAIL, step, msg))
+            self.transport.put(key, P.encode_fail(fail))
         except Exception:  # noqa: BLE001 - the scheduler also sees the token vanish
             pass
         if terminated:

@@ -28,7 +28,8 @@ from __future__ import annotations
 import json
 import re
 import struct
-from enum import IntEnum
+from dataclasses import dataclass
+from enum import IntEnum, StrEnum
 from typing import Any
 
 import numpy as np
@@ -54,13 +55,16 @@ class Kind(IntEnum):
     REJECT = 9  # issue 9: messages a node dropped (integrity check), JSON [{key, sender, reason, count}]
 
 
-#: FAIL text of a plant whose model asked to end the simulation (an FMU's terminateSimulation):
-#: ``"terminated at t = " + repr(t) + ": " + message``; the scheduler ends the run cleanly at that step.
-TERMINATED_PREFIX = "terminated at t ="
+_KINDS = frozenset(int(k) for k in Kind)
 
 
 class ProtocolError(CosimError, RuntimeError):
     """A message that does not follow ``docs/PROTOCOL.md`` or a lifecycle step out of order."""
+
+
+def _length_error(kind: str, got: int, want: int | str) -> ProtocolError:
+    """A message whose length does not match its header (or its kind's fixed size)."""
+    return ProtocolError(f"{kind} message of {got} bytes, expected {want}")
 
 
 # ------------------------------------------------------------------------------------ key space
@@ -154,7 +158,7 @@ def decode_data(buf: bytes) -> tuple[int, np.ndarray]:
     kind, count, step = decode_header(buf)  # raises for a short, foreign or newer message
     if kind != Kind.DATA:
         raise ProtocolError(f"expected a DATA message, got kind {kind}")
-    raise ProtocolError(f"DATA message of {len(buf)} bytes for {count} values")
+    raise _length_error("DATA", len(buf), f"{HEADER_SIZE + 8 * count} for {count} values")
 
 
 def encode_control(kind: Kind, step: int, text: str = "") -> bytes:
@@ -163,10 +167,16 @@ def encode_control(kind: Kind, step: int, text: str = "") -> bytes:
     return _pack(MAGIC, VERSION, int(kind), len(raw), step) + raw
 
 
+def _kind_name(kind: int) -> str:
+    return Kind(kind).name if kind in _KINDS else f"kind {kind}"
+
+
 def decode_text(buf: bytes) -> tuple[int, int, str]:
-    """``(kind, step, text)`` of a text-carrying message."""
+    """``(kind, step, text)`` of a text-carrying message (``count`` payload bytes, exactly)."""
     kind, count, step = decode_header(buf)
-    return kind, step, bytes(buf[HEADER_SIZE : HEADER_SIZE + count]).decode(errors="replace")
+    if len(buf) != HEADER_SIZE + count:
+        raise _length_error(_kind_name(kind), len(buf), HEADER_SIZE + count)
+    return kind, step, bytes(buf[HEADER_SIZE:]).decode(errors="replace")
 
 
 _HB = struct.Struct("<dQ")
@@ -183,8 +193,12 @@ def encode_heartbeat(step: int, busy_s: float, seq: int) -> bytes:
 def decode_heartbeat(buf: bytes) -> tuple[int, float, int]:
     """``(last completed step, busy seconds, seq)`` of a HEARTBEAT message."""
     kind, count, step = decode_header(buf)
-    if kind != Kind.HEARTBEAT or count != HEARTBEAT_COUNT or len(buf) != HEADER_SIZE + _HB.size:
-        raise ProtocolError("malformed HEARTBEAT message")
+    if kind != Kind.HEARTBEAT:
+        raise ProtocolError(f"expected a HEARTBEAT message, got {_kind_name(kind)}")
+    if count != HEARTBEAT_COUNT:
+        raise ProtocolError(f"HEARTBEAT message with count {count}, expected {HEARTBEAT_COUNT}")
+    if len(buf) != HEADER_SIZE + _HB.size:
+        raise _length_error("HEARTBEAT", len(buf), HEADER_SIZE + _HB.size)
     busy, seq = _HB.unpack_from(buf, HEADER_SIZE)
     return step, busy, seq
 
@@ -212,25 +226,33 @@ def encode_ack(last_step: int, timing: np.ndarray, rec_steps: np.ndarray, record
     return _pack(MAGIC, VERSION, int(Kind.ACK), len(body), last_step) + body
 
 
+_ACK_MIN = HEADER_SIZE + _ACK_SUB.size  # an ACK without timing pairs or records
+
+
+def _ack_sub_header(buf: bytes) -> tuple[int, int, int, int]:
+    """``(step, n_timing, n_rec, rec_len)`` of an ACK whose length matches its count and its
+    sub-header (``count`` = 16 + 16 n_timing + 8 n_rec + 8 n_rec rec_len)."""
+    kind, count, step = decode_header(buf)
+    if kind != Kind.ACK:
+        raise ProtocolError(f"expected an ACK message, got {_kind_name(kind)}")
+    if len(buf) < _ACK_MIN:
+        raise _length_error("ACK", len(buf), f"at least {_ACK_MIN} (header and sub-header)")
+    nt, nr, rl, _ = _ACK_SUB.unpack_from(buf, HEADER_SIZE)
+    need = _ACK_MIN + 16 * nt + 8 * nr + 8 * nr * rl
+    if len(buf) != need or count != need - HEADER_SIZE:
+        raise _length_error("ACK", len(buf), f"{need} (count {count}; {nt} timing pairs, {nr} records of {rl})")
+    return step, nt, nr, rl
+
+
 def ack_timing_count(buf: bytes) -> int:
     """n_timing of an ACK (the number of steps it covers: ``step - n_timing + 1 .. step``)."""
-    kind, count, step = decode_header(buf)
-    if kind != Kind.ACK or len(buf) < HEADER_SIZE + _ACK_SUB.size:
-        raise ProtocolError("malformed ACK message")
-    return _ACK_SUB.unpack_from(buf, HEADER_SIZE)[0]
+    return _ack_sub_header(buf)[1]
 
 
 def decode_ack(buf: bytes) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """``(last_step, timing (nt, 2), rec_steps (nr,), records (nr, rec_len))``."""
-    kind, count, step = decode_header(buf)
-    if kind != Kind.ACK:
-        raise ProtocolError(f"expected an ACK message, got kind {kind}")
-    off = HEADER_SIZE
-    nt, nr, rl, _ = _ACK_SUB.unpack_from(buf, off)
-    off += _ACK_SUB.size
-    need = off + 16 * nt + 8 * nr + 8 * nr * rl
-    if len(buf) != need:
-        raise ProtocolError(f"ACK message of {len(buf)} bytes, expected {need}")
+    step, nt, nr, rl = _ack_sub_header(buf)
+    off = _ACK_MIN
     timing = np.frombuffer(buf, "<f8", 2 * nt, off).reshape(nt, 2)
     off += 16 * nt
     steps = np.frombuffer(buf, "<i8", nr, off)
@@ -241,6 +263,106 @@ def decode_ack(buf: bytes) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
 
 def encode_json(kind: Kind, step: int, obj: Any) -> bytes:
     return encode_control(kind, step, json.dumps(obj, separators=(",", ":")))
+
+
+# ------------------------------------------------------------------------------------ FAIL
+
+
+class FailKind(StrEnum):
+    """Why a node or host process sent FAIL (``docs/PROTOCOL.md`` section 6a): the ``kind`` field."""
+
+    TERMINATED = "terminated"  # not an error: the plant's model ended the simulation at time ``t``
+    DIVERGENCE = "divergence"  # a signal became non-finite (cosim's DivergenceError)
+    PLANT_ERROR = "plant_error"  # the plant node's model or step failed
+    LAW_ERROR = "law_error"  # the controller node's law failed
+    PROTOCOL = "protocol"  # a received message broke the protocol (ProtocolError, SenderError)
+    INTERRUPTED = "interrupted"  # Ctrl-C, SIGTERM
+    PROCESS_ERROR = "process_error"  # the host process failed outside any node (its session, ...)
+    ERROR = "error"  # anything else; also a kind this receiver does not know and a text payload
+
+
+_FAIL_KINDS = {k.value: k for k in FailKind}
+
+
+@dataclass(frozen=True)
+class Failure:
+    """A FAIL message: ``kind``, ``step`` (the header's: the step being executed, -1 if unknown), the
+    node or process at fault (``"controller 3"``, ``"worker-0"``; None for a text payload), the
+    ``message`` (``"<ExceptionType>: <text>"``; the model's own message for ``terminated``) and, for
+    ``terminated``, the simulated time ``t`` [s]."""
+
+    kind: FailKind
+    step: int
+    node: str | None
+    message: str
+    t: float | None = None
+
+    def text(self) -> str:
+        """What the scheduler and the node say to the user: ``plant 3 failed at step 7: PlantError:
+        ...``, ``terminated at t = 0.5: ...``, or a text payload as it came."""
+        if self.kind is FailKind.TERMINATED:
+            return f"terminated at t = {self.t!r}: {self.message}"
+        if self.node is None:
+            return self.message
+        return f"{self.node} failed at step {self.step}: {self.message}"
+
+
+def _type_names(exc: BaseException) -> set[str]:
+    return {c.__name__ for c in type(exc).__mro__}
+
+
+def failure_of(exc: BaseException, node: str, role: str | None, step: int) -> Failure:
+    """The FAIL of ``node`` (``role`` plant / controller, or None for the host process) failing with
+    ``exc`` at ``step``. Exception types are told by name: a node process need not import the plant
+    or stepping packages to tell (``cosim.errors.PlantTerminated``, ``cosim.stepping.DivergenceError``)."""
+    names = _type_names(exc)
+    message = f"{type(exc).__name__}: {exc}"
+    if "PlantTerminated" in names and hasattr(exc, "t"):
+        return Failure(FailKind.TERMINATED, step, node, str(exc), float(exc.t))
+    if "DivergenceError" in names:
+        kind = FailKind.DIVERGENCE
+    elif isinstance(exc, ProtocolError):
+        kind = FailKind.PROTOCOL
+    elif isinstance(exc, KeyboardInterrupt):
+        kind = FailKind.INTERRUPTED
+    elif role is None:
+        kind = FailKind.PROCESS_ERROR
+    else:
+        kind = FailKind.PLANT_ERROR if role == "plant" else FailKind.LAW_ERROR
+    return Failure(kind, step, node, message)
+
+
+def encode_fail(fail: Failure) -> bytes:
+    """FAIL: header step = ``fail.step``; payload the UTF-8 JSON object ``{"kind", "node", "message",
+    "t"}`` (``t`` a number for ``terminated``, else null)."""
+    t = fail.t if fail.kind is FailKind.TERMINATED else None
+    obj = {"kind": fail.kind.value, "node": fail.node, "message": fail.message, "t": t}
+    return encode_json(Kind.FAIL, fail.step, obj)
+
+
+def decode_fail(buf: bytes) -> Failure:
+    """The :class:`Failure` of a FAIL message. A payload that is not a JSON object (the text of
+    earlier protocol-2 nodes, ``docs/PROTOCOL.md`` section 6a) is kind ``error`` with that text as
+    its message; an unknown ``kind`` is ``error`` too (kinds may be added)."""
+    kind, step, text = decode_text(buf)
+    if kind != Kind.FAIL:
+        raise ProtocolError(f"expected a FAIL message, got {_kind_name(kind)}")
+    if not text.lstrip().startswith("{"):
+        return Failure(FailKind.ERROR, step, None, text)
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ProtocolError(f"FAIL payload is not JSON: {exc}") from None
+    fields = [obj.get(f) for f in ("kind", "node", "message")] if isinstance(obj, dict) else []
+    if len(fields) != 3 or not all(isinstance(f, str) for f in fields):
+        raise ProtocolError(f"FAIL payload {text[:120]!r}: expected an object with strings kind, node, message")
+    fk, node, message = _FAIL_KINDS.get(str(fields[0]), FailKind.ERROR), str(fields[1]), str(fields[2])
+    if fk is FailKind.TERMINATED:
+        t = obj.get("t")
+        if isinstance(t, bool) or not isinstance(t, int | float):
+            raise ProtocolError(f"FAIL of kind terminated with t = {t!r}: expected the simulated time [s]")
+        return Failure(fk, step, node, message, float(t))
+    return Failure(fk, step, node, message)
 
 
 # ------------------------------------------------------------------------------------ lifecycle
@@ -298,19 +420,24 @@ __all__ = [
     "Lifecycle",
     "MAGIC",
     "Phase",
+    "FailKind",
+    "Failure",
     "ProtocolError",
     "VERSION",
     "ack_timing_count",
     "check_name",
     "decode_ack",
     "decode_data",
+    "decode_fail",
     "decode_header",
     "decode_heartbeat",
     "decode_text",
     "encode_ack",
     "encode_control",
     "encode_data",
+    "encode_fail",
     "encode_heartbeat",
     "encode_json",
+    "failure_of",
     "node_name",
 ]

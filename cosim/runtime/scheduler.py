@@ -53,11 +53,13 @@ RESEND_AFTER_S = 1.0
 
 
 class RunFailure(CosimError, RuntimeError):
-    """The distributed run stopped early; names the node and the step."""
+    """The distributed run stopped early; names the node and the step. ``kind``: the FAIL kind when a
+    node said why (``docs/PROTOCOL.md`` section 6a), None for the scheduler's own verdicts."""
 
-    def __init__(self, message: str, node: str | None = None, step: int | None = None) -> None:
+    def __init__(self, message: str, node: str | None = None, step: int | None = None,
+                 kind: P.FailKind | None = None) -> None:
         super().__init__(message)
-        self.node, self.step = node, step
+        self.node, self.step, self.kind = node, step, kind
 
 
 class RunTerminated(RunFailure):
@@ -297,10 +299,11 @@ class Scheduler:
         """Run the main loop's checks now (the launcher calls it when a node process ends)."""
         self._wake.set()
 
-    def _fail(self, message: str, node: tuple[str, str] | None = None, step: int | None = None) -> None:
+    def _fail(self, message: str, node: tuple[str, str] | None = None, step: int | None = None,
+              kind: P.FailKind | None = None) -> None:
         with self._lock:
             if self.failure is None:
-                self.failure = RunFailure(message, P.node_name(*node) if node else None, step)
+                self.failure = RunFailure(message, P.node_name(*node) if node else None, step, kind)
                 self.t_detect = time.monotonic()
         self._wake.set()
 
@@ -325,55 +328,9 @@ class Scheduler:
         role, agent = self.keys.parse_node(key)
         kind, count, step = P.decode_header(buf)
         if kind == P.Kind.ACK:
-            node = (role, agent)
-            grant = None
-            if step > self.granted:  # issue 9: rejected where it arrives
-                raise S.SenderError(key, P.node_name(role, agent), step,
-                                    f"an ACK beyond the granted window (granted up to step {self.granted})")
-            first = step - P.ack_timing_count(buf) + 1  # an ACK covers the steps since the node's last
-            with self._lock:
-                old = self.acked.get(node)
-                # a re-sent ACK already taken, or one after a lost one (taken when that is re-sent)
-                if old is None or first != old + 1:
-                    return
-            last = self.recorder.on_ack(role, agent, buf)
-            with self._lock:
-                self.acked[node] = last
-                proc = self.process_of.get(node)
-                if proc is not None:
-                    self.last_progress[proc] = time.monotonic()
-                c = self._counts
-                c[last] = c.get(last, 0) + 1
-                c[old] -= 1
-                if not c[old]:
-                    del c[old]
-                    if old == self.min_acked:
-                        self.min_acked = min(c)
-                        grant = self._grant_target_locked(time.monotonic())
-            if grant is not None:
-                self._grants.send(grant)  # never a put on the receive thread (GrantSender)
-            if self.min_acked >= self.steps:
-                self._wake.set()
+            self._on_ack(key, role, agent, step, buf)
         elif kind == P.Kind.HEARTBEAT:
-            hb_last, busy, seq = P.decode_heartbeat(buf)
-            hb_step = hb_last + 1  # the wire says the last completed step; kept here as the next one
-            now = time.monotonic()
-            with self._lock:
-                if seq <= self.hb_seq.get(agent, 0):  # protocol 2: a replayed heartbeat proves nothing
-                    replayed = True
-                else:
-                    replayed = False
-                    self.hb_seq[agent] = seq
-            if replayed:
-                self._count_reject(key, P.node_name(role, agent), "replayed heartbeat")
-                return
-            with self._lock:
-                self.last_hb[agent] = now
-                self.hb_count[agent] = self.hb_count.get(agent, 0) + 1
-                self.busy[agent] = busy
-                if hb_step != self.hb_step.get(agent):
-                    self.last_progress[agent] = now
-                self.hb_step[agent] = hb_step
+            self._on_heartbeat(key, role, agent, buf)
         elif kind == P.Kind.READY:
             _, _, text = P.decode_text(buf)
             info = json.loads(text)
@@ -391,21 +348,73 @@ class Scheduler:
                 with self._lock:
                     self.node_rejections[(agent, str(r["key"]), str(r["reason"]))] = dict(r, at=agent)
         elif kind == P.Kind.FAIL:
-            _, step, text = P.decode_text(buf)
-            node = (role, agent) if role != "process" else None
-            if role == "plant" and text.startswith(P.TERMINATED_PREFIX):
-                t_text, _, message = text[len(P.TERMINATED_PREFIX):].partition(": ")
-                try:
-                    t = float(t_text)
-                except ValueError:
-                    t = math.nan
-                with self._lock:
-                    if self.failure is None:
-                        self.failure = RunTerminated(message, P.node_name(*node), step, t)
-                        self.t_detect = time.monotonic()
-                self._wake.set()
+            self._on_fail(role, agent, P.decode_fail(buf))
+
+    def _on_ack(self, key: str, role: str, agent: str, step: int, buf: bytes) -> None:
+        node = (role, agent)
+        grant = None
+        if step > self.granted:  # issue 9: rejected where it arrives
+            raise S.SenderError(key, P.node_name(role, agent), step,
+                                f"an ACK beyond the granted window (granted up to step {self.granted})")
+        first = step - P.ack_timing_count(buf) + 1  # an ACK covers the steps since the node's last
+        with self._lock:
+            old = self.acked.get(node)
+            # a re-sent ACK already taken, or one after a lost one (taken when that is re-sent)
+            if old is None or first != old + 1:
                 return
-            self._fail(f"{text}", node, step)
+        last = self.recorder.on_ack(role, agent, buf)
+        with self._lock:
+            self.acked[node] = last
+            proc = self.process_of.get(node)
+            if proc is not None:
+                self.last_progress[proc] = time.monotonic()
+            c = self._counts
+            c[last] = c.get(last, 0) + 1
+            c[old] -= 1
+            if not c[old]:
+                del c[old]
+                if old == self.min_acked:
+                    self.min_acked = min(c)
+                    grant = self._grant_target_locked(time.monotonic())
+        if grant is not None:
+            self._grants.send(grant)  # never a put on the receive thread (GrantSender)
+        if self.min_acked >= self.steps:
+            self._wake.set()
+
+    def _on_heartbeat(self, key: str, role: str, agent: str, buf: bytes) -> None:
+        hb_last, busy, seq = P.decode_heartbeat(buf)
+        hb_step = hb_last + 1  # the wire says the last completed step; kept here as the next one
+        now = time.monotonic()
+        with self._lock:
+            if seq <= self.hb_seq.get(agent, 0):  # protocol 2: a replayed heartbeat proves nothing
+                replayed = True
+            else:
+                replayed = False
+                self.hb_seq[agent] = seq
+        if replayed:
+            self._count_reject(key, P.node_name(role, agent), "replayed heartbeat")
+            return
+        with self._lock:
+            self.last_hb[agent] = now
+            self.hb_count[agent] = self.hb_count.get(agent, 0) + 1
+            self.busy[agent] = busy
+            if hb_step != self.hb_step.get(agent):
+                self.last_progress[agent] = now
+            self.hb_step[agent] = hb_step
+
+    def _on_fail(self, role: str, agent: str, fail: P.Failure) -> None:
+        """A node's (or host process's) FAIL: the run ends with its text; a plant's ``terminated`` ends
+        it cleanly at that step (docs/PROTOCOL.md, section 6a)."""
+        node = (role, agent) if role != "process" else None
+        if role == "plant" and fail.kind is P.FailKind.TERMINATED:
+            with self._lock:
+                if self.failure is None:
+                    t = fail.t if fail.t is not None else math.nan
+                    self.failure = RunTerminated(fail.message, P.node_name(role, agent), fail.step, t)
+                    self.t_detect = time.monotonic()
+            self._wake.set()
+            return
+        self._fail(fail.text(), node, fail.step, kind=fail.kind)
 
     def _grant_target_locked(self, now: float) -> int | None:
         """New grant (or None) given ``min_acked``; the caller publishes it."""
@@ -671,7 +680,11 @@ class Scheduler:
                     return
             else:
                 self._busy_over.pop(proc, None)
-        # stalled: nobody progressed for stall_timeout and nobody is computing
+        self._check_stall(now, m, busy, silence, progress)
+
+    def _check_stall(self, now: float, m: int, busy: dict[str, float], silence: dict[str, float],
+                     progress: dict[str, float]) -> None:
+        """Stalled: nobody progressed for ``stall_timeout`` and nobody is computing."""
         last_any = max(list(progress.values()) + [self._run_progress[1]], default=now)
         if now - last_any > self.stall_timeout:
             computing = [p for p, b in busy.items() if b > 0 and silence.get(p, 1e9) < self.heartbeat_timeout]

@@ -1,4 +1,5 @@
-"""Verdicts that need the whole session: heartbeats (gaps and step field), integrity, subscriptions
+"""Verdicts that need the whole session: how the node left (STOP, a vanished scheduler), its tokens,
+heartbeats (gaps and step field), integrity, subscriptions, and the summaries of its data and values
 (methods of the session)."""
 
 from __future__ import annotations
@@ -9,10 +10,79 @@ from itertools import pairwise
 
 from cosim.runtime import liveness as LV
 from cosim.runtime.conformance.rules import HEARTBEAT_PERIOD_S
+from cosim.runtime.conformance.state import SessionState
 
 
-class Judges:
+class Judges(SessionState):
     """The end-of-session judgements (mixed into the session)."""
+
+    def _stderr_tail(self) -> str:
+        """The node's last words (the session knows its stderr)."""
+        raise NotImplementedError
+
+    def _judge_session(self) -> None:
+        """Every verdict over the whole session, once the node under test is gone."""
+        self._judge_heartbeats()
+        self._judge_heartbeat_steps()
+        self._judge_integrity()
+        self._judge_subscriptions()
+        self.inject.judge()
+        self._judge_tokens()
+        self._judge_summaries()
+
+    def _judge_stop(self, left: bool, code: int | None) -> None:
+        """Rule ``stop``: after STOP the node's tokens go and it exits 0, without FAIL."""
+        rep, L = self.report, self.label
+        if not left:
+            rep.fail("stop", f"{L}the node's tokens are still there {self.opts.leave_timeout_s:g} s after STOP")
+        elif code not in (None, 0):
+            rep.fail("stop", f"{L}exit status {code} after STOP (expected 0)" + self._stderr_tail())
+        else:
+            gone = max(self.tok_gone.values()) - (self.t_stop or 0.0)
+            rep.ok("stop", f"{L}left {gone:.2f} s after STOP" + ("" if code is None else ", exit status 0"))
+        if self.fails:
+            rep.fail("stop", f"{L}the node sent FAIL in a run that completed: {self.fails[0][2]!r}")
+
+    def _judge_vanish(self, left: bool, code: int | None) -> None:
+        """Rule ``vanish``: when the scheduler's token goes, the node's tokens go and it exits not 0."""
+        rep, L = self.report, self.label
+        if not left:
+            rep.fail("vanish", f"{L}the node's tokens are still there {self.opts.leave_timeout_s:g} s after the "
+                     f"scheduler's token disappeared")
+        elif code == 0:
+            rep.fail("vanish", f"{L}exit status 0 after the scheduler vanished (a failed run: expected not 0)")
+        else:
+            gone = max(self.tok_gone.values()) - (self.t_vanish or 0.0)
+            rep.ok("vanish", f"{L}left {gone:.2f} s after the scheduler's token disappeared"
+                   + ("" if code is None else f", exit status {code}"))
+
+    def _judge_fail_on_vanish(self) -> None:
+        if self.fails:
+            self.report.ok("fail", f"{self.label}FAIL on the scheduler's disappearance: {self.fails[0][2]!r}")
+
+    def _judge_tokens(self) -> None:
+        """Rule ``tokens``: READY's process has its token, and the node's token came with READY."""
+        proc = (self.ready_info or {}).get("process")
+        if not (isinstance(proc, str) and proc):
+            return
+        if self.keys.alive("process", proc) not in self.tok_seen:
+            self.report.fail("tokens", f"{self.label}no token {self.keys.alive('process', proc)} (READY's process)")
+        elif self.node_token in self.tok_seen:
+            # a token and a message travel apart (liveliness vs data), so allow them a second
+            lag = self.tok_seen[self.node_token] - (self.t_ready or 0.0)
+            if lag > 1.0:
+                self.report.fail("tokens", f"{self.label}READY {lag:.1f} s before the token {self.node_token}")
+            else:
+                self.report.ok("tokens")
+
+    def _judge_summaries(self) -> None:
+        """Notes of rules ``data`` (identical re-sends) and ``values`` (the largest differences)."""
+        if self.resent:
+            self.report.ok("data", f"{self.label}identical values re-sent (allowed): "
+                           + ", ".join(f"{n} x {sig}" for sig, n in self.resent.items()))
+        if self.err:
+            worst = ", ".join(f"{sig} {e:.1e}" for sig, e in self.err.items())
+            self.report.ok("values", f"{self.label}largest differences from the reference: {worst}")
 
     def _node_heartbeats(self) -> tuple[str, list[tuple[float, int]], float]:
         """READY's process name, its heartbeats (arrival time, step) up to the end of the session, and

@@ -1,19 +1,81 @@
-"""Checks of each message the node under test sends, as it arrives: DATA, READY, ACK, FAIL
-(methods of the :class:`~cosim.runtime.conformance.session.Session`, which holds the state)."""
+"""Checks of each message the node under test sends, as it arrives: its header and key, then DATA,
+READY, ACK, HEARTBEAT and FAIL (methods of the :class:`~cosim.runtime.conformance.session.Session`,
+which holds the state)."""
 
 from __future__ import annotations
 
 import json
 import time
-from struct import error as struct_error  # a truncated ACK sub-header
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from cosim.runtime import protocol as P
+from cosim.runtime.conformance.state import SessionState
 
 
-class MessageChecks:
-    """DATA, READY, ACK and FAIL as they arrive (mixed into the session)."""
+class MessageChecks(SessionState):
+    """Every message as it arrives (mixed into the session)."""
+
+    def _on_message(self, t: float, key: str, buf: bytes) -> None:
+        rep, L, k = self.report, self.label, self.keys
+        self.t_msg = t
+        try:
+            kind, count, step = P.decode_header(buf)
+        except P.ProtocolError as exc:
+            rep.fail("header", f"{L}{key}: {exc}")
+            if key == self.node_key and self.ready_info is None:
+                self.unreadable_ready = True  # the run cannot start: end the session now
+            return
+        if kind not in set(P.Kind):
+            rep.fail("header", f"{L}{key}: unknown kind {kind}")
+            return
+        kind = P.Kind(kind)
+        size = len(buf) - P.HEADER_SIZE
+        want = 8 * count if kind == P.Kind.DATA else (16 if kind == P.Kind.HEARTBEAT else count)
+        if size != want or (kind == P.Kind.HEARTBEAT and count != P.HEARTBEAT_COUNT):
+            rep.fail("header", f"{L}{key}: {kind.name} with count {count} and {size} payload bytes")
+            return
+        rep.ok("header")
+        if self.t_stop is not None and kind in (P.Kind.DATA, P.Kind.ACK):
+            rep.fail("stop", f"{L}{kind.name} on {key} after STOP")
+        data_keys = ({k.y(self.agent): "y", k.x(self.agent): "x"} if self.role == "plant"
+                     else {k.u(self.agent): "u", k.v(self.agent): "v"})
+        rep.ok("keys")
+        if key in data_keys:
+            if kind != P.Kind.DATA:
+                rep.fail("keys", f"{L}{kind.name} on the data key {key}")
+                return
+            self._on_data(t, key, data_keys[key], *P.decode_data(buf))
+        elif key == self.node_key:
+            if kind == P.Kind.READY:
+                self._on_ready(t, step, buf)
+            elif kind == P.Kind.ACK:
+                self._on_ack(t, buf)
+            elif kind == P.Kind.FAIL:
+                self._on_fail(key, buf)
+            else:
+                rep.fail("keys", f"{L}{kind.name} on {key} (READY, ACK, FAIL go there)")
+        elif key.startswith(k.root + "/node/process/"):
+            proc = key.rsplit("/", 1)[1]
+            if kind == P.Kind.HEARTBEAT:
+                hb_step, busy, seq = P.decode_heartbeat(buf)
+                last_seq = self.hb_seq.get(proc, 0)
+                if seq <= last_seq:
+                    rep.fail("heartbeat", f"{L}{key}: seq {seq} after {last_seq} (strictly increasing from 1)")
+                    return
+                self.hb_seq[proc] = seq
+                self.heartbeats.setdefault(proc, []).append((t, hb_step))
+                if not (busy >= 0 and np.isfinite(busy)):
+                    rep.fail("heartbeat", f"{L}{key}: busy seconds {busy!r} (must be >= 0)")
+            elif kind == P.Kind.FAIL:
+                self._on_fail(key, buf)
+            elif kind.name == "REJECT":
+                rep.ok("integrity", f"{L}the node reported dropped messages: {P.decode_text(buf)[2][:200]}")
+            else:
+                rep.fail("keys", f"{L}{kind.name} on {key} (HEARTBEAT, FAIL go there)")
+        else:
+            rep.fail("keys", f"{L}{kind.name} on {key}, a key the {self.role} under test does not own")
 
     def _on_data(self, t: float, key: str, sig: str, step: int, values: np.ndarray) -> None:
         rep, L = self.report, self.label
@@ -40,7 +102,7 @@ class MessageChecks:
         if not 0 <= step <= self.N:
             rep.fail("data", f"{L}{sig}(t_{step}): the run has steps 0..{self.N}")
             return
-        ref = {"y": self.ref.y, "x": self.ref.x, "u": self.ref.u, "v": self.ref.v}[sig][self.agent][step]
+        ref = self._ref_value(sig, self.agent, step)
         if ref is None or values.shape != ref.shape:
             rep.fail("data", f"{L}{sig}(t_{step}) has {values.shape[0]} values, expected "
                      f"{'none' if ref is None else ref.shape[0]}")
@@ -81,11 +143,6 @@ class MessageChecks:
             self.pubs[k.y(a)].put(P.encode_data(self.y_next, self.ref.y[a][self.y_next]))
             self.y_next += 1
 
-    def _layout(self) -> list[tuple[str, int]]:
-        if self.role == "plant":
-            return [("y", self.q), ("x", self.n)]
-        return [("u", self.p), ("v", self.n)] + ([("d", 1)] if self.ref.adaptive[self.agent] else [])
-
     def _on_ready(self, t: float, step: int, buf: bytes) -> None:
         rep, L = self.report, self.label
         _, _, text = P.decode_text(buf)
@@ -120,7 +177,7 @@ class MessageChecks:
         if not ok:
             rep.fail("ready", f"{L}records {recs!r}, expected {[list(x) for x in want]}"
                      + (" (x optional)" if self.role == "plant" else ""))
-        self.layout = got if ok else want
+        self.layout = got if got is not None and ok else want
         proc = info.get("process")
         if not isinstance(proc, str) or not proc or not all(c.isalnum() or c in "_.-" for c in proc):
             rep.fail("ready", f"{L}process {proc!r}: the name in alive/process/<name> (letters, digits, _ . -)")
@@ -131,11 +188,6 @@ class MessageChecks:
                 rep.fail("ready", f"{L}{fld} {info.get(fld)!r}: a list of key expressions")
         self._check_discipline(info.get("subscriptions") or [], info.get("publications") or [])
         rep.ok("ready", f"{L}READY {json.dumps({k: info.get(k) for k in ('role', 'agent', 'records', 'process')})}")
-
-    def _need_keys(self) -> list[str]:
-        """The DATA keys the node must hear (section 2, information discipline)."""
-        k, a = self.keys, self.agent
-        return [k.u(a)] if self.role == "plant" else [k.y(a)] + [k.v(j) for j in self.nb_in]
 
     def _check_discipline(self, subs: list[str], pubs: list[str]) -> None:
         k, a, rep, L = self.keys, self.agent, self.report, self.label
@@ -162,7 +214,7 @@ class MessageChecks:
         rep, L = self.report, self.label
         try:
             last, timing, steps, recs = P.decode_ack(buf)
-        except (P.ProtocolError, struct_error) as exc:
+        except P.ProtocolError as exc:
             rep.fail("ack", f"{L}malformed ACK: {exc}")
             return
         prev = self.acked
@@ -213,18 +265,37 @@ class MessageChecks:
         a = self.agent
         if sig == "d":
             return np.array([self.ref.d[a][k]])
-        table = {"y": self.ref.y, "x": self.ref.x, "u": self.ref.u, "v": self.ref.v}.get(sig)
-        return None if table is None else table[a][k]
+        return self._ref_value(sig, a, k) if sig in ("y", "x", "u", "v") else None
+
+    def _ref_value(self, sig: str, agent: str, step: int) -> np.ndarray | None:
+        """The reference ``sig`` (y, x, u or v) of ``agent`` at ``step`` (x: None without a state)."""
+        tables: dict[str, Mapping[str, Sequence[np.ndarray | None]]] = {
+            "y": self.ref.y, "x": self.ref.x, "u": self.ref.u, "v": self.ref.v}
+        return tables[sig][agent][step]
 
     def _on_fail(self, key: str, buf: bytes) -> None:
+        """Rule ``fail`` (section 6a): FAIL names the node (or READY's process) and its kind; header step
+        the step being executed. A text payload (earlier protocol-2 nodes) must name the node and the step."""
         rep, L = self.report, self.label
-        _, step, text = P.decode_text(buf)
-        self.fails.append((key, step, text))
-        names = (f"{self.role} {self.agent}", str((self.ready_info or {}).get("process", "")).replace("-", " "))
-        if not any(n and n in text for n in names) or "step" not in text:
-            rep.fail("fail", f"{L}FAIL text {text[:120]!r} must name the node ({names[0]!r}) and the step")
+        try:
+            fail = P.decode_fail(buf)
+        except P.ProtocolError as exc:
+            rep.fail("fail", f"{L}malformed FAIL on {key}: {exc}")
+            return
+        text = fail.text()
+        self.fails.append((key, fail.step, text))
+        process = str((self.ready_info or {}).get("process", ""))
+        names = (f"{self.role} {self.agent}", process.replace("-", " "), process)
+        if fail.node is None:  # a text payload
+            if not any(n and n in text for n in names) or "step" not in text:
+                rep.fail("fail", f"{L}FAIL text {text[:120]!r} must name the node ({names[0]!r}) and the step")
+            else:
+                rep.ok("fail", f"{L}FAIL (a text payload, the earlier format) at step {fail.step}: {text[:120]!r}")
+        elif fail.node not in names[:1] + names[2:] or fail.step < -1:
+            rep.fail("fail", f"{L}FAIL of node {fail.node!r} at step {fail.step}: the node field must name the "
+                     f"node ({names[0]!r}) or READY's process, the step be -1 or more")
         else:
-            rep.ok("fail", f"{L}FAIL at step {step}: {text[:120]!r}")
+            rep.ok("fail", f"{L}FAIL {fail.kind.value} at step {fail.step}: {text[:120]!r}")
         if self.t_stop is None and self.t_vanish is None:
             rep.fail("values" if "step" in text else "fail", f"{L}the node failed during the run: {text[:200]!r}")
             self.inject.blame(self.t_msg, f"it failed: {text[:160]!r}")

@@ -26,7 +26,7 @@ RULES: dict[str, str] = {
     "receive": "forged, replayed and out-of-window messages on the node's input keys change nothing",
     "stop": "leaves after STOP (tokens gone, exit status 0)",
     "vanish": "leaves when the scheduler's token disappears (tokens gone, exit status not 0)",
-    "fail": "FAIL: UTF-8 text naming the node and the step, on the node's key",
+    "fail": "FAIL: a JSON object (kind, node, message; header step) naming the node, on the node's key",
 }
 
 

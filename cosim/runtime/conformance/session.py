@@ -165,37 +165,16 @@ class Session(MessageChecks, Judges):
         return self.t.token(key)
 
     def _config_payload(self) -> bytes:
-        from cosim.runtime.nodeconfig import node_section
-        from cosim.runtime.nodes import RunConfig
-
-        s = self.s
-        # the failure detector's figures (docs/PROTOCOL.md, CONFIG): the defaults of a run
+        """A CONFIG like a run's (the run's builder), with the failure detector's default figures."""
         from cosim.runtime import liveness as LV
+        from cosim.runtime.config_reply import Flow, config_reply, liveness_section
         from cosim.runtime.transport import DEFAULT_LEASE_MS
 
-        tmo = LV.Timeouts()
-        liveness = {"heartbeat_period_s": HEARTBEAT_PERIOD_S, "heartbeat_timeout_s": tmo.heartbeat,
-                    "lease_ms": DEFAULT_LEASE_MS, "step_timeout_s": tmo.step, "stall_timeout_s": tmo.stall,
-                    "startup_timeout_s": self.opts.startup_timeout_s}
-        spec = s.spec.model_dump(mode="json")
-        source_text = s.source_text
-        # no password in CONFIG, as in a run
-        from cosim.runinfo import redacted_source
-        from cosim.runtime.integrity import REDACTED
-
-        source_text = redacted_source(s)
-        if spec.get("network", {}).get("password") is not None:
-            spec["network"]["password"] = REDACTED
-        cfg = RunConfig(run_id=self.run_id, spec=spec, source_text=source_text,
-                        path=str(s.path.resolve()) if s.path is not None else None, design=self.ref.design.to_dict(),
-                        steps=self.N, h_ns=self.h_ns, every=self.every, window=self.W, ack_every=self.A,
-                        early_exchange=self.early, publish_state=False,
-                        node=node_section(s, self.ref.graph, design=self.ref.design, steps=self.N, h_ns=self.h_ns,
-                                          every=self.every, window=self.W, ack_every=self.A,
-                                          early_exchange=self.early),
-                        liveness=liveness,
-                        session=self.integrity.session.hex() if self.integrity is not None else "")
-        return P.encode_control(P.Kind.CONFIG, 0, cfg.to_json())
+        flow = Flow(steps=self.N, h_ns=self.h_ns, every=self.every, window=self.W, ack_every=self.A,
+                    early_exchange=self.early)
+        return config_reply(self.s, run_id=self.run_id, design=self.ref.design, graph=self.ref.graph, flow=flow,
+                            liveness=liveness_section(LV.Timeouts(), DEFAULT_LEASE_MS, self.opts.startup_timeout_s),
+                            session=self.integrity.session.hex() if self.integrity and self.integrity.session else "")
 
     def _on_query(self, _key: str) -> bytes:
         self.events.append((time.monotonic(), "query", None, None))
@@ -218,7 +197,8 @@ class Session(MessageChecks, Judges):
                 rule = "connect" if not self.config_queries else "ready"
                 rep.fail(rule, f"{L}the node did not {what}" + self._stderr_tail())
                 return
-            rep.ok("connect", f"{L}CONFIG fetched {self.t_config - self.t_start:.2f} s after the checker listened")
+            rep.ok("connect", f"{L}CONFIG fetched {(self.t_config or self.t_start) - self.t_start:.2f} s after the "
+                   f"checker listened")
             self._pump(lambda: False, self.opts.hold_s)  # nothing may come before the first GRANT
             hold = min(self.A - 1, self.N)
             self._grant(hold)
@@ -295,37 +275,16 @@ class Session(MessageChecks, Judges):
         self.t_stop = time.monotonic()
         self.pub_stop.put(P.encode_control(P.Kind.STOP, self.N, "completed"))
         left = self._pump(self._node_gone, self.opts.leave_timeout_s)
-        code = self._wait_exit()
-        rep, L = self.report, self.label
-        if not left:
-            rep.fail("stop", f"{L}the node's tokens are still there {self.opts.leave_timeout_s:g} s after STOP")
-        elif code not in (None, 0):
-            rep.fail("stop", f"{L}exit status {code} after STOP (expected 0)" + self._stderr_tail())
-        else:
-            gone = max(self.tok_gone.values()) - self.t_stop
-            rep.ok("stop", f"{L}left {gone:.2f} s after STOP" + ("" if code is None else ", exit status 0"))
-        if self.fails:
-            rep.fail("stop", f"{L}the node sent FAIL in a run that completed: {self.fails[0][2]!r}")
+        self._judge_stop(left, self._wait_exit())
 
     def _vanish(self) -> None:
         self.t_vanish = time.monotonic()
         self.tokens_mine.discard(self.keys.alive("scheduler", "0"))
         self.sched_token.undeclare()
         left = self._pump(self._node_gone, self.opts.leave_timeout_s)
-        code = self._wait_exit()
-        rep, L = self.report, self.label
-        if not left:
-            rep.fail("vanish", f"{L}the node's tokens are still there {self.opts.leave_timeout_s:g} s after the "
-                     f"scheduler's token disappeared")
-        elif code == 0:
-            rep.fail("vanish", f"{L}exit status 0 after the scheduler vanished (a failed run: expected not 0)")
-        else:
-            gone = max(self.tok_gone.values()) - self.t_vanish
-            rep.ok("vanish", f"{L}left {gone:.2f} s after the scheduler's token disappeared"
-                   + ("" if code is None else f", exit status {code}"))
+        self._judge_vanish(left, self._wait_exit())
         self._drain_briefly()
-        if self.fails:
-            rep.ok("fail", f"{L}FAIL on the scheduler's disappearance: {self.fails[0][2]!r}")
+        self._judge_fail_on_vanish()
 
     def _node_gone(self) -> bool:
         keys = [self.node_token] + [k for k in self.tok_seen if "/alive/process/" in k]
@@ -399,28 +358,7 @@ class Session(MessageChecks, Judges):
                 except (OSError, subprocess.TimeoutExpired):
                     pass
         self.delay.stop()
-        self._judge_heartbeats()
-        self._judge_heartbeat_steps()
-        self._judge_integrity()
-        self._judge_subscriptions()
-        self.inject.judge()
-        proc = (self.ready_info or {}).get("process")
-        if isinstance(proc, str) and proc:
-            if self.keys.alive("process", proc) not in self.tok_seen:
-                self.report.fail("tokens", f"{self.label}no token {self.keys.alive('process', proc)} (READY's process)")
-            elif self.node_token in self.tok_seen:
-                # a token and a message travel apart (liveliness vs data), so allow them a second
-                lag = self.tok_seen[self.node_token] - (self.t_ready or 0.0)
-                if lag > 1.0:
-                    self.report.fail("tokens", f"{self.label}READY {lag:.1f} s before the token {self.node_token}")
-                else:
-                    self.report.ok("tokens")
-        if self.resent:
-            self.report.ok("data", f"{self.label}identical values re-sent (allowed): "
-                           + ", ".join(f"{n} x {sig}" for sig, n in self.resent.items()))
-        if self.err:
-            worst = ", ".join(f"{sig} {e:.1e}" for sig, e in self.err.items())
-            self.report.ok("values", f"{self.label}largest differences from the reference: {worst}")
+        self._judge_session()
         self.t.close()
         self.tmp.cleanup()
 
@@ -443,6 +381,7 @@ class Session(MessageChecks, Judges):
         if what == "alive":
             if key in self.tokens_mine:
                 return
+            assert key is not None  # a liveliness event always names its key
             if data:
                 self.tok_seen.setdefault(key, t)
                 self.tok_gone.pop(key, None)
@@ -451,67 +390,8 @@ class Session(MessageChecks, Judges):
             if key not in (self.node_token,) and "/alive/process/" not in key and data:
                 self.report.fail("tokens", f"{self.label}unexpected liveliness token {key}")
             return
+        assert key is not None  # a message always arrives on a key
         self._on_message(t, key, data)
-
-    def _on_message(self, t: float, key: str, buf: bytes) -> None:
-        rep, L, k = self.report, self.label, self.keys
-        self.t_msg = t
-        try:
-            kind, count, step = P.decode_header(buf)
-        except P.ProtocolError as exc:
-            rep.fail("header", f"{L}{key}: {exc}")
-            if key == self.node_key and self.ready_info is None:
-                self.unreadable_ready = True  # the run cannot start: end the session now
-            return
-        if kind not in set(P.Kind):
-            rep.fail("header", f"{L}{key}: unknown kind {kind}")
-            return
-        kind = P.Kind(kind)
-        size = len(buf) - P.HEADER_SIZE
-        want = 8 * count if kind == P.Kind.DATA else (16 if kind == P.Kind.HEARTBEAT else count)
-        if size != want or (kind == P.Kind.HEARTBEAT and count != P.HEARTBEAT_COUNT):
-            rep.fail("header", f"{L}{key}: {kind.name} with count {count} and {size} payload bytes")
-            return
-        rep.ok("header")
-        if self.t_stop is not None and kind in (P.Kind.DATA, P.Kind.ACK):
-            rep.fail("stop", f"{L}{kind.name} on {key} after STOP")
-        data_keys = ({k.y(self.agent): "y", k.x(self.agent): "x"} if self.role == "plant"
-                     else {k.u(self.agent): "u", k.v(self.agent): "v"})
-        rep.ok("keys")
-        if key in data_keys:
-            if kind != P.Kind.DATA:
-                rep.fail("keys", f"{L}{kind.name} on the data key {key}")
-                return
-            self._on_data(t, key, data_keys[key], *P.decode_data(buf))
-        elif key == self.node_key:
-            if kind == P.Kind.READY:
-                self._on_ready(t, step, buf)
-            elif kind == P.Kind.ACK:
-                self._on_ack(t, buf)
-            elif kind == P.Kind.FAIL:
-                self._on_fail(key, buf)
-            else:
-                rep.fail("keys", f"{L}{kind.name} on {key} (READY, ACK, FAIL go there)")
-        elif key.startswith(k.root + "/node/process/"):
-            proc = key.rsplit("/", 1)[1]
-            if kind == P.Kind.HEARTBEAT:
-                hb_step, busy, seq = P.decode_heartbeat(buf)
-                last_seq = self.hb_seq.get(proc, 0)
-                if seq <= last_seq:
-                    rep.fail("heartbeat", f"{L}{key}: seq {seq} after {last_seq} (strictly increasing from 1)")
-                    return
-                self.hb_seq[proc] = seq
-                self.heartbeats.setdefault(proc, []).append((t, hb_step))
-                if not (busy >= 0 and np.isfinite(busy)):
-                    rep.fail("heartbeat", f"{L}{key}: busy seconds {busy!r} (must be >= 0)")
-            elif kind == P.Kind.FAIL:
-                self._on_fail(key, buf)
-            elif kind.name == "REJECT":
-                rep.ok("integrity", f"{L}the node reported dropped messages: {P.decode_text(buf)[2][:200]}")
-            else:
-                rep.fail("keys", f"{L}{kind.name} on {key} (HEARTBEAT, FAIL go there)")
-        else:
-            rep.fail("keys", f"{L}{kind.name} on {key}, a key the {self.role} under test does not own")
 
 
 __all__ = ["Session"]
