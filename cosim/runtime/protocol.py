@@ -285,7 +285,7 @@ _FAIL_KINDS = {k.value: k for k in FailKind}
 
 
 @dataclass(frozen=True)
-class Failure:
+class FailReport:
     """A FAIL message: ``kind``, ``step`` (the header's: the step being executed, -1 if unknown), the
     node or process at fault (``"controller 3"``, ``"worker-0"``; None for a text payload), the
     ``message`` (``"<ExceptionType>: <text>"``; the model's own message for ``terminated``) and, for
@@ -311,14 +311,14 @@ def _type_names(exc: BaseException) -> set[str]:
     return {c.__name__ for c in type(exc).__mro__}
 
 
-def failure_of(exc: BaseException, node: str, role: str | None, step: int) -> Failure:
+def failure_of(exc: BaseException, node: str, role: str | None, step: int) -> FailReport:
     """The FAIL of ``node`` (``role`` plant / controller, or None for the host process) failing with
     ``exc`` at ``step``. Exception types are told by name: a node process need not import the plant
     or stepping packages to tell (``cosim.errors.PlantTerminated``, ``cosim.stepping.DivergenceError``)."""
     names = _type_names(exc)
     message = f"{type(exc).__name__}: {exc}"
     if "PlantTerminated" in names and hasattr(exc, "t"):
-        return Failure(FailKind.TERMINATED, step, node, str(exc), float(exc.t))
+        return FailReport(FailKind.TERMINATED, step, node, str(exc), float(exc.t))
     if "DivergenceError" in names:
         kind = FailKind.DIVERGENCE
     elif isinstance(exc, ProtocolError):
@@ -329,10 +329,10 @@ def failure_of(exc: BaseException, node: str, role: str | None, step: int) -> Fa
         kind = FailKind.PROCESS_ERROR
     else:
         kind = FailKind.PLANT_ERROR if role == "plant" else FailKind.LAW_ERROR
-    return Failure(kind, step, node, message)
+    return FailReport(kind, step, node, message)
 
 
-def encode_fail(fail: Failure) -> bytes:
+def encode_fail(fail: FailReport) -> bytes:
     """FAIL: header step = ``fail.step``; payload the UTF-8 JSON object ``{"kind", "node", "message",
     "t"}`` (``t`` a number for ``terminated``, else null)."""
     t = fail.t if fail.kind is FailKind.TERMINATED else None
@@ -340,15 +340,15 @@ def encode_fail(fail: Failure) -> bytes:
     return encode_json(Kind.FAIL, fail.step, obj)
 
 
-def decode_fail(buf: bytes) -> Failure:
-    """The :class:`Failure` of a FAIL message. A payload that is not a JSON object (the text of
+def decode_fail(buf: bytes) -> FailReport:
+    """The :class:`FailReport` of a FAIL message. A payload that is not a JSON object (the text of
     earlier protocol-2 nodes, ``docs/PROTOCOL.md`` section 6a) is kind ``error`` with that text as
     its message; an unknown ``kind`` is ``error`` too (kinds may be added)."""
     kind, step, text = decode_text(buf)
     if kind != Kind.FAIL:
         raise ProtocolError(f"expected a FAIL message, got {_kind_name(kind)}")
     if not text.lstrip().startswith("{"):
-        return Failure(FailKind.ERROR, step, None, text)
+        return FailReport(FailKind.ERROR, step, None, text)
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -361,8 +361,8 @@ def decode_fail(buf: bytes) -> Failure:
         t = obj.get("t")
         if isinstance(t, bool) or not isinstance(t, int | float):
             raise ProtocolError(f"FAIL of kind terminated with t = {t!r}: expected the simulated time [s]")
-        return Failure(fk, step, node, message, float(t))
-    return Failure(fk, step, node, message)
+        return FailReport(fk, step, node, message, float(t))
+    return FailReport(fk, step, node, message)
 
 
 # ------------------------------------------------------------------------------------ lifecycle
@@ -421,7 +421,7 @@ __all__ = [
     "MAGIC",
     "Phase",
     "FailKind",
-    "Failure",
+    "FailReport",
     "ProtocolError",
     "VERSION",
     "ack_timing_count",

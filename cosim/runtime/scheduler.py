@@ -402,7 +402,7 @@ class Scheduler:
                 self.last_progress[agent] = now
             self.hb_step[agent] = hb_step
 
-    def _on_fail(self, role: str, agent: str, fail: P.Failure) -> None:
+    def _on_fail(self, role: str, agent: str, fail: P.FailReport) -> None:
         """A node's (or host process's) FAIL: the run ends with its text; a plant's ``terminated`` ends
         it cleanly at that step (docs/PROTOCOL.md, section 6a)."""
         node = (role, agent) if role != "process" else None

@@ -145,10 +145,10 @@ Y_KEY, U_KEY, V_KEY, NODE_KEY = (f"{R}/agent/{AGENT}/y", f"{R}/agent/{AGENT}/u",
 V_KEYS = {f"{R}/agent/{j}/v": idx for idx, j in enumerate(NBRS)}
 
 
-def fail(reason):  # once, and never after STOP
+def fail(reason, kind="error"):  # once, and never after STOP; FAIL's payload: section 6a
     if done.is_set():
         return
-    text = f"controller {AGENT} failed at step {st['k']}: {reason}".encode()
+    text = json.dumps({"kind": kind, "node": f"controller {AGENT}", "message": reason, "t": None}).encode()
     put(NODE_KEY, header(FAIL, len(text), st["k"]) + text)
     st["exit"] = 1
     done.set()
@@ -207,10 +207,10 @@ def accept(what, store, slot, k, values):  # sender discipline (section 3a): one
     if k < st["k"]:
         return  # a copy for a step already executed
     if k > st["k"] + WINDOW:
-        return fail(f"{what} for step {k} is beyond the window (next step {st['k']}, window {WINDOW})")
+        return fail(f"{what} for step {k} is beyond the window (next step {st['k']}, window {WINDOW})", "protocol")
     have = store.setdefault(k, {})
     if slot in have and not np.array_equal(have[slot], values):
-        return fail(f"a second, different {what} for step {k}")
+        return fail(f"a second, different {what} for step {k}", "protocol")
     have[slot] = values
 
 
@@ -223,7 +223,7 @@ def on_data(sample):
     magic, ver, kind, count, k = HDR.unpack_from(msg)
     with lock:
         if (magic, ver, kind) != (b"cz", VERSION, DATA) or len(msg) != HDR.size + 8 * count:
-            return fail(f"malformed message on {key}")
+            return fail(f"malformed message on {key}", "protocol")
         values = np.frombuffer(msg, "<f8", count, HDR.size).copy()
         if key == Y_KEY:
             accept(f"y_{AGENT}", st["Y"], 0, k, values)
@@ -279,7 +279,7 @@ else:
     text = json.dumps(ready).encode()
     put(NODE_KEY, header(READY, len(text), -1) + text)
 for sig in (signal.SIGTERM, signal.SIGINT):  # ended by hand: tell the scheduler (FAIL), exit 1
-    signal.signal(sig, lambda signum, _f: fail(f"interrupted ({signal.Signals(signum).name})"))
+    signal.signal(sig, lambda signum, _f: fail(f"interrupted ({signal.Signals(signum).name})", "interrupted"))
 last_ready, seq = time.monotonic(), 0
 while not done.wait(0.1):  # HEARTBEAT every 0.1 s until STOP or failure; READY again each second until GRANT
     with lock:

@@ -123,10 +123,10 @@ def publish_y():  # y(t_k) once k is granted, exactly once per step
         st["published"] = k
 
 
-def fail(reason):  # once, and never after STOP
+def fail(reason, kind="error"):  # once, and never after STOP; FAIL's payload: section 6a
     if done.is_set():
         return
-    text = f"plant {AGENT} failed at step {st['k']}: {reason}".encode()
+    text = json.dumps({"kind": kind, "node": f"plant {AGENT}", "message": reason, "t": None}).encode()
     put(NODE_KEY, f"plant {AGENT}", header(FAIL, len(text), st["k"]) + text)
     st["exit"] = 1
     done.set()
@@ -143,7 +143,7 @@ def on_u(sample):
         if ver == VERSION and kind == DATA and k < st["k"]:  # a copy for an executed step: dropped (section 3a)
             return
         if ver != VERSION or kind != DATA or k != st["k"] or k > st["published"]:
-            return fail(f"unexpected u message for step {k}")
+            return fail(f"unexpected u message for step {k}", "protocol")
         t0 = time.time()
         if k % EVERY == 0 or k == N:  # record y(t_k), x(t_k) before stepping
             st["rec_steps"].append(k)
@@ -195,7 +195,7 @@ else:
     text = json.dumps(ready).encode()
     put(NODE_KEY, f"plant {AGENT}", header(READY, len(text), -1) + text)
 for sig in (signal.SIGTERM, signal.SIGINT):  # ended by hand: tell the scheduler (FAIL), exit 1
-    signal.signal(sig, lambda signum, _f: fail(f"interrupted ({signal.Signals(signum).name})"))
+    signal.signal(sig, lambda signum, _f: fail(f"interrupted ({signal.Signals(signum).name})", "interrupted"))
 seq = 0
 while not done.wait(0.1):  # HEARTBEAT every 0.1 s until STOP or failure: last completed step, busy s, seq
     seq += 1
