@@ -18,7 +18,8 @@ from typing import Any
 from cosim.runtime.integrity import PROTOCOL_VERSION
 
 #: the reason counted for a CONFIG request without the 16-byte challenge of protocol 2
-UNCHALLENGED = f"a CONFIG request without the challenge of protocol 2: speaks protocol 1, this run protocol {PROTOCOL_VERSION}"
+UNCHALLENGED = (f"a CONFIG request without the challenge of protocol 2: speaks protocol 1, this run protocol "
+                f"{PROTOCOL_VERSION}")
 #: how long the messages of a node that is not ready must keep being rejected before start-up names it [s]
 STARTUP_GRACE_S = 3.0
 

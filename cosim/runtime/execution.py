@@ -44,6 +44,7 @@ from cosim.runtime.transport import (
 from cosim.stepping import DivergenceError
 
 if TYPE_CHECKING:
+    from cosim.log.writer import RunLogWriter
     from cosim.result import RunResult
 
 DEFAULT_WINDOW = 128
@@ -115,14 +116,13 @@ def _hub_endpoints(listen: list[str]) -> tuple[list[str], list[str]]:
 def plan_processes(agents: list[str], group_size: int) -> list[tuple[str, list[str], list[str]]]:
     """``(process name, plants, controllers)`` per process. ``group_size`` = nodes per process; an
     agent's plant and controller share a worker so their y/u exchange stays in-process."""
+    out: list[tuple[str, list[str], list[str]]] = []
     if group_size <= 1:
-        out = []
         for a in agents:
             out.append((f"plant {a}", [a], []))
             out.append((f"controller {a}", [], [a]))
         return out
     per = max(1, group_size // 2)
-    out = []
     for w, i in enumerate(range(0, len(agents), per)):
         grp = agents[i:i + per]
         out.append((f"worker {w}", list(grp), list(grp)))
@@ -146,7 +146,7 @@ def mesh_partners(procs: list[tuple[str, list[str], list[str]]], graph) -> dict[
             out[p1].add(p2)
             out[p2].add(p1)
 
-    for name, plants, ctrls in procs:
+    for _name, plants, ctrls in procs:
         for a in plants:
             link(("plant", a), ("controller", a))
         for a in ctrls:
@@ -276,7 +276,11 @@ class _DistributedRun:
             raise OptionsError("--cluster starts the nodes on the Dask workers; --external waits for nodes started "
                                "by hand: use one of them")
         self.password = opts.password if opts.password is not None else net.password
-        self.log = self.hub = self.sched = None
+        self.log: RunLogWriter | None = None
+        self.hub: Transport | None = None
+        self.sched: Scheduler | None = None
+        # a Launcher, or a ClusterLauncher (the same calls, and where each node was placed); made in _set_up
+        self.launcher: Any = None
         self._local: dict[str, int] = {}  # hand-started processes on this host: name -> pid
         self.stats = DistributedStats(processes=0 if opts.external else len(self.procs))
         self.status = "failed"
@@ -334,7 +338,8 @@ class _DistributedRun:
             auth_dict = write_auth_dictionary(os.path.join(self.tmpdir.name, "users.txt"), user, password)
         derived = self.zenoh_auth == "secret"
         tls = dict(tls_root_ca=net.tls_root_ca, tls_certificate=net.tls_cert, tls_private_key=net.tls_key)
-        self.hub_opts = NetworkOptions(mode="peer", listen=tuple(self.listen_eps), connect=tuple(o.connect or net.connect),
+        self.hub_opts = NetworkOptions(mode="peer", listen=tuple(self.listen_eps),
+                                       connect=tuple(o.connect or net.connect),
                                        user=user, password=password, auth_dictionary=auth_dict, lease_ms=self.lease_ms,
                                        **tls)
         self.node_opts = NetworkOptions(mode="client", connect=tuple(self.connect_eps), user=user, password=password,
@@ -379,7 +384,7 @@ class _DistributedRun:
         try:
             return RunLogWriter(o.out, run_meta=meta, scenario_text=redacted_source(s), design=self.design.to_dict(),
                                 flush_every_s=1.0, tap=o.live, on_finish=o.log_finish)
-        except BaseException as exc:
+        except BaseException as exc:  # noqa: BLE001 - re-raised as the write error it is
             raise runstop.as_write_error(exc, o.out) from None
 
     def _set_up(self) -> None:
@@ -473,7 +478,7 @@ class _DistributedRun:
         result = RunResult(steps=done, wall_s=time.perf_counter() - self.wall0, final=final,
                            hull_distance_final=distance, log_path=None if o.out is None else str(o.out),
                            mode="distributed", run_id=self.run_id, warnings=self.warnings)
-        result.stats = self.stats  # type: ignore[attr-defined]
+        result.stats = self.stats
         return result
 
     def _step(self) -> None:
@@ -490,9 +495,9 @@ class _DistributedRun:
             from cosim.manipulators import assumption1_warnings, horizon_warnings
 
             self.warnings += assumption1_warnings(self.s) + horizon_warnings(self.s)
-        self.hub = Transport("scheduler", self.hub_opts,
-                             integrity=I.Integrity(self.secret, self.keys.root, self.session) if I.enabled() else None)
-        self.hub.token(self.keys.alive("scheduler", "0"))
+        self.hub = hub = Transport("scheduler", self.hub_opts, integrity=I.Integrity(
+            self.secret, self.keys.root, self.session) if I.enabled() else None)
+        hub.token(self.keys.alive("scheduler", "0"))
         # say "listening" only once a connection is accepted (zenoh may bind after open() returns)
         wait_accepting(self.listen_eps, timeout_s=min(30.0, self.tmo.startup))
         if o.on_listening is not None:
@@ -505,7 +510,7 @@ class _DistributedRun:
         nodes = [(role, a) for a in self.s.agent_names for role in ("plant", "controller")]
         tmo, launcher = self.tmo, self.launcher
         self.sched = sched = Scheduler(
-            self.hub, self.keys, nodes, steps=self.steps, window=self.window, ack_every=self.ack_every,
+            hub, self.keys, nodes, steps=self.steps, window=self.window, ack_every=self.ack_every,
             config_payload=self.config_payload, recorder=self.recorder, pacing=self.pace, step_timeout=tmo.step,
             heartbeat_timeout=tmo.heartbeat, stall_timeout=tmo.stall,
             child_check=None if o.external else self._child_check,
@@ -579,10 +584,11 @@ class _DistributedRun:
             elif self.opts.mesh_link == "unixsock":  # Zenoh Unix-socket links (one host): no TCP/IP stack
                 own = {name: f"unixsock-stream/{self.tmpdir.name}/n{i}.sock" for i, (name, _, _) in enumerate(procs)}
             else:
-                own = {name: f"tcp/127.0.0.1:{port}" for (name, _, _), port in zip(procs, free_tcp_ports(len(procs)))}
+                ports = free_tcp_ports(len(procs))
+                own = {name: f"tcp/127.0.0.1:{port}" for (name, _, _), port in zip(procs, ports, strict=True)}
             order = {name: i for i, (name, _, _) in enumerate(procs)}
             for name, _, _ in procs:  # each pair linked once: the later process connects
-                earlier = sorted((p for p in partners[name] if order[p] < order[name]), key=order.get)
+                earlier = sorted((p for p in partners[name] if order[p] < order[name]), key=order.__getitem__)
                 per_proc[name] = NetworkOptions(mode="peer", listen=(own[name],), lease_ms=lease_ms,
                                                 connect=tuple(self.connect_eps) + tuple(own[p] for p in earlier),
                                                 auth_from_secret=self.node_opts.auth_from_secret)
@@ -657,6 +663,7 @@ class _DistributedRun:
     def _finish_log(self) -> None:
         """The end of the log: summary (completed, terminated or failed) and the stop event."""
         log, rec, s, failure, stats = self.log, self.recorder, self.s, self.failure, self.stats
+        assert log is not None  # called only for a run with a log
         k_done, h_ns = rec.written, self.h_ns
         if failure is None:
             _, distance = _final(rec.last, s)
@@ -795,10 +802,11 @@ def _log_rejections(log, hub, sched, h_ns: int, recorder: Recorder, warnings: li
                         "in the log)")
 
 
-def _final(last: dict[str, Any], s):
+def _final(last: dict[tuple[str, str], Any], s):
     from cosim.result import final_summary
 
-    states, gains = {}, {}
+    states: dict[str, Any] = {}  # the last recorded state (x, else y) of each agent
+    gains: dict[str, float] = {}
     for a in s.agent_names:
         states[a] = last.get(("x", a), last.get(("y", a)))
         if ("d", a) in last:

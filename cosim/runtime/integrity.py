@@ -226,7 +226,7 @@ class Rejections:
                 key, sender, reason = OTHER_KEYS, None, reason.split(":")[0]
                 r = self.by.get((key, reason))
             first = r is None
-            if first:
+            if r is None:
                 r = self.by[(key, reason)] = Rejection(key, sender, reason)
             r.count += 1
         return first
@@ -379,7 +379,8 @@ def redact_toml(text: str, keys: tuple[str, ...] = ("password",)) -> str:
     import re
 
     out = []
-    pat = re.compile(r'^(\s*(?:{})\s*=\s*)("(?:[^"\\]|\\.)*"|\'[^\']*\'|[^#\s]+)(.*)$'.format("|".join(map(re.escape, keys))))
+    names = "|".join(map(re.escape, keys))
+    pat = re.compile(r'^(\s*(?:' + names + r')\s*=\s*)("(?:[^"\\]|\\.)*"|\'[^\']*\'|[^#\s]+)(.*)$')
     for line in text.splitlines(keepends=True):
         m = pat.match(line.rstrip("\r\n"))
         if m:
@@ -389,7 +390,9 @@ def redact_toml(text: str, keys: tuple[str, ...] = ("password",)) -> str:
     return "".join(out)
 
 
-__all__ = ["CHALLENGE_BYTES", "Integrity", "IntegrityError", "NONCE_BYTES", "REDACTED", "Rejection", "Rejections",
-           "SECRET_ENV", "TAG_BYTES", "config_tag", "decode_secret", "decode_session", "encode_secret", "new_challenge", "new_secret",
-           "new_session", "node_key", "read_secret_file", "redact_toml", "secret_from_env", "sender_of",
-           "version_reason", "write_secret_file", "zenoh_credentials"]
+__all__ = [
+    "CHALLENGE_BYTES", "Integrity", "IntegrityError", "NONCE_BYTES", "REDACTED", "Rejection", "Rejections",
+    "SECRET_ENV", "TAG_BYTES", "config_tag", "decode_secret", "decode_session", "encode_secret", "new_challenge",
+    "new_secret", "new_session", "node_key", "read_secret_file", "redact_toml", "secret_from_env", "sender_of",
+    "version_reason", "write_secret_file", "zenoh_credentials",
+]

@@ -218,8 +218,9 @@ def silence_excess(silence: float, others: list[float], own_delay: float) -> flo
     return silence - max(median(others), own_delay, 0.0)
 
 
-__all__ = ["Activity", "DEFAULT_HEARTBEAT_TIMEOUT_S", "DEFAULT_LEASE_S", "DEFAULT_STALL_TIMEOUT_S", "DEFAULT_STEP_TIMEOUT_S",
-           "HUNG_HEARTBEATS", "KNOBS", "ProcState", "STARTUP_BASE_S", "STARTUP_EXTERNAL_S",
-           "STARTUP_PER_PROCESS_S", "STOP_PROBE_S", "Timeouts", "UNKNOWN", "exit_detail", "is_run_process", "knob_hint",
-           "local_processes",
-           "median", "proc_state", "progressing", "silence_excess", "task_activity"]
+__all__ = [
+    "Activity", "DEFAULT_HEARTBEAT_TIMEOUT_S", "DEFAULT_LEASE_S", "DEFAULT_STALL_TIMEOUT_S",
+    "DEFAULT_STEP_TIMEOUT_S", "HUNG_HEARTBEATS", "KNOBS", "ProcState", "STARTUP_BASE_S", "STARTUP_EXTERNAL_S",
+    "STARTUP_PER_PROCESS_S", "STOP_PROBE_S", "Timeouts", "UNKNOWN", "exit_detail", "is_run_process", "knob_hint",
+    "local_processes", "median", "proc_state", "progressing", "silence_excess", "task_activity",
+]

@@ -464,7 +464,8 @@ class Scheduler:
                 exited = self.child_check()
                 if exited:
                     msg, node = exited
-                    raise RunFailure(f"start-up failed: {msg.replace('{at}', '')}", P.node_name(*node) if node else None, 0)
+                    raise RunFailure(f"start-up failed: {msg.replace('{at}', '')}",
+                                     P.node_name(*node) if node else None, 0)
             self._check_tokens(time.monotonic(), -1)
             if self.failure is not None:
                 raise self.failure
@@ -689,16 +690,16 @@ class Scheduler:
         if now - last_any > self.stall_timeout:
             computing = [p for p, b in busy.items() if b > 0 and silence.get(p, 1e9) < self.heartbeat_timeout]
             if not computing:
-                cause = self._rejection_cause()  # issue 21: the node whose messages are dropped, not the slowest
-                if cause is not None:
-                    self._fail(f"run stalled at step {m + 1}: {cause[1]}; no node made progress for "
-                               f"{now - last_any:.1f} s", cause[0], m + 1)
+                rejected = self._rejection_cause()  # issue 21: the node whose messages are dropped, not the slowest
+                if rejected is not None:
+                    self._fail(f"run stalled at step {m + 1}: {rejected[1]}; no node made progress for "
+                               f"{now - last_any:.1f} s", rejected[0], m + 1)
                     return
                 slow = min(self.acked, key=lambda n: self.acked[n])
                 responding = sum(1 for v in silence.values() if v < self.heartbeat_timeout)
                 cause, proc = f"slowest node {P.node_name(*slow)}", None
                 if responding < len(silence):  # issue 21: the silent process is the cause, not the slowest
-                    proc = max(silence, key=silence.get)
+                    proc = max(silence, key=silence.__getitem__)
                     node = self._node_of_process(proc)
                     slow = node or slow
                     cause = (f"{self._who(node, proc)} silent for {silence[proc]:.1f} s"
@@ -766,7 +767,7 @@ class Scheduler:
     def _dump_note(self, proc: str | None) -> str:
         """The stack dump asked of ``proc`` (if any), for the error message."""
         text = self.dumps.text(proc) if proc else ""
-        if not text:
+        if not text or proc is None:
             return ""
         return f"\nstack dump of {proc.replace('-', ' ', 1)} (all threads, {self.dumps.requests[proc].why}):\n{text}"
 

@@ -42,7 +42,8 @@ def duplicate(key: str, sender: str | None, k: int) -> SenderError:
     return SenderError(key, sender, k, "a second value for the same step")
 
 
-def guard(handler: Callable[[str, bytes], None], on_bad: Callable[[str, BaseException], None]) -> Callable[[str, bytes], None]:
+def guard(handler: Callable[[str, bytes], None],
+          on_bad: Callable[[str, BaseException], None]) -> Callable[[str, bytes], None]:
     """``handler`` that hands any exception it raises (a malformed message that passed the integrity
     check, or a :class:`SenderError`) to ``on_bad(key, exc)`` instead of printing a traceback."""
 

@@ -36,7 +36,8 @@ from cosim.runtime.integrity import new_challenge as I_new_challenge
 #: a message then crosses no thread boundary inside a process (round trip 150 -> 75 us measured).
 #: Two threads, not one: a put can wait for the transmit task, which must find a free thread.
 #: An empty value makes zenoh panic.
-DEFAULT_ZENOH_RUNTIME = "(app: (worker_threads: 2), acc: (handover: app), tx: (handover: app), rx: (handover: app), net: (handover: app))"
+DEFAULT_ZENOH_RUNTIME = ("(app: (worker_threads: 2), acc: (handover: app), tx: (handover: app), rx: (handover: app), "
+                         "net: (handover: app))")
 
 #: lease [ms] announced by every session: a link silent this long is closed. Long (Zenoh's own
 #: default), because nothing needs it short: a killed process closes its sockets (seen at once) and
@@ -339,6 +340,7 @@ class Transport:
             # the hot path of a plain key (issue 9): the check inline, on the key's precomputed
             # keyed state; anything that fails goes to Integrity.open, which counts it with its reason
             copy, eq, n, slow = h0.copy, hmac.compare_digest, I_TAG_BYTES, integ.open
+            assert fixed is not None  # h0 is made for a plain key only
 
             def _cb(sample: Any) -> None:
                 pin()
@@ -540,7 +542,7 @@ class Publisher:
                 except Exception as exc:  # noqa: BLE001
                     raise TransportError(transport.node, "Publisher.put", key, exc) from exc
         else:
-            def put(payload: bytes, _raw=raw) -> None:
+            def put(payload: bytes, _raw=raw, _copy=None) -> None:  # the signature of the sealing put
                 try:
                     _raw(payload)
                 except Exception as exc:  # noqa: BLE001

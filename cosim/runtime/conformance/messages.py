@@ -239,7 +239,8 @@ class MessageChecks(SessionState):
                 rep.fail("ack", f"{L}ACK {last}: timing 'end' must be the Unix time each step ended, non-decreasing "
                          f"(got {end[0]:.3f}..{end[-1]:.3f}, now {now_wall:.3f})")
             if not np.all((comp >= 0) & (comp < 3600)):
-                rep.fail("ack", f"{L}ACK {last}: timing 'compute' must be seconds >= 0 (got {comp.min():g}..{comp.max():g})")
+                rep.fail("ack", f"{L}ACK {last}: timing 'compute' must be seconds >= 0 "
+                         f"(got {comp.min():g}..{comp.max():g})")
         want_steps = [k for k in range(prev + 1, last + 1) if k % self.every == 0 or k == self.N]
         if [int(s) for s in steps] != want_steps:
             rep.fail("ack", f"{L}ACK {last}: records for steps {[int(s) for s in steps]}, expected {want_steps} "

@@ -136,7 +136,8 @@ class Session(MessageChecks, Judges):
         self.t.queryable(k.config, self._on_query, on_unchallenged=lambda key: self.events.append(
             (time.monotonic(), "unchallenged", key, None)))
         self.t.subscribe(k.all, lambda key, buf: self.events.append((time.monotonic(), "msg", key, buf)))
-        self.t.watch_liveliness(k.alive_all, lambda key, alive: self.events.append((time.monotonic(), "alive", key, alive)))
+        self.t.watch_liveliness(k.alive_all,
+                                lambda key, alive: self.events.append((time.monotonic(), "alive", key, alive)))
         self.pub_grant = self.t.publisher(k.grant, remote_only=True)
         self.pub_stop = self.t.publisher(k.stop, remote_only=True)
         self.sched_token = self._token(k.alive("scheduler", "0"))
@@ -220,7 +221,8 @@ class Session(MessageChecks, Judges):
                 if not self._pump(lambda before=before: self.acked > before, self.opts.progress_timeout_s):
                     nxt = self._next_ack(before)
                     rep.fail("ack", f"{L}no ACK for step {nxt} within {self.opts.progress_timeout_s:g} s "
-                             f"(granted {self.granted}; ACK when (k + 1) % ack_every == 0 or k = N)" + self._progress_note())
+                             f"(granted {self.granted}; ACK when (k + 1) % ack_every == 0 or k = N)"
+                             + self._progress_note())
                     return
             self._pump(lambda: False, 0.2)
             # the heartbeat step after the last ACK is judged: two heartbeats (a hang guard bounds the wait)
@@ -302,7 +304,8 @@ class Session(MessageChecks, Judges):
             if self.opts.announce is not None:
                 lines = [f"run id: {self.run_id}", f"listening on: {self.endpoint}",
                          (f"start {self.role} {self.agent} now (within {self.opts.startup_timeout_s:g} s), e.g. "
-                          f"cosim node {self.role} --agent {self.agent} --run-id {self.run_id} --connect {self.endpoint}")]
+                          f"cosim node {self.role} --agent {self.agent} --run-id {self.run_id} "
+                          f"--connect {self.endpoint}")]
                 if secret_file:
                     lines.insert(2, f"run secret file: {secret_file}")
                     lines[-1] += f" --secret-file {secret_file}"
