@@ -7,9 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from cosim.lockstep.rules import HEARTBEAT_S  # the heartbeat period of every host process
 from cosim.runtime import integrity as I
 from cosim.runtime import protocol as P
-from cosim.runtime.host import HEARTBEAT_S  # the heartbeat period of every host process
 from cosim.runtime.nodeconfig import node_section
 from cosim.runtime.nodes import RunConfig
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from cosim import runstop
 from cosim.errors import OptionsError
+from cosim.lockstep.participants import DivergenceError
 from cosim.runtime import integrity as I
 from cosim.runtime import liveness as L
 from cosim.runtime import protocol as P
@@ -41,7 +42,6 @@ from cosim.runtime.transport import (
     wait_accepting,
     write_auth_dictionary,
 )
-from cosim.stepping import DivergenceError
 
 if TYPE_CHECKING:
     from cosim.log.writer import RunLogWriter
@@ -71,7 +71,7 @@ class DistributedStats:
 
 class NodeDivergence(RunFailure, DivergenceError):
     """A node's signal became non-finite: a :class:`RunFailure` naming the node and the step, and the
-    :class:`~cosim.stepping.DivergenceError` every runner raises for a diverging loop."""
+    :class:`~cosim.lockstep.DivergenceError` every runner raises for a diverging loop."""
 
 
 def _run_id(name: str) -> str:
@@ -242,7 +242,7 @@ def run_distributed(scenario, options: DistributedOptions | None = None, /, **ov
     ``options`` (:class:`DistributedOptions`) says how; keyword ``overrides`` replace single fields
     (``run_distributed(s, out=path, progress=False)``). Raises
     :class:`~cosim.runtime.scheduler.RunFailure` when a node dies, hangs or fails (:class:`NodeDivergence`,
-    also a :class:`~cosim.stepping.DivergenceError`, when its loop diverged), and
+    also a :class:`~cosim.lockstep.DivergenceError`, when its loop diverged), and
     :class:`~cosim.errors.OptionsError` for options that do not fit together.
     """
     opts = replace(options or DistributedOptions(), **overrides)
@@ -470,7 +470,7 @@ class _DistributedRun:
             self.warnings.append(_terminated_message(failure, done))
         elif failure is not None:
             if type(failure) is RunFailure and failure.kind is P.FailKind.DIVERGENCE:
-                # a node's loop diverged: the exception type of every runner (cosim.stepping.DivergenceError)
+                # a node's loop diverged: the exception type of every runner (cosim.lockstep.DivergenceError)
                 raise NodeDivergence(str(failure), failure.node, failure.step) from None
             raise failure
         final, distance = _final(self.recorder.last, self.s)
@@ -576,7 +576,7 @@ class _DistributedRun:
         procs, lease_ms = self.procs, self.lease_ms
         per_proc = {name: self.node_opts for name, _, _ in procs}
         if self.topology == "mesh":
-            from cosim.stepping import union_graph
+            from cosim.lockstep.participants import union_graph
 
             partners = mesh_partners(procs, union_graph(self.s, self.graph))  # switching graphs' edges too
             if self.cluster:  # a free port on each node's worker (cosim.runtime.cluster)

@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from cosim.lockstep.rules import next_ack, recorded_steps
 from cosim.runtime import protocol as P
 from cosim.runtime.conformance.state import SessionState
 
@@ -205,10 +206,7 @@ class MessageChecks(SessionState):
                 rep.fail("ready", f"{L}publication {key}: not a key this {self.role} sends on")
 
     def _next_ack(self, prev: int) -> int:
-        k = prev + 1
-        while k < self.N and (k + 1) % self.A:
-            k += 1
-        return min(k, self.N)
+        return next_ack(prev, self.A, self.N)
 
     def _on_ack(self, t: float, buf: bytes) -> None:
         rep, L = self.report, self.label
@@ -241,7 +239,7 @@ class MessageChecks(SessionState):
             if not np.all((comp >= 0) & (comp < 3600)):
                 rep.fail("ack", f"{L}ACK {last}: timing 'compute' must be seconds >= 0 "
                          f"(got {comp.min():g}..{comp.max():g})")
-        want_steps = [k for k in range(prev + 1, last + 1) if k % self.every == 0 or k == self.N]
+        want_steps = recorded_steps(self.every, self.N, prev + 1, last)
         if [int(s) for s in steps] != want_steps:
             rep.fail("ack", f"{L}ACK {last}: records for steps {[int(s) for s in steps]}, expected {want_steps} "
                      f"(k % every == 0 or k = N; every = {self.every})")

@@ -6,7 +6,7 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any
 
-from cosim.runtime.host import HEARTBEAT_S as HEARTBEAT_PERIOD_S
+from cosim.lockstep.rules import HEARTBEAT_S as HEARTBEAT_PERIOD_S
 
 #: rule name -> what it checks (the order of the report)
 RULES: dict[str, str] = {

@@ -92,9 +92,11 @@ class SessionState:
 
     def _layout(self) -> list[tuple[str, int]]:
         """The READY records layout the node must announce (section 3, READY)."""
+        from cosim.lockstep.rules import controller_record_layout, plant_record_layout
+
         if self.role == "plant":
-            return [("y", self.q), ("x", self.n)]
-        return [("u", self.p), ("v", self.n)] + ([("d", 1)] if self.ref.adaptive[self.agent] else [])
+            return plant_record_layout(self.q, self.n)
+        return controller_record_layout(self.ref.kind, self.ref.roles[self.agent], self.p, self.n)
 
     def _need_keys(self) -> list[str]:
         """The DATA keys the node must hear (section 2, information discipline)."""
