@@ -18,7 +18,9 @@ Key space (``R`` = the run id, unique per run)::
     cosim/R/alive/process/<name>        liveliness token of a host process
 
 Every message: a 16-byte little-endian header ``<2sBBIq`` = magic ``b"cz"``, version (2), kind,
-count, step; then the payload (``count`` float64 for DATA, ``count`` bytes of UTF-8 for text kinds).
+count, step; then the payload (``count`` float64 for DATA, ``count`` bytes of UTF-8 for text kinds;
+FAIL's is a JSON object, :class:`FailReport`). Every decoder checks the length against the header and
+the kind, and raises :class:`ProtocolError` naming the kind and both lengths.
 On the wire every message is followed by its 16-byte integrity tag (:mod:`cosim.runtime.integrity`,
 added and checked by the transport; bound to the run's session nonce).
 """

@@ -15,8 +15,9 @@ tags are added and checked like in a run). Rules are those of
 ``docs/PROTOCOL.md``; each finding names its rule (:data:`RULES`).
 
 Modules: :mod:`.rules` (the rules and the report), :mod:`.reference` (the values the node must send),
-:mod:`.options`, :mod:`.session` (one run of the node under test), :mod:`.messages` (each message as it
-arrives), :mod:`.judges` (verdicts over a whole session).
+:mod:`.options`, :mod:`.session` (one run of the node under test: the fake scheduler's conversation),
+:mod:`.state` (what a session knows), :mod:`.messages` (each message as it arrives), :mod:`.judges`
+(verdicts over a whole session). The CONFIG it serves is the run's (:mod:`cosim.runtime.config_reply`).
 """
 
 from __future__ import annotations
