@@ -316,7 +316,7 @@ def _type_names(exc: BaseException) -> set[str]:
 def failure_of(exc: BaseException, node: str, role: str | None, step: int) -> FailReport:
     """The FAIL of ``node`` (``role`` plant / controller, or None for the host process) failing with
     ``exc`` at ``step``. Exception types are told by name: a node process need not import the plant
-    or stepping packages to tell (``cosim.errors.PlantTerminated``, ``cosim.stepping.DivergenceError``)."""
+    or lockstep packages to tell (``cosim.errors.PlantTerminated``, ``cosim.lockstep.DivergenceError``)."""
     names = _type_names(exc)
     message = f"{type(exc).__name__}: {exc}"
     if "PlantTerminated" in names and hasattr(exc, "t"):
@@ -349,7 +349,7 @@ def decode_fail(buf: bytes) -> FailReport:
     kind, step, text = decode_text(buf)
     if kind != Kind.FAIL:
         raise ProtocolError(f"expected a FAIL message, got {_kind_name(kind)}")
-    if not text.lstrip().startswith("{"):
+    if not text.startswith("{"):
         return FailReport(FailKind.ERROR, step, None, text)
     try:
         obj = json.loads(text)
