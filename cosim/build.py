@@ -23,7 +23,7 @@ def _matrix_or_none(value):
 
 def autonomous_leaders(s: Scenario) -> list[str]:
     """Leaders whose plant is an FMU with no input (``inputs = []``): their motion is their own."""
-    return [j for j in s.leaders if s.agent(j).plant.type == "fmu" and s.agent(j).plant.inputs == []]
+    return [j for j in s.leaders if s.agent(j).plant.own_motion]
 
 
 _LEADER_RUNS: dict[tuple, object] = {}
@@ -81,7 +81,7 @@ def _fmu_signal(s: Scenario, name: str, terms, analytic: LeaderSignal, p: int) -
     from cosim.plants.base import PlantError
     from cosim.plants.factory import _vendor_fmu, resolve_fmu_path
     from cosim.plants.leader import TabulatedSignal, sample_signal_fmu
-    from cosim.plants.spec import PlantSpec
+    from cosim.plants.spec import FMUPlantSpec
 
     total = np.zeros((s.steps + 1, p))
     for k, t in enumerate(terms):
@@ -89,7 +89,7 @@ def _fmu_signal(s: Scenario, name: str, terms, analytic: LeaderSignal, p: int) -
         if len(outputs) not in (1, p):
             raise PlantError(f"{s.path or s.name}: agents {name!r}: input[{k}].output: {len(outputs)} outputs "
                              f"for w_j of size p = {p}")
-        spec = PlantSpec(type="fmu", path=t.path, source=t.source)
+        spec = FMUPlantSpec(path=t.path, source=t.source)
         path = _vendor_fmu(name, spec, s.base_dir) if t.source else resolve_fmu_path(spec, s.base_dir)
         scale = np.atleast_1d(np.asarray(1.0 if t.amplitude is None else t.amplitude, dtype=float))
         key = (str(path), path.stat().st_mtime_ns, tuple(outputs), s.h_ns, s.steps)
@@ -145,8 +145,7 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
     None). The runners hand them to the plants and laws (``maps=``), the scheduler to the nodes (CONFIG's
     ``node`` section), so every runner and node steps with the same numbers and no node computes an exponential."""
     from controllers.laws import agent_observer_zoh
-    from cosim.plants.factory import effective_model
-    from cosim.plants.statespace import zoh_discretize
+    from cosim.plants.registry import backend_of
 
     h = s.h_ns * 1e-9
     model = s.model_matrices()
@@ -154,10 +153,7 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
     out: ZohMaps = {}
     for name in s.agent_names:
         spec = s.agent(name).plant
-        plant = None
-        if spec.type == "statespace":
-            m = effective_model(spec, model)
-            plant = np.hstack(zoh_discretize(m["A"], m["B"], h))
+        plant = backend_of(spec).step_map(spec, model, h)
         obs = agent_observer_zoh(design.A, design.B, design.C, design.L, h, measures_state(s, name)) \
             if observer else None
         out[name] = {"plant": plant, "observer": obs}
@@ -336,22 +332,17 @@ def check_nominal_models(s: Scenario) -> list[str]:
     from cosim.plants.base import PlantError
     from cosim.plants.factory import autonomous, nominal_model
     from cosim.plants.nominal import compare
+    from cosim.plants.registry import backend_of
+    from cosim.plants.spec import FMUPlantSpec
 
     out: list[str] = []
     model = s.model_matrices()
     for name in s.agent_names:
         a = s.agent(name)
         spec = a.plant
-        if spec.type == "fmu" and spec.internal_step is not None and spec.builtin != "linear_ss":
-            from cosim.fmu.info import read_md
-            from cosim.plants.factory import fmu_file
-            from cosim.plants.fmu import internal_step_warning
-
-            w = internal_step_warning(name, read_md(fmu_file(name, spec, s.base_dir)), spec.internal_step,
-                                      spec.interface)
-            if w:  # here, not by the plant: the distributed runtime reports these warnings too
-                out.append(f"{s.path or s.name}: {w}")
-        if spec.type != "fmu" or spec.builtin == "linear_ss" or spec.nominal_check == "off":
+        # here, not by the plant: the distributed runtime reports these warnings too
+        out += [f"{s.path or s.name}: {w}" for w in backend_of(spec).load_warnings(name, spec, s.base_dir)]
+        if not (isinstance(spec, FMUPlantSpec) and spec.checks_nominal):
             continue
         if a.role == "leader" and autonomous(spec, None, True):
             unused = [k for k, v in (("K", a.K), ("input", a.input)) if v]

@@ -24,6 +24,7 @@ from cosim import runstop
 from cosim.build import build_design, build_graph, build_laws, build_plants, check_macro_step, zoh_maps
 from cosim.log.writer import LogTap, RunLogWriter
 from cosim.plants.base import Plant, PlantTerminated
+from cosim.plants.registry import backend_of
 from cosim.progress import StepProgress
 from cosim.result import RunResult, final_summary
 from cosim.runinfo import redacted_source, run_meta  # noqa: F401 - also imported from here
@@ -114,7 +115,7 @@ def run_inprocess(s: Scenario, *, out: str | Path | None = None, progress: bool 
     # FMU plants run native code in this process: flush the log at every recorded step so that a native
     # crash keeps every step recorded before it (a wall-clock period kept nothing of a short run), and let
     # faulthandler name the agent (FMUPlant.step's frame name)
-    native = any(a.plant.type == "fmu" for a in s.spec.agents)
+    native = any(backend_of(a.plant).runs_native_code for a in s.spec.agents)
     if native:
         import faulthandler
         import sys

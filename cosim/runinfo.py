@@ -4,6 +4,7 @@ distributed execution, so that the runtime need not import the in-process runner
 
 from __future__ import annotations
 
+from cosim.redaction import REDACTED, redact_toml
 from cosim.scenario import Scenario
 
 __all__ = ["redacted_source", "run_meta"]
@@ -11,8 +12,6 @@ __all__ = ["redacted_source", "run_meta"]
 
 def redacted_source(s: Scenario) -> str:
     """The scenario text as stored in logs: passwords redacted (issue 9)."""
-    from cosim.runtime.integrity import REDACTED, redact_toml
-
     text = redact_toml(s.source_text)
     pw = s.spec.network.password
     return text.replace(pw, REDACTED) if pw and len(pw) >= 4 else text

@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from cosim.errors import CosimError
-from cosim.plants.spec import Matrix, PlantSpec, reject_booleans
+from cosim.plants.spec import Matrix, PlantSpec, StateSpacePlantSpec, plant_problem, reject_booleans
 
 LawKind = Literal["discontinuous", "static", "adaptive", "observer", "observer_adaptive"]
 OBSERVER_LAWS = ("observer", "observer_adaptive")
@@ -174,7 +174,7 @@ class AgentSpec(_Strict):
     v0: list[float] | None = None
     K: Matrix | None = None
     input: list[SignalTermSpec] = Field(default_factory=list)
-    plant: PlantSpec = Field(default_factory=PlantSpec)
+    plant: PlantSpec = Field(default_factory=StateSpacePlantSpec)
 
     @field_validator("name", mode="before")
     @classmethod
@@ -455,7 +455,7 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
         if a.v0 is not None and len(a.v0) != n:
             p.append(f"{where}.v0: must have {n} entries, got {len(a.v0)}")
         if a.role == "leader":
-            own_motion = a.plant.type == "fmu" and a.plant.inputs == []  # an autonomous FMU: no K_j, no w_j
+            own_motion = a.plant.own_motion  # an autonomous FMU (inputs = []): no K_j, no w_j
             if own_motion:
                 pass
             elif a.K is None:
@@ -484,9 +484,6 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
                                 or _shape(nom.B) != _shape(B) or not np.allclose(nom.B, B)):
             p.append(f"{where}.plant.nominal: differs from [model]; the paper's laws are designed for identical "
                      "agents, so one design (from [model]) serves all: make [model] the nominal model")
-        for key in ("A", "B", "C", "D"):
-            if getattr(a.plant, key) is not None and a.plant.type != "statespace":
-                p.append(f"{where}.plant.{key}: only a statespace plant takes matrices (use plant.nominal for an FMU)")
     followers = [a.name for a in spec.agents if a.role == "follower"]
     leaders = [a.name for a in spec.agents if a.role == "leader"]
     if not followers:
@@ -573,7 +570,8 @@ def parse_scenario(text: str, path: Path | None = None) -> Scenario:
                 msg = "unknown key (misspelled?)"
             elif err["type"] == "missing":
                 msg = "required key is missing"
-            problems.append(f"{where}: {_loc(_keys_only(err['loc']), data)}: {msg}")
+            loc, msg = plant_problem(err["loc"], err["type"], err.get("input"), msg)  # a backend's keys
+            problems.append(f"{where}: {_loc(_keys_only(loc), data)}: {msg}")
         raise ScenarioError(_drop_alternatives(problems)) from None
     problems = [f"{where}: {msg}" for msg in _semantic_problems(spec)]
     if problems:

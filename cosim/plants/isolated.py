@@ -2,8 +2,8 @@
 
 A native crash of the FMU (SIGSEGV in ``doStep``, an ``abort()``) then kills only the child: the run stops
 with a PlantError naming the agent, the signal and the step, and the log is finished like after any other
-failure. The child builds the plant exactly as the runner would (``cosim.plants.factory.make_plant``),
-so every check, error message and value is the same; the FMU's stdout goes to stderr there.
+failure. The child builds the plant exactly as the runner would (the backend's ``make``,
+:mod:`cosim.plants.registry`), so every check, error message and value is the same; the FMU's stdout goes to stderr there.
 
 One round trip per macro step: ``set_inputs`` only stores u; ``step`` sends (t, h, u) and gets back the
 outputs and state after the step, which ``get_outputs``/``get_state`` then return without IPC. The child
@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from cosim.plants.base import PlantError, PlantTerminated
+from cosim.plants.registry import backend_of
+from cosim.plants.spec import parse_plant_spec_json
 
 _REPLY_TIMEOUT_S = 600.0  # a hang guard only: an FMU step on a loaded machine never takes this long
 
@@ -32,14 +34,11 @@ _REPLY_TIMEOUT_S = 600.0  # a hang guard only: an FMU step on a loaded machine n
 def _child(conn, agent: str, spec_json: str, model: dict, x0: list, base_dir: str, leader: bool,
            work_dir: str | None = None) -> None:
     os.dup2(2, 1)  # the FMU's prints go to stderr
-    from cosim.plants.factory import make_plant
-    from cosim.plants.spec import PlantSpec
-
     try:
-        spec = PlantSpec.model_validate_json(spec_json).model_copy(update={"isolate": False})
-        plant = make_plant(agent, spec, {k: np.asarray(v, dtype=float) for k, v in model.items()},
-                           np.asarray(x0, dtype=float), Path(base_dir), leader=leader,
-                           work_dir=Path(work_dir) if work_dir else None)
+        spec = parse_plant_spec_json(spec_json)
+        plant = backend_of(spec).make(agent, spec, {k: np.asarray(v, dtype=float) for k, v in model.items()},
+                                      np.asarray(x0, dtype=float).ravel(), Path(base_dir), leader=leader,
+                                      work_dir=Path(work_dir) if work_dir else None, zoh=None)
     except BaseException as e:  # reported to the parent, which raises it there
         conn.send(("error", type(e).__name__, str(e), None))
         return

@@ -81,19 +81,17 @@ def _run_id(name: str) -> str:
 
 def _prebuild_fmus(s) -> None:
     """Build the project's own FMUs once, here, before many node processes would race to."""
-    from cosim.plants.factory import effective_model
+    from cosim.plants.registry import backend_of
 
     done = set()
     for a in s.spec.agents:
         spec = a.plant
-        if spec.type == "fmu" and spec.builtin == "linear_ss":
-            m = effective_model(spec, s.model_matrices())
-            key = (m["B"].shape[0], m["B"].shape[1], m["C"].shape[0], spec.fmi)
-            if key not in done:
-                from cosim.fmu.build import build_linear_fmu
+        key = backend_of(spec).project_fmu(spec, s.model_matrices())
+        if key is not None and key not in done:
+            from cosim.fmu.build import build_linear_fmu
 
-                build_linear_fmu(*key)
-                done.add(key)
+            build_linear_fmu(*key)
+            done.add(key)
 
 
 def _hub_endpoints(listen: list[str]) -> tuple[list[str], list[str]]:

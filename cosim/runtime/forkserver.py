@@ -12,7 +12,7 @@ processes keeping what the exec launcher gives them:
   ``python -m cosim node plant --agent 3 ...`` an exec'd node has (``setproctitle``), so ``ps``, the
   tests and the scheduler's messages read the same;
 * **its own process group and stderr file**, stdin a pipe whose writer is the launching process (EOF:
-  it is gone; :func:`cosim.runtime.launch.die_with_parent`), and ``PR_SET_PDEATHSIG`` to this server,
+  it is gone; :func:`cosim.runtime.parentwatch.die_with_parent`), and ``PR_SET_PDEATHSIG`` to this server,
   which has it to the launching process;
 * **its exit status**: the server reaps its children and reports each status to the launcher
   (``Popen.returncode`` conventions: negative for a signal).
@@ -37,6 +37,8 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+
+from cosim.runtime.parentwatch import die_with_parent_signal
 
 # what every node process imports (cosim.runtime.node_main -> host, nodes, stepping, build, the laws, the
 # plants); preloaded here once. fmpy too: an FMU plant needs it and it is ~0.2 s of CPU on its own.
@@ -96,8 +98,6 @@ def _reap(children: set[int]) -> None:
 def serve(parent_pid: int, alive_fd: int) -> int:
     """The server's loop: requests on stdin, reports on stdout, each child reported as it ends (SIGCHLD
     wakes the loop at once, so the scheduler learns of a death in milliseconds; issue 21)."""
-    from cosim.runtime.launch import die_with_parent_signal
-
     die_with_parent_signal(parent_pid)
     import importlib
 

@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.errors import CosimError
+from cosim.redaction import REDACTED, redact_toml  # re-exported: the runtime's users import them here
 
 SECRET_ENV = "COSIM_RUN_SECRET"
 #: ``COSIM_INTEGRITY=off`` (measurements only: ``bench/bench_integrity.py``) runs without tags; the
@@ -65,8 +66,6 @@ PROTOCOL_VERSION = 2
 MAX_REJECTION_KEYS = 64
 OTHER_KEYS = "(other keys)"
 
-#: redacted values in logs and CONFIG
-REDACTED = "<redacted>"
 
 
 class IntegrityError(CosimError, ValueError):
@@ -371,22 +370,6 @@ class Integrity:
                               or f"bad MAC: not from {sender}")
             return None
         return msg
-
-
-def redact_toml(text: str, keys: tuple[str, ...] = ("password",)) -> str:
-    """``text`` with the value of every ``key = ...`` line of ``keys`` replaced by ``"<redacted>"``
-    (comments kept; a scenario's passwords never reach a log)."""
-    import re
-
-    out = []
-    pat = re.compile(r'^(\s*(?:{})\s*=\s*)("(?:[^"\\]|\\.)*"|\'[^\']*\'|[^#\s]+)(.*)$'.format("|".join(map(re.escape, keys))))
-    for line in text.splitlines(keepends=True):
-        m = pat.match(line.rstrip("\r\n"))
-        if m:
-            end = line[len(line.rstrip("\r\n")):]
-            line = f'{m.group(1)}"{REDACTED}"{m.group(3)}{end}'
-        out.append(line)
-    return "".join(out)
 
 
 __all__ = ["CHALLENGE_BYTES", "Integrity", "IntegrityError", "NONCE_BYTES", "REDACTED", "Rejection", "Rejections",

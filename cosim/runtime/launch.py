@@ -12,8 +12,8 @@ Either way, children cannot outlive the parent: each one
 * is started in its own process group (Ctrl-C in a terminal reaches only the scheduler, which then
   stops the run cleanly),
 * sets ``PR_SET_PDEATHSIG`` (SIGKILL when its parent dies: the launching process, or the fork server,
-  which has it to the launching process) -- see :func:`die_with_parent`, called by ``cosim node`` when
-  given ``--parent-pid`` (always the launching process),
+  which has it to the launching process) -- see :func:`cosim.runtime.parentwatch.die_with_parent`, called
+  by ``cosim node`` when given ``--parent-pid`` (always the launching process),
 * watches its stdin, a pipe from the launching process: EOF (the parent is gone) ends it.
 
 :meth:`Launcher.shutdown` is bounded in time: SIGCONT (a stopped child cannot handle SIGTERM),
@@ -22,7 +22,6 @@ SIGTERM, and SIGKILL after a grace period, then it reaps every child and ends th
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import subprocess
@@ -33,54 +32,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-PR_SET_PDEATHSIG = 1
-
-
-def _parent_of(pid: int) -> int | None:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return int(f.read().rsplit(")", 1)[1].split()[1])
-    except (OSError, ValueError, IndexError):
-        return None
-
-
-def die_with_parent_signal(parent_pid: int) -> None:
-    """In a child: get SIGKILL when its parent dies; exit now if the launching process ``parent_pid`` is
-    already gone. That process is the parent (exec launch) or the parent's parent (a node forked by the
-    run's fork server, which itself dies with the launching process)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):  # pragma: no cover - not Linux
-        pass
-    ppid = os.getppid()
-    if ppid != parent_pid and _parent_of(ppid) != parent_pid:
-        sys.exit(3)
-
-
-def die_with_parent(parent_pid: int | None) -> None:
-    """In a child: get SIGKILL when the parent dies; exit now if it is already gone; and exit when
-    stdin (a pipe from the launching process) reaches EOF."""
-    if parent_pid is None:
-        return
-    die_with_parent_signal(parent_pid)
-
-    def watch_stdin() -> None:
-        try:
-            while True:
-                data = os.read(0, 1024)
-                if not data:
-                    break
-        except OSError:
-            pass
-        # the parent is gone: nobody is left to report to, and the main thread may be blocked in a native
-        # call (an FMU step, a Zenoh wait) that no Python exception reaches; this ends the process as the
-        # PR_SET_PDEATHSIG SIGKILL above would
-        os._exit(3)
-
-    if not os.isatty(0):
-        threading.Thread(target=watch_stdin, name="cosim-stdin-watchdog", daemon=True).start()
-
+from cosim.runtime.forkserver import ForkServerClient
+from cosim.runtime.parentwatch import die_with_parent, die_with_parent_signal
 
 #: the BLAS libraries' thread counts. cosim's matrices are tiny (n <= 10) and a run's processes share the CPUs;
 #: idle OpenBLAS threads alone cost ~0.1 s of CPU per process at start-up. Node processes get 1 (child_env),
@@ -162,8 +115,6 @@ class Launcher:
     def start(self) -> None:
         """Start the fork server now (its imports overlap whatever the caller does next); no-op for exec."""
         if self.method == "fork" and self._server is None:
-            from cosim.runtime.forkserver import ForkServerClient
-
             self._server = ForkServerClient(self.env, self._log_path("forkserver"), self.label,
                                             on_exit=lambda: self.on_exit() if self.on_exit is not None else None)
 

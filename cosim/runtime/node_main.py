@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import os
 import sys
+import types
 from dataclasses import dataclass
-from typing import Any, Optional, Union, get_args, get_origin
+from typing import Any, Union, get_args, get_origin
 
 from cosim.errors import CosimError
+from cosim.runtime.parentwatch import die_with_parent
 
 DEFAULT_NODE_STARTUP_S = 600.0
 #: the launcher's Zenoh user/password dictionary (runs whose authentication is derived from the secret)
@@ -66,21 +68,21 @@ class Flag:
 SHARED_FLAGS: tuple[Flag, ...] = (
     Flag("run_id", "--run-id", str, ...),
     Flag("connect", "--connect", list[str], ...),
-    Flag("listen", "--listen", Optional[list[str]]),
-    Flag("user", "--user", Optional[str]),
-    Flag("password_env", "--password-env", Optional[str]),
-    Flag("tls_root_ca", "--tls-root-ca", Optional[str]),
-    Flag("tls_certificate", "--tls-certificate", Optional[str]),
-    Flag("tls_private_key", "--tls-private-key", Optional[str]),
-    Flag("lease_ms", "--lease-ms", Optional[int]),
+    Flag("listen", "--listen", list[str] | None),
+    Flag("user", "--user", str | None),
+    Flag("password_env", "--password-env", str | None),
+    Flag("tls_root_ca", "--tls-root-ca", str | None),
+    Flag("tls_certificate", "--tls-certificate", str | None),
+    Flag("tls_private_key", "--tls-private-key", str | None),
+    Flag("lease_ms", "--lease-ms", int | None),
     Flag("peer", "--peer", bool, False),
-    Flag("base_dir", "--base-dir", Optional[str]),
-    Flag("parent_pid", "--parent-pid", Optional[int], hidden=True),
+    Flag("base_dir", "--base-dir", str | None),
+    Flag("parent_pid", "--parent-pid", int | None, hidden=True),
     Flag("nice", "--nice", int, 0, hidden=True),
-    Flag("secret_file", "--secret-file", Optional[str]),
-    Flag("secret_env", "--secret-env", Optional[str]),
-    Flag("config_timeout", "--config-timeout", Optional[float], hidden=True),  # old name of --startup-timeout
-    Flag("startup_timeout", "--startup-timeout", Optional[float]),
+    Flag("secret_file", "--secret-file", str | None),
+    Flag("secret_env", "--secret-env", str | None),
+    Flag("config_timeout", "--config-timeout", float | None, hidden=True),  # old name of --startup-timeout
+    Flag("startup_timeout", "--startup-timeout", float | None),
     Flag("auth_from_secret", "--auth-from-secret", bool, False),
 )
 
@@ -94,10 +96,10 @@ OWN_FLAGS: dict[str, tuple[Flag, ...]] = {
 
 
 def _base_type(annotation: Any) -> tuple[Any, bool]:
-    """``(scalar type, repeatable)`` of an annotation such as ``Optional[List[str]]``."""
-    if get_origin(annotation) is Union:
+    """``(scalar type, repeatable)`` of an annotation such as ``List[str] | None``."""
+    if get_origin(annotation) in (Union, types.UnionType):
         annotation = next(a for a in get_args(annotation) if a is not type(None))
-    if get_origin(annotation) in (list, list):
+    if get_origin(annotation) is list:
         return get_args(annotation)[0], True
     return annotation, False
 
@@ -227,7 +229,6 @@ def run_node(name: str, a: NodeArgs, plants: list[str], controllers: list[str]) 
 
 def _run_node(name: str, a: NodeArgs, plants: list[str], controllers: list[str], auth_dir: str | None) -> int:
     from cosim.runtime.host import run_host
-    from cosim.runtime.launch import die_with_parent
     from cosim.runtime.stackdump import arm
     from cosim.runtime.transport import TransportError
 

@@ -68,6 +68,7 @@ def _law_entry(s, law, h: float) -> dict[str, Any]:
 def _plant_entry(s, name: str, step_map) -> dict[str, Any]:
     from cosim.build import measures_state
     from cosim.plants.factory import effective_model
+    from cosim.plants.registry import backend_of
 
     a = s.agent(name)
     spec = a.plant
@@ -75,11 +76,7 @@ def _plant_entry(s, name: str, step_map) -> dict[str, Any]:
     if measures_state(s, name):  # a leader measuring its own state (law.leader_feedback = "state"): y = x
         n, p = np.asarray(m["B"]).shape
         m = {**m, "C": np.eye(n), "D": np.zeros((n, p))}
-    entry: dict[str, Any] = {"type": spec.type}
-    if spec.type == "statespace":
-        entry.update({k: np.asarray(m[k], dtype=float).tolist() for k in ("A", "B", "C", "D")})
-    else:  # an FMU: its own file (a third-party plant node is told what the project's node would run)
-        entry.update({"builtin": spec.builtin, "path": spec.path, "source": spec.source, "fmi": spec.fmi})
+    entry: dict[str, Any] = {"type": spec.type, **backend_of(spec).describe(spec, m)}
     entry["x0"] = [float(v) for v in a.x0]
     entry["zoh"] = _rows(step_map)  # [Phi, Gamma] of the run's step (None: an FMU steps its own model)
     return entry

@@ -15,7 +15,7 @@ from cosim.fmu.info import fmu_info, format_info
 from cosim.plants import PlantError
 from cosim.plants.factory import check_plant_spec
 from cosim.plants.fmu import FMUPlant
-from cosim.plants.spec import PlantSpec
+from cosim.plants.spec import FMUPlantSpec
 
 MODEL = {"A": A_PAPER, "B": B_PAPER, "C": np.eye(2), "D": np.zeros((2, 1))}
 H_NS = 1_000_000
@@ -59,7 +59,7 @@ def test_false_fixed_internal_step_can_be_overridden(tmp_path, lin_fmu):
     q = tamper(lin_fmu(2, 1, 2, 3), tmp_path / "q.fmu", _quirky)
     q.rename(tmp_path / "fixed.fmu")
     params = linear_params(A_PAPER, B_PAPER, np.eye(2), None, X0_1, 3)
-    spec = PlantSpec(type="fmu", path="fixed.fmu", inputs=["u"], outputs=["y"], states=["x"], apply_x0=False,
+    spec = FMUPlantSpec(path="fixed.fmu", inputs=["u"], outputs=["y"], states=["x"], apply_x0=False,
                      parameters=params)
     probs = check_plant_spec("1", spec, MODEL, X0_1, tmp_path, h=1e-3)
     assert len(probs) == 1 and "fixed internal step of 1 s" in probs[0] and "plant.internal_step" in probs[0]
@@ -84,7 +84,7 @@ def test_scheduled_execution_only_is_refused_as_such(tmp_path, lin_fmu):
             'initial="calculated"><Dimension start="2"/></Float64>', 'initial="calculated"><Dimension start="2"/></Int32>', 1)
 
     tamper(lin_fmu(2, 1, 2, 3), tmp_path / "se.fmu", se_only)
-    spec = PlantSpec(type="fmu", path="se.fmu", inputs=["u"], outputs=["y"])
+    spec = FMUPlantSpec(path="se.fmu", inputs=["u"], outputs=["y"])
     probs = check_plant_spec("1", spec, MODEL, X0_1, tmp_path)
     assert probs == ["the FMU supports only Scheduled Execution, which cosim cannot drive (a plant needs "
                      "Co-Simulation or Model Exchange)"]

@@ -13,7 +13,7 @@ import pytest
 
 from cosim.fmu.instance import sweep_stale_extractions
 from cosim.plants import PlantError
-from cosim.plants.spec import PlantSpec
+from cosim.plants.spec import FMUPlantSpec
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_vendor_fmus import _segv_fmu  # noqa: E402
@@ -27,7 +27,7 @@ def test_isolated_plant_folder_is_removed_after_its_child_crashed(tmp_path):
     from cosim.plants.isolated import IsolatedPlant
 
     fmu = _segv_fmu(tmp_path)
-    spec = PlantSpec(type="fmu", path=str(fmu), inputs=["u"], outputs=["x1", "x2"], states=["x1", "x2"],
+    spec = FMUPlantSpec(path=str(fmu), inputs=["u"], outputs=["x1", "x2"], states=["x1", "x2"],
                      parameters={"crash_at": 0.002}, isolate=True, nominal_check="off")
     p = IsolatedPlant("3", spec, MODEL, np.zeros(2), tmp_path)
     assert any(p.work_dir.iterdir())  # the child's copy of the FMU
