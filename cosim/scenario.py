@@ -13,35 +13,19 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
-from cosim.errors import CosimError
-from cosim.plants.spec import Matrix, PlantSpec, StateSpacePlantSpec, plant_problem, reject_booleans
+from cosim.manipulators import manipulator_problems
+from cosim.manipulators.spec import ManipulatorSpec
+from cosim.plants.spec import Matrix, PlantSpec, StateSpacePlantSpec, plant_problem
+from cosim.specbase import GraphSpec, ScenarioError
+from cosim.specbase import StrictModel as _Strict
 
 LawKind = Literal["discontinuous", "static", "adaptive", "observer", "observer_adaptive"]
 OBSERVER_LAWS = ("observer", "observer_adaptive")
 ADAPTIVE_LAWS = ("adaptive", "observer_adaptive")
 NS_PER_S = 1_000_000_000
 MAX_STATE = 1e150  # largest |x0| entry: its square (in x^T P x) still fits a float64
-
-
-class ScenarioError(CosimError, ValueError):
-    """A scenario is malformed; ``problems`` lists every ``<file>: <key>: <reason>``."""
-
-    def __init__(self, problems: list[str]) -> None:
-        self.problems = problems
-        super().__init__("invalid scenario:\n  " + "\n  ".join(problems))
-
-
-class _Strict(BaseModel):
-    # NaN and infinities are refused wherever a number is read (x0, gains, kappa, c1, c2, matrices)
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-    @field_validator("*", mode="before")
-    @classmethod
-    def _no_booleans(cls, v: Any, info: ValidationInfo) -> Any:
-        """``true`` is not the number 1 (pydantic would take it as one)."""
-        return reject_booleans(v, cls.model_fields[info.field_name].annotation)
 
 
 class RunSpec(_Strict):
@@ -116,26 +100,6 @@ class DesignSpec(_Strict):
     observer_poles: list[float] | None = None
     gamma_margin: float = Field(1.05, ge=1.0, description="c2 = 'auto' is gamma_margin * max_j gamma_j")
     P_for_K: Literal["min_bound", "centre"] = "min_bound"
-
-
-class GraphSpec(_Strict):
-    """``edges``: ``[from, to]`` pairs, "from" sends to "to" (a_to,from = 1); ``undirected``: both ways."""
-
-    edges: list[tuple[str, str]] = Field(default_factory=list)
-    undirected: list[tuple[str, str]] = Field(default_factory=list)
-
-    @field_validator("edges", "undirected", mode="before")
-    @classmethod
-    def _names(cls, v: Any) -> Any:
-        if isinstance(v, list):
-            return [[str(a) for a in e] if isinstance(e, list) else e for e in v]
-        return v
-
-    def directed_edges(self) -> list[tuple[str, str]]:
-        out = list(self.edges)
-        for a, b in self.undirected:
-            out += [(a, b), (b, a)]
-        return out
 
 
 class SignalTermSpec(_Strict):
@@ -231,40 +195,6 @@ class PlacementSpec(_Strict):
                          if isinstance(v, list) else v for t, v in val.items()} if isinstance(val, dict) else val)
                     for k, val in data.items()}
         return data
-
-
-class ManipulatorSpec(_Strict):
-    """One ``[[manipulators]]`` table (docs/MANIPULATORS.md)."""
-
-    kind: Literal["delay", "loss", "dropout", "switching", "saturation", "quantization", "noise", "fault"]
-    # target: agents, edges [from, to], or a signal (y, u, v) of the agents
-    agents: list[str] | None = None
-    edges: list[tuple[str, str]] | None = None
-    signal: Literal["y", "u", "v"] | None = None
-    # time window [t_start, t_end] in seconds (t_end may be omitted: to the end of the run)
-    window: list[float] = Field(default_factory=lambda: [0.0])
-    n: int | None = Field(None, ge=1, description="delay: macro steps")
-    p: float | None = Field(None, ge=0.0, le=1.0, description="loss: probability a message is lost")
-    sigma: float | None = Field(None, gt=0.0, description="noise: standard deviation")
-    limit: float | None = Field(None, gt=0.0, description="saturation: |u_c| <= limit")
-    quantum: float | None = Field(None, gt=0.0, description="quantization: u_c = quantum * round(u_c / quantum)")
-    graph: GraphSpec | None = None
-    action: Literal["raise", "hang", "kill"] | None = None
-    role: Literal["plant", "controller"] | None = None
-    step: int | None = Field(None, ge=0, description="fault: the macro step at which the node fails")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _names(cls, data: Any) -> Any:
-        if isinstance(data, dict):
-            data = dict(data)
-            if isinstance(data.get("agents"), list):
-                data["agents"] = [str(a) if isinstance(a, int) and not isinstance(a, bool) else a
-                                  for a in data["agents"]]
-            if isinstance(data.get("edges"), list):
-                data["edges"] = [[str(a) for a in e] if isinstance(e, list) else e for e in data["edges"]]
-        return data
-
 
 
 class ScenarioModel(_Strict):
@@ -515,8 +445,6 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
         except GraphError as exc:
             p += [f"graph: {msg}" for msg in getattr(exc, "problems", [str(exc)])]
     if spec.manipulators and not dup:
-        from cosim.manipulators import manipulator_problems
-
         p += manipulator_problems(spec)
     return p
 

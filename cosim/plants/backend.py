@@ -54,10 +54,17 @@ class CheckContext:
 class Backend(Protocol):
     """One kind of plant (see the module docstring)."""
 
-    name: str  # the scenario's plant.type
-    spec_class: type[PlantSpecBase]
-    runs_native_code: bool
-    isolatable: bool
+    @property
+    def name(self) -> str: ...  # the scenario's plant.type
+
+    @property
+    def spec_class(self) -> type[PlantSpecBase]: ...
+
+    @property
+    def runs_native_code(self) -> bool: ...
+
+    @property
+    def isolatable(self) -> bool: ...
 
     def check(self, spec: Any, ctx: CheckContext) -> list[str]: ...
 

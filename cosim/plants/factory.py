@@ -21,6 +21,7 @@ import numpy as np
 
 from cosim.plants.backend import CheckContext
 from cosim.plants.base import Plant
+from cosim.plants.fmu_backend import x0_start_values as _x0_start
 from cosim.plants.fmu_files import autonomous, fmu_file, resolve_fmu_path
 from cosim.plants.fmu_files import vendor_fmu as _vendor_fmu
 from cosim.plants.isolated import IsolatedPlant
@@ -29,8 +30,8 @@ from cosim.plants.registry import backend_of
 from cosim.plants.spec import PlantSpecBase
 
 # the names the runners import from here (the helpers live with their backend)
-__all__ = ["Model", "_vendor_fmu", "autonomous", "check_plant_spec", "effective_model", "fmu_file", "make_plant",
-           "nominal_model", "resolve_fmu_path"]
+__all__ = ["Model", "_vendor_fmu", "_x0_start", "autonomous", "check_plant_spec", "effective_model", "fmu_file",
+           "make_plant", "nominal_model", "resolve_fmu_path"]
 
 
 def make_plant(agent: str, spec: PlantSpecBase, model: Model, x0: np.ndarray, base_dir: Path,

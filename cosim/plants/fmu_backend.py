@@ -29,7 +29,7 @@ from cosim.plants.fmu_files import arrays_fmu, autonomous, fmu_file, resolve_fmu
 from cosim.plants.model import Model, effective_model, nominal_model
 from cosim.plants.spec import FMUPlantSpec
 
-__all__ = ["FMUBackend"]
+__all__ = ["FMUBackend", "x0_start_values"]
 
 
 def _linear_parameters(m: dict[str, np.ndarray], x0: np.ndarray, fmi: int) -> dict[str, Any]:
@@ -49,7 +49,7 @@ def _linear_parameters(m: dict[str, np.ndarray], x0: np.ndarray, fmi: int) -> di
     return out
 
 
-def _x0_start(states: list[str], x0: np.ndarray, path: Path, agent: str,
+def x0_start_values(states: list[str], x0: np.ndarray, path: Path, agent: str,
               structural: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """x0 split over the state variables (FMI 3 arrays take a slice each; mapped elements ``x[i]`` of an
     array set that array, its other elements keeping their start values)."""
@@ -61,18 +61,17 @@ def _x0_start(states: list[str], x0: np.ndarray, path: Path, agent: str,
     out: dict[str, Any] = {}
     k = 0
     for nm in states:
-        found = resolve(md, nm)
-        if found is not None and found[1] is not None:  # an element of an array
-            v, (e,) = found
-            cur = out.get(v.name)
+        var, elem = resolve(md, nm) or (None, None)
+        if var is not None and elem is not None:  # an element of an array
+            (e,) = elem
+            cur = out.get(var.name)
             if cur is None:
-                starts = flatten(str(v.start).split()) if v.start is not None else []
-                cur = [float(x) for x in starts] if len(starts) == element_count(v) else [0.0] * element_count(v)
+                starts = flatten(str(var.start).split()) if var.start is not None else []
+                cur = [float(x) for x in starts] if len(starts) == element_count(var) else [0.0] * element_count(var)
             cur[e] = float(x0[k]) if k < x0.size else float("nan")
-            out[v.name] = cur
+            out[var.name] = cur
             k += 1
             continue
-        var = found[0] if found is not None else None
         cnt = element_count(var) if var is not None else 1
         vals = x0[k:k + cnt].tolist()
         k += cnt
@@ -146,7 +145,7 @@ class FMUBackend:
         start = dict(spec.start)
         event_values: dict[str, Any] = {}
         if spec.apply_x0 and spec.states:
-            values = _x0_start(spec.states, x0, path, agent, spec.structural)
+            values = x0_start_values(spec.states, x0, path, agent, spec.structural)
             if spec.x0_at == "event":
                 event_values = values
             else:

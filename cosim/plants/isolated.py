@@ -3,7 +3,8 @@
 A native crash of the FMU (SIGSEGV in ``doStep``, an ``abort()``) then kills only the child: the run stops
 with a PlantError naming the agent, the signal and the step, and the log is finished like after any other
 failure. The child builds the plant exactly as the runner would (the backend's ``make``,
-:mod:`cosim.plants.registry`), so every check, error message and value is the same; the FMU's stdout goes to stderr there.
+:mod:`cosim.plants.registry`), so every check, error message and value is the same; the FMU's stdout goes
+to stderr there.
 
 One round trip per macro step: ``set_inputs`` only stores u; ``step`` sends (t, h, u) and gets back the
 outputs and state after the step, which ``get_outputs``/``get_state`` then return without IPC. The child
@@ -21,6 +22,7 @@ import multiprocessing as mp
 import os
 import signal
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +41,7 @@ def _child(conn, agent: str, spec_json: str, model: dict, x0: list, base_dir: st
         plant = backend_of(spec).make(agent, spec, {k: np.asarray(v, dtype=float) for k, v in model.items()},
                                       np.asarray(x0, dtype=float).ravel(), Path(base_dir), leader=leader,
                                       work_dir=Path(work_dir) if work_dir else None, zoh=None)
-    except BaseException as e:  # reported to the parent, which raises it there
+    except BaseException as e:  # noqa: BLE001 - reported to the parent, which raises it there
         conn.send(("error", type(e).__name__, str(e), None))
         return
     conn.send(("ok", (plant.n_inputs, plant.n_outputs, plant.n_states, list(getattr(plant, "warnings", []))),
@@ -61,7 +63,7 @@ def _child(conn, agent: str, spec_json: str, model: dict, x0: list, base_dir: st
             conn.send(("ok", None, plant.get_outputs(), plant.get_state()))
         except PlantTerminated as e:
             conn.send(("terminated", e.agent, str(e), (e.t, e.function, e.status)))
-        except BaseException as e:
+        except BaseException as e:  # noqa: BLE001 - reported to the parent, which raises it there
             conn.send(("error", type(e).__name__, str(e), _fields(e)))
 
 
@@ -82,7 +84,7 @@ class IsolatedPlant:
         model = {k: np.asarray(v, dtype=float).tolist() for k, v in model.items() if v is not None}
         # the child extracts its FMU here; close() removes it even after the child crashed
         self.work_dir = Path(tempfile.mkdtemp(prefix="cosim_isolated_"))
-        self._proc = ctx.Process(target=_child, name=f"cosim-plant-{agent}", daemon=True,
+        self._proc: Any = ctx.Process(target=_child, name=f"cosim-plant-{agent}", daemon=True,
                                  args=(child, self.name, spec.model_dump_json(), model,
                                        np.asarray(x0, dtype=float).tolist(), str(base_dir), leader,
                                        str(self.work_dir)))
@@ -168,5 +170,5 @@ class IsolatedPlant:
     def __del__(self) -> None:  # pragma: no cover - best effort
         try:
             self.close()
-        except Exception:
+        except Exception:  # noqa: BLE001 - teardown at garbage collection: nobody to report to
             pass

@@ -106,12 +106,14 @@ def run_autonomous_leader(plant, A: np.ndarray, B: np.ndarray, h_ns: int, steps:
     total = window + 2
     plant.reset()
     X = np.empty((total + 1, A.shape[0]))
-    y_prev = x_prev = None
+    y_prev: np.ndarray | None = None
+    x_prev: np.ndarray | None = None
     for k in range(total + 1):
         x = plant.get_state()
         y = plant.get_outputs()
         X[k] = x if x is not None else y
-        if x is not None and x_prev is not None and np.any(x != x_prev) and np.array_equal(y, y_prev):
+        if x is not None and x_prev is not None and np.any(x != x_prev) and y_prev is not None \
+                and np.array_equal(y, y_prev):
             _stale(plant, (k - 1) * h, k * h)
         x_prev, y_prev = x, y
         if k < total:

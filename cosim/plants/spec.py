@@ -12,8 +12,17 @@ from __future__ import annotations
 import typing
 from typing import Annotated, Any, Literal, TypeAlias
 
-from pydantic import (AfterValidator, BaseModel, ConfigDict, Discriminator, Field, Tag, TypeAdapter, ValidationInfo,
-                      field_validator)
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    TypeAdapter,
+    ValidationInfo,
+    field_validator,
+)
 
 MAX_ENTRY = 1e150  # largest |entry| of a matrix: its square still fits a float64
 
@@ -70,7 +79,7 @@ class NominalModel(BaseModel):
     @field_validator("*", mode="before")
     @classmethod
     def _no_booleans(cls, v: Any, info: ValidationInfo) -> Any:
-        return reject_booleans(v, cls.model_fields[info.field_name].annotation)
+        return reject_booleans(v, cls.model_fields[str(info.field_name)].annotation)
 
 
 class PlantSpecBase(BaseModel):
@@ -84,7 +93,7 @@ class PlantSpecBase(BaseModel):
     @field_validator("*", mode="before")
     @classmethod
     def _no_booleans(cls, v: Any, info: ValidationInfo) -> Any:
-        return reject_booleans(v, cls.model_fields[info.field_name].annotation)
+        return reject_booleans(v, cls.model_fields[str(info.field_name)].annotation)
 
     def matrix_overrides(self) -> dict[str, list[list[float]]]:
         """The simulated plant's matrices given in this table (the rest come from ``[model]``)."""

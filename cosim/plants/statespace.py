@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -29,9 +30,9 @@ class StateSpacePlant:
     """The reference backend: exact for inputs held over the step, so any step size is exact.
 
     The state is kept as a tuple of Python floats and stepped with precomputed rows of ``[Phi, Gamma]``
-    (:mod:`controllers.floatops`: numpy calls on 2 x 2 arrays cost more than the arithmetic). ``output_values`` / ``state_values``
-    give tuples (the in-process runner's fast path); ``get_outputs`` / ``get_state`` the same numbers
-    as arrays (the Plant API).
+    (:mod:`controllers.floatops`: numpy calls on 2 x 2 arrays cost more than the arithmetic).
+    ``output_values`` / ``state_values`` give tuples (the in-process runner's fast path); ``get_outputs`` /
+    ``get_state`` the same numbers as arrays (the Plant API).
     """
 
     def __init__(self, name: str, A, B, C, D=None, x0=None, zoh: Mapping[int, np.ndarray] | None = None) -> None:
@@ -48,13 +49,13 @@ class StateSpacePlant:
         # y = x needs no arithmetic: the common state-feedback case stays cheap in the hot loop
         self._y_is_x = not self._has_d and self.C.shape == (n, n) and np.array_equal(self.C, np.eye(n))
         # y = [C, D] [x; u] and x_{k+1} = [Phi, Gamma] [x_k; u_k], compiled to float arithmetic
-        self._yf = affine(np.hstack([self.C, self.D]), (("x", n), ("u", p))) if self._has_d else \
+        self._yf: Callable[..., Any] = affine(np.hstack([self.C, self.D]), (("x", n), ("u", p))) if self._has_d else \
             affine(self.C, (("x", n),))
-        self._cache: dict[int, object] = {}
+        self._cache: dict[int, Callable[..., Any]] = {}
         # step maps [Phi, Gamma] handed in per h_ns (a scheduler's scipy maps, from CONFIG): used as given
         self._maps: dict[int, np.ndarray] = {int(k): np.asarray(M, dtype=float) for k, M in (zoh or {}).items()}
         self._h_ns = -1
-        self._stepf = None
+        self._stepf: Any = None  # the affine map of the current step size (set by the first step)
         self.reset()
 
     def reset(self) -> None:

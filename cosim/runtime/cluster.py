@@ -52,7 +52,7 @@ def local_address_towards(address: str) -> str:
         raise ClusterError(f"--cluster {address!r}: not an address like tcp://HOST:8786")
     host = m.group(1).strip("[]")
     try:
-        ip = socket.getaddrinfo(host, None, type=socket.SOCK_DGRAM)[0][4][0]
+        ip = str(socket.getaddrinfo(host, None, type=socket.SOCK_DGRAM)[0][4][0])
         fam = socket.AF_INET6 if ":" in ip else socket.AF_INET
         with socket.socket(fam, socket.SOCK_DGRAM) as s:
             s.connect((ip, int(m.group(2) or 8786)))
@@ -191,7 +191,7 @@ class ClusterLauncher:
         for addr, names in by_worker.items():
             eps = bounded(f"a request for free ports on {self.where[names[0]].label}", CALL_TIMEOUT_S,
                           self.client.run, W.free_endpoints, len(names), workers=[addr])[addr]
-            out.update(zip(names, eps))
+            out.update(zip(names, eps, strict=True))  # one endpoint per node asked for
         return out
 
     def start(self) -> None:

@@ -37,6 +37,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
 from cosim.runtime.parentwatch import die_with_parent_signal
 
@@ -166,7 +167,7 @@ class ForkedProcess:
 
     def wait(self, timeout: float | None = None) -> int:
         if not self._done.wait(timeout):
-            raise subprocess.TimeoutExpired(f"node {self.pid}", timeout)
+            raise subprocess.TimeoutExpired(f"node {self.pid}", timeout if timeout is not None else 0.0)
         return self.returncode  # type: ignore[return-value]
 
 
@@ -176,7 +177,7 @@ class ForkServerClient:
     def __init__(self, env: dict[str, str], log_path: Path | None, label: str = "",
                  ready_timeout_s: float = 300.0, on_exit=None) -> None:
         self._alive_r, self._alive_w = os.pipe()  # the nodes' stdin; this process holds the writer
-        err = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
+        err: Any = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
         try:
             # the label (the run id) only names the server on its command line (ps, leftover checks)
             self.proc = subprocess.Popen(

@@ -103,7 +103,7 @@ class Launcher:
         self.log_dir = log_dir
         self._lock = threading.Lock()
         self.method = launch_method()
-        self._server = None
+        self._server: ForkServerClient | None = None
         self.on_exit = None  # called when a forked child (or the fork server) ends: wakes the scheduler
 
     def _log_path(self, name: str) -> Path | None:
@@ -123,12 +123,13 @@ class Launcher:
         if self.method == "fork":
             self.start()
             node_argv = ["node"] + args + ["--parent-pid", str(os.getpid())]
+            assert self._server is not None  # started just above
             proc: Any = self._server.spawn(node_argv, self._log_path(name))
             argv = cosim_command() + node_argv
         else:
             argv = cosim_command() + ["node"] + args + ["--parent-pid", str(os.getpid())]
             path = self._log_path(name)
-            stderr = open(path, "wb") if path is not None else subprocess.DEVNULL  # noqa: SIM115
+            stderr: Any = open(path, "wb") if path is not None else subprocess.DEVNULL  # noqa: SIM115
             proc = subprocess.Popen(
                 argv, stdin=subprocess.PIPE, stdout=stderr, stderr=stderr, env=self.env,  # FMU prints: to stderr
                 start_new_session=True, close_fds=True,

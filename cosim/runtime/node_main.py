@@ -181,15 +181,15 @@ def network_options(a: NodeArgs, secret: bytes | None = None, auth_dir: str | No
 
         if secret is None:
             raise NodeUsageError("--auth-from-secret needs the run secret (--secret-file or --secret-env)")
-        user, password = zenoh_credentials(secret)
+        user, derived = zenoh_credentials(secret)
         opts = network_options(replace(a, auth_from_secret=False, user=None, password_env=None))
-        dic = None
+        dic: str | None = None
         if auth_dir and a.listen:
             dic = os.path.join(auth_dir, "users.txt")
             if not os.path.isfile(dic):
-                write_auth_dictionary(dic, user, password)
-        return replace(opts, user=user, password=password, auth_dictionary=dic)
-    password = None
+                write_auth_dictionary(dic, user, derived)
+        return replace(opts, user=user, password=derived, auth_dictionary=dic)
+    password: str | None = None
     if a.password_env:
         password = os.environ.get(a.password_env)
         if password is None:
