@@ -32,13 +32,14 @@ _LEADER_RUNS: dict[tuple, object] = {}
 def leader_run(s: Scenario, name: str):
     """The autonomous leader FMU ``name`` run alone over the horizon: its effective input and gamma
     estimate (``cosim.plants.leader``); cached per scenario text, horizon and step."""
+    from cosim.plants.fmu_files import fmu_spec
     from cosim.plants.leader import run_autonomous_leader
 
     key = (s.source_text, str(s.path), name, s.h_ns, s.steps)
     if key not in _LEADER_RUNS:
         m = s.model_matrices()
         plant = build_plant(s, name)
-        window = int(round(s.agent(name).plant.gamma_window * 1e9 / s.h_ns))
+        window = int(round(fmu_spec(name, s.agent(name).plant).gamma_window * 1e9 / s.h_ns))
         try:
             _LEADER_RUNS[key] = run_autonomous_leader(plant, m["A"], m["B"], s.h_ns, s.steps, window)
         finally:
@@ -284,9 +285,10 @@ def linearize_plant(s: Scenario, name: str):
     from cosim.fmu.info import read_md
     from cosim.fmu.linearize import linearize_model
     from cosim.plants.factory import _x0_start, fmu_file
+    from cosim.plants.fmu_files import fmu_spec
 
     a = s.agent(name)
-    spec = a.plant
+    spec = fmu_spec(name, a.plant)
     path = fmu_file(name, spec, s.base_dir)
     md = read_md(path)
     if spec.structural:

@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -77,4 +77,4 @@ class Backend(Protocol):
 
     def load_warnings(self, agent: str, spec: Any, base_dir: Path) -> list[str]: ...
 
-    def project_fmu(self, spec: Any, model: Model) -> tuple[int, int, int, int] | None: ...
+    def project_fmu(self, spec: Any, model: Model) -> tuple[int, int, int, Literal[2, 3]] | None: ...

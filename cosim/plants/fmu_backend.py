@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -177,7 +177,7 @@ class FMUBackend:
                                   spec.interface)
         return [w] if w else []
 
-    def project_fmu(self, spec: FMUPlantSpec, model: Model) -> tuple[int, int, int, int] | None:
+    def project_fmu(self, spec: FMUPlantSpec, model: Model) -> tuple[int, int, int, Literal[2, 3]] | None:
         """(n, p, q, fmi) of the project's linear FMU (``builtin = "linear_ss"``)."""
         if spec.builtin != "linear_ss":
             return None

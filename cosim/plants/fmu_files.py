@@ -7,9 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from cosim.plants.base import PlantError
-from cosim.plants.spec import FMUPlantSpec
+from cosim.plants.spec import FMUPlantSpec, PlantSpecBase
 
-__all__ = ["arrays_fmu", "autonomous", "fmu_file", "resolve_fmu_path", "vendor_fmu"]
+__all__ = ["arrays_fmu", "autonomous", "fmu_file", "fmu_spec", "resolve_fmu_path", "vendor_fmu"]
 
 
 def resolve_fmu_path(spec: FMUPlantSpec, base_dir: Path) -> Path:
@@ -56,3 +56,11 @@ def autonomous(spec: Any, md: Any, leader: bool) -> bool:
     if spec.inputs is not None:
         return len(spec.inputs) == 0
     return md is not None and not any(v.causality == "input" for v in md.modelVariables)
+
+
+def fmu_spec(agent: str, spec: PlantSpecBase) -> FMUPlantSpec:
+    """``spec`` as an FMU plant's, for the steps that only an FMU has (its linearisation, an autonomous leader's
+    run); a ``PlantError`` naming the agent for another backend's."""
+    if not isinstance(spec, FMUPlantSpec):
+        raise PlantError(f"agent {agent!r}: the plant has type = {spec.type!r}, not 'fmu'", agent=agent)
+    return spec

@@ -10,7 +10,7 @@ another backend is a named error (:func:`plant_problem`), not "unknown key".
 from __future__ import annotations
 
 import typing
-from typing import Annotated, Any, Literal, TypeAlias
+from typing import Annotated, Any, ClassVar, Literal, TypeAlias
 
 from pydantic import (
     AfterValidator,
@@ -89,6 +89,8 @@ class PlantSpecBase(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: str
     nominal: NominalModel | None = None
+    #: what to say when this backend's table holds a key of another backend (key -> hint)
+    foreign_key_hints: ClassVar[dict[str, str]] = {}
 
     @field_validator("*", mode="before")
     @classmethod
@@ -157,6 +159,7 @@ class FMUPlantSpec(PlantSpecBase):
     """
 
     type: Literal["fmu"] = "fmu"
+    foreign_key_hints: ClassVar[dict[str, str]] = {k: "the design's model of an FMU is plant.nominal" for k in "ABCD"}
     path: str | None = None
     builtin: Literal["linear_ss", "linear_ss_arrays"] | None = None
     source: str | None = None
@@ -253,8 +256,7 @@ def plant_problem(loc: tuple, kind: str, value: Any, msg: str) -> tuple[tuple, s
     if kind == "extra_forbidden" and len(rest) == 1:
         owners = [t for t, cls in PLANT_SPECS.items() if t != tag and rest[0] in cls.model_fields]
         if owners:
-            hint = " (the design's model of an FMU is plant.nominal)" if tag == "fmu" and "statespace" in owners \
-                else ""
+            hint = PLANT_SPECS[tag].foreign_key_hints.get(rest[0])
             return loc, (f"only a plant with type = {' or '.join(repr(t) for t in owners)} takes {rest[0]}; this "
-                         f"plant has type = {tag!r}{hint}")
+                         f"plant has type = {tag!r}" + (f" ({hint})" if hint else ""))
     return loc, msg

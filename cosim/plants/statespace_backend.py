@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -71,5 +71,5 @@ class StateSpaceBackend:
     def load_warnings(self, agent: str, spec: StateSpacePlantSpec, base_dir: Path) -> list[str]:
         return []
 
-    def project_fmu(self, spec: StateSpacePlantSpec, model: Model) -> tuple[int, int, int, int] | None:
+    def project_fmu(self, spec: StateSpacePlantSpec, model: Model) -> tuple[int, int, int, Literal[2, 3]] | None:
         return None
