@@ -1,7 +1,9 @@
 """Agent plants: one interface (``base.Plant``), several backends (state-space, FMU).
 
-``make_plant`` (``cosim.plants.factory``) turns a scenario's ``[agents.plant]`` table into a plant;
-``FMUPlant`` (``cosim.plants.fmu``, imported lazily: it loads FMPy) runs any FMI 2.0/3.0 FMU.
+The ``[agents.plant]`` table is ``spec.PlantSpec``, a union on ``type`` with one spec class per backend; each
+backend (``backend.Backend``: ``statespace_backend``, ``fmu_backend``) is registered by name in ``registry``.
+``make_plant`` (``cosim.plants.factory``) turns a table into a plant; ``FMUPlant`` (``cosim.plants.fmu``,
+imported lazily: it loads FMPy) runs any FMI 2.0/3.0 FMU.
 """
 
 from cosim.plants.base import Plant, PlantError
