@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 from cosim.runtime.forkserver import ForkServerClient
-from cosim.runtime.parentwatch import die_with_parent, die_with_parent_signal
 
 #: the BLAS libraries' thread counts. cosim's matrices are tiny (n <= 10) and a run's processes share the CPUs;
 #: idle OpenBLAS threads alone cost ~0.1 s of CPU per process at start-up. Node processes get 1 (child_env),
@@ -234,5 +233,5 @@ class Launcher:
             self._server = None
 
 
-__all__ = ["BLAS_THREAD_VARS", "LAUNCH_ENV", "Child", "Launcher", "child_env", "cosim_command", "die_with_parent",
-           "die_with_parent_signal", "launch_method", "process_age_s"]
+__all__ = ["BLAS_THREAD_VARS", "LAUNCH_ENV", "Child", "Launcher", "child_env", "cosim_command", "launch_method",
+           "process_age_s"]
