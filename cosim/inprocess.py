@@ -34,6 +34,7 @@ from cosim.lockstep.participants import (
 from cosim.lockstep.rules import SIGNALS, logged_internals
 from cosim.log.writer import LogTap, RunLogWriter
 from cosim.plants.base import Plant, PlantTerminated
+from cosim.plants.registry import backend_of
 from cosim.progress import StepProgress
 from cosim.result import RunResult, final_summary
 from cosim.runinfo import redacted_source, run_meta  # noqa: F401 - also imported from here
@@ -171,7 +172,7 @@ def _prepare(s: Scenario, out: str | Path | None, run_id: str, live: LogTap | No
     # FMU plants run native code in this process: flush the log at every recorded step so that a native
     # crash keeps every step recorded before it (a wall-clock period kept nothing of a short run), and let
     # faulthandler name the agent (FMUPlant.step's frame name)
-    native = any(a.plant.type == "fmu" for a in s.spec.agents)
+    native = any(backend_of(a.plant).runs_native_code for a in s.spec.agents)
     if native:
         import faulthandler
         import sys

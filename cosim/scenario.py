@@ -14,12 +14,9 @@ from typing import Any, Literal
 
 import numpy as np
 from pydantic import (
-    BaseModel,
-    ConfigDict,
     Field,
     SerializerFunctionWrapHandler,
     ValidationError,
-    ValidationInfo,
     field_validator,
     model_serializer,
     model_validator,
@@ -27,8 +24,11 @@ from pydantic import (
 
 from controllers.errors import DesignError
 from controllers.registry import LAW_KINDS, import_law_module, kinds_where
-from cosim.errors import CosimError
-from cosim.plants.spec import Matrix, PlantSpec, reject_booleans
+from cosim.manipulators import manipulator_problems
+from cosim.manipulators.spec import ManipulatorSpec
+from cosim.plants.spec import Matrix, PlantSpec, StateSpacePlantSpec, plant_problem
+from cosim.specbase import GraphSpec, ScenarioError
+from cosim.specbase import StrictModel as _Strict
 
 #: a law kind is a name registered in controllers.registry (the five of the paper, or a plug-in's)
 LawKind = str
@@ -37,26 +37,6 @@ OBSERVER_LAWS = kinds_where(lambda k: k.observer)
 ADAPTIVE_LAWS = kinds_where(lambda k: k.adaptive)
 NS_PER_S = 1_000_000_000
 MAX_STATE = 1e150  # largest |x0| entry: its square (in x^T P x) still fits a float64
-
-
-class ScenarioError(CosimError, ValueError):
-    """A scenario is malformed; ``problems`` lists every ``<file>: <key>: <reason>``."""
-
-    def __init__(self, problems: list[str]) -> None:
-        self.problems = problems
-        super().__init__("invalid scenario:\n  " + "\n  ".join(problems))
-
-
-class _Strict(BaseModel):
-    # NaN and infinities are refused wherever a number is read (x0, gains, kappa, c1, c2, matrices)
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-    @field_validator("*", mode="before")
-    @classmethod
-    def _no_booleans(cls, v: Any, info: ValidationInfo) -> Any:
-        """``true`` is not the number 1 (pydantic would take it as one)."""
-        field = info.field_name
-        return v if field is None else reject_booleans(v, cls.model_fields[field].annotation)
 
 
 class RunSpec(_Strict):
@@ -162,26 +142,6 @@ class DesignSpec(_Strict):
     P_for_K: Literal["min_bound", "centre"] = "min_bound"
 
 
-class GraphSpec(_Strict):
-    """``edges``: ``[from, to]`` pairs, "from" sends to "to" (a_to,from = 1); ``undirected``: both ways."""
-
-    edges: list[tuple[str, str]] = Field(default_factory=list)
-    undirected: list[tuple[str, str]] = Field(default_factory=list)
-
-    @field_validator("edges", "undirected", mode="before")
-    @classmethod
-    def _names(cls, v: Any) -> Any:
-        if isinstance(v, list):
-            return [[str(a) for a in e] if isinstance(e, list) else e for e in v]
-        return v
-
-    def directed_edges(self) -> list[tuple[str, str]]:
-        out = list(self.edges)
-        for a, b in self.undirected:
-            out += [(a, b), (b, a)]
-        return out
-
-
 class SignalTermSpec(_Strict):
     """A term of w_j(t): ``sin``/``cos``/``const`` (amplitude, omega, phase), or ``fmu``: the output(s)
     ``output`` of a signal FMU with no inputs (``path`` to a .fmu or ``source`` a pythonfmu script, relative
@@ -218,7 +178,7 @@ class AgentSpec(_Strict):
     v0: list[float] | None = None
     K: Matrix | None = None
     input: list[SignalTermSpec] = Field(default_factory=list)
-    plant: PlantSpec = Field(default_factory=PlantSpec)
+    plant: PlantSpec = Field(default_factory=StateSpacePlantSpec)
 
     @field_validator("name", mode="before")
     @classmethod
@@ -275,40 +235,6 @@ class PlacementSpec(_Strict):
                          if isinstance(v, list) else v for t, v in val.items()} if isinstance(val, dict) else val)
                     for k, val in data.items()}
         return data
-
-
-class ManipulatorSpec(_Strict):
-    """One ``[[manipulators]]`` table (docs/MANIPULATORS.md)."""
-
-    kind: Literal["delay", "loss", "dropout", "switching", "saturation", "quantization", "noise", "fault"]
-    # target: agents, edges [from, to], or a signal (y, u, v) of the agents
-    agents: list[str] | None = None
-    edges: list[tuple[str, str]] | None = None
-    signal: Literal["y", "u", "v"] | None = None
-    # time window [t_start, t_end] in seconds (t_end may be omitted: to the end of the run)
-    window: list[float] = Field(default_factory=lambda: [0.0])
-    n: int | None = Field(None, ge=1, description="delay: macro steps")
-    p: float | None = Field(None, ge=0.0, le=1.0, description="loss: probability a message is lost")
-    sigma: float | None = Field(None, gt=0.0, description="noise: standard deviation")
-    limit: float | None = Field(None, gt=0.0, description="saturation: |u_c| <= limit")
-    quantum: float | None = Field(None, gt=0.0, description="quantization: u_c = quantum * round(u_c / quantum)")
-    graph: GraphSpec | None = None
-    action: Literal["raise", "hang", "kill"] | None = None
-    role: Literal["plant", "controller"] | None = None
-    step: int | None = Field(None, ge=0, description="fault: the macro step at which the node fails")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _names(cls, data: Any) -> Any:
-        if isinstance(data, dict):
-            data = dict(data)
-            if isinstance(data.get("agents"), list):
-                data["agents"] = [str(a) if isinstance(a, int) and not isinstance(a, bool) else a
-                                  for a in data["agents"]]
-            if isinstance(data.get("edges"), list):
-                data["edges"] = [[str(a) for a in e] if isinstance(e, list) else e for e in data["edges"]]
-        return data
-
 
 
 class ScenarioModel(_Strict):
@@ -486,8 +412,6 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
             p.append(f"design.{key}: must have shape {shape}, got {_shape(val)}")
     p += _graph_problems(spec, names, followers, leaders, bool(dup))
     if spec.manipulators and not dup:
-        from cosim.manipulators import manipulator_problems
-
         p += manipulator_problems(spec)
     return p
 
@@ -542,16 +466,13 @@ def _agent_problems(spec: ScenarioModel, i: int, a: AgentSpec, n: int, m: int) -
                             or _shape(nom.B) != _shape(B) or not np.allclose(nom.B, B)):
         p.append(f"{where}.plant.nominal: differs from [model]; the paper's laws are designed for identical "
                  "agents, so one design (from [model]) serves all: make [model] the nominal model")
-    for key in ("A", "B", "C", "D"):
-        if getattr(a.plant, key) is not None and a.plant.type != "statespace":
-            p.append(f"{where}.plant.{key}: only a statespace plant takes matrices (use plant.nominal for an FMU)")
     return p
 
 
 def _leader_problems(spec: ScenarioModel, where: str, a: AgentSpec, n: int, m: int) -> list[str]:
     """A leader's K_j and input signal w_j (Assumption 2)."""
     p: list[str] = []
-    own_motion = a.plant.type == "fmu" and a.plant.inputs == []  # an autonomous FMU: no K_j, no w_j
+    own_motion = a.plant.own_motion  # an autonomous FMU (inputs = []): no K_j, no w_j
     if own_motion:
         pass
     elif a.K is None:
@@ -656,7 +577,8 @@ def parse_scenario(text: str, path: Path | None = None) -> Scenario:
                 msg = "unknown key (misspelled?)"
             elif err["type"] == "missing":
                 msg = "required key is missing"
-            problems.append(f"{where}: {_loc(_keys_only(err['loc']), data)}: {msg}")
+            loc, msg = plant_problem(err["loc"], err["type"], err.get("input"), msg)  # a backend's keys
+            problems.append(f"{where}: {_loc(_keys_only(loc), data)}: {msg}")
         raise ScenarioError(_drop_alternatives(problems)) from None
     problems = [f"{where}: {msg}" for msg in _semantic_problems(spec)]
     if problems:

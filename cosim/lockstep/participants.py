@@ -27,6 +27,7 @@ import numpy as np
 
 from controllers.laws import AgentLaw
 from cosim.errors import CosimError
+from cosim.manipulators.base import kind_of
 
 __all__ = ["ControllerParticipant", "DivergenceError", "PlantParticipant", "check_finite", "gather",
            "in_neighbors", "make_controllers", "make_plant_participant", "union_graph"]
@@ -224,7 +225,7 @@ def in_neighbors(s: Any, graph: Any) -> dict[str, tuple[str, ...]]:
     adds (a distributed controller subscribes to all of them)."""
     out = {i: tuple(j for j, _w in graph.in_neighbors(i)) for i in s.agent_names}
     for m in s.spec.manipulators:
-        if m.kind != "switching":
+        if not kind_of(m).switches_graph or m.graph is None:
             continue
         for a, b in m.graph.directed_edges():
             if a not in out[b]:
@@ -234,7 +235,7 @@ def in_neighbors(s: Any, graph: Any) -> dict[str, tuple[str, ...]]:
 
 def union_graph(s: Any, graph: Any) -> Any:
     """The scenario graph with every switching graph's edges added (who may ever send to whom)."""
-    if not any(m.kind == "switching" for m in s.spec.manipulators):
+    if not any(kind_of(m).switches_graph for m in s.spec.manipulators):
         return graph
     from controllers.graph import ContainmentGraph
 

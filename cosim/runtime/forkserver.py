@@ -12,7 +12,7 @@ processes keeping what the exec launcher gives them:
   ``python -m cosim node plant --agent 3 ...`` an exec'd node has (``setproctitle``), so ``ps``, the
   tests and the scheduler's messages read the same;
 * **its own process group and stderr file**, stdin a pipe whose writer is the launching process (EOF:
-  it is gone; :func:`cosim.runtime.launch.die_with_parent`), and ``PR_SET_PDEATHSIG`` to this server,
+  it is gone; :func:`cosim.runtime.parentwatch.die_with_parent`), and ``PR_SET_PDEATHSIG`` to this server,
   which has it to the launching process;
 * **its exit status**: the server reaps its children and reports each status to the launcher
   (``Popen.returncode`` conventions: negative for a signal).
@@ -37,6 +37,9 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+from typing import Any
+
+from cosim.runtime.parentwatch import die_with_parent_signal
 
 # what every node process imports (cosim.runtime.node_main -> host, nodes, stepping, build, the laws, the
 # plants); preloaded here once. fmpy too: an FMU plant needs it and it is ~0.2 s of CPU on its own.
@@ -96,8 +99,6 @@ def _reap(children: set[int]) -> None:
 def serve(parent_pid: int, alive_fd: int) -> int:
     """The server's loop: requests on stdin, reports on stdout, each child reported as it ends (SIGCHLD
     wakes the loop at once, so the scheduler learns of a death in milliseconds; issue 21)."""
-    from cosim.runtime.launch import die_with_parent_signal
-
     die_with_parent_signal(parent_pid)
     import importlib
 
@@ -166,7 +167,7 @@ class ForkedProcess:
 
     def wait(self, timeout: float | None = None) -> int:
         if not self._done.wait(timeout):
-            raise subprocess.TimeoutExpired(f"node {self.pid}", timeout)
+            raise subprocess.TimeoutExpired(f"node {self.pid}", timeout if timeout is not None else 0.0)
         return self.returncode  # type: ignore[return-value]
 
 
@@ -176,7 +177,7 @@ class ForkServerClient:
     def __init__(self, env: dict[str, str], log_path: Path | None, label: str = "",
                  ready_timeout_s: float = 300.0, on_exit=None) -> None:
         self._alive_r, self._alive_w = os.pipe()  # the nodes' stdin; this process holds the writer
-        err = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
+        err: Any = open(log_path, "wb") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
         try:
             # the label (the run id) only names the server on its command line (ps, leftover checks)
             self.proc = subprocess.Popen(
