@@ -13,6 +13,7 @@ from controllers.graph import ContainmentGraph
 from controllers.laws import AgentLaw, make_laws
 from controllers.signals import LeaderSignal, SignalTerm
 from cosim.errors import CosimError
+from cosim.multirate import agent_h
 from cosim.plants.base import Plant
 from cosim.scenario import OBSERVER_LAWS, Scenario
 
@@ -141,8 +142,9 @@ ZohMaps = dict[str, dict[str, "np.ndarray | None"]]
 def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
     """Every agent's discrete-time maps for the run's macro step, computed once with ``scipy.linalg.expm``:
     ``"plant"`` the state-space plant's ``[Phi, Gamma]`` (``x_{k+1} = Phi x_k + Gamma u_k``; None for an FMU,
-    which steps its own model) and ``"observer"`` the observer map on ``[v_k; u_k; y_k]`` (observer laws; else
-    None). The runners hand them to the plants and laws (``maps=``), the scheduler to the nodes (CONFIG's
+    which steps its own model) and ``"observer"`` the observer map on ``[v_k; u_k; y_k]`` over the agent's
+    controller period (``period * h``, :func:`cosim.multirate.agent_h`; observer laws; else None). The runners
+    hand them to the plants and laws (``maps=``), the scheduler to the nodes (CONFIG's
     ``node`` section), so every runner and node steps with the same numbers and no node computes an exponential."""
     from controllers.laws import agent_observer_zoh
     from cosim.plants.factory import effective_model
@@ -158,7 +160,8 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
         if spec.type == "statespace":
             m = effective_model(spec, model)
             plant = np.hstack(zoh_discretize(m["A"], m["B"], h))
-        obs = agent_observer_zoh(design.A, design.B, design.C, design.L, h, measures_state(s, name)) \
+        # the observer steps over its controller's own period (cosim.multirate; period 1: h itself)
+        obs = agent_observer_zoh(design.A, design.B, design.C, design.L, agent_h(s, name), measures_state(s, name)) \
             if observer else None
         out[name] = {"plant": plant, "observer": obs}
     return out
@@ -167,8 +170,7 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
 def _observer_zoh_of(s: Scenario, maps: ZohMaps | None) -> dict[str, dict[float, np.ndarray]] | None:
     if maps is None:
         return None
-    h = s.h_ns * 1e-9
-    return {a: {h: m["observer"]} for a, m in maps.items() if m.get("observer") is not None}
+    return {a: {agent_h(s, a): m["observer"]} for a, m in maps.items() if m.get("observer") is not None}
 
 
 def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = None,

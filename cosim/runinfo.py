@@ -28,7 +28,7 @@ def run_meta(s: Scenario, mode: str, run_id: str, every: int) -> dict[str, str]:
         except PackageNotFoundError:
             return "unknown"
 
-    return {
+    meta = {
         "run_id": run_id,
         "name": s.name,
         "mode": mode,
@@ -45,3 +45,9 @@ def run_meta(s: Scenario, mode: str, run_id: str, every: int) -> dict[str, str]:
         "fmpy_version": ver("fmpy"),
         "numpy_version": ver("numpy"),
     }
+    if s.multirate:  # only then: the logs of single-rate runs keep their metadata byte for byte
+        import json
+
+        meta["agent_periods"] = json.dumps({i: [s.period_of(i), s.phase_of(i)] for i in s.agent_names},
+                                           separators=(",", ":"))
+    return meta

@@ -175,6 +175,9 @@ class AgentSpec(_Strict):
     K: Matrix | None = None
     input: list[SignalTermSpec] = Field(default_factory=list)
     plant: PlantSpec = Field(default_factory=PlantSpec)
+    # multi-rate agents (cosim.multirate): the controller acts every `period` macro steps from step `phase`
+    period: int = Field(1, ge=1, description="controller period [macro steps]")
+    phase: int = Field(0, ge=0, description="first step of the controller [macro steps], below the period")
 
     @field_validator("name", mode="before")
     @classmethod
@@ -322,6 +325,19 @@ class Scenario:
             if a.name == name:
                 return a
         raise KeyError(f"no agent named {name!r}")
+
+    def period_of(self, name: str) -> int:
+        """Agent ``name``'s controller period in macro steps (``[[agents]] period``; cosim.multirate)."""
+        return self.agent(name).period
+
+    def phase_of(self, name: str) -> int:
+        """The first macro step of agent ``name``'s controller (``[[agents]] phase``; cosim.multirate)."""
+        return self.agent(name).phase
+
+    @property
+    def multirate(self) -> bool:
+        """Whether some agent's controller does not act at every macro step."""
+        return any(a.period != 1 for a in self.spec.agents)
 
     def log_every(self) -> int:
         """The recording decimation k: record steps 0, k, 2k, ... and the last step."""
@@ -521,6 +537,10 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
         from cosim.manipulators import manipulator_problems
 
         p += manipulator_problems(spec)
+    if not _time_problems(spec.run):  # the time grid is valid: the agents' periods must fit it
+        from cosim.multirate import rate_problems
+
+        p += rate_problems(spec)
     return p
 
 

@@ -243,7 +243,12 @@ def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],
     agents = list(agents) if agents is not None else list(s.agent_names)
     h = s.h_ns * 1e-9
     if not s.spec.manipulators:
-        return {i: ControllerParticipant([laws[i]], h) for i in agents}
+        plain = {i: ControllerParticipant([laws[i]], h) for i in agents}
+        if s.multirate:  # controllers acting at their own periods (no manipulators then: the scenario refuses them)
+            from cosim.multirate import wrap_controllers
+
+            return wrap_controllers(s, plain)
+        return plain
     nbrs = in_neighbors(s, graph)
     manip = Manipulation(s, nbrs)
     schedule = manip.graph_schedule()

@@ -90,11 +90,11 @@ def node_section(s, graph, *, design, steps: int, h_ns: int, every: int, window:
     """The ``node`` section for scenario ``s``, its containment ``graph`` and ``design`` (``maps``: the run's
     :func:`cosim.build.zoh_maps`, computed here when not given)."""
     from cosim.build import build_laws, zoh_maps
+    from cosim.multirate import agent_h
     from cosim.scenario import ADAPTIVE_LAWS
 
     maps = zoh_maps(s, design) if maps is None else maps
     laws = build_laws(s, design, graph, maps)
-    h = s.h_ns * 1e-9
 
     adaptive = s.spec.law.kind in ADAPTIVE_LAWS  # followers' controllers then record the gain d
     m = s.model_matrices()
@@ -120,7 +120,8 @@ def node_section(s, graph, *, design, steps: int, h_ns: int, every: int, window:
             "records": {"plant": [["y", int(q)], ["x", int(n)]], "controller": ctl_rec},
             # "state": the plant node publishes its state x_i as y_i (a leader with law.leader_feedback = "state")
             "measurement": "state" if state_out else "output",
-            "law": _law_entry(s, laws[i], h),
+            "law": _law_entry(s, laws[i], agent_h(s, i)),  # its maps over its own period (cosim.multirate)
+            "period": s.period_of(i), "phase": s.phase_of(i),
         }
     return {"format": NODE_SECTION_FORMAT, "steps": int(steps), "h_ns": int(h_ns), "every": int(every),
             "window": int(window), "ack_every": int(ack_every), "early_exchange": bool(early_exchange),

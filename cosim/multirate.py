@@ -1,0 +1,139 @@
+"""Multi-rate agents: each controller at its own period, a whole number of macro steps (docs/SCENARIO.md,
+Multi-rate agents; docs/ARCHITECTURE.md, Jacobi lockstep).
+
+An agent's ``[[agents]] period = n`` (default 1) and ``phase = m`` (default 0, ``0 <= m < n``) make its
+controller act at the base steps k with ``controller_acts(k, n, m)`` (:mod:`cosim.lockstep.rules`): k >= m
+and (k - m) % n == 0. Its plant still steps at every base step h. Between its steps the controller holds:
+
+* its command ``u_i`` (zero before its first step): the plant's input is a zero-order hold over n h;
+* its exchanged value ``v_i`` (before its first step: its initial value, ``v_i(0)`` of an observer law, the
+  measurement ``y_i(0)`` of a state-feedback law): a receiver reads the last value its sender sent;
+* its internal states (observer ``v_i``, adaptive gain ``d_i``), advanced at its step k exactly over its own
+  period n h with ``y_i(t_k)`` and ``u_i(t_k)`` held (the law's ZOH maps for n h, :func:`cosim.build.zoh_maps`);
+  the logged internals are those of its last step (held, like ``u`` and ``v``).
+
+The rule is applied in one place, :class:`HeldController`, a wrapper of the controller participant that
+:func:`cosim.lockstep.participants.make_controllers` puts around the controller of every agent whose
+period is not 1. Every runner -- the in-process loop, the distributed nodes, replay, the protocol checker's
+reference -- steps the participants, so a multi-rate run gives the same log in each; an agent with period
+1 gets no wrapper (the single-rate fast path, today's logs bit for bit). The nodes still exchange values
+at every base step (a held value is sent again), so the wire protocol is unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+
+def controller_acts(k: int, period: int = 1, phase: int = 0) -> bool:  # until cosim.lockstep.rules exists here
+    return k >= phase and (k - phase) % period == 0
+
+if TYPE_CHECKING:
+    from cosim.scenario import Scenario, ScenarioModel
+
+__all__ = ["HeldController", "agent_h", "agent_rates", "is_multirate", "rate_problems", "wrap_controllers"]
+
+NS_PER_S = 1_000_000_000
+
+
+def agent_rates(spec: ScenarioModel) -> dict[str, tuple[int, int]]:
+    """``{name: (period, phase)}`` of every agent of ``spec``."""
+    return {a.name: (a.period, a.phase) for a in spec.agents}
+
+
+def is_multirate(spec: ScenarioModel) -> bool:
+    """Whether some agent's controller does not act at every base step."""
+    return any(a.period != 1 for a in spec.agents)
+
+
+def agent_h(s: Scenario, name: str) -> float:
+    """Agent ``name``'s controller period in seconds, ``period * h`` (integer nanoseconds first: the same
+    float in every runner and in CONFIG; with period 1 exactly the run's ``h_ns * 1e-9``)."""
+    return (s.period_of(name) * s.h_ns) * 1e-9
+
+
+def rate_problems(spec: ScenarioModel) -> list[str]:
+    """The checks of ``period`` / ``phase`` across tables (the first round checks each is a whole number,
+    period >= 1, phase >= 0): phase below the period, the horizon a whole number of periods, and what does
+    not support multi-rate agents (the discontinuous law, manipulators)."""
+    out: list[str] = []
+    h_ns = round(spec.run.step * NS_PER_S)
+    steps = round(spec.run.t_end * NS_PER_S) // h_ns if h_ns > 0 else 0
+    for i, a in enumerate(spec.agents):
+        where = f"agents[{i} (name {a.name!r})]"
+        if a.phase >= a.period:
+            out.append(f"{where}.phase: {a.phase} must be below the period ({a.period}): the controller acts at the "
+                       f"steps k >= phase with (k - phase) % period == 0")
+        if steps and steps % a.period:
+            k = steps // a.period
+            near = [f"{v * a.period * h_ns / NS_PER_S:.9g}" for v in (k, k + 1) if v > 0]
+            out.append(f"{where}.period: run.t_end = {spec.run.t_end:.9g} s is {steps} macro steps, not a whole number "
+                       f"of this agent's periods of {a.period} steps; use t_end = {' or '.join(near)}")
+        if a.period != 1 and a.role == "follower" and spec.law.kind == "discontinuous":
+            out.append(f"{where}.period: the discontinuous law (sscdis) cannot run at a period of {a.period} steps: "
+                       "its g_hat has infinite gain at w = 0, so no hold time is faithful (it chatters at any macro "
+                       "step and the chattering grows with the hold); use period = 1 or a continuous law")
+    if is_multirate(spec) and spec.manipulators:
+        out.append("manipulators: not supported with multi-rate agents (some agent has period != 1): a manipulator "
+                   "counts the base steps of its controller's calls, which a multi-rate controller skips")
+    return out
+
+
+class HeldController:
+    """A controller participant acting only at its own steps (``controller_acts(k, period, phase)``) and
+    holding its command, exchanged value and logged internals in between (module docstring).
+
+    The same interface as :class:`~cosim.lockstep.participants.ControllerParticipant` (``exchanged``,
+    ``command``, ``advance``, ``internals``, ``neighbors``, ``k``, ``law``, ``laws``); ``advance`` ignores the
+    ``h`` it is handed and advances the law over its own period ``period * h``."""
+
+    def __init__(self, inner: Any, period: int, phase: int, h_ns: int, p: int) -> None:
+        self.inner = inner
+        self.period, self.phase = int(period), int(phase)
+        self.h = (self.period * h_ns) * 1e-9  # agent_h: the key of the law's ZOH maps
+        self.agent, self.role = inner.agent, inner.role
+        self.exchange_dim = inner.exchange_dim
+        self.neighbors: tuple[str, ...] = tuple(inner.neighbors)
+        self.k = 0  # the step in progress (a replay sets it)
+        self._v: Any = None  # the held exchanged value (None: not yet sent)
+        self._u: Any = (0.0,) * p  # the held command: zero before the first step
+        self._held: dict[str, Any] = inner.internals()
+
+    @property
+    def law(self) -> Any:
+        return self.inner.law
+
+    @property
+    def laws(self) -> list[Any]:
+        return self.inner.laws
+
+    def acts(self, k: int) -> bool:
+        """Whether this controller acts at step ``k``."""
+        return controller_acts(k, self.period, self.phase)
+
+    def exchanged(self, y: Any) -> Any:
+        if self._v is None or controller_acts(self.k, self.period, self.phase):
+            self._v = self.inner.exchanged(y)
+        return self._v
+
+    def command(self, t: float, y: Any, V: Sequence[Any]) -> Any:
+        if controller_acts(self.k, self.period, self.phase):
+            self._u = self.inner.command(t, y, V)
+            self._held = self.inner.internals()
+        return self._u
+
+    def advance(self, h: float, y: Any, u: Any) -> None:
+        if controller_acts(self.k, self.period, self.phase):
+            self.inner.advance(self.h, y, u)
+        self.k += 1
+
+    def internals(self) -> dict[str, Any]:
+        return self._held
+
+
+def wrap_controllers(s: Scenario, ctrls: Mapping[str, Any]) -> dict[str, Any]:
+    """``ctrls`` with every controller whose agent's period is not 1 wrapped in a :class:`HeldController`."""
+    p = int(s.model_matrices()["B"].shape[1])
+    return {i: c if s.period_of(i) == 1 else HeldController(c, s.period_of(i), s.phase_of(i), s.h_ns, p)
+            for i, c in ctrls.items()}
