@@ -175,16 +175,44 @@ def test_config_node_section_has_the_periods_and_the_maps_of_each_period():
 
 
 @pytest.mark.distributed
-def test_multirate_distributed_equals_in_process_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("opts", [{}, {"group_size": 4, "early_exchange": False}], ids=["per-node", "grouped"])
+def test_multirate_distributed_equals_in_process_bit_for_bit(tmp_path, opts):
     """examples/multirate.toml (0.3 s, every step recorded, follower 3 with phase 3): one process per node over
-    Zenoh gives the in-process log's signals bit for bit."""
+    Zenoh (observer laws: early exchange), and grouped without early exchange, give the in-process log's
+    signals bit for bit."""
     from cosim.log import read_log
     from cosim.runtime import run_distributed
 
     text = _text(t_end=0.3, every=1, periods={"3": 10, "7": 5, "8": 5}, phases={"3": 3})
     _, ref = _run(text, tmp_path / "ref.mcap")
     s = parse_scenario(text, MULTIRATE)
-    run_distributed(s, out=tmp_path / "dist.mcap", progress=False)
+    run_distributed(s, out=tmp_path / "dist.mcap", progress=False, **opts)
     dist = read_log(tmp_path / "dist.mcap")
     assert dist.meta["mode"] == "distributed" and dist.meta["agent_periods"] == ref.meta["agent_periods"]
     _assert_equal_signals(dist, ref, s.agent_names)
+
+
+@pytest.mark.distributed
+@pytest.mark.parametrize("agent", ["3", "7"])
+def test_protocol_check_of_a_slow_controller_node_passes(agent):
+    """`cosim protocol check controller` of the slow follower 3 (period 10, phase 3) and of leader 7 (period 5)
+    against the checker's reference run: the project's controller node sends the held values exactly."""
+    import sys
+
+    from cosim.runtime.conformance import CheckOptions, check_node
+
+    text = _text(t_end=0.03, periods={"3": 10, "7": 5, "8": 5}, phases={"3": 3})
+    s = parse_scenario(text, MULTIRATE)
+    cmd = f"{sys.executable} -m cosim node controller --agent {agent} --run-id {{run_id}} --connect {{endpoint}}"
+    r = check_node(s, "controller", agent, CheckOptions(node_cmd=cmd, ends=("stop",)))
+    assert r.passed, r.text()
+    assert r.rules["values"].checked, r.text()
+
+
+def test_replay_of_the_slow_follower_matches(phased_log):
+    """Replay (free mode: every step recorded) re-runs follower 3's held controller on its recorded inputs."""
+    from cosim.analysis.replay import replay
+
+    for agent in ("3", "7", "1"):
+        r = replay(phased_log, agent)
+        assert r.mode == "free" and r.passed, (agent, r.max_abs, r.notes)
