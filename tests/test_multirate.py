@@ -131,6 +131,20 @@ def test_held_values_change_only_at_the_agents_steps(phased_log):
     assert len(_changes(log.signals("1", "u")[1])) == 200
 
 
+def test_slow_observer_advances_exactly_over_its_period(phased_log):
+    """Follower 3 (period 10, phase 3): at each of its steps k, its next estimate v(t_{k+10}) is the observer
+    map over 10 h applied to [v(t_k); u(t_k); y(t_k)] (ZOH over its own period, eq. (observer))."""
+    from controllers.laws import agent_observer_zoh
+    from cosim.build import build_design
+
+    s = parse_scenario(phased_log.scenario_text, MULTIRATE)
+    d = build_design(s)
+    M = agent_observer_zoh(d.A, d.B, d.C, d.L, 10e-3)
+    v, u, y = (phased_log.signals("3", sig)[1] for sig in ("v", "u", "y"))
+    for k in range(3, 191, 10):
+        np.testing.assert_allclose(v[k + 10], M @ np.concatenate((v[k], u[k], y[k])), rtol=1e-12, atol=1e-14)
+
+
 def test_every_period_one_gives_the_paper_observer_log_bit_for_bit(tmp_path):
     """examples/multirate.toml with every period 1 is examples/paper_observer.toml: the same signals bit for
     bit, and no agent_periods metadata."""
@@ -190,6 +204,26 @@ def test_multirate_distributed_equals_in_process_bit_for_bit(tmp_path, opts):
     dist = read_log(tmp_path / "dist.mcap")
     assert dist.meta["mode"] == "distributed" and dist.meta["agent_periods"] == ref.meta["agent_periods"]
     _assert_equal_signals(dist, ref, s.agent_names)
+
+
+@pytest.mark.distributed
+def test_multirate_adaptive_observer_distributed_equals_in_process(tmp_path):
+    """The adaptive observer law (observer v_i and gain d_i advanced over each agent's own period, d held
+    between steps): distributed equals in process bit for bit, d included."""
+    from cosim.log import read_log
+    from cosim.runtime import run_distributed
+
+    base = EXAMPLES / "paper_observer_adaptive.toml"
+    text = _text(t_end=0.06, every=1, periods={"1": 3, "3": 4, "7": 2}, phases={"3": 1}, base=base)
+    _, ref = _run(text, tmp_path / "ref.mcap")
+    d3 = ref.signals("3", "d")[1][:, 0]
+    assert d3[0] == d3[1] and set(_changes(d3[:, None])) <= set(range(1, 601, 4))  # held between its steps
+    s = parse_scenario(text, base)
+    run_distributed(s, out=tmp_path / "dist.mcap", progress=False)
+    dist = read_log(tmp_path / "dist.mcap")
+    _assert_equal_signals(dist, ref, s.agent_names)
+    for i in s.followers:
+        assert np.array_equal(dist.signals(i, "d")[1], ref.signals(i, "d")[1]), i
 
 
 @pytest.mark.distributed
