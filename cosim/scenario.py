@@ -356,7 +356,9 @@ class Scenario:
         if step is not None:
             data["run"]["step"] = step
         spec = ScenarioModel.model_validate(data)
-        problems = _time_problems(spec.run)
+        from cosim.multirate import rate_problems
+
+        problems = _time_problems(spec.run) or rate_problems(spec)  # the horizon also fits every period
         if problems:  # --t-end / --step give the same named error as the file would
             where = str(self.path) if self.path is not None else "<scenario>"
             raise ScenarioError([f"{where}: {msg} (with the overrides --t-end/--step)" for msg in problems])

@@ -81,6 +81,14 @@ def test_bad_periods_are_named(table, problem):
     assert any(p.startswith("mr.toml: " + problem) for p in ei.value.problems), ei.value.problems
 
 
+def test_overridden_horizon_must_fit_the_periods():
+    with pytest.raises(ScenarioError) as ei:
+        load_scenario(MULTIRATE).with_overrides(t_end=1.001)
+    assert "agents[2 (name '3')].period: run.t_end = 1.001 s is 1001 macro steps, not a whole number of this " \
+        "agent's periods of 10 steps; use t_end = 1 or 1.01 (with the overrides --t-end/--step)" in str(ei.value)
+    assert load_scenario(MULTIRATE).with_overrides(t_end=1.01).steps == 1010
+
+
 def test_discontinuous_law_and_manipulators_refuse_multirate():
     text = (EXAMPLES / "paper_discontinuous.toml").read_text().replace('name = "3"', 'name = "3"\nperiod = 2', 1)
     with pytest.raises(ScenarioError) as ei:
