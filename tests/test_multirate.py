@@ -251,6 +251,30 @@ def test_protocol_check_of_a_slow_controller_node_passes(agent):
     assert r.rules["values"].checked, r.text()
 
 
+@pytest.mark.distributed
+@pytest.mark.parametrize("base, t_end, rates, agent", [
+    ("multirate.toml", 0.03, {"3": (10, 3), "7": (5, 0), "8": (5, 0)}, "3"),
+    ("multirate.toml", 0.03, {"3": (10, 3), "7": (5, 0), "8": (5, 0)}, "7"),
+    ("paper_observer_adaptive.toml", 0.002, {"3": (4, 1)}, "3"),
+    ("paper_static.toml", 0.02, {"2": (2, 1), "1": (4, 0)}, "2"),
+], ids=["observer-follower", "observer-leader", "observer_adaptive", "static"])
+def test_example_controller_node_passes_at_its_period(base, t_end, rates, agent):
+    """examples/nodes/controller.py (zenoh and numpy only, written from docs/PROTOCOL.md) reads its period
+    and phase from CONFIG and holds its values: `cosim protocol check` finds its values equal the reference's."""
+    import sys
+
+    from cosim.runtime.conformance import CheckOptions, check_node
+
+    text = _text(t_end=t_end, periods={i: r[0] for i, r in rates.items()},
+                 phases={i: r[1] for i, r in rates.items()}, base=EXAMPLES / base)
+    s = parse_scenario(text, EXAMPLES / base)
+    cmd = f"{sys.executable} {EXAMPLES / 'nodes' / 'controller.py'} --agent {agent} --run-id {{run_id}} " \
+          "--connect {endpoint}"
+    r = check_node(s, "controller", agent, CheckOptions(node_cmd=cmd, ends=("stop",)))
+    assert r.passed, r.text()
+    assert r.rules["values"].checked, r.text()
+
+
 def test_replay_of_the_slow_follower_matches(phased_log):
     """Replay (free mode: every step recorded) re-runs follower 3's held controller on its recorded inputs."""
     from cosim.analysis.replay import replay

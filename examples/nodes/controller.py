@@ -114,6 +114,18 @@ M_OBS = np.array(law["observer_zoh"], dtype=float) if OBSERVER else None
 ADAPTIVE = law["d_zoh"] is not None
 v = np.array(law["v0"], dtype=float)  # observer state v_i(t_0)
 d = law["d0"] if ADAPTIVE else None  # adaptive gain d_i(t_0)
+PERIOD, PHASE = me.get("period", 1), me.get("phase", 0)  # section 3b, Multi-rate controllers (absent: 1, 0)
+held = {"v": None, "u": np.zeros(p), "d": d}  # what the controller holds between its steps
+
+
+def acts(k):  # the controller computes at step k (else it holds its last values)
+    return k >= PHASE and (k - PHASE) % PERIOD == 0
+
+
+def value(k, y):  # v_i(t_k): fresh at the controller's steps, else the last value sent
+    if held["v"] is None or acts(k):
+        held["v"] = v.copy() if OBSERVER else np.array(y, dtype=float)
+    return held["v"]
 
 
 def command(k, y, V):
@@ -165,9 +177,9 @@ def exchange():  # publish the exchanged value of the current step when allowed 
     if k > N:
         return
     if EARLY and k <= st["granted"] + 1 and st["granted"] >= 0:
-        send_v(k, v)  # observer laws: v_i(t_k) does not depend on y_i(t_k)
+        send_v(k, value(k, None))  # observer laws: v_i(t_k) does not depend on y_i(t_k)
     elif not EARLY and k <= st["granted"] and k in st["Y"]:
-        send_v(k, v if OBSERVER else st["Y"][k][0])
+        send_v(k, value(k, st["Y"][k][0]))
 
 
 def try_step():  # execute every step whose inputs are all in
@@ -182,13 +194,17 @@ def try_step():  # execute every step whose inputs are all in
         y = st["Y"].pop(k)[0]
         V = np.array([have[i] for i in range(len(NBRS))]).reshape(len(NBRS), n)
         st["V"].pop(k, None)
-        u, s_k = command(k, y, V)
+        if acts(k):
+            u, s_k = command(k, y, V)
+            held["u"], held["d"] = u, d
+        else:
+            u, s_k = held["u"], None
         put(U_KEY, header(DATA, p, k) + np.asarray(u, dtype="<f8").tobytes())
         if k % EVERY == 0 or k == N:  # record u(t_k), v(t_k) (and d(t_k)) before advancing
-            vk = v if OBSERVER else y
+            vk = value(k, y)
             st["rec_steps"].append(k)
-            st["recs"].append(np.concatenate((u, vk, [d] if ADAPTIVE and KIND != "leader" else [])))
-        if k < N:  # advance the internal states over the step, u and y held (section 3b)
+            st["recs"].append(np.concatenate((u, vk, [held["d"]] if ADAPTIVE and KIND != "leader" else [])))
+        if k < N and acts(k):  # advance the internal states over its period, u and y held (section 3b)
             if ADAPTIVE:
                 d = law["d_zoh"][0] * d + law["d_zoh"][1] * s_k
             if OBSERVER:
