@@ -282,3 +282,17 @@ def test_replay_of_the_slow_follower_matches(phased_log):
     for agent in ("3", "7", "1"):
         r = replay(phased_log, agent)
         assert r.mode == "free" and r.passed, (agent, r.max_abs, r.notes)
+
+
+def test_per_step_replay_of_a_decimated_multirate_log_compares_where_the_controller_acts(tmp_path):
+    """Recorded every 10 steps: leader 7 (period 5) acts at every recorded step and is compared there; follower 3
+    with phase 3 acts at none, and the replay says that nothing is checked instead of calling held values wrong."""
+    from cosim.analysis.replay import replay
+
+    text = _text(t_end=0.2, every=10, periods={"3": 10, "7": 5, "8": 5}, phases={"3": 3})
+    _, log = _run(text, tmp_path / "dec.mcap")
+    r7 = replay(log, "7")
+    notes7 = " ".join(r7.notes)
+    assert r7.mode == "per-step" and r7.passed and "compared at the 21 recorded steps where it acts" in notes7
+    r3 = replay(log, "3")
+    assert r3.passed and "compared at the 0 recorded steps where it acts: nothing is checked" in " ".join(r3.notes)

@@ -177,6 +177,14 @@ def replay(
         checks = [c for c in checks if c[0] not in set_from_log]
         if set_from_log:
             notes.append(f"per-step: {', '.join(set_from_log)} set from the log at each step, so not compared")
+        acts = getattr(ctrl, "acts", None)  # a multi-rate controller (cosim.multirate.HeldController)
+        if acts is not None:  # elsewhere it holds values of steps the log may not have: compare where it acts
+            keep = np.array([acts(int(t) // h_ns) for t in t_ns], dtype=bool)
+            checks = [(name, np.asarray(rep)[keep], np.asarray(rec)[keep]) for name, rep, rec in checks]
+            t_ns = t_ns[keep]
+            notes.append(f"per-step check of a multi-rate controller (period {ctrl.period}, phase {ctrl.phase}): "
+                         f"compared at the {t_ns.size} recorded steps where it acts"
+                         + ("" if t_ns.size else ": nothing is checked (record every step, or steps of its own)"))
     max_abs, first = _differences(checks, t_ns, atol)
     return ReplayResult(
         path=str(log.path), agent=agent, role=law.role, law=type(law).__name__, mode=mode, exact=exact,
