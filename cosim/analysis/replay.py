@@ -182,8 +182,8 @@ def replay(
             keep = np.array([acts(int(t) // h_ns) for t in t_ns], dtype=bool)
             checks = [(name, np.asarray(rep)[keep], np.asarray(rec)[keep]) for name, rep, rec in checks]
             t_ns = t_ns[keep]
-            notes.append(f"per-step check of a multi-rate controller (period {ctrl.period}, phase {ctrl.phase}): "
-                         f"compared at the {t_ns.size} recorded steps where it acts"
+            notes.append(f"per-step check of a multi-rate controller (period {s.period_of(agent)}, phase "
+                         f"{s.phase_of(agent)}): compared at the {t_ns.size} recorded steps where it acts"
                          + ("" if t_ns.size else ": nothing is checked (record every step, or steps of its own)"))
     max_abs, first = _differences(checks, t_ns, atol)
     return ReplayResult(
