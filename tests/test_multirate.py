@@ -296,3 +296,22 @@ def test_per_step_replay_of_a_decimated_multirate_log_compares_where_the_control
     assert r7.mode == "per-step" and r7.passed and "compared at the 21 recorded steps where it acts" in notes7
     r3 = replay(log, "3")
     assert r3.passed and "compared at the 0 recorded steps where it acts: nothing is checked" in " ".join(r3.notes)
+
+
+@pytest.mark.parametrize("base, t_end, rates", [
+    ("multirate.toml", 0.1, {"3": (10, 3), "7": (5, 0), "8": (5, 2)}),
+    ("paper_observer_adaptive.toml", 0.012, {"1": (3, 0), "3": (4, 1), "7": (2, 1)}),
+], ids=["observer", "observer_adaptive"])
+def test_nodes_on_the_loopback_host_equal_run_steps(base, t_end, rates):
+    """The real plant and controller nodes on the in-process loopback host (no Zenoh) give run_steps' records
+    bit for bit for multi-rate agents (a quick check of the distributed path)."""
+    from cosim.lockstep.loopback import lockstep_records, run_loopback
+
+    text = _text(t_end=t_end, every=1, periods={i: r[0] for i, r in rates.items()},
+                 phases={i: r[1] for i, r in rates.items()}, base=EXAMPLES / base)
+    s = parse_scenario(text, EXAMPLES / base)
+    got, want = run_loopback(s, window=6, ack_every=4).records, lockstep_records(s)
+    assert set(got) == set(want)
+    for node, recs in want.items():
+        assert sorted(got[node]) == sorted(recs), node
+        assert all(got[node][k].tobytes() == r.tobytes() for k, r in recs.items()), node
