@@ -16,6 +16,7 @@ from controllers.laws import AgentLaw, make_laws
 from controllers.registry import law_kind
 from controllers.signals import LeaderSignal, SignalTerm
 from cosim.errors import CosimError
+from cosim.multirate import agent_h
 from cosim.plants.base import Plant
 from cosim.scenario import Scenario
 
@@ -146,8 +147,9 @@ ZohMaps = dict[str, dict[str, "np.ndarray | None"]]
 def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
     """Every agent's discrete-time maps for the run's macro step, computed once with ``scipy.linalg.expm``:
     ``"plant"`` the state-space plant's ``[Phi, Gamma]`` (``x_{k+1} = Phi x_k + Gamma u_k``; None for an FMU,
-    which steps its own model) and ``"observer"`` the observer map on ``[v_k; u_k; y_k]`` (observer laws; else
-    None). The runners hand them to the plants and laws (``maps=``), the scheduler to the nodes (CONFIG's
+    which steps its own model) and ``"observer"`` the observer map on ``[v_k; u_k; y_k]`` over the agent's
+    controller period (``period * h``, :func:`cosim.multirate.agent_h`; observer laws; else None). The runners
+    hand them to the plants and laws (``maps=``), the scheduler to the nodes (CONFIG's
     ``node`` section), so every runner and node steps with the same numbers and no node computes an exponential."""
     from controllers.laws import agent_observer_zoh
     from cosim.plants.registry import backend_of
@@ -160,7 +162,8 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
     for name in s.agent_names:
         spec = s.agent(name).plant
         plant = backend_of(spec).step_map(spec, model, h)
-        obs = agent_observer_zoh(design.A, design.B, C, L, h, measures_state(s, name)) \
+        # the observer steps over its controller's own period (cosim.multirate; period 1: h itself)
+        obs = agent_observer_zoh(design.A, design.B, C, L, agent_h(s, name), measures_state(s, name)) \
             if observer and C is not None and L is not None else None
         out[name] = {"plant": plant, "observer": obs}
     return out
@@ -169,13 +172,7 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
 def _observer_zoh_of(s: Scenario, maps: ZohMaps | None) -> dict[str, dict[float, np.ndarray]] | None:
     if maps is None:
         return None
-    h = s.h_ns * 1e-9
-    out: dict[str, dict[float, np.ndarray]] = {}
-    for a, m in maps.items():
-        obs = m.get("observer")
-        if obs is not None:
-            out[a] = {h: obs}
-    return out
+    return {a: {agent_h(s, a): m["observer"]} for a, m in maps.items() if m.get("observer") is not None}
 
 
 def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = None,

@@ -26,6 +26,7 @@ from controllers.errors import DesignError
 from controllers.registry import LAW_KINDS, import_law_module, kinds_where
 from cosim.manipulators import manipulator_problems
 from cosim.manipulators.spec import ManipulatorSpec
+from cosim.multirate import rate_problems
 from cosim.plants.spec import Matrix, PlantSpec, StateSpacePlantSpec, plant_problem
 from cosim.specbase import GraphSpec, ScenarioError
 from cosim.specbase import StrictModel as _Strict
@@ -179,6 +180,9 @@ class AgentSpec(_Strict):
     K: Matrix | None = None
     input: list[SignalTermSpec] = Field(default_factory=list)
     plant: PlantSpec = Field(default_factory=StateSpacePlantSpec)
+    # multi-rate agents (cosim.multirate): the controller acts every `period` macro steps from step `phase`
+    period: int = Field(1, ge=1, description="controller period [macro steps]")
+    phase: int = Field(0, ge=0, description="first step of the controller [macro steps], below the period")
 
     @field_validator("name", mode="before")
     @classmethod
@@ -293,6 +297,19 @@ class Scenario:
                 return a
         raise KeyError(f"no agent named {name!r}")
 
+    def period_of(self, name: str) -> int:
+        """Agent ``name``'s controller period in macro steps (``[[agents]] period``; cosim.multirate)."""
+        return self.agent(name).period
+
+    def phase_of(self, name: str) -> int:
+        """The first macro step of agent ``name``'s controller (``[[agents]] phase``; cosim.multirate)."""
+        return self.agent(name).phase
+
+    @property
+    def multirate(self) -> bool:
+        """Whether some agent's controller does not act at every macro step."""
+        return any(a.period != 1 for a in self.spec.agents)
+
     def log_every(self) -> int:
         """The recording decimation k: record steps 0, k, 2k, ... and the last step."""
         log = self.spec.log
@@ -310,7 +327,9 @@ class Scenario:
         if step is not None:
             data["run"]["step"] = step
         spec = ScenarioModel.model_validate(data)
-        problems = _time_problems(spec.run)
+        from cosim.multirate import rate_problems
+
+        problems = _time_problems(spec.run) or rate_problems(spec)  # the horizon also fits every period
         if problems:  # --t-end / --step give the same named error as the file would
             where = str(self.path) if self.path is not None else "<scenario>"
             raise ScenarioError([f"{where}: {msg} (with the overrides --t-end/--step)" for msg in problems])
@@ -413,6 +432,8 @@ def _semantic_problems(spec: ScenarioModel) -> list[str]:
     p += _graph_problems(spec, names, followers, leaders, bool(dup))
     if spec.manipulators and not dup:
         p += manipulator_problems(spec)
+    if not _time_problems(spec.run):  # the time grid is valid: the agents' periods must fit it
+        p += rate_problems(spec)
     return p
 
 
