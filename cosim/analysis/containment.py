@@ -303,6 +303,8 @@ class Analysis:
     manipulation: list[dict[str, Any]] = field(default_factory=list)
     # the horizon-independent verdict (cosim.analysis.ultimate.verdict); empty without followers/leaders
     verdict: dict[str, Any] = field(default_factory=dict)
+    # multi-rate runs: each agent's period and update instants (cosim.analysis.rates; empty: single rate)
+    rates: dict[str, Any] = field(default_factory=dict)
 
     @property
     def contained(self) -> bool:
@@ -329,6 +331,7 @@ class Analysis:
                 "summary": self.summary,
                 "warnings": self.warnings,
                 "manipulation": self.manipulation,
+                **({"rates": self.rates} if self.rates else {}),
             }
         )
 
@@ -677,6 +680,10 @@ def analyze(
         for i, f in enumerate(run.followers):
             followers[f]["entry_time_s"] = follower_entry(t, series["hull_distance"][:, i], verdict.get("window_s"),
                                                           tol)[1]
+    from cosim.analysis.rates import mark_bounds, rates_section
+
+    rates = rates_section(log, run.h_ns, run_info["steps_planned"])
+    mark_bounds(bounds, rates)
     return Analysis(
         path=str(log.path),
         run=run_info,
@@ -691,6 +698,7 @@ def analyze(
         series=series,
         manipulation=manipulation,
         verdict=verdict,
+        rates=rates,
     )
 
 
@@ -780,6 +788,10 @@ def format_text(a: Analysis) -> str:
     c = a.containment
     if a.verdict:
         lines += verdict_lines(a.verdict)
+    if a.rates:
+        from cosim.analysis.rates import rates_lines
+
+        lines += rates_lines(a.rates)
     if c:
         lines.append("containment")
         if "xi_norm_final" in c:
@@ -811,6 +823,8 @@ def format_text(a: Analysis) -> str:
                 lines += _wrap(f"{b['name']}: {b['formula']}", "  ")
             if b.get("judged_by"):
                 lines += _wrap(f"judged by: {b['judged_by']}", "  ")
+            if b.get("assumes"):
+                lines += _wrap(f"assumes: {b['assumes']}", "  ")
     if other:
         lines += _wrap("bounds of other laws (not this run's; --json or --html shows them): "
                        + ", ".join(b["name"] for b in other), "")

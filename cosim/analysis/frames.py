@@ -63,6 +63,11 @@ def _column_meta(log: RunLog, agent: str, signal: str, dim: int) -> list[dict[st
             desc += f", component {k + 1} of {dim} ({signal}_{{{agent},{k + 1}}})"
         out.append({"name": col, "agent": agent, "role": role, "signal": signal, "component": comp,
                     "unit": "model units" if signal != "d" else "1", "description": desc})
+    if log.multirate:  # issue 27: the agent's controller period; its u, v, d are held between its updates
+        from cosim.analysis.rates import column_rate_meta
+
+        for m in out:
+            m.update(column_rate_meta(log, agent, signal))
     return out
 
 

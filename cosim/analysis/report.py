@@ -162,6 +162,16 @@ def _verdict(v: dict[str, Any]) -> str:
     return "".join(out)
 
 
+def _rates_html(rates: dict[str, Any]) -> list[str]:
+    """The agent-periods section of a multi-rate run (:mod:`cosim.analysis.rates`)."""
+    rows = [{"agent": a, **r} for a, r in rates["agents"].items()]
+    return ["<h2>Agent periods (multi-rate run)</h2>",
+            f"<p class=\"warn\">{html.escape(rates['note'])}.</p>",
+            f"<p>Held values: {html.escape(rates['held_values'])}.</p>",
+            _table(rows, ["agent", "period", "period_s", "phase", "updates", "u_samples", "u_changes",
+                          "u_changes_between_updates"])]
+
+
 def _png(fig: Figure | bytes, dpi: int = 130) -> str:
     if not isinstance(fig, bytes):
         buf = io.BytesIO()
@@ -193,6 +203,8 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         parts.append("<ul>" + "".join(f'<li class="warn">{html.escape(w)}</li>' for w in d["warnings"]) + "</ul>")
     parts += ["<h2>Verdict</h2>", _verdict(d.get("verdict") or {})]
     parts += ["<h2>Run</h2>", _kv(d["run"])]
+    if d.get("rates"):  # issue 27: a multi-rate run shows each agent's period
+        parts += _rates_html(d["rates"])
     if d["containment"]:
         parts += ["<h2>Containment</h2>", _kv(d["containment"])]
         rows = [{"follower": f, **r} for f, r in d["followers"].items()]
@@ -206,7 +218,7 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         parts += [
             f"<h2>Residual-set bound of the {html.escape(law)} law (design) vs observed ||&xi;||</h2>",
             _table(own, ["name", "bound_xi_norm", "observed_post_max", "observed_final", "holds", "ratio",
-                         "formula", "judged_by"], judge=("holds",)),
+                         "formula", "judged_by"] + (["assumes"] if d.get("rates") else []), judge=("holds",)),
         ]
     if other:
         parts += [

@@ -124,8 +124,13 @@ def layout_for_log(path: str | Path) -> dict[str, Any]:
     followers, leaders, _ = roles(rl)
     sig = "x" if all(rl.has(a, "x") for a in followers + leaders) else "y"
     dims = [rl.signals(a, sig)[1].shape[1] for a in followers + leaders if rl.has(a, sig)]
-    return foxglove_layout(followers=followers, leaders=leaders, topics=rl.topics, state_signal=sig,
-                           state_dim=min(dims) if dims else 0)
+    out = foxglove_layout(followers=followers, leaders=leaders, topics=rl.topics, state_signal=sig,
+                          state_dim=min(dims) if dims else 0)
+    if rl.multirate:  # issue 27: a panel per period group
+        from cosim.live.rates import add_rate_panels
+
+        add_rate_panels(out, rl.agent_periods, rl.topics, rl.h_ns * 1e-9 if rl.h_ns else None, leaders=leaders)
+    return out
 
 
 def layout_for_scenario(s) -> dict[str, Any]:
@@ -146,7 +151,13 @@ def layout_for_scenario(s) -> dict[str, Any]:
     if s.spec.law.kind in ADAPTIVE_LAWS:
         topics += [f"/agent/{f}/d" for f in s.followers]
     topics += metric_topics(s.followers, with_xi=True)
-    return foxglove_layout(followers=s.followers, leaders=s.leaders, topics=topics, state_signal=sig, state_dim=dim)
+    out = foxglove_layout(followers=s.followers, leaders=s.leaders, topics=topics, state_signal=sig, state_dim=dim)
+    if hasattr(s, "period_of"):  # issue 27: a panel per period group of a multi-rate scenario
+        from cosim.live.rates import add_rate_panels
+
+        add_rate_panels(out, {a: (s.period_of(a), s.phase_of(a)) for a in s.agent_names},
+                        [f"/agent/{a}/u" for a in s.agent_names], s.spec.run.step, leaders=s.leaders)
+    return out
 
 
 _PATH_KEYS = ("value", "xValuePath", "topicToRender")

@@ -132,6 +132,19 @@ class RunLog:
         return int(v) if v not in (None, "") else None
 
     @property
+    def agent_periods(self) -> dict[str, tuple[int, int]]:
+        """Each agent's controller ``(period, phase)`` in base steps (run metadata ``agent_periods``,
+        issue 27; :mod:`cosim.log.periods`): ``(1, 0)`` for agents it does not name and in single-rate logs."""
+        from .periods import AGENT_PERIODS_KEY, parse_agent_periods
+
+        return parse_agent_periods(self.meta.get(AGENT_PERIODS_KEY), self.agents, str(self.path))
+
+    @property
+    def multirate(self) -> bool:
+        """True when some agent's period is not 1 (the log has ``agent_periods``)."""
+        return any(q != 1 for q, _ in self.agent_periods.values())
+
+    @property
     def log_every(self) -> int | None:
         v = self.meta.get("log_every")
         try:

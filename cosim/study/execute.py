@@ -101,7 +101,10 @@ def _advice(log_design: dict[str, Any] | None, scenario) -> dict[str, Any]:
     law = scenario.spec.law
     advice = advise_step(Design.from_dict(log_design), build_graph(scenario), law.kind, kappa=law.kappa, d0=law.d0)
     level, _ = check_step(scenario.spec.run.step, advice)
-    return {"h_faithful_s": advice.h_faithful, "h_unstable_s": advice.h_unstable, "step_advice": level}
+    out = {"h_faithful_s": advice.h_faithful, "h_unstable_s": advice.h_unstable, "step_advice": level}
+    from cosim.study.rates import rate_advice_columns  # issue 27: multi-rate runs, each agent at its own step
+
+    return out | rate_advice_columns(Design.from_dict(log_design), scenario)
 
 
 def metrics_of(analysis, diverge_above: float) -> dict[str, Any]:

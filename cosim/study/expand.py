@@ -41,7 +41,11 @@ class PlannedRun:
 
 
 def set_path(data: dict[str, Any], key: str, value: Any) -> None:
-    """Set the dotted ``key`` (``"law.kappa"``) in the nested scenario dict ``data``."""
+    """Set the dotted ``key`` (``"law.kappa"``) in the nested scenario dict ``data``; ``"agents.<name>.<key>"``
+    sets a key of the ``[[agents]]`` entry named ``<name>`` (e.g. ``"agents.6.period"``)."""
+    if key.startswith("agents.") and isinstance(data.get("agents"), list):
+        set_agent_key(data["agents"], key, value)
+        return
     *tables, leaf = key.split(".")
     node = data
     for t in tables:
@@ -50,6 +54,17 @@ def set_path(data: dict[str, Any], key: str, value: Any) -> None:
             raise StudyError([f"{key}: {t!r} is not a table in the scenario"])
         node = nxt
     node[leaf] = value
+
+
+def set_agent_key(agents: list[dict[str, Any]], key: str, value: Any) -> None:
+    """``"agents.<name>.<leaf>" = value`` on the agent named ``<name>`` (the name may hold dots)."""
+    name, leaf = key[len("agents."):].rsplit(".", 1)
+    for a in agents:
+        if str(a.get("name")) == name:
+            a[leaf] = value
+            return
+    raise StudyError([f"{key}: no [[agents]] entry named {name!r} in the scenario "
+                      f"(agents: {', '.join(str(a.get('name')) for a in agents)})"])
 
 
 def draw(dist: Distribution, rng: np.random.Generator) -> Any:
@@ -173,4 +188,4 @@ def spread(runs: list[PlannedRun], limit: int | None) -> list[PlannedRun]:
     return [runs[i] for i in idx]
 
 
-__all__ = ["PlannedRun", "draw", "expand_runs", "scenario_of", "set_path", "spread"]
+__all__ = ["PlannedRun", "draw", "expand_runs", "scenario_of", "set_agent_key", "set_path", "spread"]

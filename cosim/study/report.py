@@ -277,6 +277,11 @@ def make_figures(df: pd.DataFrame, factors: list[str], tol: float) -> dict[str, 
     fe = fig_entry_times(df, tol)
     if fe is not None:
         figs["entry time over random initial states"] = fe
+    from cosim.study.rates import fig_period, period_sweep  # issue 27: a sweep over an agent's period
+
+    ps = period_sweep(df, factors)
+    if ps is not None:
+        figs[f"ultimate hull band vs the period of agent {ps.agent}"] = fig_period(ps)
     return figs
 
 
@@ -303,7 +308,15 @@ class StudyReport:
 
         return _clean({"name": self.name, "runs": len(self.table), "status": self.counts, "factors": self.factors,
                        "summary": self.summary,
-                       "step_map": None if self.step_map is None else self.step_map.boundaries})
+                       "step_map": None if self.step_map is None else self.step_map.boundaries,
+                       **_period_sweep_dict(self)})
+
+
+def _period_sweep_dict(r: StudyReport) -> dict[str, Any]:
+    from cosim.study.rates import period_sweep
+
+    ps = period_sweep(r.table, r.factors)
+    return {} if ps is None else {"period_sweep": ps.to_dict()}
 
 
 def build_report(directory: str | Path) -> StudyReport:
@@ -337,6 +350,11 @@ def format_text(r: StudyReport) -> str:
     if r.step_map is not None:
         lines += ["step map: divergence boundary vs the macro-step advisor "
                   f"(faithful = final ||xi|| within {FAITHFUL_RTOL:.0%} of the finest step's)", r.step_map.statement()]
+    from cosim.study.rates import period_sweep
+
+    ps = period_sweep(r.table, r.factors)
+    if ps is not None:
+        lines.append(ps.statement())
     failed = r.table[r.table["status"] != "ok"]
     for _, row in failed.head(10).iterrows():
         lines.append(f"  {row['status']}: {row['run_id']}: {str(row['error'])[:200]}")
@@ -361,6 +379,13 @@ def render_html(r: StudyReport) -> str:
                   f"<p>faithful: final ||&xi;|| within {FAITHFUL_RTOL:.0%} of the run with the finest h at the same "
                   "kappa; deviates: further; diverged: non-finite, above study.diverge_above, or failed.</p>",
                   "<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in r.step_map.statement().splitlines()) + "</ul>"]
+    from cosim.study.rates import period_sweep
+
+    ps = period_sweep(r.table, r.factors)
+    if ps is not None:
+        lines = ps.statement().splitlines()
+        parts += [f"<h2>{html.escape(lines[0])}</h2>",
+                  "<ul>" + "".join(f"<li>{html.escape(s.strip())}</li>" for s in lines[1:]) + "</ul>"]
     parts.append("<h2>Figures</h2>")
     for name, fig in figs.items():
         parts.append(f"<h3>{html.escape(name)}</h3><img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")

@@ -129,6 +129,8 @@ def _key_problems(table: str, keys: list[str]) -> list[str]:
     out = []
     for key in keys:
         head = key.split(".", 1)[0]
+        if head == "agents" and key.count(".") >= 2:  # "agents.<name>.<key>": one agent's key (issue 27)
+            continue
         if "." not in key or head not in SCENARIO_TABLES:
             out.append(f"{table}.{key}: not a scenario key path: write it quoted with its table, e.g. "
                        f"\"law.kappa\" (tables: {', '.join(SCENARIO_TABLES)})")

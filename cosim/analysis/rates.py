@@ -1,0 +1,113 @@
+"""Multi-rate runs in the analysis: each agent's period, its update instants, and the common-rate note.
+
+A multi-rate log has the run-metadata key ``agent_periods`` (:mod:`cosim.log.periods`): agent i's
+controller acts at base step k iff ``k >= phase_i`` and ``(k - phase_i) % period_i == 0``. How the
+analysis treats the samples (stated in ``docs/ANALYSIS.md``, section Multi-rate runs):
+
+* the plants are stepped at every base step, so ``x`` (and ``y``) are fresh at every logged sample:
+  the hull distance, ``||xi||`` and the verdict are computed at every logged sample, as for a
+  single-rate run;
+* ``u_i`` and the exchanged value ``v_i`` change only at agent i's **own update instants** (its acting
+  base steps); a logged sample between two of them is the held value (ZOH), not a new measurement.
+  The analysis counts each agent's update instants within the recorded steps and checks that its
+  logged ``u`` changes only across samples that contain one of them (``u_changes_between_updates``,
+  0 for a correct log);
+* the residual-set bounds of Theorems 2-4 are bounds of the continuous-time laws, i.e. every agent
+  at a common (vanishing) sampling step. When the agents run at different periods the run departs
+  from that assumption: every bound row gets ``assumes`` saying so, and the ``rates`` section a note.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from cosim.log import RunLog
+from cosim.log.periods import update_steps
+
+__all__ = ["COMMON_RATE_ASSUMPTION", "column_rate_meta", "mark_bounds", "rates_lines", "rates_section"]
+
+COMMON_RATE_ASSUMPTION = ("a common sampling rate for every agent (the continuous-time law, every agent "
+                          "updated at every step)")
+
+
+def _u_check(log: RunLog, agent: str, h_ns: int, period: int, phase: int) -> dict[str, Any]:
+    """Update instants within the logged span and logged changes of ``u`` that no update explains."""
+    if not log.has(agent, "u"):
+        return {"u_samples": 0, "u_changes": None, "u_changes_between_updates": None}
+    t_ns, U = log.signals(agent, "u")
+    k = np.asarray(t_ns, dtype=np.int64) // h_ns
+    if k.size < 2:
+        return {"u_samples": int(k.size), "u_changes": 0, "u_changes_between_updates": 0}
+    changed = np.any(U[1:] != U[:-1], axis=1)
+    # an update instant j with k_prev < j <= k_cur explains a change between the two samples
+    first = np.maximum(k[:-1] + 1 - phase, 0)
+    last = k[1:] - phase
+    n_upd = np.where(last >= 0, last // period - (first + period - 1) // period + 1, 0)
+    return {"u_samples": int(k.size), "u_changes": int(changed.sum()),
+            "u_changes_between_updates": int(np.sum(changed & (n_upd <= 0)))}
+
+
+def rates_section(log: RunLog, h_ns: int | None, steps: int | None = None) -> dict[str, Any]:
+    """The ``rates`` part of an analysis: empty for a single-rate log (no ``agent_periods`` key)."""
+    if not log.multirate or not h_ns:
+        return {}
+    periods = log.agent_periods
+    if steps is None:
+        last = max((int(log.signals(a, s)[0][-1]) for a in log.agents for s in log.agent_signals(a)
+                    if log.signals(a, s)[0].size), default=0)
+        steps = last // h_ns + 1
+    agents: dict[str, Any] = {}
+    groups: dict[int, list[str]] = {}
+    for a, (q, m) in periods.items():
+        agents[a] = {"period": q, "phase": m, "period_s": q * h_ns * 1e-9,
+                     "updates": int(update_steps(q, m, steps).size), **_u_check(log, a, h_ns, q, m)}
+        groups.setdefault(q, []).append(a)
+    slow = max(periods, key=lambda a: periods[a][0])
+    note = (f"the agents run at {len(groups)} different periods ("
+            + "; ".join(f"{q} base step{'s' if q > 1 else ''} = {q * h_ns * 1e-9:.4g} s: {', '.join(g)}"
+                        for q, g in sorted(groups.items()))
+            + f"); the theorems' residual-set bounds assume {COMMON_RATE_ASSUMPTION}: this run departs from that "
+            f"assumption (slowest agent {slow} holds its u and its exchanged value for "
+            f"{periods[slow][0] * h_ns * 1e-9:.4g} s), so a bound is a reference here, not a guarantee")
+    return {"common_rate": False, "base_step_s": h_ns * 1e-9, "steps": int(steps), "agents": agents,
+            "groups": {str(q): g for q, g in sorted(groups.items())}, "note": note,
+            "held_values": "x and y are fresh at every base step (the plants step every h); u and v of agent i "
+                           "change only at its own update instants and are held (ZOH) between them"}
+
+
+def mark_bounds(bounds: list[dict[str, Any]], rates: dict[str, Any]) -> None:
+    """Say in every bound row what it assumes, for a multi-rate run (in place)."""
+    if rates:
+        for b in bounds:
+            b["assumes"] = COMMON_RATE_ASSUMPTION
+            b["common_rate_departed"] = True
+
+
+def rates_lines(rates: dict[str, Any]) -> list[str]:
+    """The text lines of :func:`cosim.analysis.containment.format_text` for a multi-rate run."""
+    if not rates:
+        return []
+    from cosim.analysis.containment import _table_text, _wrap
+
+    lines = ["agent periods (multi-rate run; update instants = each agent's own acting base steps)"]
+    rows = [[a, str(r["period"]), f"{r['period_s']:.4g}", str(r["phase"]), str(r["updates"]),
+             "-" if r["u_changes_between_updates"] is None else str(r["u_changes_between_updates"])]
+            for a, r in rates["agents"].items()]
+    lines += _table_text(["agent", "period [steps]", "period [s]", "phase", "updates", "u changes off-update"], rows)
+    lines += _wrap(f"note: {rates['note']}.", "  ")
+    lines += _wrap(f"held values: {rates['held_values']}.", "  ")
+    return lines
+
+
+#: signals an agent's controller writes (held between its update instants); the others are the plant's
+CONTROLLER_SIGNALS = ("u", "v", "d")
+
+
+def column_rate_meta(log: RunLog, agent: str, signal: str) -> dict[str, Any]:
+    """Column metadata of a multi-rate log's signal (:mod:`cosim.analysis.frames`): the agent's period,
+    phase, and whether a sample between its update instants is a held value."""
+    q, m = log.agent_periods.get(agent, (1, 0))
+    held = signal in CONTROLLER_SIGNALS and q > 1
+    return {"period": q, "phase": m,
+            "sampling": ("held between the agent's update instants (ZOH)" if held else "fresh at every base step")}
