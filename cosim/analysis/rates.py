@@ -2,7 +2,7 @@
 
 A multi-rate log has the run-metadata key ``agent_periods`` (:mod:`cosim.log.periods`): agent i's
 controller acts at base step k iff ``k >= phase_i`` and ``(k - phase_i) % period_i == 0``. How the
-analysis treats the samples (stated in ``docs/ANALYSIS.md``, section Multi-rate runs):
+analysis treats the samples (stated in ``docs/ARCHITECTURE.md``, section Log):
 
 * the plants are stepped at every base step, so ``x`` (and ``y``) are fresh at every logged sample:
   the hull distance, ``||xi||`` and the verdict are computed at every logged sample, as for a
