@@ -38,7 +38,7 @@ from .advisor import StepAdvice, advise_step
 from .design import OBSERVER_KINDS, Design
 from .graph import ContainmentGraph
 
-__all__ = ["AgentRateAdvice", "RateAdvice", "acts", "advise_per_agent", "check_per_agent",
+__all__ = ["AgentRateAdvice", "RateAdvice", "acts", "advise_per_agent", "check_per_agent", "largest_stable_period",
            "multirate_spectral_radius"]
 
 #: relative slack of the "n h <= h_faithful" comparison (h and h_faithful are floats)
@@ -173,6 +173,25 @@ def multirate_spectral_radius(design: Design, graph: ContainmentGraph, G: np.nda
         act = [i for i, (q, m) in enumerate(per) if acts(k, q, m)]
         T = plant @ _act_matrix(design, graph, G, act, obs) @ T
     return float(np.max(np.abs(np.linalg.eigvals(T))))
+
+
+def largest_stable_period(design: Design, graph: ContainmentGraph, G: np.ndarray, h: float,
+                          periods: Mapping[str, tuple[int, int]], agent: str, kind: str | None = None,
+                          limit: int = 200) -> int | None:
+    """The largest period of follower ``agent`` (the others as in ``periods``) for which the lifted
+    network of :func:`multirate_spectral_radius` is stable: the first period with radius >= 1, minus one
+    (0 when the network is unstable already at period 1; None when stable up to ``limit`` or the
+    hyperperiod is too long). Periods are scanned upwards from 1 (the radius grows with the hold)."""
+    per = dict(periods)
+    phase = per.get(agent, (1, 0))[1]
+    for q in range(1, limit + 1):
+        per[agent] = (q, min(phase, q - 1))
+        rho = multirate_spectral_radius(design, graph, G, h, per, kind)
+        if rho is None:
+            return None
+        if rho >= 1.0:
+            return q - 1
+    return None
 
 
 def _agent_rows(design: Design, graph: ContainmentGraph, base: StepAdvice, h: float,

@@ -4,9 +4,12 @@ A study varies one agent's period with the key ``"agents.<name>.period"`` (``exa
 period_sweep.toml``). For a multi-rate run, :func:`rate_advice_columns` adds to its row the per-agent
 verdict of :func:`controllers.advisor_rates.advise_per_agent`: ``step_advice`` (ok | warn | refuse,
 each agent at its own sampling step), ``limiting_agent``, ``rho_multirate`` and, per follower f,
-``max_period:f`` -- the largest period (base steps) the advisor accepts as faithful for f.
+``max_period:f`` -- the largest period (base steps) the advisor accepts as faithful for f -- and, for
+the followers whose period is not 1 and the limiting one, ``max_stable_period:f`` -- the largest period
+of f (the others as in the run) at which the lifted multi-rate network is stable
+(:func:`controllers.advisor_rates.largest_stable_period`).
 :func:`period_sweep` summarises the table: the ultimate hull band (:mod:`cosim.analysis.ultimate`)
-against the period, and :func:`fig_period` draws it with the advisor's limit as a vertical line.
+against the period, and :func:`fig_period` draws it with the advisor's limits as vertical lines.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
@@ -34,7 +38,8 @@ def rate_advice_columns(design: Any, scenario: Any) -> dict[str, Any]:
     if all(q == 1 for q, _ in periods.values()):
         return {}
     law = scenario.spec.law
-    adv = advise_per_agent(design, build_graph(scenario), scenario.spec.run.step, periods, law.kind,
+    adv_graph = build_graph(scenario)
+    adv = advise_per_agent(design, adv_graph, scenario.spec.run.step, periods, law.kind,
                            kappa=law.kappa, d0=law.d0)
     level, _ = check_per_agent(adv)
     out: dict[str, Any] = {"step_advice": level, "limiting_agent": adv.limiting or "",
@@ -42,6 +47,14 @@ def rate_advice_columns(design: Any, scenario: Any) -> dict[str, Any]:
     for a, r in adv.agents.items():
         if r.role == "follower":
             out[f"max_period:{a}"] = math.nan if r.max_period is None else float(r.max_period)
+    if adv.base.law_kind != "discontinuous":
+        from controllers.advisor_rates import largest_stable_period
+
+        G = np.asarray(adv.base.details["layer_gain"], dtype=float)
+        for a, r in adv.agents.items():  # the slowed followers and the limiting one (a scan each: ~0.4 s)
+            if r.role == "follower" and (r.period != 1 or a == adv.limiting):
+                q = largest_stable_period(design, adv_graph, G, scenario.spec.run.step, periods, a, law.kind)
+                out[f"max_stable_period:{a}"] = math.nan if q is None else float(q)
     return out
 
 
@@ -62,9 +75,11 @@ class PeriodSweep:
     h_s: float | None
     rows: pd.DataFrame  # index period: runs, band_mean, band_worst, contained, advice
     max_period: float | None
+    max_stable_period: float | None = None  # the lifted network's stability limit for the agent
 
     def to_dict(self) -> dict[str, Any]:
         return {"agent": self.agent, "h_s": self.h_s, "max_period": self.max_period,
+                "max_stable_period": self.max_stable_period,
                 "rows": [{"period": int(p), **{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                                                 for k, v in r.items()}}
                          for p, r in self.rows.iterrows()]}
@@ -74,8 +89,11 @@ class PeriodSweep:
                  f"contained {r['contained']:.0%}, advice {r['advice']}" if self.h_s else
                  f"period {int(p)}: band {r['band_mean']:.4g}" for p, r in self.rows.iterrows()]
         lim = ("the advisor accepts periods up to "
-               f"{self.max_period:g} base steps for agent {self.agent}" if self.max_period is not None
+               f"{self.max_period:g} base steps for agent {self.agent} as faithful" if self.max_period is not None
                else "no advisor limit recorded")
+        if self.max_stable_period is not None:
+            lim += (f", and predicts chatter (the lifted multi-rate network unstable) above "
+                    f"{self.max_stable_period:g}")
         return f"ultimate hull band against the period of agent {self.agent} ({lim}):\n  " + "\n  ".join(parts)
 
 
@@ -96,10 +114,10 @@ def period_sweep(df: pd.DataFrame, factors: list[str]) -> PeriodSweep | None:
         "contained": g["contained"].apply(lambda s: float(s.fillna(False).astype(bool).mean())),
         "advice": g["step_advice"].agg(lambda s: ",".join(sorted(set(map(str, s))))),
     }).sort_index()
-    lim_col = f"max_period:{agent}"
-    lim = float(ok[lim_col].median()) if lim_col in ok and ok[lim_col].notna().any() else None
-    h = float(ok["h_s"].median()) if "h_s" in ok and ok["h_s"].notna().any() else None
-    return PeriodSweep(agent, h, rows, lim)
+    def med(c: str) -> float | None:
+        return float(ok[c].median()) if c in ok and ok[c].notna().any() else None
+
+    return PeriodSweep(agent, med("h_s"), rows, med(f"max_period:{agent}"), med(f"max_stable_period:{agent}"))
 
 
 def fig_period(ps: PeriodSweep) -> Figure:
@@ -112,6 +130,9 @@ def fig_period(ps: PeriodSweep) -> Figure:
     if ps.max_period is not None:
         ax.axvline(ps.max_period, color="k", ls="--",
                    label=f"advisor: largest faithful period {ps.max_period:g}")
+    if ps.max_stable_period is not None:
+        ax.axvline(ps.max_stable_period, color="#c22", ls=":",
+                   label=f"advisor: largest stable period {ps.max_stable_period:g} (lifted network)")
     ax.set_xscale("log")
     if (r["band_mean"] > 0).all():
         ax.set_yscale("log")

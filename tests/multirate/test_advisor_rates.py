@@ -83,3 +83,20 @@ def test_a_slower_follower_elsewhere_changes_the_limiting_agent(paper):
     # follower 3 (in-degree 2, like 6) at period 3 has the larger n_i h g_i
     assert adv.limiting == "3"
     assert adv.agents["3"].phase == 1
+
+
+def test_largest_stable_period_is_where_the_lifted_radius_crosses_1(paper):
+    from controllers.advisor_rates import largest_stable_period
+
+    s, d, g = paper
+    h = s.spec.run.step
+    base = advise_step(d, g, s.spec.law.kind, kappa=s.spec.law.kappa)
+    G = np.asarray(base.details["layer_gain"])
+    per = _periods(s, 1)
+    q = largest_stable_period(d, g, G, h, per, "6", s.spec.law.kind)
+    assert q is not None and q >= 1
+    rho = {n: multirate_spectral_radius(d, g, G, h, {**per, "6": (n, 0)}, s.spec.law.kind) for n in (q, q + 1)}
+    assert rho[q] < 1.0 <= rho[q + 1]
+    # stable beyond the faithful period: faithful (g h <= 1) is half the first-order stability limit
+    adv = advise_per_agent(d, g, h, per, s.spec.law.kind, kappa=s.spec.law.kappa)
+    assert adv.agents["6"].max_period <= q <= 2 * adv.agents["6"].max_period + 2

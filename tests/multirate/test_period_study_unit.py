@@ -33,7 +33,7 @@ def test_period_sweep_table_and_figure_with_the_advisors_limit():
     df = pd.DataFrame({
         "agents.6.period": [1, 2, 10, 10], "status": ["ok"] * 4, "ultimate_band": [0.01, 0.02, 0.5, 0.7],
         "contained": [True, True, False, False], "step_advice": ["ok", "ok", "refuse", "refuse"],
-        "h_s": [1e-3] * 4, "max_period:6": [3.0] * 4,
+        "h_s": [1e-3] * 4, "max_period:6": [3.0] * 4, "max_stable_period:6": [6.0, None, 6.0, 6.0],
     })
     assert period_factor(["law.kappa", "agents.6.period"]) == ("agents.6.period", "6")
     ps = period_sweep(df, ["agents.6.period"])
@@ -45,6 +45,8 @@ def test_period_sweep_table_and_figure_with_the_advisors_limit():
     ax = fig_period(ps).axes[0]
     vlines = [ln for ln in ax.get_lines() if list(ln.get_xdata()) == [3.0, 3.0]]
     assert len(vlines) == 1  # the advisor's largest faithful period, drawn
+    assert ps.max_stable_period == 6.0 and "chatter" in text and "above 6" in text
+    assert len([ln for ln in ax.get_lines() if list(ln.get_xdata()) == [6.0, 6.0]]) == 1
     d = ps.to_dict()
     assert [r["period"] for r in d["rows"]] == [1, 2, 10] and not any(
         isinstance(v, float) and math.isnan(v) for r in d["rows"] for v in r.values())
