@@ -235,10 +235,10 @@ def _check_step(s: Scenario, design: Design, graph: ContainmentGraph) -> tuple[s
     law = s.spec.law
     if law.step_check == "off":
         return "ok", "macro-step check disabled by law.step_check = 'off'"
-    periods = {a: (s.period_of(a), s.phase_of(a)) for a in s.agent_names} if hasattr(s, "period_of") else {}
-    if any(q != 1 for q, _ in periods.values()):  # issue 27: each agent judged at its own sampling step
+    if s.multirate:  # issue 27: each agent judged at its own sampling step
         from controllers.advisor_rates import advise_per_agent, check_per_agent
 
+        periods = {a: (s.period_of(a), s.phase_of(a)) for a in s.agent_names}
         level, message = check_per_agent(advise_per_agent(design, graph, s.spec.run.step, periods, law.kind,
                                                           kappa=law.kappa, d0=law.d0))
     else:

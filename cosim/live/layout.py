@@ -152,7 +152,7 @@ def layout_for_scenario(s) -> dict[str, Any]:
         topics += [f"/agent/{f}/d" for f in s.followers]
     topics += metric_topics(s.followers, with_xi=True)
     out = foxglove_layout(followers=s.followers, leaders=s.leaders, topics=topics, state_signal=sig, state_dim=dim)
-    if hasattr(s, "period_of"):  # issue 27: a panel per period group of a multi-rate scenario
+    if s.multirate:  # issue 27: a panel per period group of a multi-rate scenario
         from cosim.live.rates import add_rate_panels
 
         add_rate_panels(out, {a: (s.period_of(a), s.phase_of(a)) for a in s.agent_names},

@@ -32,11 +32,9 @@ def rate_advice_columns(design: Any, scenario: Any) -> dict[str, Any]:
     from controllers.advisor_rates import advise_per_agent, check_per_agent
     from cosim.build import build_graph
 
-    if not hasattr(scenario, "period_of"):
+    if not scenario.multirate:
         return {}
     periods = {a: (scenario.period_of(a), scenario.phase_of(a)) for a in scenario.agent_names}
-    if all(q == 1 for q, _ in periods.values()):
-        return {}
     law = scenario.spec.law
     adv_graph = build_graph(scenario)
     adv = advise_per_agent(design, adv_graph, scenario.spec.run.step, periods, law.kind,
