@@ -100,7 +100,7 @@ def test_spread_reaches_both_ends() -> None:
 def test_example_studies_are_valid_in_full(path: Path) -> None:
     st = load_study(path)
     runs = expand_runs(st)  # validates every run's scenario
-    expected = {"kappa_sweep": 16, "step_map": 28, "monte_carlo": 100, "graphs": 12}[st.name]
+    expected = {"kappa_sweep": 16, "step_map": 28, "monte_carlo": 100, "graphs": 12, "period_sweep": 6}[st.name]
     assert len(runs) == expected
     if st.name == "graphs":
         edges = set()
