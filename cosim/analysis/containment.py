@@ -680,10 +680,11 @@ def analyze(
         for i, f in enumerate(run.followers):
             followers[f]["entry_time_s"] = follower_entry(t, series["hull_distance"][:, i], verdict.get("window_s"),
                                                           tol)[1]
-    from cosim.analysis.rates import mark_bounds, rates_section
+    from cosim.analysis.rates import annotate_followers, mark_bounds, rates_section
 
     rates = rates_section(log, run.h_ns, run_info["steps_planned"])
     mark_bounds(bounds, rates)
+    annotate_followers(followers, rates)
     return Analysis(
         path=str(log.path),
         run=run_info,

@@ -25,7 +25,8 @@ import numpy as np
 from cosim.log import RunLog
 from cosim.log.periods import update_steps
 
-__all__ = ["COMMON_RATE_ASSUMPTION", "column_rate_meta", "mark_bounds", "rates_lines", "rates_section"]
+__all__ = ["COMMON_RATE_ASSUMPTION", "advisor_verdict", "annotate_followers", "column_rate_meta", "mark_bounds",
+           "rates_lines", "rates_section"]
 
 COMMON_RATE_ASSUMPTION = ("a common sampling rate for every agent (the continuous-time law, every agent "
                           "updated at every step)")
@@ -71,9 +72,45 @@ def rates_section(log: RunLog, h_ns: int | None, steps: int | None = None) -> di
             f"assumption (slowest agent {slow} holds its u and its exchanged value for "
             f"{periods[slow][0] * h_ns * 1e-9:.4g} s), so a bound is a reference here, not a guarantee")
     return {"common_rate": False, "base_step_s": h_ns * 1e-9, "steps": int(steps), "agents": agents,
+            "advisor": advisor_verdict(log),
             "groups": {str(q): g for q, g in sorted(groups.items())}, "note": note,
             "held_values": "x and y are fresh at every base step (the plants step every h); u and v of agent i "
                            "change only at its own update instants and are held (ZOH) between them"}
+
+
+def advisor_verdict(log: RunLog) -> dict[str, Any]:
+    """The per-agent macro-step advisor on the log's design and scenario (each agent at its own sampling step,
+    :mod:`controllers.advisor_rates`): ``{}`` when the log lacks either or its scenario no longer parses here
+    (e.g. an FMU path that does not resolve on this machine: the reason is returned instead)."""
+    from controllers.advisor_rates import advise_per_agent, check_per_agent
+    from controllers.design import Design
+    from cosim.build import build_graph
+    from cosim.errors import CosimError
+    from cosim.scenario import parse_scenario
+
+    if not log.design or not log.scenario_text:
+        return {}
+    try:
+        s = parse_scenario(log.scenario_text)
+    except CosimError as exc:
+        return {"level": None, "message": f"not judged: the log's scenario does not parse here ({exc})"}
+    try:
+        design = Design.from_dict(log.design)
+    except (KeyError, TypeError, ValueError) as exc:  # a partial design record (a synthetic or older log)
+        return {"level": None, "message": f"not judged: the log's design.json is not a complete design ({exc!r})"}
+    law = s.spec.law
+    periods = log.agent_periods  # the run's record (the scenario's periods, as the runner wrote them)
+    adv = advise_per_agent(design, build_graph(s), s.spec.run.step, periods, law.kind, kappa=law.kappa, d0=law.d0)
+    level, message = check_per_agent(adv)
+    return {"level": level, "message": message, "limiting": adv.limiting, "rho_multirate": adv.rho_multirate,
+            "max_period": {a: r.max_period for a, r in adv.agents.items() if r.role == "follower"}}
+
+
+def annotate_followers(followers: dict[str, dict[str, Any]], rates: dict[str, Any]) -> None:
+    """Each follower's period in its row of the analysis (in place; multi-rate runs only)."""
+    for f, row in followers.items():
+        if f in rates.get("agents", {}):
+            row["period"] = rates["agents"][f]["period"]
 
 
 def mark_bounds(bounds: list[dict[str, Any]], rates: dict[str, Any]) -> None:
@@ -95,6 +132,9 @@ def rates_lines(rates: dict[str, Any]) -> list[str]:
              "-" if r["u_changes_between_updates"] is None else str(r["u_changes_between_updates"])]
             for a, r in rates["agents"].items()]
     lines += _table_text(["agent", "period [steps]", "period [s]", "phase", "updates", "u changes off-update"], rows)
+    adv = rates.get("advisor") or {}
+    if adv.get("message"):
+        lines += _wrap(f"macro-step advisor per agent: {adv.get('level') or '-'}: {adv['message']}", "  ")
     lines += _wrap(f"note: {rates['note']}.", "  ")
     lines += _wrap(f"held values: {rates['held_values']}.", "  ")
     return lines

@@ -56,8 +56,13 @@ def test_analysis_of_a_multirate_run_shows_periods_and_the_common_rate_note(mr_l
     assert r["agents"][slow]["period_s"] == pytest.approx(s.period_of(slow) * s.spec.run.step)
     assert "common sampling rate" in r["note"] and slow in r["note"]
     assert all(b.get("assumes") for b in a.bounds)
+    # the per-agent advisor, from the log's design and scenario, names the slow follower
+    assert r["advisor"]["limiting"] == slow and r["advisor"]["level"] in ("warn", "refuse")
+    assert f"follower {slow} at period {s.period_of(slow)}" in r["advisor"]["message"]
+    assert a.followers[slow]["period"] == s.period_of(slow)
     text = format_text(a)
     assert "agent periods (multi-rate run" in text and "departs from that assumption" in text
+    assert "macro-step advisor per agent" in text
 
 
 def test_the_layout_of_a_multirate_log_has_a_panel_per_period(mr_log):
@@ -105,3 +110,6 @@ def test_period_sweep_study_runs_and_has_the_band_per_period():
     assert ps is not None and ps.agent == agent
     assert list(ps.rows.index) == sorted(t[key]) and ps.rows["band_mean"].notna().all()
     assert ps.max_period is not None and ps.max_stable_period is not None
+    from cosim.study.report import make_figures
+
+    assert f"ultimate hull band vs the period of agent {agent}" in make_figures(t, [key], 0.05)
