@@ -25,9 +25,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
-
-def controller_acts(k: int, period: int = 1, phase: int = 0) -> bool:  # until cosim.lockstep.rules exists here
-    return k >= phase and (k - phase) % period == 0
+from cosim.lockstep.rules import controller_acts
 
 if TYPE_CHECKING:
     from cosim.scenario import Scenario, ScenarioModel

@@ -81,6 +81,14 @@ def test_bad_periods_are_named(table, problem):
     assert any(p.startswith("mr.toml: " + problem) for p in ei.value.problems), ei.value.problems
 
 
+def test_overridden_horizon_must_fit_the_periods():
+    with pytest.raises(ScenarioError) as ei:
+        load_scenario(MULTIRATE).with_overrides(t_end=1.001)
+    assert "agents[2 (name '3')].period: run.t_end = 1.001 s is 1001 macro steps, not a whole number of this " \
+        "agent's periods of 10 steps; use t_end = 1 or 1.01 (with the overrides --t-end/--step)" in str(ei.value)
+    assert load_scenario(MULTIRATE).with_overrides(t_end=1.01).steps == 1010
+
+
 def test_discontinuous_law_and_manipulators_refuse_multirate():
     text = (EXAMPLES / "paper_discontinuous.toml").read_text().replace('name = "3"', 'name = "3"\nperiod = 2', 1)
     with pytest.raises(ScenarioError) as ei:
@@ -131,6 +139,20 @@ def test_held_values_change_only_at_the_agents_steps(phased_log):
     assert len(_changes(log.signals("1", "u")[1])) == 200
 
 
+def test_slow_observer_advances_exactly_over_its_period(phased_log):
+    """Follower 3 (period 10, phase 3): at each of its steps k, its next estimate v(t_{k+10}) is the observer
+    map over 10 h applied to [v(t_k); u(t_k); y(t_k)] (ZOH over its own period, eq. (observer))."""
+    from controllers.laws import agent_observer_zoh
+    from cosim.build import build_design
+
+    s = parse_scenario(phased_log.scenario_text, MULTIRATE)
+    d = build_design(s)
+    M = agent_observer_zoh(d.A, d.B, d.C, d.L, 10e-3)
+    v, u, y = (phased_log.signals("3", sig)[1] for sig in ("v", "u", "y"))
+    for k in range(3, 191, 10):
+        np.testing.assert_allclose(v[k + 10], M @ np.concatenate((v[k], u[k], y[k])), rtol=1e-12, atol=1e-14)
+
+
 def test_every_period_one_gives_the_paper_observer_log_bit_for_bit(tmp_path):
     """examples/multirate.toml with every period 1 is examples/paper_observer.toml: the same signals bit for
     bit, and no agent_periods metadata."""
@@ -175,16 +197,121 @@ def test_config_node_section_has_the_periods_and_the_maps_of_each_period():
 
 
 @pytest.mark.distributed
-def test_multirate_distributed_equals_in_process_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("opts", [{}, {"group_size": 4, "early_exchange": False}], ids=["per-node", "grouped"])
+def test_multirate_distributed_equals_in_process_bit_for_bit(tmp_path, opts):
     """examples/multirate.toml (0.3 s, every step recorded, follower 3 with phase 3): one process per node over
-    Zenoh gives the in-process log's signals bit for bit."""
+    Zenoh (observer laws: early exchange), and grouped without early exchange, give the in-process log's
+    signals bit for bit."""
     from cosim.log import read_log
     from cosim.runtime import run_distributed
 
     text = _text(t_end=0.3, every=1, periods={"3": 10, "7": 5, "8": 5}, phases={"3": 3})
     _, ref = _run(text, tmp_path / "ref.mcap")
     s = parse_scenario(text, MULTIRATE)
-    run_distributed(s, out=tmp_path / "dist.mcap", progress=False)
+    run_distributed(s, out=tmp_path / "dist.mcap", progress=False, **opts)
     dist = read_log(tmp_path / "dist.mcap")
     assert dist.meta["mode"] == "distributed" and dist.meta["agent_periods"] == ref.meta["agent_periods"]
     _assert_equal_signals(dist, ref, s.agent_names)
+
+
+@pytest.mark.distributed
+def test_multirate_adaptive_observer_distributed_equals_in_process(tmp_path):
+    """The adaptive observer law (observer v_i and gain d_i advanced over each agent's own period, d held
+    between steps): distributed equals in process bit for bit, d included."""
+    from cosim.log import read_log
+    from cosim.runtime import run_distributed
+
+    base = EXAMPLES / "paper_observer_adaptive.toml"
+    text = _text(t_end=0.06, every=1, periods={"1": 3, "3": 4, "7": 2}, phases={"3": 1}, base=base)
+    _, ref = _run(text, tmp_path / "ref.mcap")
+    d3 = ref.signals("3", "d")[1][:, 0]
+    assert d3[0] == d3[1] and set(_changes(d3[:, None])) <= set(range(1, 601, 4))  # held between its steps
+    s = parse_scenario(text, base)
+    run_distributed(s, out=tmp_path / "dist.mcap", progress=False)
+    dist = read_log(tmp_path / "dist.mcap")
+    _assert_equal_signals(dist, ref, s.agent_names)
+    for i in s.followers:
+        assert np.array_equal(dist.signals(i, "d")[1], ref.signals(i, "d")[1]), i
+
+
+@pytest.mark.distributed
+@pytest.mark.parametrize("agent", ["3", "7"])
+def test_protocol_check_of_a_slow_controller_node_passes(agent):
+    """`cosim protocol check controller` of the slow follower 3 (period 10, phase 3) and of leader 7 (period 5)
+    against the checker's reference run: the project's controller node sends the held values exactly."""
+    import sys
+
+    from cosim.runtime.conformance import CheckOptions, check_node
+
+    text = _text(t_end=0.03, periods={"3": 10, "7": 5, "8": 5}, phases={"3": 3})
+    s = parse_scenario(text, MULTIRATE)
+    cmd = f"{sys.executable} -m cosim node controller --agent {agent} --run-id {{run_id}} --connect {{endpoint}}"
+    r = check_node(s, "controller", agent, CheckOptions(node_cmd=cmd, ends=("stop",)))
+    assert r.passed, r.text()
+    assert r.rules["values"].checked, r.text()
+
+
+@pytest.mark.distributed
+@pytest.mark.parametrize("base, t_end, rates, agent", [
+    ("multirate.toml", 0.03, {"3": (10, 3), "7": (5, 0), "8": (5, 0)}, "3"),
+    ("multirate.toml", 0.03, {"3": (10, 3), "7": (5, 0), "8": (5, 0)}, "7"),
+    ("paper_observer_adaptive.toml", 0.002, {"3": (4, 1)}, "3"),
+    ("paper_static.toml", 0.02, {"2": (2, 1), "1": (4, 0)}, "2"),
+], ids=["observer-follower", "observer-leader", "observer_adaptive", "static"])
+def test_example_controller_node_passes_at_its_period(base, t_end, rates, agent):
+    """examples/nodes/controller.py (zenoh and numpy only, written from docs/PROTOCOL.md) reads its period
+    and phase from CONFIG and holds its values: `cosim protocol check` finds its values equal the reference's."""
+    import sys
+
+    from cosim.runtime.conformance import CheckOptions, check_node
+
+    text = _text(t_end=t_end, periods={i: r[0] for i, r in rates.items()},
+                 phases={i: r[1] for i, r in rates.items()}, base=EXAMPLES / base)
+    s = parse_scenario(text, EXAMPLES / base)
+    cmd = f"{sys.executable} {EXAMPLES / 'nodes' / 'controller.py'} --agent {agent} --run-id {{run_id}} " \
+          "--connect {endpoint}"
+    r = check_node(s, "controller", agent, CheckOptions(node_cmd=cmd, ends=("stop",)))
+    assert r.passed, r.text()
+    assert r.rules["values"].checked, r.text()
+
+
+def test_replay_of_the_slow_follower_matches(phased_log):
+    """Replay (free mode: every step recorded) re-runs follower 3's held controller on its recorded inputs."""
+    from cosim.analysis.replay import replay
+
+    for agent in ("3", "7", "1"):
+        r = replay(phased_log, agent)
+        assert r.mode == "free" and r.passed, (agent, r.max_abs, r.notes)
+
+
+def test_per_step_replay_of_a_decimated_multirate_log_compares_where_the_controller_acts(tmp_path):
+    """Recorded every 10 steps: leader 7 (period 5) acts at every recorded step and is compared there; follower 3
+    with phase 3 acts at none, and the replay says that nothing is checked instead of calling held values wrong."""
+    from cosim.analysis.replay import replay
+
+    text = _text(t_end=0.2, every=10, periods={"3": 10, "7": 5, "8": 5}, phases={"3": 3})
+    _, log = _run(text, tmp_path / "dec.mcap")
+    r7 = replay(log, "7")
+    notes7 = " ".join(r7.notes)
+    assert r7.mode == "per-step" and r7.passed and "compared at the 21 recorded steps where it acts" in notes7
+    r3 = replay(log, "3")
+    assert r3.passed and "compared at the 0 recorded steps where it acts: nothing is checked" in " ".join(r3.notes)
+
+
+@pytest.mark.parametrize("base, t_end, rates", [
+    ("multirate.toml", 0.1, {"3": (10, 3), "7": (5, 0), "8": (5, 2)}),
+    ("paper_observer_adaptive.toml", 0.012, {"1": (3, 0), "3": (4, 1), "7": (2, 1)}),
+], ids=["observer", "observer_adaptive"])
+def test_nodes_on_the_loopback_host_equal_run_steps(base, t_end, rates):
+    """The real plant and controller nodes on the in-process loopback host (no Zenoh) give run_steps' records
+    bit for bit for multi-rate agents (a quick check of the distributed path)."""
+    from cosim.lockstep.loopback import lockstep_records, run_loopback
+
+    text = _text(t_end=t_end, every=1, periods={i: r[0] for i, r in rates.items()},
+                 phases={i: r[1] for i, r in rates.items()}, base=EXAMPLES / base)
+    s = parse_scenario(text, EXAMPLES / base)
+    got, want = run_loopback(s, window=6, ack_every=4).records, lockstep_records(s)
+    assert set(got) == set(want)
+    for node, recs in want.items():
+        assert sorted(got[node]) == sorted(recs), node
+        assert all(got[node][k].tobytes() == r.tobytes() for k, r in recs.items()), node

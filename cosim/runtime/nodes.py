@@ -7,10 +7,11 @@
   ``y_i`` and to the exchanged values ``v_j`` of its graph in-neighbours, nothing else, and publishes
   ``u_i`` and ``v_i``. :attr:`Node.subscriptions` lists the declared key expressions.
 
-A node performs the Jacobi lockstep of ``docs/ARCHITECTURE.md`` by calling the step driver's participants
-(:mod:`cosim.stepping`, the same objects :func:`cosim.inprocess.run_inprocess` calls, manipulators
-included: per agent ``exchanged`` -> ``command`` -> record -> ``set_inputs``/``step``/``advance``), so
-the logs agree. Steps are data-driven: a plant
+A node performs the Jacobi lockstep of ``docs/ARCHITECTURE.md`` by calling the lockstep's participants
+(:mod:`cosim.lockstep.participants`, the same objects :func:`cosim.lockstep.run_steps` calls, manipulators
+included: per agent ``exchanged`` -> ``command`` -> record -> ``set_inputs``/``step``/``advance``) and
+following its rules (:mod:`cosim.lockstep.rules`: recorded steps, ACK cadence, record layouts), so the
+logs agree. Steps are data-driven: a plant
 executes step k when ``u_i(t_k)`` arrives, a controller when ``y_i(t_k)`` and every ``v_j(t_k)`` have
 arrived. The scheduler only bounds the lead: a plant publishes ``y_i(t_k)`` only for granted
 ``k <= K`` (see ``docs/PROTOCOL.md``).
@@ -24,17 +25,14 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
+from cosim.lockstep.participants import ControllerParticipant, PlantParticipant, check_finite
+from cosim.lockstep.rules import ack_due, controller_record_layout, is_recorded, logged_internals, plant_record_layout
 from cosim.runtime import protocol as P
 from cosim.runtime import senders as S
-from cosim.stepping import ControllerParticipant, PlantParticipant, check_finite
-
-if TYPE_CHECKING:  # the host runs the nodes: imported only for the type hints
-    from cosim.runtime.host import Host
-
 
 # ------------------------------------------------------------------------------------ configuration
 
@@ -82,13 +80,31 @@ class RunConfig:
 # ------------------------------------------------------------------------------------ nodes
 
 
+class NodeHost(Protocol):
+    """What a node uses of the process hosting it: :class:`cosim.runtime.host.Host` (Zenoh), or
+    :class:`cosim.lockstep.loopback.LoopbackHost` (in-process delivery)."""
+
+    keys: P.Keys
+    cfg: RunConfig | None
+    name: str
+
+    def subscribe(self, key: str, handler: Callable[[str, int, np.ndarray], None]) -> None: ...
+
+    def publisher(self, key: str) -> Callable[[int, np.ndarray], None]: ...
+
+    def send_node(self, key: str, payload: bytes) -> None: ...
+
+
 class Node:
     """Common part of plant and controller nodes (one agent, one role)."""
 
     role = "node"
 
-    def __init__(self, host: Host, agent: str) -> None:
+    def __init__(self, host: NodeHost, agent: str) -> None:
+        if host.cfg is None:
+            raise P.ProtocolError(f"{host.name}: a node is built after CONFIGURE (no run configuration yet)")
         self.host = host
+        self.cfg: RunConfig = host.cfg
         self.agent = P.check_name("agent", agent)
         self.name = P.node_name(self.role, agent)
         self.keys = host.keys
@@ -98,8 +114,8 @@ class Node:
         self.k = 0  # next step to execute
         self.last_acked = -1
         # the ACKs the scheduler may not have yet (a flow-control window's worth), for re-sending
-        cfg = host.cfg
-        self.sent_acks: deque = deque(maxlen=(cfg.window // max(1, cfg.ack_every) + 3) if cfg else 8)
+        cfg = self.cfg
+        self.sent_acks: deque = deque(maxlen=cfg.window // max(1, cfg.ack_every) + 3)
         self.busy_since = 0.0  # wall time the current step's work began (0: waiting for input)
         self._timing: list[tuple[float, float]] = []
         self._rec_steps: list[int] = []
@@ -129,8 +145,8 @@ class Node:
             self._rec_steps.append(k)
             self._records.append(rec)
         self.busy_since = 0.0
-        cfg = self.host.cfg
-        if (k + 1) % cfg.ack_every == 0 or k >= cfg.steps:
+        cfg = self.cfg
+        if ack_due(k, cfg.ack_every, cfg.steps):
             self.flush_ack(k)
 
     def flush_ack(self, k: int) -> None:
@@ -155,23 +171,21 @@ class Node:
 
 
 class PlantNode(Node):
-    """Owns one plant (its :class:`~cosim.stepping.PlantParticipant`); publishes ``y_i(t_k)``; steps when
+    """Owns one plant (its :class:`~cosim.lockstep.PlantParticipant`); publishes ``y_i(t_k)``; steps when
     ``u_i(t_k)`` arrives."""
 
     role = "plant"
 
-    def __init__(self, host: Host, agent: str, plant: Any, part: PlantParticipant | None = None) -> None:
+    def __init__(self, host: NodeHost, agent: str, plant: Any, part: PlantParticipant | None = None) -> None:
         super().__init__(host, agent)
         self.plant = plant
         self.part = part if part is not None else PlantParticipant(plant)
-        cfg = host.cfg
+        cfg = self.cfg
         self.steps, self.h_ns, self.every = cfg.steps, cfg.h_ns, cfg.every
         self.granted = -1
-        self.y: np.ndarray | None = None
+        self.y: np.ndarray = np.zeros(0)  # y_i(t_k) of the next step (set once the plant is reset)
         self.pending_u: dict[int, np.ndarray] = {}
-        self.record_layout = [("y", int(plant.n_outputs))]
-        if plant.n_states:
-            self.record_layout.append(("x", int(plant.n_states)))
+        self.record_layout = plant_record_layout(plant.n_outputs, plant.n_states)
         self.life.to(P.Phase.CONFIGURED)
         self.subscribe(self.keys.u(agent), self.on_u)
         self.pub_y = self.publisher(self.keys.y(agent))
@@ -181,7 +195,7 @@ class PlantNode(Node):
         self.published = -1  # last k whose y was published
 
     def _record(self, k: int) -> np.ndarray | None:
-        if k % self.every and k != self.steps:
+        if not is_recorded(k, self.every, self.steps):
             return None
         y = self.y
         x = self.plant.get_state() if self.plant.n_states else None
@@ -234,10 +248,10 @@ class PlantNode(Node):
             if k >= self.steps:
                 self.life.to(P.Phase.DONE)
                 return
-            u = self.pending_u.pop(self.k, None)
-            if u is None:
+            u_next = self.pending_u.pop(self.k, None)
+            if u_next is None:
                 return
-            k = self.k
+            u, k = u_next, self.k
 
     def close(self) -> None:
         try:
@@ -247,21 +261,21 @@ class PlantNode(Node):
 
 
 class ControllerNode(Node):
-    """Owns one controller (its :class:`~cosim.stepping.ControllerParticipant`, named ``law`` here);
+    """Owns one controller (its :class:`~cosim.lockstep.ControllerParticipant`, named ``law`` here);
     subscribes to ``y_i`` and the in-neighbours' ``v_j``; publishes ``v_i``, ``u_i``."""
 
     role = "controller"
 
-    def __init__(self, host: Host, agent: str, law: ControllerParticipant, adaptive: bool) -> None:
+    def __init__(self, host: NodeHost, agent: str, law: ControllerParticipant, kind: str) -> None:
         super().__init__(host, agent)
         self.law = law
-        cfg = host.cfg
+        cfg = self.cfg
         self.steps, self.h_ns, self.every = cfg.steps, cfg.h_ns, cfg.every
         self.h = self.h_ns * 1e-9
         self.nbrs = tuple(law.neighbors)
         self.n_nbrs = len(self.nbrs)
         self.dim = int(law.exchange_dim)
-        self.adaptive = adaptive and "d" in law.internals()
+        self.logged = logged_internals(kind, law.role)  # the law kind's internal states to record (rules)
         self.early = bool(cfg.early_exchange)
         self.window = int(cfg.window)  # issue 9: no input beyond k + window is legitimate
         # inbox[k] = [y or None, V (n_nbrs, dim), count of v received, seen flags]
@@ -277,9 +291,7 @@ class ControllerNode(Node):
             self.subscribe(key, self.on_v)
         self.pub_u = self.publisher(self.keys.u(agent))
         self.pub_v = self.publisher(self.keys.v(agent))
-        self.record_layout = [("u", -1), ("v", self.dim)]  # u's dim: set by the host (set_input_dim)
-        if self.adaptive:
-            self.record_layout.append(("d", 1))
+        self.record_layout = controller_record_layout(kind, law.role, -1, self.dim)  # u's dim: set_input_dim
 
     def set_input_dim(self, p: int) -> None:
         self.record_layout[0] = ("u", int(p))
@@ -372,14 +384,17 @@ class ControllerNode(Node):
             u = law.command(t, y, s[1].tolist())
             self.pub_u(k, np.array(u, dtype=float))
             rec = None
-            if k % self.every == 0 or k == self.steps:
+            if is_recorded(k, self.every, self.steps):
                 if self.record_layout[0][1] < 0:
                     self.set_input_dim(np.asarray(u).size)
-                d = law.internals().get("d") if self.adaptive else None
-                check_finite(self.agent, k, t, u=u, d=d)
                 parts = [np.asarray(u, dtype=float).ravel(), np.asarray(v, dtype=float).ravel()]
-                if self.adaptive:
-                    parts.append(np.array([float(d)]))
+                if self.logged:
+                    internals = law.internals()
+                    vals = [internals[key] for key in self.logged]
+                    check_finite(self.agent, k, t, u=u, internals=tuple(zip(self.logged, vals, strict=True)))
+                    parts.append(np.array([float(val) for val in vals]))
+                else:
+                    check_finite(self.agent, k, t, u=u)
                 rec = np.concatenate(parts)
             if k < self.steps:
                 law.advance(self.h, y, u)
@@ -394,4 +409,4 @@ class ControllerNode(Node):
                 return
 
 
-__all__ = ["ControllerNode", "Node", "PlantNode", "RunConfig"]
+__all__ = ["ControllerNode", "Node", "NodeHost", "PlantNode", "RunConfig"]

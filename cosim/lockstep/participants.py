@@ -1,4 +1,4 @@
-"""The step driver: the per-agent participants every runner steps (docs/ARCHITECTURE.md, Jacobi lockstep).
+"""The per-agent participants every runner steps (docs/ARCHITECTURE.md, Jacobi lockstep).
 
 One macro step k of agent i is, in every runner (in process, distributed nodes, replay):
 
@@ -36,8 +36,10 @@ class DivergenceError(CosimError, RuntimeError):
     """A signal became non-finite: names the agent, the signal and the step (every runner raises it)."""
 
 
-def check_finite(agent: str, k: int, t: float, y=None, u=None, x=None, d=None) -> None:
-    """Raise :class:`DivergenceError` if a recorded signal is not finite."""
+def check_finite(agent: str, k: int, t: float, y: Any = None, u: Any = None, x: Any = None, d: Any = None,
+                 internals: Sequence[tuple[str, Any]] = ()) -> None:
+    """Raise :class:`DivergenceError` if a recorded signal is not finite (``d``: the adaptive gain;
+    ``internals``: other logged internal states, ``(name, value)``)."""
     # one sum per signal: it is non-finite exactly when an entry is (or the loop overflowed)
     for sig, val in (("y", y), ("u", u), ("x", x)):
         if val is not None and not math.isfinite(sum(val)):
@@ -45,6 +47,10 @@ def check_finite(agent: str, k: int, t: float, y=None, u=None, x=None, d=None) -
                                   "diverged (macro step too large for the law's gain?)")
     if d is not None and not math.isfinite(d):
         raise DivergenceError(f"agent {agent}: adaptive gain d is not finite at step {k} (t = {t:g} s)")
+    for name, val in internals:
+        if not math.isfinite(val):
+            what = "adaptive gain d" if name == "d" else f"internal state {name}"
+            raise DivergenceError(f"agent {agent}: {what} is not finite at step {k} (t = {t:g} s)")
 
 
 def gather(idx: list[int]) -> Callable[[Sequence], tuple]:
@@ -96,6 +102,8 @@ class PlantParticipant:
         self._wire = manip.u_in if manip is not None else None
         self._fault = manip.plant_fault if manip is not None else None
         self._u = None
+        self.set_inputs: Callable[[Any], None]
+        self.step: Callable[[int, int], None]
         if self._wire is None and self._fault is None:
             self.set_inputs = plant.set_inputs
             self.step = plant.step
@@ -151,6 +159,9 @@ class ControllerParticipant:
         self._seen_k, self._seen = -1, None
         plain = (self._ywire is None and self._uwire is None and self._vwires is None and self._fault is None
                  and not self._schedule and self._pick[0] is None)
+        self.exchanged: Callable[[Any], Any]
+        self.command: Callable[[float, Any, Any], Any]
+        self.advance: Callable[[float, Any, Any], None]
         if plain:
             self.exchanged = base.exchanged_values
             self.command = base.command_values
@@ -194,7 +205,7 @@ class ControllerParticipant:
         self._switch(k)
         vw = self._vwires
         if vw is not None:
-            V = [v if w is None else w(k, v) for w, v in zip(vw, V)]
+            V = [v if w is None else w(k, v) for w, v in zip(vw, V, strict=True)]
         pick = self._pick[self._g]
         if pick is not None:
             V = pick(V)
@@ -250,10 +261,11 @@ def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],
             return wrap_controllers(s, plain)
         return plain
     nbrs = in_neighbors(s, graph)
-    manip = Manipulation(s, nbrs)
+    manip = Manipulation(s, {i: nb for i, nb in nbrs.items()})
     schedule = manip.graph_schedule()
     per_graph = [laws]
     for _idx, m in manip.switching:
+        assert m.graph is not None  # a switching manipulator names its graph (scenario validation)
         g = ContainmentGraph(s.followers, s.leaders, m.graph.directed_edges(), check=False)
         per_graph.append(build_laws(s, design, g, maps))
     out = {}
