@@ -46,7 +46,9 @@ _RTOL = 1e-9
 
 
 def acts(k: int, period: int, phase: int) -> bool:
-    """Does an agent with this period and phase act at base step ``k``? (the lockstep rule)."""
+    """Does an agent with this period and phase act at base step ``k``? The rule of
+    ``cosim.lockstep.rules.controller_acts`` (``controllers`` imports no ``cosim`` module;
+    ``tests/multirate/test_advisor_rates.py`` checks the two agree)."""
     return k >= phase and (k - phase) % period == 0
 
 

@@ -223,6 +223,9 @@ def test_multirate_adaptive_observer_distributed_equals_in_process(tmp_path):
 
     base = EXAMPLES / "paper_observer_adaptive.toml"
     text = _text(t_end=0.06, every=1, periods={"1": 3, "3": 4, "7": 2}, phases={"3": 1}, base=base)
+    # the per-agent advisor refuses follower 3 at 0.4 ms (above its faithful 0.22 ms): run it anyway, the
+    # question here is bit equality
+    text = text.replace("[law]\n", '[law]\nstep_check = "warn"\n', 1)
     _, ref = _run(text, tmp_path / "ref.mcap")
     d3 = ref.signals("3", "d")[1][:, 0]
     assert d3[0] == d3[1] and set(_changes(d3[:, None])) <= set(range(1, 601, 4))  # held between its steps

@@ -29,6 +29,8 @@ TOL = 1e-10
 def _scenario_text() -> str:
     text = (ROOT / "examples" / "paper_static.toml").read_text()
     text = text.replace("t_end = 50.0", f"t_end = {T_END}").replace("every = 10", "every = 1")
+    # the per-agent advisor refuses follower 3 at 10 ms (the lifted network chatters): the comparison runs anyway
+    text = text.replace("[law]\n", '[law]\nstep_check = "warn"\n', 1)
     for name, (per, ph) in PERIODS.items():
         text = text.replace(f'name = "{name}"', f'name = "{name}"\nperiod = {per}\nphase = {ph}', 1)
     return text

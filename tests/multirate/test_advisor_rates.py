@@ -30,8 +30,14 @@ def _periods(s, slow: int, leaders: int = 5) -> dict[str, tuple[int, int]]:
 
 
 def test_acts_is_the_lockstep_rule():
+    from cosim.lockstep.rules import controller_acts
+
     assert [k for k in range(12) if acts(k, 5, 2)] == [2, 7]
     assert [k for k in range(4) if acts(k, 1, 0)] == [0, 1, 2, 3]
+    for period in (1, 2, 3, 5, 10):
+        for phase in range(period):
+            assert [acts(k, period, phase) for k in range(60)] == [controller_acts(k, period, phase)
+                                                                 for k in range(60)]
 
 
 @pytest.mark.parametrize("h", [1e-3, 4e-3])

@@ -113,3 +113,52 @@ def test_period_sweep_study_runs_and_has_the_band_per_period():
     from cosim.study.report import make_figures
 
     assert f"ultimate hull band vs the period of agent {agent}" in make_figures(t, [key], 0.05)
+
+
+def _u_at_own_steps(text: str, slow: str, q: int, tmp: Path) -> tuple[float, float]:
+    """(share of sign alternations of successive u changes at the slow follower's own steps after 10 s,
+    peak |u|) of a run of ``text``."""
+    import numpy as np
+
+    from cosim.scenario import parse_scenario
+
+    s = parse_scenario(text, EXAMPLE)
+    run_inprocess(s, out=tmp, progress=False, run_id=tmp.stem)
+    t, U = read_log(tmp).signals(slow, "u")
+    own = ((t // s.h_ns) % q == 0) & (t >= 10 * 10**9)
+    du = np.diff(U[own, 0])
+    return float(np.mean(du[1:] * du[:-1] < 0)), float(np.abs(U[own, 0]).max())
+
+
+def test_the_advisors_stable_period_separates_smooth_runs_from_chatter(tmp_path):
+    """Below the lifted network's stability limit the slow follower's u is smooth; above it u alternates in
+    sign at every one of its steps and saturates (about twice the amplitude): the advisor's prediction."""
+    import math
+    import re
+
+    import numpy as np
+
+    from controllers.advisor import advise_step
+    from controllers.advisor_rates import largest_stable_period
+    from cosim.build import build_design, build_graph
+
+    s = load_scenario(EXAMPLE)
+    slow = _slow(s)
+    d, g = build_design(s), build_graph(s)
+    G = np.asarray(advise_step(d, g, s.spec.law.kind, kappa=s.spec.law.kappa).details["layer_gain"])
+    periods = {a: (s.period_of(a), s.phase_of(a)) for a in s.agent_names}
+    q = largest_stable_period(d, g, G, s.spec.run.step, periods, slow, s.spec.law.kind)
+    assert q is not None and q >= 2
+    lo, hi = q - 1, q + 2
+    lcm = math.lcm(lo, hi, *(p for p, _ in periods.values()))
+    steps = math.ceil(18_000 / lcm) * lcm
+    base = EXAMPLE.read_text()
+    base = re.sub(r"^t_end = .*$", f"t_end = {steps * s.spec.run.step!r}", base, count=1, flags=re.M)
+    base = re.sub(r"^every = .*$", "every = 1", base, count=1, flags=re.M)
+    res = {}
+    for per in (lo, hi):
+        text = re.sub(r"^period = 10 ", f"period = {per} ", base, count=1, flags=re.M)
+        assert f"period = {per}" in text
+        res[per] = _u_at_own_steps(text, slow, per, tmp_path / f"p{per}.mcap")
+    assert res[lo][0] < 0.5 and res[hi][0] > 0.95, res
+    assert res[hi][1] > 1.5 * res[lo][1], res
