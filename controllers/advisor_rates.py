@@ -245,11 +245,21 @@ def advise_per_agent(design: Design, graph: ContainmentGraph, h: float, periods:
         parts.append("leaders' exchanged states held over " + ", ".join(
             f"{r.agent}: {r.step_s:.4g} s" for r in slow_leaders)
             + " (the followers track a staircase of the leaders; an error ~ |x_j'| n_j h the theorems do not bound)")
+    details: dict[str, Any] = {}
     if rho is not None:
-        parts.append(f"the lifted multi-rate in-layer network has spectral radius {rho:.6g} over one hyperperiod "
-                     f"({'stable' if rho < 1 else 'UNSTABLE: chatter'})")
+        text = (f"the lifted multi-rate in-layer network has spectral radius {rho:.6g} over one hyperperiod "
+                f"({'stable' if rho < 1 else 'UNSTABLE: chatter'}")
+        if rho >= 1.0 and worst is not None and worst.period > 1:  # a scan bounded by the current period
+            q = largest_stable_period(design, graph, np.asarray(base.details["layer_gain"], dtype=float), h,
+                                      {r.agent: (r.period, r.phase) for r in fol}, worst.agent, base.law_kind,
+                                      limit=worst.period)
+            details["max_stable_period"] = {worst.agent: q}
+            if q is not None:
+                text += f"; stable with follower {worst.agent} at periods up to {q}"
+        parts.append(text + ")")
     parts.append("the theorems' residual-set bounds assume a common rate (the continuous-time laws)")
-    return RateAdvice(h, base, rows, worst.agent if worst is not None else None, rho, "; ".join(parts) + ".")
+    return RateAdvice(h, base, rows, worst.agent if worst is not None else None, rho, "; ".join(parts) + ".",
+                      details)
 
 
 def check_per_agent(advice: RateAdvice) -> tuple[str, str]:

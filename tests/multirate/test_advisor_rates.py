@@ -65,6 +65,8 @@ def test_the_slow_follower_limits_the_step_and_is_named(paper):
     assert level == "refuse" and adv.rho_multirate > 1.0
     assert "follower 6 at period 10" in msg and "common rate" in msg
     assert "7: 0.005 s" in msg  # the leaders' held exchanged states are stated
+    q = adv.details["max_stable_period"]["6"]
+    assert 1 <= q < 10 and f"stable with follower 6 at periods up to {q}" in msg
 
 
 def test_periods_within_the_faithful_step_are_ok_and_between_warn(paper):

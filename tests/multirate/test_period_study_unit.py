@@ -50,3 +50,16 @@ def test_period_sweep_table_and_figure_with_the_advisors_limit():
     d = ps.to_dict()
     assert [r["period"] for r in d["rows"]] == [1, 2, 10] and not any(
         isinstance(v, float) and math.isnan(v) for r in d["rows"] for v in r.values())
+
+
+def test_the_study_report_states_the_period_sweep():
+    from cosim.study.report import StudyReport, format_text
+
+    df = pd.DataFrame({
+        "run_id": ["a", "b"], "agents.6.period": [1, 10], "status": ["ok", "ok"], "error": ["", ""],
+        "ultimate_band": [0.01, 0.5], "contained": [True, False], "step_advice": ["ok", "refuse"],
+        "h_s": [1e-3, 1e-3], "max_period:6": [3.0, 3.0],
+    })
+    r = StudyReport("period_sweep", df, ["agents.6.period"], [], None, 0.05, 2)
+    assert "ultimate hull band against the period of agent 6" in format_text(r)
+    assert [row["period"] for row in r.to_dict()["period_sweep"]["rows"]] == [1, 10]
