@@ -50,14 +50,16 @@ def _u_check(log: RunLog, agent: str, h_ns: int, period: int, phase: int) -> dic
 
 
 def rates_section(log: RunLog, h_ns: int | None, steps: int | None = None) -> dict[str, Any]:
-    """The ``rates`` part of an analysis: empty for a single-rate log (no ``agent_periods`` key)."""
+    """The ``rates`` part of an analysis: empty for a single-rate log (no ``agent_periods`` key). ``steps``:
+    the run's planned steps (the controllers act at k = 0 .. steps - 1); an incomplete log counts the update
+    instants before its last recorded step only."""
     if not log.multirate or not h_ns:
         return {}
     periods = log.agent_periods
-    if steps is None:
+    if steps is None or not log.complete:  # the steps that ran: up to the last recorded one
         last = max((int(log.signals(a, s)[0][-1]) for a in log.agents for s in log.agent_signals(a)
                     if log.signals(a, s)[0].size), default=0)
-        steps = last // h_ns + 1
+        steps = min(last // h_ns, steps) if steps is not None else last // h_ns
     agents: dict[str, Any] = {}
     groups: dict[int, list[str]] = {}
     for a, (q, m) in periods.items():
