@@ -162,3 +162,14 @@ def test_the_advisors_stable_period_separates_smooth_runs_from_chatter(tmp_path)
         res[per] = _u_at_own_steps(text, slow, per, tmp_path / f"p{per}.mcap")
     assert res[lo][0] < 0.5 and res[hi][0] > 0.95, res
     assert res[hi][1] > 1.5 * res[lo][1], res
+
+
+def test_the_layout_of_a_multirate_scenario_matches_its_runs(mr_log):
+    from cosim.live.layout import layout_for_scenario
+
+    s = load_scenario(EXAMPLE)
+    lay = layout_for_scenario(s)
+    ids = rate_panel_ids(lay)
+    assert ids == rate_panel_ids(layout_for_log(mr_log))
+    # the rate panels name the u channels the run writes
+    assert layout_topics({"configById": {i: lay["configById"][i] for i in ids}}) <= set(read_log(mr_log).topics)
