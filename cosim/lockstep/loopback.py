@@ -7,10 +7,15 @@ and decoded as on the wire. The node messages (ACK) are kept in order and handed
 :meth:`LoopbackHost.grant` plays the scheduler's GRANT. :func:`run_loopback` runs a whole scenario with
 it under a granted window, as the scheduler does, and returns every node's records, which equal
 :func:`lockstep_records` (the same records from :func:`cosim.lockstep.run_steps`) bit for bit.
+
+:class:`LoopbackTransport` is the other side: what the scheduler (:class:`cosim.runtime.scheduler.Scheduler`)
+uses of :class:`cosim.runtime.transport.Transport`, wired to a loopback host, so the real scheduler can
+drive real nodes in one process (the mock nodes of scheduler unit tests; no heartbeats, no integrity tags).
 """
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,7 +27,8 @@ from cosim.errors import CosimError
 from cosim.lockstep.loop import LoopState, lane, run_steps
 from cosim.lockstep.rules import logged_internals
 
-__all__ = ["LoopbackError", "LoopbackHost", "LoopbackRun", "lockstep_records", "loopback_config", "run_loopback"]
+__all__ = ["LoopbackError", "LoopbackHost", "LoopbackRun", "LoopbackTransport", "lockstep_records", "loopback_config",
+           "run_loopback"]
 
 NodeId = tuple[str, str]  # (role, agent)
 Records = dict[NodeId, dict[int, np.ndarray]]  # node -> recorded step -> its record (layout of the node)
@@ -96,6 +102,92 @@ class LoopbackHost:
         for node in self.nodes:
             node.on_grant(k)
         self.drain()
+
+
+class _Token:
+    def undeclare(self) -> None:
+        pass
+
+
+class _Publisher:
+    def __init__(self, put: Callable[[bytes], None]) -> None:
+        self.put = put
+
+
+class LoopbackTransport:
+    """What the scheduler uses of :class:`cosim.runtime.transport.Transport` (``publisher``, ``subscribe``,
+    ``queryable``, ``watch_liveliness``, ``integrity``), delivered in process to and from the nodes of
+    ``host``. A GRANT the scheduler publishes reaches every node (one thread at a time: the scheduler
+    publishes from its main thread and its grant sender); a node's message reaches the scheduler's
+    subscription at once. ``grants`` lists the GRANTs sent, in order; :meth:`announce` plays the nodes'
+    start-up (liveliness tokens, READY)."""
+
+    integrity = None  # no integrity tags in process
+
+    def __init__(self, host: LoopbackHost) -> None:
+        self.host = host
+        self.grants: list[int] = []
+        self.config_reply: Callable[[str], bytes] | None = None
+        self._subs: list[tuple[str, Callable[[str, bytes], None]]] = []
+        self._alive: list[tuple[str, Callable[[str, bool], None]]] = []
+        self._lock = threading.Lock()
+        host.on_node_message = self.from_node
+
+    @staticmethod
+    def _matches(pattern: str, key: str) -> bool:
+        return key.startswith(pattern[:-2]) if pattern.endswith("/**") else key == pattern
+
+    def publisher(self, key: str, remote_only: bool = False) -> _Publisher:
+        return _Publisher(lambda payload: self._to_nodes(key, payload))
+
+    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> _Token:
+        self._subs.append((key, callback))
+        return _Token()
+
+    def queryable(self, key: str, reply: Callable[[str], bytes], on_unchallenged: Any = None) -> _Token:
+        self.config_reply = reply  # the nodes of a loopback host are configured already
+        return _Token()
+
+    def watch_liveliness(self, key: str, callback: Callable[[str, bool], None]) -> _Token:
+        self._alive.append((key, callback))
+        return _Token()
+
+    def from_node(self, key: str, payload: bytes) -> None:
+        """A node's message (ACK, READY, a test's forged one) to the scheduler's subscriptions."""
+        for pattern, callback in list(self._subs):
+            if self._matches(pattern, key):
+                callback(key, payload)
+
+    def token(self, role: str, agent: str, alive: bool = True) -> None:
+        """Liveliness token ``alive/<role>/<agent>`` appears (or vanishes) for the scheduler."""
+        key = self.host.keys.alive(role, agent)
+        for pattern, callback in list(self._alive):
+            if self._matches(pattern, key):
+                callback(key, alive)
+
+    def announce(self) -> None:
+        """Every hosted node: liveliness token, ALIVE, READY (with its record layout), as a host announces."""
+        from cosim.runtime import protocol as P
+
+        for node in self.host.nodes:
+            self.token(node.role, node.agent)
+            node.life.to(P.Phase.ALIVE)
+        for node in self.host.nodes:
+            node.life.to(P.Phase.READY)
+            self.from_node(self.host.keys.node(node.role, node.agent),
+                           P.encode_json(P.Kind.READY, -1, node.ready_info()))
+
+    def _to_nodes(self, key: str, payload: bytes) -> None:
+        from cosim.runtime import protocol as P
+
+        if key != self.host.keys.grant:
+            return
+        kind, step, _text = P.decode_text(payload)
+        if kind != P.Kind.GRANT:
+            return
+        with self._lock:  # the nodes are not thread-safe: one delivery at a time, as the host's lock
+            self.grants.append(step)
+            self.host.grant(step)
 
 
 def loopback_config(s: Any, *, window: int = 8, ack_every: int = 4, early_exchange: bool = False,
