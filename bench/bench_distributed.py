@@ -75,7 +75,7 @@ def run_one(s, out: Path, *, group_size: int = 1, topology: str | None = None, m
     r = run_distributed(s, out=out, progress=False, group_size=group_size, topology=topology,
                         mesh_link=mesh_link, on_started=lambda i: info.update(i), on_tick=on_tick)
     total = time.perf_counter() - t0
-    st = r.stats
+    st = r.stats  # type: ignore[attr-defined]  # run_distributed's RunResult carries its DistributedStats
     n_nodes = 2 * len(s.agent_names)
     dm = cpu.get("m1", 0) - cpu.get("m0", 0)
     cpu_us = 1e6 * (cpu["c1"] - cpu["c0"]) / (n_nodes * dm) if dm > 0 else float("nan")
@@ -125,7 +125,10 @@ def cli_to_first_step(path: Path, tmp: Path) -> tuple[float, float]:
                     "--no-progress"], check=True, capture_output=True, env=dict(os.environ, PYTHONPATH=str(ROOT)),
                    timeout=900)
     whole = time.perf_counter() - t0
-    return float(read_log(out).summary["first_step_since_process_start_s"]), whole
+    summary = read_log(out).summary
+    if summary is None:
+        raise RuntimeError(f"{out}: the run left no summary")
+    return float(summary["first_step_since_process_start_s"]), whole
 
 
 _COMPARE_CHILD = """

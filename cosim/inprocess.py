@@ -100,7 +100,7 @@ class _Recorded:
             x = state()
             if logged:
                 internals = ctrl.internals()
-                vals = [internals[key] for key in logged]
+                vals: Sequence[Any] = [internals[key] for key in logged]
                 check_finite(name, k, t, Y[i], u, x, internals=zip(logged, vals, strict=True))
             else:
                 vals = ()

@@ -21,8 +21,8 @@ RULES: dict[str, str] = {
     "data": "one DATA per key and step, steps in order, vectors of the right size",
     "values": "values equal the reference computation",
     "ack": "ACK at (k + 1) % ack_every == 0 and at k = N; timing pairs and records",
-    "heartbeat": "HEARTBEAT every 0.1 s from READY on (late only beyond the machine's own delay), on "
-                 "node/process/<name>, its step field tracking the node",
+    "heartbeat": f"HEARTBEAT every {HEARTBEAT_PERIOD_S:g} s from READY on (late only beyond the machine's own "
+                 "delay), on node/process/<name>, its step field tracking the node",
     "receive": "forged, replayed and out-of-window messages on the node's input keys change nothing",
     "stop": "leaves after STOP (tokens gone, exit status 0)",
     "vanish": "leaves when the scheduler's token disappears (tokens gone, exit status not 0)",
