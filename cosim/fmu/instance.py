@@ -169,7 +169,7 @@ class FMUInstance:
         self.initialized = False
         self.messages: deque[str] = deque(maxlen=50)
         self._dir: Path | None = None
-        self._lib = None
+        self._lib: Any = None  # FMPy's FMU2Slave/FMU2Model/FMU3Slave/FMU3Model once loaded
         self._fatal = False
         self._once_key: str | None = None
         try:
@@ -205,31 +205,31 @@ class FMUInstance:
         if work_dir is not None:
             Path(work_dir).mkdir(parents=True, exist_ok=True)
         sweep_stale_extractions(work_dir)
-        self._dir = Path(tempfile.mkdtemp(prefix=f"{_EXTRACT_PREFIX}{os.getpid()}_{safe}_", dir=work_dir))
+        folder = self._dir = Path(tempfile.mkdtemp(prefix=f"{_EXTRACT_PREFIX}{os.getpid()}_{safe}_", dir=work_dir))
         try:
-            fmpy.extract(str(self.path), str(self._dir))
-        except Exception as e:
+            fmpy.extract(str(self.path), str(folder))
+        except Exception as e:  # noqa: BLE001 - any failure to unpack is this FMU's, named with its cause
             raise PlantError(f"agent {self.owner!r}: cannot extract {self.path}: {type(e).__name__}: {e}") from None
         ident = self.it.modelIdentifier
         plat = fmpy.platform if self.fmi == 2 else fmpy.platform_tuple
-        lib = self._dir / "binaries" / plat / (ident + fmpy.sharedLibraryExtension)
+        lib = folder / "binaries" / plat / (ident + fmpy.sharedLibraryExtension)
         if not lib.is_file():
-            have = sorted(p.name for p in (self._dir / "binaries").glob("*")) if (self._dir / "binaries").is_dir() else []
+            have = sorted(p.name for p in (folder / "binaries").glob("*")) if (folder / "binaries").is_dir() else []
             raise PlantError(f"agent {self.owner!r}: the FMU {self.path.name} has no binary for this platform "
                              f"(binaries/{plat}/{lib.name}); it has: {', '.join(have) or 'no binaries'}")
         cls = {(2, "CS"): fmi2.FMU2Slave, (2, "ME"): fmi2.FMU2Model,
                (3, "CS"): fmi3.FMU3Slave, (3, "ME"): fmi3.FMU3Model}[(self.fmi, self.kind)]
-        self._python_fmu = (self._dir / "resources" / "slavemodule.txt").is_file()
+        self._python_fmu = (folder / "resources" / "slavemodule.txt").is_file()
         runtime = self._python_runtime() if self._python_fmu else None
         if runtime is not None:
             self._check_python_runtime(*runtime)
         cwd = os.getcwd()
         try:
-            self._lib = cls(guid=self.md.guid, unzipDirectory=str(self._dir), modelIdentifier=ident,
+            self._lib = cls(guid=self.md.guid, unzipDirectory=str(folder), modelIdentifier=ident,
                             instanceName=self.owner)
         except AttributeError as e:  # a required FMI function is not exported
             raise PlantError(f"agent {self.owner!r}: the FMU's binary lacks an FMI {self.fmi} function: {e}") from None
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - FMPy's loader raises what ctypes and dlopen raise: named here
             raise PlantError(f"agent {self.owner!r}: cannot load the FMU's binary {lib.name}: {e}") from None
         finally:
             os.chdir(cwd)  # FMPy changes into the binaries folder and does not come back when loading fails
@@ -239,12 +239,18 @@ class FMUInstance:
         if runtime is not None:
             _PYTHON_RUNTIMES.setdefault(runtime[0], (runtime[1], self.owner))
 
+    def _extracted(self) -> Path:
+        """The folder of this instance's extracted copy (PlantError once the instance is freed)."""
+        if self._dir is None:
+            raise PlantError(f"agent {self.owner!r}: the FMU instance was freed (its extracted copy is gone)")
+        return self._dir
+
     def _python_runtime(self) -> tuple[str, str] | None:
         """(package, version) of the exporter runtime a Python FMU ships in resources/ (pythonfmu, pythonfmu3)."""
         import re
 
         for pkg in ("pythonfmu", "pythonfmu3"):
-            vfile = self._dir / "resources" / pkg / "_version.py"
+            vfile = self._extracted() / "resources" / pkg / "_version.py"
             if vfile.is_file():
                 m = re.search(r"__version__\s*=\s*['\"]([^'\"]+)['\"]", vfile.read_text(errors="replace"))
                 return pkg, (m.group(1) if m else "unknown")
@@ -282,7 +288,7 @@ class FMUInstance:
         guid = str(self.md.guid).encode()
         if self._python_fmu:
             # the host interpreter is shared: give this instance a fresh import of the model module
-            modname = (self._dir / "resources" / "slavemodule.txt").read_text().strip()
+            modname = (self._extracted() / "resources" / "slavemodule.txt").read_text().strip()
             sys.modules.pop(modname, None)
         if self.fmi == 2:
             from fmpy.fmi2 import (
@@ -303,10 +309,10 @@ class FMUInstance:
                 from fmpy.logging import addLoggerProxy
 
                 addLoggerProxy(byref(cb))
-            except Exception:  # pragma: no cover - the proxy only formats printf-style messages
-                pass
+            except (ImportError, OSError, AttributeError) as e:  # pragma: no cover - the proxy only formats
+                log.debug("FMPy's logger proxy is not available (%s): messages unformatted", e)  # printf-style
             self._callbacks = cb
-            uri = (self._dir / "resources").as_uri().encode()
+            uri = (self._extracted() / "resources").as_uri().encode()
             kind = 1 if self.kind == "CS" else 0
             # loggingOn until initialisation is done: many FMUs (pythonfmu among them) say why they fail
             # only with logging on; quiet_after_init() turns it off for stepping
@@ -318,7 +324,7 @@ class FMUInstance:
                 self._log_message(status, category, message)
 
             self._log3 = fmi3LogMessageCallback(log3)
-            res = (str(self._dir / "resources") + "/").encode()
+            res = (str(self._extracted() / "resources") + "/").encode()
             if self.kind == "CS":
                 self._iu = fmi3IntermediateUpdateCallback()
                 self._req = (c_uint * 0)()
@@ -333,7 +339,7 @@ class FMUInstance:
         before = len(self.messages)
         try:
             c = self.fn[fname](*args)
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - whatever the binding raises is this FMI call's failure, named
             raise PlantError(f"agent {self.owner!r}: {fname} raised {type(e).__name__}: {e}", agent=self.owner,
                              function=fname) from None
         if not c:
@@ -359,7 +365,7 @@ class FMUInstance:
         except KeyError:
             raise PlantError(f"agent {self.owner!r}: the FMU does not export {fname}", agent=self.owner,
                              function=fname) from None
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - whatever the binding raises is this FMI call's failure, named
             self.broken = f"{fname} raised {type(e).__name__}"
             raise PlantError(f"agent {self.owner!r}: {fname} raised {type(e).__name__}: {e}", agent=self.owner,
                              function=fname) from None
@@ -457,7 +463,7 @@ class FMUInstance:
                 self.set_value(k, v)
             self.call("fmi3ExitConfigurationMode", self.c)
         tol_def = tolerance is not None
-        tol = float(tolerance) if tol_def else 0.0
+        tol = float(tolerance) if tolerance is not None else 0.0
         if self.fmi == 2:
             self.call("fmi2SetupExperiment", self.c, int(tol_def), tol, float(start_time), 0, 0.0)
             for k, v in values.items():
@@ -594,8 +600,8 @@ class FMUInstance:
             if self._lib is not None and not self._python_fmu_loaded():
                 try:
                     self._lib.freeLibrary()
-                except Exception:  # pragma: no cover
-                    pass
+                except OSError as e:  # pragma: no cover - teardown: the copy is deleted below anyway
+                    log.debug("agent %r: unloading the FMU's library failed: %s", self.owner, e)
             self._lib = None
             if self._dir is not None:
                 shutil.rmtree(self._dir, ignore_errors=True)
@@ -603,6 +609,7 @@ class FMUInstance:
             if self._once_key is not None:
                 _ONCE_PER_PROCESS.pop(self._once_key, None)
                 self._once_key = None
+            self.broken = self.broken or "freed"  # any later call is a PlantError, never a call on a freed pointer
 
     def _python_fmu_loaded(self) -> bool:
         # a pythonfmu binary embeds the host interpreter; unloading it while Python objects it created may
@@ -612,7 +619,7 @@ class FMUInstance:
     def __del__(self) -> None:  # pragma: no cover - best effort
         try:
             self.free()
-        except Exception:
+        except Exception:  # noqa: BLE001 - teardown at garbage collection: nothing may raise from __del__
             pass
 
 

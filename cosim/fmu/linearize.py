@@ -44,7 +44,7 @@ from typing import Any, Literal
 import numpy as np
 
 from cosim.errors import PlantError
-from cosim.fmu.info import FLOAT_TYPES, element_count, find_variable, read_md, settable_before_init
+from cosim.fmu.info import FLOAT_TYPES, FMUReadError, element_count, find_variable, read_md, settable_before_init
 from cosim.fmu.instance import FMUInstance, choose_kind
 
 Method = Literal["auto", "directional", "fd", "cs"]
@@ -130,7 +130,7 @@ def linearize_model(fmu_path: str | Path, at: Mapping[str, Any] | None = None, *
     owner = f"linearize {path.name}"
     try:
         md = read_md(path)
-    except Exception as e:
+    except FMUReadError as e:
         raise PlantError(f"{owner}: {e}") from None
     structural = dict(structural or {})
     if structural:
@@ -191,107 +191,131 @@ def _linearize_me(path, md, owner, at, inputs, outputs, parameters, method, eps,
     s_el = _elements(md, snames)
     u_el = _elements(md, inputs)
     y_el = _elements(md, outputs)
-    nx, nu, ny = len(s_el), len(u_el), len(y_el)
-    if nx != md.numberOfContinuousStates:
+    if len(s_el) != md.numberOfContinuousStates:
         raise PlantError(f"{owner}: could not map the {md.numberOfContinuousStates} continuous states to variables")
     known_names = {e[0] for e in s_el + u_el}
     unknown = sorted(set(at) - known_names - set(snames) - set(inputs))
     if unknown:
         raise PlantError(f"{owner}: operating point names {unknown} are neither states {[e[0] for e in s_el]} "
                          f"nor inputs {[e[0] for e in u_el]}")
+    it = md.modelExchange
+    has_dd = bool(getattr(it, "providesDirectionalDerivative", False)
+                  or getattr(it, "providesDirectionalDerivatives", False))
+    if method == "directional" and not has_dd:
+        raise PlantError(f"{owner}: method = 'directional' but the FMU provides no directional derivatives")
+    if method == "cs":
+        raise PlantError(f"{owner}: method = 'cs' needs the Co-Simulation interface (interface='cs', states=...)")
     inst = _instance(path, owner, "me", md, events)
     try:
         inst.initialize(parameters, structural=structural)
-        f = inst.fmi
-        c = inst.c
-        # operating point: inputs by name, states through SetContinuousStates
-        u0 = np.array(inst.get_float(inputs)) if inputs else np.zeros(0)
-        for i, (en, _v, _k) in enumerate(u_el):
-            if en in at:
-                u0[i] = at[en]
-        x0 = np.zeros(nx)
-        xb = (c_double * max(nx, 1))()
-        inst.call(f"fmi{f}GetContinuousStates", c, xb, nx)
-        x0[:] = list(xb)[:nx]
-        for i, (en, _v, _k) in enumerate(s_el):
-            if en in at:
-                x0[i] = at[en]
-
-        def set_u(u):
-            k = 0
-            for nm in inputs:
-                v = find_variable(md, nm)
-                cnt = element_count(v)
-                inst.set_value(nm, u[k:k + cnt].tolist() if (cnt > 1 or v.shape) else float(u[k]))
-                k += cnt
-
-        def set_x(x):
-            xb[:nx] = list(x)
-            inst.call(f"fmi{f}SetContinuousStates", c, xb, nx)
-
-        def eval_(x, u):
-            # outputs first, then the states set again before the derivatives: some FMUs count either
-            # read as "evaluated" and return the other one stale (an output read after fmi2GetDerivatives)
-            set_x(x)
-            if nu:
-                set_u(u)
-            y = np.array(inst.get_float(outputs)) if outputs else np.zeros(0)
-            set_x(x)
-            dx = (c_double * max(nx, 1))()
-            inst.call("fmi2GetDerivatives" if f == 2 else "fmi3GetContinuousStateDerivatives", c, dx, nx)
-            return np.array(list(dx)[:nx]), y
-
-        def finite_differences():
-            J = np.zeros((nx + ny, nx + nu))
-            z0 = np.concatenate([x0, u0])
-            for j in range(nx + nu):
-                d = eps * max(1.0, abs(z0[j]))
-                zp, zm = z0.copy(), z0.copy()
-                zp[j] += d
-                zm[j] -= d
-                fp, yp = eval_(zp[:nx], zp[nx:])
-                fm, ym = eval_(zm[:nx], zm[nx:])
-                J[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
-            set_x(x0)
-            if nu:
-                set_u(u0)
-            return J
-
-        set_x(x0)
-        if nu:
-            set_u(u0)
-        it = md.modelExchange
-        has_dd = bool(getattr(it, "providesDirectionalDerivative", False)
-                      or getattr(it, "providesDirectionalDerivatives", False))
-        if method == "directional" and not has_dd:
-            raise PlantError(f"{owner}: method = 'directional' but the FMU provides no directional derivatives")
-        if method == "cs":
-            raise PlantError(f"{owner}: method = 'cs' needs the Co-Simulation interface (interface='cs', states=...)")
+        me = _MEPoint(inst, md, inputs, outputs, len(s_el))
+        x0, u0 = me.operating_point(at, s_el, u_el)
+        me.set(x0, u0)
         if has_dd and method in ("auto", "directional"):
-            J = _directional(inst, md, snames, inputs, outputs, nx, nu, ny)
+            J = _directional(inst, md, snames, inputs, outputs, me.nx, me.nu, me.ny)
             used = "directional derivatives (Model Exchange)"
             if method == "auto":
-                # some FMUs' directional derivatives cover only part of the unknowns (e.g. the state
-                # derivatives, not the outputs) and return 0 for the rest: where a row is all zero but
-                # finite differences are not, take the finite differences
-                Jfd = finite_differences()
-                scale = max(1.0, float(np.abs(Jfd).max()))
-                partial = [i for i in range(nx + ny) if not np.any(J[i]) and np.abs(Jfd[i]).max() > 1e-6 * scale]
-                if partial:
-                    J[partial] = Jfd[partial]
-                    rows = [("der " + s_el[i][0]) if i < nx else y_el[i - nx][0] for i in partial]
-                    used = (f"directional derivatives (Model Exchange); rows {rows} by central finite differences "
-                            "(the FMU's directional derivatives return 0 for them)")
+                J, used = _fill_partial_rows(J, me.finite_differences(x0, u0, eps), s_el, y_el, used)
         else:
-            J = finite_differences()
+            J = me.finite_differences(x0, u0, eps)
             used = "central finite differences (Model Exchange)"
-        f0, g0 = eval_(x0, u0)  # the affine term at the operating point
+        f0, g0 = me.evaluate(x0, u0)  # the affine term at the operating point
     finally:
         inst.free()
-    point = {e[0]: float(x) for e, x in zip(s_el, x0)} | {e[0]: float(x) for e, x in zip(u_el, u0)}
+    nx = me.nx
+    point = ({e[0]: float(x) for e, x in zip(s_el, x0, strict=True)}
+             | {e[0]: float(x) for e, x in zip(u_el, u0, strict=True)})
     A, B, C, D = J[:nx, :nx], J[:nx, nx:], J[nx:, :nx], J[nx:, nx:]
     return Linearization(A, B, C, D, [e[0] for e in s_el], [e[0] for e in u_el], [e[0] for e in y_el], used, point,
                          dx0=f0 - B @ u0, y0=g0 - D @ u0)
+
+
+def _fill_partial_rows(J: np.ndarray, Jfd: np.ndarray, s_el, y_el, used: str) -> tuple[np.ndarray, str]:
+    """Some FMUs' directional derivatives cover only part of the unknowns (e.g. the state derivatives, not
+    the outputs) and return 0 for the rest: where a row is all zero but finite differences are not, take
+    the finite differences (and say so in ``used``)."""
+    nx = len(s_el)
+    scale = max(1.0, float(np.abs(Jfd).max(initial=0.0)))
+    partial = [i for i in range(J.shape[0]) if not np.any(J[i]) and np.abs(Jfd[i]).max(initial=0.0) > 1e-6 * scale]
+    if not partial:
+        return J, used
+    J = J.copy()
+    J[partial] = Jfd[partial]
+    rows = [("der " + s_el[i][0]) if i < nx else y_el[i - nx][0] for i in partial]
+    return J, (f"{used}; rows {rows} by central finite differences (the FMU's directional derivatives return 0 "
+               "for them)")
+
+
+class _MEPoint:
+    """A Model Exchange instance evaluated at (x, u): states through SetContinuousStates, inputs by name."""
+
+    def __init__(self, inst: FMUInstance, md, inputs: Sequence[str], outputs: Sequence[str], nx: int) -> None:
+        self.inst, self.md, self.inputs, self.outputs = inst, md, list(inputs), list(outputs)
+        self.nx = nx
+        self.nu = sum(element_count(find_variable(md, n)) for n in self.inputs)
+        self.ny = sum(element_count(find_variable(md, n)) for n in self.outputs)
+        self._xb = (c_double * max(nx, 1))()
+        self._dx = (c_double * max(nx, 1))()
+
+    def operating_point(self, at: Mapping[str, float], s_el, u_el) -> tuple[np.ndarray, np.ndarray]:
+        """x0 (the FMU's continuous states after initialisation) and u0 (its inputs), overridden by ``at``."""
+        inst = self.inst
+        u0 = np.array(inst.get_float(self.inputs)) if self.inputs else np.zeros(0)
+        for i, (en, _v, _k) in enumerate(u_el):
+            if en in at:
+                u0[i] = at[en]
+        inst.call(f"fmi{inst.fmi}GetContinuousStates", inst.c, self._xb, self.nx)
+        x0 = np.array(list(self._xb)[:self.nx], dtype=float)
+        for i, (en, _v, _k) in enumerate(s_el):
+            if en in at:
+                x0[i] = at[en]
+        return x0, u0
+
+    def _set_u(self, u: np.ndarray) -> None:
+        k = 0
+        for nm in self.inputs:
+            v = find_variable(self.md, nm)
+            cnt = element_count(v)
+            self.inst.set_value(nm, u[k:k + cnt].tolist() if (cnt > 1 or v.shape) else float(u[k]))
+            k += cnt
+
+    def _set_x(self, x: np.ndarray) -> None:
+        self._xb[:self.nx] = [float(v) for v in x]
+        self.inst.call(f"fmi{self.inst.fmi}SetContinuousStates", self.inst.c, self._xb, self.nx)
+
+    def set(self, x: np.ndarray, u: np.ndarray) -> None:
+        self._set_x(x)
+        if self.nu:
+            self._set_u(u)
+
+    def evaluate(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x', y) at (x, u). Outputs first, then the states set again before the derivatives: some FMUs
+        count either read as "evaluated" and return the other one stale (an output read after
+        fmi2GetDerivatives)."""
+        inst = self.inst
+        self.set(x, u)
+        y = np.array(inst.get_float(self.outputs)) if self.outputs else np.zeros(0)
+        self._set_x(x)
+        fname = "fmi2GetDerivatives" if inst.fmi == 2 else "fmi3GetContinuousStateDerivatives"
+        inst.call(fname, inst.c, self._dx, self.nx)
+        return np.array(list(self._dx)[:self.nx], dtype=float), y
+
+    def finite_differences(self, x0: np.ndarray, u0: np.ndarray, eps: float) -> np.ndarray:
+        """[[A, B], [C, D]] by central differences, perturbing each of (x, u) by eps * max(1, |value|); the
+        instance is left at (x0, u0)."""
+        nx, nu = self.nx, self.nu
+        J = np.zeros((nx + self.ny, nx + nu))
+        z0 = np.concatenate([x0, u0])
+        for j in range(nx + nu):
+            d = eps * max(1.0, abs(z0[j]))
+            zp, zm = z0.copy(), z0.copy()
+            zp[j] += d
+            zm[j] -= d
+            fp, yp = self.evaluate(zp[:nx], zp[nx:])
+            fm, ym = self.evaluate(zm[:nx], zm[nx:])
+            J[:, j] = np.concatenate([fp - fm, yp - ym]) / (2 * d)
+        self.set(x0, u0)
+        return J
 
 
 def _directional(inst, md, snames, inputs, outputs, nx, nu, ny) -> np.ndarray:
@@ -302,7 +326,7 @@ def _directional(inst, md, snames, inputs, outputs, nx, nu, ny) -> np.ndarray:
         if unk.variable not in ders:
             ders.append(unk.variable)
     # order the derivative variables like the states
-    by_state = {getattr(d, "derivative", None).name: d for d in ders if getattr(d, "derivative", None) is not None}
+    by_state = {st.name: d for d in ders if (st := getattr(d, "derivative", None)) is not None}
     ders = [by_state[s] for s in snames]
     unk_vars = ders + [find_variable(md, n) for n in outputs]
     kn_vars = [find_variable(md, n) for n in snames] + [find_variable(md, n) for n in inputs]
@@ -350,8 +374,8 @@ def _start_candidates(md, states: Sequence[str], state_starts: Mapping[str, str]
     cands: list[list[str]] = []
     probs = []
     for s in states:
-        nm, _, st = s.partition(":")
-        st = st or state_starts.get(nm)
+        nm, _, named = s.partition(":")
+        st = named or state_starts.get(nm) or ""
         vs = find_variable(md, nm)
         if vs is None or (st and find_variable(md, st) is None):
             from cosim.fmu.info import missing_message
@@ -415,7 +439,8 @@ def _linearize_cs(path, md, owner, at, inputs, outputs, states, state_starts, pa
     finally:
         inst.free()
     A, B, e = _continuous(Phi, Gam, xh0 - Phi @ x0 - Gam @ u0, cs_step, owner)
-    point = {e_[0]: float(x) for e_, x in zip(s_el, x0)} | {e_[0]: float(x) for e_, x in zip(u_el, u0)}
+    point = ({e_[0]: float(x) for e_, x in zip(s_el, x0, strict=True)}
+             | {e_[0]: float(x) for e_, x in zip(u_el, u0, strict=True)})
     how = f"finite differences over one Co-Simulation step of {cs_step:g} s"
     if notes:
         how += " (" + "; ".join(notes) + ")"

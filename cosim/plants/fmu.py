@@ -39,13 +39,13 @@ from typing import Any, Literal
 import numpy as np
 
 from cosim.fmu.info import FMUReadError, check_role, check_start, element_count, read_md
-from cosim.fmu.instance import DISCARD, FMUInstance, choose_kind
+from cosim.fmu.instance import DISCARD, FMUInstance, Interface, choose_kind
 from cosim.plants.base import PlantError, PlantTerminated
 
 Solver = Literal["cvode", "euler"]
 
 
-def internal_step_warning(agent: str, md, internal_step: float | None, interface: str = "auto") -> str | None:
+def internal_step_warning(agent: str, md, internal_step: float | None, interface: Interface = "auto") -> str | None:
     """The warning that ``plant.internal_step`` overrides the FMU's declared fixedInternalStepSize (None
     when no override applies: no internal_step, or a Model Exchange plant)."""
     if internal_step is None or choose_kind(md, interface, agent) != "CS":
@@ -86,7 +86,7 @@ def mapped_size(md, names: Sequence[str] | None) -> int:
 
 def _element_names(name: str, shape) -> list[str]:
     """FMI 3 element names of array ``name`` (1-based, row-major): ``A[1,1]``, ``A[1,2]``, ..."""
-    idx = [()]
+    idx: list[tuple[int, ...]] = [()]
     for d in shape:
         idx = [i + (k + 1,) for i in idx for k in range(int(d))]
     return [f"{name}[{','.join(map(str, i))}]" for i in idx]
@@ -108,7 +108,10 @@ class _Channel:
         self.names: list[str] = []
         total = 0
         for n in names:
-            v, elems = resolve(md, n)
+            found = resolve(md, n)
+            if found is None:  # the mapping is checked against the model description before this
+                raise PlantError(f"no variable {n!r} in the FMU's model description")
+            v, elems = found
             if v.name not in offsets:
                 offsets[v.name] = total
                 vars_.append(v)
@@ -186,7 +189,7 @@ class FMUPlant:
                  y0_check: np.ndarray | None = None, warn_internal_step: bool = True) -> None:
         self.name = str(name)
         self.path = Path(path)
-        self._inst: FMUInstance | None = None
+        self._closed = False
         self.warnings: list[str] = []
         try:
             md = read_md(self.path)
@@ -225,12 +228,13 @@ class FMUPlant:
             self.n_states = int(md.numberOfContinuousStates)
         else:
             self.n_states = 0
-        self._inst = FMUInstance(self.path, self.name, interface=self.kind.lower(), work_dir=work_dir, md=md,
+        iface: Interface = "cs" if self.kind == "CS" else "me"
+        self._inst = FMUInstance(self.path, self.name, interface=iface, work_dir=work_dir, md=md,
                                  event_mode=bool(self._event_values) and self.kind == "CS")
         if event_iteration_limit is not None:
             self._inst.max_event_iterations = int(event_iteration_limit)
         self._inst.proceed_on_event_limit = bool(proceed_on_event_limit)
-        w = internal_step_warning(self.name, md, internal_step, self.kind.lower()) if warn_internal_step else None
+        w = internal_step_warning(self.name, md, internal_step, iface) if warn_internal_step else None
         if w:
             self.warnings.append(w)
         self.md = md
@@ -240,7 +244,8 @@ class FMUPlant:
         # a native crash inside the FMU's doStep is reported by faulthandler with the Python frames: give
         # this instance's step a frame name that says whose FMU it is ("... in step_of_agent_3")
         code = FMUPlant.step.__code__.replace(co_name=f"step_of_agent_{self.name}")
-        self.step = types.MethodType(types.FunctionType(code, FMUPlant.step.__globals__), self)
+        self.step = types.MethodType(  # type: ignore[method-assign] # the same method under the agent's name
+            types.FunctionType(code, FMUPlant.step.__globals__), self)
         try:
             self._initialize()
         except BaseException:
@@ -259,6 +264,10 @@ class FMUPlant:
         c = inst.c
         f = self.fmi
         u, y = self._u, self._y
+        # (FMI function, arguments...) of the hot path's three calls: FMI 3 adds the element counts
+        self._set: tuple[Any, ...]
+        self._get: tuple[Any, ...]
+        self._getx: tuple[Any, ...]
         if f == 2:
             self._set = ("fmi2SetReal", c, u.vr, u.nvr, u.buf)
             self._get = ("fmi2GetReal", c, y.vr, y.nvr, y.buf)
@@ -282,15 +291,14 @@ class FMUPlant:
         self._t_ns = 0
         self._fresh = True
         if self._x0_check is not None and self._x is not None:
-            self._verify_x0()
+            self._verify_x0(self._x0_check, self._x)
         elif self._y0_check is not None:
-            self._verify_y0()
+            self._verify_y0(self._y0_check)
 
-    def _verify_y0(self) -> None:
+    def _verify_y0(self, y0: np.ndarray) -> None:
         """No state mapped: x0 is checked through the output, y(0) = C x0 (u = 0) of the nominal model. An
         FMU that starts elsewhere (x0 is applied only through mapped states) is refused naming the mapping."""
         y = self.get_outputs()
-        y0 = self._y0_check
         tol = 1e-6 * max(1.0, float(np.abs(y0).max(initial=0.0)))
         if y.shape != y0.shape or float(np.abs(y - y0).max(initial=0.0)) <= tol:
             return  # sizes that differ from the model's are refused by the mapping checks, with their cause
@@ -307,18 +315,17 @@ class FMUPlant:
                          f"(cosim applies x0 only through mapped states). Add the mapping: {mapping}, or set the "
                          "FMU's own initial-state parameters to x0 (parameters = {...}, apply_x0 = false)")
 
-    def _verify_x0(self) -> None:
+    def _verify_x0(self, x0: np.ndarray, channel: _Channel) -> None:
         """The state read back after initialisation must be x0 (an FMU may overwrite its start values from
         its own initial-state parameters when initialisation ends)."""
         x = self.get_state()
-        x0 = self._x0_check
         if x is None or x.shape == x0.shape and np.allclose(x, x0, rtol=1e-9, atol=1e-12):
             return
-        names = self._x.names
-        suspects = self._initial_state_parameters(x)
+        names = channel.names
+        suspects = self._initial_state_parameters(channel)
         if suspects:
             if len(suspects) == x0.size:
-                vals = ", ".join(f"{p} = {float(v):.12g}" for p, v in zip(suspects, x0))
+                vals = ", ".join(f"{p} = {float(v):.12g}" for p, v in zip(suspects, x0, strict=True))
             else:
                 vals = f"{suspects[0]} = {[float(v) for v in x0]}"
             hint = (f"the FMU takes its initial state from its parameters {', '.join(suspects)}: set them, "
@@ -330,14 +337,14 @@ class FMUPlant:
                          f"{[float(v) for v in x]} but x0 = {x0.tolist()}: the FMU ignored or overwrote x0; {hint} "
                          "(or x0_at = 'event' if the FMU accepts its state in Event Mode)")
 
-    def _initial_state_parameters(self, x: np.ndarray) -> list[str]:
+    def _initial_state_parameters(self, channel: _Channel) -> list[str]:
         """Parameters named like the states' initial values (x1 -> x1_0, x10, x1_start, x1_init; an array
         x -> x0, x_0, x_start), in state order; [] when not every state has one."""
         import re
 
         params = {v.name for v in self.md.modelVariables if v.causality in ("parameter", "structuralParameter")}
         out: list[str] = []
-        for nm in self._x.names:
+        for nm in channel.names:
             base = re.sub(r"\[.*\]$", "", nm)
             idx = nm[len(base):]  # "[1]" of an element x[1]: its start may be the element x0[1]
             cands = [f"{nm}_0", f"{nm}0", f"{nm}_start", f"{nm}_init", f"{base}0", f"{base}_0", f"{base}_start"]
@@ -354,7 +361,7 @@ class FMUPlant:
 
     def reset(self) -> None:
         """To the initial state at t = 0 (no-op right after construction)."""
-        if self._inst is None:
+        if self._closed:
             raise PlantError(f"agent {self.name!r}: reset() after close()")
         if self._fresh:
             return
@@ -416,9 +423,9 @@ class FMUPlant:
         self._t_ns = t_ns + h_ns
 
     def close(self) -> None:
-        if self._inst is not None:
-            inst, self._inst = self._inst, None
-            inst.free()
+        if not self._closed:
+            self._closed = True
+            self._inst.free()
 
     def __enter__(self) -> FMUPlant:
         return self
@@ -433,7 +440,7 @@ class FMUPlant:
         if h_ns <= 0:
             raise PlantError(f"agent {self.name!r}: the macro step must be > 0 (got {h_ns} ns)")
         h = h_ns * 1e-9
-        it = self._inst.it if self._inst is not None else None
+        it = None if self._closed else self._inst.it
         if self.kind == "CS" and it is not None:
             if self._h_first is None:
                 self._h_first = h_ns
@@ -615,7 +622,7 @@ class _MEStepper:
                     state_event, _roots, time = self.solver.step(time, t_next)
                 except PlantError:
                     raise
-                except Exception as e:  # CVode failure
+                except Exception as e:  # noqa: BLE001 - a CVode failure (FMPy raises plain Exception): named
                     self._raise_deferred(f"integrating [{time:.9g}, {t_next:.9g}] s")
                     inst.broken = "solver failure"
                     raise PlantError(f"agent {p.name!r}: the Model Exchange solver ({p.solver}) failed on "
@@ -624,6 +631,8 @@ class _MEStepper:
                 inst.call(self.names["set_time"], c, time)
                 step_event = terminate = False
                 if self.completed:
+                    a: c_int | c_bool
+                    b: c_int | c_bool
                     if f == 2:
                         a, b = c_int(0), c_int(0)
                         inst.call("fmi2CompletedIntegratorStep", c, 1, byref(a), byref(b))

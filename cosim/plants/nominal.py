@@ -82,7 +82,7 @@ def compare(fmu: tuple, nominal: tuple, x0: np.ndarray, dx0: np.ndarray | None =
     kk = 2 * max(n, A.shape[0])
     Mf, Mn = markov(A, B, C, D, kk, tau), markov(An, Bn, Cn, Dn, kk, tau)
     scale = max(float(np.linalg.norm(m)) for m in Mn)
-    out.criteria["Markov parameters"] = max(_rel(a, b, scale) for a, b in zip(Mf, Mn))
+    out.criteria["Markov parameters"] = max(_rel(a, b, scale) for a, b in zip(Mf, Mn, strict=True))
     if A.shape == An.shape and n:
         out.criteria["poles"] = _match_poles(np.linalg.eigvals(A), pn) / (rho if rho > 1e-12 else 1.0)
     if n and np.linalg.cond(An) < 1e12 and np.linalg.cond(A) < 1e12:
@@ -99,5 +99,5 @@ def compare(fmu: tuple, nominal: tuple, x0: np.ndarray, dx0: np.ndarray | None =
         dn = markov(An, fn.reshape(-1, 1), Cn, np.zeros((Cn.shape[0], 1)), n, tau)[1:]
         unit = markov(An, Bn, Cn, Dn, n, tau)[1:]
         scale = max(max(float(np.linalg.norm(m)) for m in dn), max(float(np.linalg.norm(m)) for m in unit))
-        out.criteria["derivative at x0"] = max(_rel(a, b, scale) for a, b in zip(df, dn))
+        out.criteria["derivative at x0"] = max(_rel(a, b, scale) for a, b in zip(df, dn, strict=True))
     return out
