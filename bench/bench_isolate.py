@@ -1,15 +1,17 @@
 """Cost of ``plant.isolate = true`` in process, with every FMU in the runner's process vs each in a child
 process of its own: ``--plants native`` (default) runs examples/vendor_fmi3_arrays.toml (six FMI 3 C FMU
 followers), ``--plants pythonfmu`` examples/vendor_swap.toml (one pythonfmu follower, the other agents
-state space). Prints the in-process loop speed of both (median of ``--repeat`` runs, measured in one run
-of this script) and their ratio.
+state space), ``--plants pythonfmu6`` the same example with that FMU plant on all six followers. Prints the
+in-process loop speed of both (median of ``--repeat`` runs, measured in one run of this script) and their
+ratio.
 
-    python bench/bench_isolate.py [--plants native|pythonfmu] [--t-end 1.0] [--repeat 3]
+    python bench/bench_isolate.py [--plants native|pythonfmu|pythonfmu6] [--t-end 1.0] [--repeat 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import statistics
 import time
 from pathlib import Path
@@ -22,12 +24,25 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CASES = {"native": ("vendor_fmi3_arrays.toml", 'x0_at = "event"\n'),
          "pythonfmu": ("vendor_swap.toml", 'states = ["x1", "x2"]                       # the true-state channel '
                        "of the log\n")}
+CASES["pythonfmu6"] = CASES["pythonfmu"]
+
+
+def _on_every_follower(text: str) -> str:
+    """vendor_swap.toml with agent 3's FMU plant table given to followers 1-6 (each its own instance)."""
+    block = text[text.index("[agents.plant]\n"):text.index('[[agents]]\nname = "4"')]
+    for name in ("1", "2", "4", "5", "6"):
+        head = re.search(rf'\[\[agents\]\]\nname = "{name}"\nx0 = \[[^\]]*\]\n', text)
+        assert head is not None, f"vendor_swap.toml has no follower {name}"
+        text = text[:head.end()] + block + text[head.end():]
+    return text
 
 
 def steps_per_s(isolate: bool, t_end: float, plants: str = "native") -> float:
     name, line = CASES[plants]
     example = EXAMPLES / name
     text = example.read_text()
+    if plants == "pythonfmu6":
+        text = _on_every_follower(text)
     assert line in text, f"{name} no longer has the line {line!r}"
     if isolate:
         text = text.replace(line, line + "isolate = true\n")

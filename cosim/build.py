@@ -286,7 +286,7 @@ def linearize_plant(s: Scenario, name: str):
     from dataclasses import replace
 
     from cosim.fmu.info import read_md
-    from cosim.fmu.linearize import linearize_model
+    from cosim.fmu.linearize import linearize_model, linearize_model_isolated
     from cosim.plants.factory import _x0_start, fmu_file
 
     a = s.agent(name)
@@ -304,6 +304,7 @@ def linearize_plant(s: Scenario, name: str):
     opts = dict(structural=spec.structural, event_iteration_limit=spec.event_iteration_limit,
                 proceed_on_event_limit=spec.on_event_iteration_limit == "proceed")
     use_me = md.modelExchange is not None and spec.interface != "cs"
+    linearize_fn = linearize_model_isolated if spec.isolate else linearize_model  # isolated plants apart too
     if use_me:
         at = None
         if spec.states and spec.apply_x0:
@@ -313,13 +314,13 @@ def linearize_plant(s: Scenario, name: str):
             me_states = {getattr(u.variable, "derivative", None) for u in md.derivatives}
             if set(x0_values) <= {v.name for v in me_states if v is not None}:
                 at = x0_values  # the continuous states themselves: linearised at x0 however x0 is applied
-        lin = linearize_model(path, at, inputs=ins, outputs=outs, parameters=values, interface="me", **opts)
+        lin = linearize_fn(path, at, inputs=ins, outputs=outs, parameters=values, interface="me", **opts)
     else:
         states, _ = _base_and_picks(md, list(spec.states or []))
         if not spec.states:
             return None
         at = _x0_start(list(spec.states), x0, path, name, spec.structural)
-        lin = linearize_model(path, at=at, inputs=ins, outputs=outs, states=states, parameters=values,
+        lin = linearize_fn(path, at=at, inputs=ins, outputs=outs, states=states, parameters=values,
                               interface="cs", cs_step=min(s.spec.run.step, 1e-2), **opts)
     return replace(lin, B=lin.B[:, upick], C=lin.C[ypick, :], D=lin.D[np.ix_(ypick, upick)],
                    y0=None if lin.y0 is None else lin.y0[ypick])

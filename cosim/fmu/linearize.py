@@ -35,6 +35,8 @@ Every FMI call goes through ``cosim.fmu.instance.FMUInstance.call`` (errors name
 
 from __future__ import annotations
 
+import os
+import tempfile
 from collections.abc import Mapping, Sequence
 from ctypes import c_double, c_uint
 from dataclasses import dataclass, field
@@ -174,6 +176,60 @@ def _instance(path, owner, interface, md, events: tuple[int | None, bool]) -> FM
         inst.max_event_iterations = int(events[0])
     inst.proceed_on_event_limit = events[1]
     return inst
+
+
+_ISOLATED_TIMEOUT_S = 600.0  # a hang guard only: every FMI loop of the linearisation is bounded itself
+
+
+def _linearize_child(conn, fmu_path: str, at: dict[str, Any], kwargs: dict[str, Any], work_dir: str) -> None:
+    os.dup2(2, 1)  # the FMU's prints go to stderr, as in an isolated plant
+    tempfile.tempdir = work_dir  # the FMU's extracted copy goes where the parent removes it
+    try:
+        conn.send(("ok", linearize_model(fmu_path, at, **kwargs)))
+    except BaseException as e:  # noqa: BLE001 - reported to the parent, which raises it there
+        conn.send(("error", type(e).__name__, str(e)))
+
+
+def linearize_model_isolated(fmu_path: str | Path, at: Mapping[str, Any] | None = None,
+                             **kwargs: Any) -> Linearization:
+    """``linearize_model`` in a child process of its own (``spawn``), for ``plant.isolate = true`` plants:
+    a native crash of the FMU kills only the child (a PlantError naming the signal), and a Python FMU of
+    another exporter version than one already loaded here can still be linearised. The child's errors are
+    raised here with their message (``LinearizationUndecided`` stays that). Keyword arguments as
+    ``linearize_model``."""
+    import multiprocessing as mp
+    import shutil
+    import signal
+
+    owner = f"linearize {Path(fmu_path).name}"
+    ctx = mp.get_context("spawn")
+    conn, child = ctx.Pipe(duplex=False)
+    work_dir = tempfile.mkdtemp(prefix="cosim_isolated_lin_")
+    proc = ctx.Process(target=_linearize_child, name="cosim-linearize", daemon=True,
+                       args=(child, str(fmu_path), dict(at or {}), kwargs, work_dir))
+    proc.start()
+    child.close()
+    try:
+        if not conn.poll(_ISOLATED_TIMEOUT_S):
+            raise PlantError(f"{owner}: the linearising process (plant.isolate = true) did not answer within "
+                             f"{_ISOLATED_TIMEOUT_S:g} s")
+        reply = conn.recv()
+    except (EOFError, OSError) as e:
+        proc.join(10.0)
+        code = proc.exitcode
+        how = (f"was killed by {signal.Signals(-code).name} (a native crash in the FMU)" if code and code < 0
+               else f"exited with status {code}")
+        raise PlantError(f"{owner}: the linearising process (plant.isolate = true) {how}") from e
+    finally:
+        proc.join(10.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(5.0)
+        conn.close()
+        shutil.rmtree(work_dir, ignore_errors=True)
+    if reply[0] == "ok":
+        return reply[1]
+    raise (LinearizationUndecided if reply[1] == "LinearizationUndecided" else PlantError)(reply[2])
 
 
 def linearize(fmu_path: str | Path, at: Mapping[str, Any] | None = None, **kwargs
