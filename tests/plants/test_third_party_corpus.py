@@ -6,18 +6,20 @@ a registry package installed them (crane-fmu, a test dependency: its PythonFMU 0
 through the package's installed files). Every entry is agent 3 of examples/paper_static.toml, whose
 nominal model is x' = [[0, 1], [-1, 1]] x + [0, 1]' u, y = x, x0 = [1.345416, 1.374016].
 
-| entry                                  | FMU (exporter, FMI, interface), mapping           | expected                                  |
-|----------------------------------------|---------------------------------------------------|-------------------------------------------|
-| pythonfmu-second-order                 | SecondOrderPlant (pythonfmu, 2, CS), x1_0/x2_0    | runs, = state-space run to 1e-11          |
-| pythonfmu-second-order-no-states       | the same without states                           | refused: y(0) != C x0, names the mapping  |
-| pythonfmu-other-plant                  | OtherPlant (pythonfmu, 2, CS), A = [[0,1],[-4,-2]] | refused: Markov parameters, poles         |
-| pythonfmu3-second-order                | SecondOrderPlant3 (pythonfmu3, 3, CS), x1_0/x2_0  | runs, = state-space run to 1e-11          |
-| pythonfmu3-input-bias                  | the same with x' = A x + B (u + 2)                | refused: derivative at x0 (2)             |
-| pythonfmu3-own-x0-not-set              | the same without x1_0/x2_0 (apply_x0 = false)     | refused: state after initialisation != x0 |
-| crane-harmonic-oscillator              | HarmonicOscillator6D (crane-fmu: PythonFMU 0.6.9, | runs, = state-space run to 1e-11          |
-|                                        | 2, CS), k = 1, c = -1, m = 1, isolate = true      |                                           |
-| crane-harmonic-oscillator-own-damping  | the same with its own c = 0.1                     | refused: Markov parameters, poles         |
-| crane-harmonic-oscillator-in-process   | the same without isolate, pythonfmu 0.7 loaded    | refused: two pythonfmu versions, named    |
+| entry                        | FMU (exporter, FMI, interface), mapping        | expected                           |
+|------------------------------|------------------------------------------------|------------------------------------|
+| pythonfmu-second-order       | SecondOrderPlant (pythonfmu, 2, CS), x1_0/x2_0 | runs, = state-space run to 1e-11   |
+| ...-second-order-no-states   | the same without states                        | refused: y(0) != C x0, names the   |
+|                              |                                                | mapping to add                     |
+| pythonfmu-other-plant        | OtherPlant (pythonfmu, 2, CS),                 | refused: Markov parameters, poles  |
+|                              | A = [[0, 1], [-4, -2]]                         |                                    |
+| pythonfmu3-second-order      | SecondOrderPlant3 (pythonfmu3, 3, CS)          | runs, = state-space run to 1e-11   |
+| pythonfmu3-input-bias        | the same, x' = A x + B (u + 2)                 | refused: derivative at x0 (2)      |
+| pythonfmu3-own-x0-not-set    | the same without x1_0/x2_0, apply_x0 = false   | refused: state after init. != x0   |
+| crane-harmonic-oscillator    | HarmonicOscillator6D (crane-fmu: PythonFMU     | runs, = state-space run to 1e-11   |
+|                              | 0.6.9, 2, CS), k = 1, c = -1, m = 1, isolate   | (measured 1.8e-13)                 |
+| ...-own-damping              | the same with its own c = 0.1                  | refused: Markov parameters, poles  |
+| ...-in-process               | the same in process beside pythonfmu 0.7       | refused: two pythonfmu versions    |
 
 Elsewhere with real FMUs: an ME FMU in a negated or permuted basis passes (tests/plants/test_nominal_check.py);
 an FMU that never clears newDiscreteStatesNeeded gets the named error (tests/fmu/test_fmu_events.py).

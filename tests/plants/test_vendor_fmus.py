@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.build import NominalModelError, build_design, build_plants
+from cosim.build import NominalModelError, build_design, build_plants, check_nominal_models
 from cosim.fmu.build import build_vendor_fmu, fmi_headers_dir
 from cosim.inprocess import run_inprocess
 from cosim.log import read_log
@@ -266,6 +266,27 @@ def test_isolated_plant_crash_is_a_named_error_with_a_complete_log(tmp_path):
     assert log.complete and log.summary["status"] == "failed"
     t, x = log.signals("3", "x")
     assert t[-1] == 500_000_000 and np.all(np.isfinite(x))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the test FMU is built for linux64")
+def test_isolated_plant_is_linearised_apart_and_a_crash_there_is_named(tmp_path):
+    """plant.isolate = true: the nominal check linearises the FMU in a child process too, so a native crash
+    in its first doStep kills only that child; the check says it cannot decide and why, the extraction
+    folder is gone, and the run then fails naming the agent and the signal."""
+    import tempfile
+
+    fmu = _segv_fmu(tmp_path)
+    plant = f'type = "fmu"\npath = "{fmu}"\ninputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n'
+    s = scenario(tmp_path, "3", plant + "parameters = { crash_at = 0.0 }\nisolate = true\n", t_end=0.1)
+    before = set(Path(tempfile.gettempdir()).glob("cosim_isolated_lin_*"))
+    said = check_nominal_models(s)
+    assert len(said) == 1 and "agent '3': plant.nominal_check cannot decide: the FMU could not be linearised " \
+        "(linearize segv_fmu.fmu: the linearising process (plant.isolate = true) was killed by SIGSEGV (a native " \
+        "crash in the FMU))" in said[0], said
+    assert set(Path(tempfile.gettempdir()).glob("cosim_isolated_lin_*")) <= before
+    with pytest.raises(PlantError, match=r"agent '3': the FMU plant's process \(plant.isolate = true\) was killed by "
+                                         r"SIGSEGV .* at t = 0 s"):
+        run_inprocess(s, out=tmp_path / "i.mcap", progress=False)
 
 
 def test_instantiation_failure_carries_the_fmus_own_message(tmp_path):
