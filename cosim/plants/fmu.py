@@ -43,6 +43,9 @@ from cosim.fmu.instance import DISCARD, FMUInstance, Interface, choose_kind
 from cosim.plants.base import PlantError, PlantTerminated
 
 Solver = Literal["cvode", "euler"]
+# solver steps plus events within one communication step of a Model Exchange FMU before a named error (a
+# bound on the integration loop: events that chatter, or keep time from advancing, would spin it forever)
+MAX_ME_CALLS_PER_STEP = 100_000
 
 
 def internal_step_warning(agent: str, md, internal_step: float | None, interface: Interface = "auto") -> str | None:
@@ -558,6 +561,7 @@ class _MEStepper:
         else:
             self.completed = not bool(getattr(it, "completedIntegratorStepNotNeeded", False))
         self._x = (c_double * max(self.nx, 1))()
+        self.max_calls = MAX_ME_CALLS_PER_STEP
         self.solver = self._make_solver(0.0)
 
     def _make_solver(self, t0: float):
@@ -612,8 +616,15 @@ class _MEStepper:
             self.solver.reset(t0)  # the held input jumped at t0: restart the multistep method
             self._raise_deferred(f"re-initialising the solver at t = {t0:.9g} s")
             points = [t1]
+        calls = 0
         for target in points:
             while time < target - eps:
+                calls += 1
+                if calls > self.max_calls:
+                    inst.broken = "integration without progress"
+                    raise PlantError(f"agent {p.name!r}: integrating the Model Exchange FMU over [{t0:.9g}, "
+                                     f"{t1:.9g}] s took more than {self.max_calls} solver steps and events (at t = "
+                                     f"{time:.9g} s): its events chatter or keep time from advancing", agent=p.name)
                 t_next = target
                 nte = inst.next_event_time
                 if nte is not None and time < nte < t_next:
