@@ -28,8 +28,11 @@ CASES["pythonfmu6"] = CASES["pythonfmu"]
 
 
 def _on_every_follower(text: str) -> str:
-    """vendor_swap.toml with agent 3's FMU plant table given to followers 1-6 (each its own instance)."""
+    """vendor_swap.toml with agent 3's FMU plant table given to followers 1, 2, 4, 5, 6 too (each its own
+    instance; the nominal check warns only, see below)."""
     block = text[text.index("[agents.plant]\n"):text.index('[[agents]]\nname = "4"')]
+    # at the other followers' x0 the plant's cubic term is 17 % of the linear model: the check would refuse
+    block += 'nominal_check = "warn"\n'
     for name in ("1", "2", "4", "5", "6"):
         head = re.search(rf'\[\[agents\]\]\nname = "{name}"\nx0 = \[[^\]]*\]\n', text)
         assert head is not None, f"vendor_swap.toml has no follower {name}"
