@@ -11,6 +11,8 @@ nominal model is x' = [[0, 1], [-1, 1]] x + [0, 1]' u, y = x, x0 = [1.345416, 1.
 | pythonfmu-second-order       | SecondOrderPlant (pythonfmu, 2, CS), x1_0/x2_0 | runs, = state-space run to 1e-11   |
 | ...-second-order-no-states   | the same without states                        | refused: y(0) != C x0, names the   |
 |                              |                                                | mapping to add                     |
+| pythonfmu-negated-basis      | NegatedPlant (pythonfmu, 2, CS): states z = -x,| runs, = state-space run to 1e-11;  |
+|                              | y = -z; no states mapped, z1_0/z2_0 = -x0      | the check warns it cannot decide   |
 | pythonfmu-other-plant        | OtherPlant (pythonfmu, 2, CS),                 | refused: Markov parameters, poles  |
 |                              | A = [[0, 1], [-4, -2]]                         |                                    |
 | pythonfmu3-second-order      | SecondOrderPlant3 (pythonfmu3, 3, CS)          | runs, = state-space run to 1e-11   |
@@ -110,6 +112,7 @@ class Entry:
     tolerance: float | None = None  # runs and matches the state-space run to this
     refused: type[CosimError] | None = None  # or is refused with this error ...
     cause: str | Callable[[], str] = ""  # ... whose message matches this (regex)
+    undecided: str = ""  # the check's one warning when it cannot decide (regex); "" : it decides, silently
 
 
 CORPUS = [
@@ -118,6 +121,11 @@ CORPUS = [
           'inputs = ["u"]\noutputs = ["x1", "x2"]\n', refused=PlantError,
           cause=r"no states are mapped and after initialisation the FMU's output \['x1', 'x2'\] = \[0.0, 0.0\] but "
                 r"y\(0\) = C x0 = \[1.345416, 1.374016\].*Add the mapping: states = \['x1', 'x2'\]"),
+    Entry("pythonfmu-negated-basis", pythonfmu_export("negated_plant.py"),
+          f'inputs = ["u"]\noutputs = ["y1", "y2"]\napply_x0 = false\n'
+          f"parameters = {{ z1_0 = {-X0_3[0]}, z2_0 = {-X0_3[1]} }}\n", tolerance=1e-11,
+          undecided=r"agent '3': plant.nominal_check: a Co-Simulation FMU without states = \[...\] cannot be "
+                    r"linearised; the nominal model is not checked"),
     Entry("pythonfmu-other-plant", pythonfmu_export("other_plant.py"),
           'inputs = ["u"]\noutputs = ["x1", "x2"]\nstates = ["x1", "x2"]\n', refused=NominalModelError,
           cause=r"differs from the nominal model the design uses .*all criteria: Markov parameters [1-9][0-9.]*, "
@@ -164,8 +172,12 @@ def test_corpus_entry_has_its_expected_outcome(entry: Entry, tmp_path, request):
                 p.close()
         assert re.search(cause, str(e.value), re.S), str(e.value)
         return
-    assert check_nominal_models(s) == []  # the check decided, and the FMU is the nominal plant
+    said = check_nominal_models(s)
+    if entry.undecided:  # says so, and the run goes on
+        assert len(said) == 1 and re.search(entry.undecided, said[0]), said
+    else:
+        assert said == []  # the check decided, and the FMU is the nominal plant
     r = run_inprocess(s, out=tmp_path / "fmu.mcap", progress=False)
-    assert r.steps == s.steps and not r.warnings, r.warnings
+    assert r.steps == s.steps and len(r.warnings) == len(said), r.warnings
     err = max_log_difference(tmp_path / "fmu.mcap", request.getfixturevalue("statespace_log"), s.agent_names)
     assert err <= entry.tolerance, err
