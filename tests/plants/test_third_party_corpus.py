@@ -20,6 +20,8 @@ nominal model is x' = [[0, 1], [-1, 1]] x + [0, 1]' u, y = x, x0 = [1.345416, 1.
 | pythonfmu3-own-x0-not-set    | the same without x1_0/x2_0, apply_x0 = false   | refused: state after init. != x0   |
 | crane-harmonic-oscillator    | HarmonicOscillator6D (crane-fmu: PythonFMU     | runs, = state-space run to 1e-11   |
 |                              | 0.6.9, 2, CS), k = 1, c = -1, m = 1, isolate   | (measured 1.8e-13)                 |
+| ...-cosim-run                | the same without isolate, by `cosim run` (a    | runs, = state-space run to 1e-11   |
+|                              | process of its own: no other pythonfmu loaded) |                                    |
 | ...-own-damping              | the same with its own c = 0.1                  | refused: Markov parameters, poles  |
 | ...-in-process               | the same in process beside pythonfmu 0.7       | refused: two pythonfmu versions    |
 
@@ -113,6 +115,7 @@ class Entry:
     refused: type[CosimError] | None = None  # or is refused with this error ...
     cause: str | Callable[[], str] = ""  # ... whose message matches this (regex)
     undecided: str = ""  # the check's one warning when it cannot decide (regex); "" : it decides, silently
+    cli: bool = False  # run by `python -m cosim run` in a process of its own (else run_inprocess here)
 
 
 CORPUS = [
@@ -139,6 +142,8 @@ CORPUS = [
     Entry("crane-harmonic-oscillator", crane_fmu("HarmonicOscillator6D"),
           HO_MAPPING + 'parameters = { "k[0]" = 1.0, "c[0]" = -1.0, "m[0]" = 1.0 }\nisolate = true\n',
           tolerance=1e-11),
+    Entry("crane-harmonic-oscillator-cosim-run", crane_fmu("HarmonicOscillator6D"),
+          HO_MAPPING + 'parameters = { "k[0]" = 1.0, "c[0]" = -1.0, "m[0]" = 1.0 }\n', tolerance=1e-11, cli=True),
     Entry("crane-harmonic-oscillator-own-damping", crane_fmu("HarmonicOscillator6D"),
           HO_MAPPING + "isolate = true\n", refused=NominalModelError,
           cause=r"all criteria: Markov parameters [0-9.e-]+, poles [0-9.e-]+.*eig\(A\) = \[-0.05-0.9987j, "
@@ -164,6 +169,14 @@ def statespace_log(tmp_path_factory) -> Path:
 def test_corpus_entry_has_its_expected_outcome(entry: Entry, tmp_path, request):
     fmu = entry.fmu(tmp_path)
     s = scenario(tmp_path, "3", f'type = "fmu"\npath = "{fmu}"\n' + entry.mapping, t_end=1.0)
+    if entry.cli:  # the user's path: the nominal check (on) and the run in the cosim command's own process
+        p = subprocess.run([sys.executable, "-m", "cosim", "run", str(tmp_path / "s.toml"), "--out",
+                            str(tmp_path / "fmu.mcap"), "--no-progress"], cwd=tmp_path, capture_output=True,
+                           text=True, timeout=900, stdin=subprocess.DEVNULL, check=False)
+        assert p.returncode == 0 and "nominal" not in p.stderr, p.stderr[-3000:]
+        err = max_log_difference(tmp_path / "fmu.mcap", request.getfixturevalue("statespace_log"), s.agent_names)
+        assert err <= entry.tolerance, err
+        return
     if entry.refused is not None:
         cause = entry.cause() if callable(entry.cause) else entry.cause
         with pytest.raises(entry.refused) as e:
