@@ -6,6 +6,7 @@ applied or refused in every apply_x0 mode."""
 from __future__ import annotations
 
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -180,6 +181,39 @@ def test_an_fmu_in_another_basis_with_a_wrong_pole_is_refused(tmp_path):
     s = scenario(tmp_path, "3", _linear_fmu_plant(-np.eye(2), np.array([[0.0, 1.0], [-4.0, -2.0]])))
     with pytest.raises(NominalModelError, match=r"all criteria: Markov parameters [1-9][0-9.]*, poles [1-9]"):
         check_nominal_models(s)
+
+
+@pytest.mark.skipif(not sys.platform.startswith(("linux", "darwin")), reason="built with cc")
+def test_a_model_exchange_fmu_is_linearised_at_x0(tmp_path):
+    """The C mass-spring-damper (Model Exchange, tests/fmu/cfmu) with k = 1, c = -1 is the paper's agent
+    seen through y = x1; x0 goes to its states x1, x2 as start values. The check linearises it at x0, not
+    at its default state 0 (there the output would be 0, not C x0: "output at x0" 1), and passes it; the
+    state read back after initialisation is x0."""
+    from cosim.build import linearize_plant
+    from test_fmu_events import _msd_me
+
+    from cosim.scenario import parse_scenario
+
+    fmu = _msd_me(tmp_path)
+    text = (ROOT / "examples" / "paper_observer.toml").read_text()  # the paper's agents, y = x1
+    head = '[[agents]]\nname = "3"\nx0 = [1.345416, 1.374016]\n'
+    assert head in text
+    text = text.replace(head, head + f'[agents.plant]\ntype = "fmu"\npath = "{fmu}"\ninputs = ["u"]\n'
+                        'outputs = ["y"]\nstates = ["x1", "x2"]\n'
+                        "parameters = { k = 1.0, c = -1.0, stale = 0.0, partial = 0.0 }\n")
+    (tmp_path / "o.toml").write_text(text)
+    s = parse_scenario(text, tmp_path / "o.toml")
+    lin = linearize_plant(s, "3")
+    assert "Model Exchange" in lin.method and lin.at == {"x1": X0_3[0], "x2": X0_3[1], "u": 0.0}, lin
+    np.testing.assert_allclose(lin.y0, [X0_3[0]], rtol=1e-12)
+    np.testing.assert_allclose(lin.dx0, A @ X0_3, rtol=1e-9)
+    assert check_nominal_models(s) == []
+    plants = build_plants(s)
+    try:
+        np.testing.assert_array_equal(plants["3"].get_state(), X0_3)
+    finally:
+        for p in plants.values():
+            p.close()
 
 
 @pytest.mark.parametrize("mode", ["apply_x0", "own_parameters", "no_states"])

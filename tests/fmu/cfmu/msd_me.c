@@ -62,6 +62,8 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[
     size_t j; Inst *i = c;
     for (j = 0; j < n; j++) {
         switch (vr[j]) {
+        case 0: i->x[0] = v[j]; i->dirty = 1; break;  /* start values (initial = exact) */
+        case 1: i->x[1] = v[j]; i->dirty = 1; break;
         case 4: i->u = v[j]; i->dirty = 1; break;
         case 6: i->k = v[j]; break;
         case 7: i->c = v[j]; break;
