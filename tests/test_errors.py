@@ -21,6 +21,7 @@ def _framework_error_classes() -> list[type]:
     from cosim.analysis import replay
     from cosim.fmu import build as fbuild, info
     from cosim.live import server
+    from cosim.lockstep import loopback
     from cosim.log import reader, schema
     from cosim.runtime import cluster, execution, host, integrity, node_main, placement, protocol, scheduler, senders, transport
     from cosim.study import spec
@@ -32,7 +33,7 @@ def _framework_error_classes() -> list[type]:
             fbuild.CompilerNotFoundError, info.FMUReadError, info.ElementError, build.StepSizeError,
             build.NominalModelError, server.LiveViewError, spec.StudyError, ce.ControlError, ce.GraphError,
             ce.DesignError, ce.InfeasibleLMIError, ce.UnstabilizableError, ce.UndetectableError, cluster.ClusterError,
-            placement.PlacementError]
+            placement.PlacementError, loopback.LoopbackError]
 
 
 def _instance(cls: type) -> BaseException:
