@@ -30,7 +30,7 @@ from cosim.lockstep.rules import controller_acts
 if TYPE_CHECKING:
     from cosim.scenario import Scenario, ScenarioModel
 
-__all__ = ["HeldController", "agent_h", "agent_rates", "is_multirate", "logged_rates", "rate_problems",
+__all__ = ["HeldController", "agent_h", "agent_rates", "is_multirate", "rate_problems",
            "wrap_controllers"]
 
 NS_PER_S = 1_000_000_000
@@ -44,15 +44,6 @@ def agent_rates(spec: ScenarioModel) -> dict[str, tuple[int, int]]:
 def is_multirate(spec: ScenarioModel) -> bool:
     """Whether some agent's controller does not act at every base step."""
     return any(a.period != 1 for a in spec.agents)
-
-
-def logged_rates(meta: Mapping[str, str], agents: Sequence[str]) -> dict[str, tuple[int, int]]:
-    """``{name: (period, phase)}`` of ``agents`` from a log's ``cosim.run`` metadata (its ``agent_periods``;
-    a log without it is single-rate: ``(1, 0)`` for every agent)."""
-    import json
-
-    known = json.loads(meta["agent_periods"]) if meta.get("agent_periods") else {}
-    return {a: (int(known[a][0]), int(known[a][1])) if a in known else (1, 0) for a in agents}
 
 
 def agent_h(s: Scenario, name: str) -> float:

@@ -122,9 +122,9 @@ def test_held_values_change_only_at_the_agents_steps(phased_log):
     log = phased_log
     assert json.loads(log.meta["agent_periods"]) == {"1": [1, 0], "2": [1, 0], "3": [10, 3], "4": [1, 0],
                                                      "5": [1, 0], "6": [1, 0], "7": [5, 0], "8": [5, 0]}
-    from cosim.multirate import logged_rates
+    from cosim.log.periods import parse_agent_periods
 
-    assert logged_rates(log.meta, log.agents)["3"] == (10, 3) and logged_rates({}, ["1"]) == {"1": (1, 0)}
+    assert log.agent_periods["3"] == (10, 3) and parse_agent_periods(None, ["1"]) == {"1": (1, 0)}
     t, u3 = log.signals("3", "u")
     assert t.size == 201
     assert np.all(u3[:3] == 0.0)  # before its first step (phase 3): zero input

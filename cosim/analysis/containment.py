@@ -30,6 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from cosim.analysis.textfmt import TEXT_WIDTH
+from cosim.analysis.textfmt import table_text as _table_text
+from cosim.analysis.textfmt import wrap as _wrap
 from cosim.log import RunLog, read_log
 
 # the boundary-layer laws leave a residual (Theorems 2-4): with the paper's kappa = 0.1 it is ~0.01-0.03,
@@ -730,23 +733,6 @@ def _f(v: Any, fmt: str = ".3e") -> str:
     if isinstance(v, float):
         return format(v, fmt)
     return str(v)
-
-
-TEXT_WIDTH = 100  # the text report's lines fit this many columns (long fields are wrapped)
-
-
-def _wrap(text: str, indent: str, width: int = TEXT_WIDTH) -> list[str]:
-    import textwrap
-
-    return textwrap.wrap(text, width=width, initial_indent=indent, subsequent_indent=indent + "  ",
-                         break_long_words=False, break_on_hyphens=False) or [indent]
-
-
-def _table_text(header: list[str], rows: list[list[str]], indent: str = "  ") -> list[str]:
-    """Left-aligned columns (two spaces apart), as wide as their widest cell."""
-    widths = [max(len(c) for c in col) for col in zip(header, *rows)]
-    fmt = lambda cells: (indent + "  ".join(c.ljust(w) for c, w in zip(cells, widths))).rstrip()  # noqa: E731
-    return [fmt(header)] + [fmt(r) for r in rows]
 
 
 def verdict_lines(v: dict[str, Any]) -> list[str]:

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.analysis.textfmt import table_text, wrap
 from cosim.log import RunLog
 from cosim.log.periods import update_steps
 
@@ -127,18 +128,16 @@ def rates_lines(rates: dict[str, Any]) -> list[str]:
     """The text lines of :func:`cosim.analysis.containment.format_text` for a multi-rate run."""
     if not rates:
         return []
-    from cosim.analysis.containment import _table_text, _wrap
-
     lines = ["agent periods (multi-rate run; update instants = each agent's own acting base steps)"]
     rows = [[a, str(r["period"]), f"{r['period_s']:.4g}", str(r["phase"]), str(r["updates"]),
              "-" if r["u_changes_between_updates"] is None else str(r["u_changes_between_updates"])]
             for a, r in rates["agents"].items()]
-    lines += _table_text(["agent", "period [steps]", "period [s]", "phase", "updates", "u changes off-update"], rows)
+    lines += table_text(["agent", "period [steps]", "period [s]", "phase", "updates", "u changes off-update"], rows)
     adv = rates.get("advisor") or {}
     if adv.get("message"):
-        lines += _wrap(f"macro-step advisor per agent: {adv.get('level') or '-'}: {adv['message']}", "  ")
-    lines += _wrap(f"note: {rates['note']}.", "  ")
-    lines += _wrap(f"held values: {rates['held_values']}.", "  ")
+        lines += wrap(f"macro-step advisor per agent: {adv.get('level') or '-'}: {adv['message']}", "  ")
+    lines += wrap(f"note: {rates['note']}.", "  ")
+    lines += wrap(f"held values: {rates['held_values']}.", "  ")
     return lines
 
 

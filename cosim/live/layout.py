@@ -25,20 +25,12 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from cosim.live.panels import plot_panel as _plot
+from cosim.live.panels import split_tree as _split
+
 __all__ = ["foxglove_layout", "layout_for_log", "layout_for_scenario", "layout_topics"]
 
 _LEADER_STYLE = "dashed"
-
-
-def _plot(title: str, series: list[dict[str, Any]], **config: Any) -> dict[str, Any]:
-    import foxglove.layouts as fl
-
-    paths = [fl.PlotSeries(enabled=True, timestamp_method="receiveTime", **s) for s in series]
-    cfg = fl.PlotConfig(paths=paths, show_legend=True, legend_display="floating", show_x_axis_labels=True,
-                        show_y_axis_labels=True, is_synced=True, **config)
-    out = json.loads(cfg.to_json())
-    out["foxglovePanelTitle"] = title
-    return out
 
 
 def _log_panel(topic: str) -> dict[str, Any]:
@@ -47,15 +39,6 @@ def _log_panel(topic: str) -> dict[str, Any]:
     out = json.loads(fl.LogConfig(topic_to_render=topic, show_level=True, show_name=True, show_time=True).to_json())
     out["foxglovePanelTitle"] = "events"
     return out
-
-
-def _split(ids: list[Any], direction: str) -> Any:
-    """A balanced binary split tree of ``ids`` (each gets an equal share)."""
-    if len(ids) == 1:
-        return ids[0]
-    first, rest = ids[0], ids[1:]
-    return {"direction": direction, "first": first, "second": _split(rest, direction),
-            "splitPercentage": round(100.0 / len(ids), 3)}
 
 
 def foxglove_layout(*, followers: list[str], leaders: list[str], topics: Iterable[str], state_signal: str = "x",

@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from cosim.live.panels import plot_panel, split_tree
+
 __all__ = ["add_rate_panels", "rate_panel_ids"]
 
 
@@ -24,8 +26,6 @@ def add_rate_panels(layout: dict[str, Any], periods: Mapping[str, tuple[int, int
                     h_s: float | None, *, leaders: Iterable[str] = ()) -> dict[str, Any]:
     """Add one Plot per period group of ``periods`` (``{agent: (period, phase)}``) to ``layout`` (in
     place, also returned); nothing when every period is 1 or no agent's ``u`` is among ``topics``."""
-    from cosim.live.layout import _plot, _split
-
     if all(q == 1 for q, _ in periods.values()):
         return layout
     have = set(topics)
@@ -45,11 +45,11 @@ def add_rate_panels(layout: dict[str, Any], periods: Mapping[str, tuple[int, int
             if a in lead:
                 s["line_style"] = "dashed"
             series.append(s)
-        layout["configById"][pid] = _plot(f"period {q} base step{'s' if q > 1 else ''}{when}: u of "
+        layout["configById"][pid] = plot_panel(f"period {q} base step{'s' if q > 1 else ''}{when}: u of "
                                           + ", ".join(agents) + " (held between updates)", series,
                                           y_axis_label="u[1]")
         ids.append(pid)
     if ids:
-        layout["layout"] = {"direction": "row", "first": layout["layout"], "second": _split(ids, "column"),
+        layout["layout"] = {"direction": "row", "first": layout["layout"], "second": split_tree(ids, "column"),
                             "splitPercentage": 70.0}
     return layout

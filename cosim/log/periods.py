@@ -13,6 +13,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from .errors import LogError
+
 __all__ = ["AGENT_PERIODS_KEY", "parse_agent_periods", "update_steps"]
 
 AGENT_PERIODS_KEY = "agent_periods"
@@ -21,8 +23,6 @@ AGENT_PERIODS_KEY = "agent_periods"
 def parse_agent_periods(raw: str | None, agents: Iterable[str], where: str = "<log>") -> dict[str, tuple[int, int]]:
     """``{agent: (period, phase)}`` for every agent of ``agents`` (and any other agent the key names);
     ``(1, 0)`` where the key is absent. A malformed key raises :class:`cosim.log.LogError`."""
-    from .reader import LogError
-
     out = {str(a): (1, 0) for a in agents}
     if raw in (None, ""):
         return out

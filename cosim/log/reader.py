@@ -32,8 +32,8 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, Metadata, Schema
 
-from cosim.errors import CosimError
-
+from .errors import LogError
+from .periods import AGENT_PERIODS_KEY, parse_agent_periods
 from .schema import (
     SAMPLE_SCHEMA_NAME,
     TIMING_FIELDS,
@@ -57,10 +57,6 @@ from .writer import (
 MAGIC = b"\x89MCAP0\r\n"
 SIGNAL_ORDER = ("y", "u", "v", "x", "d")
 _MSG_HEADER = 9 + 2 + 4 + 8 + 8  # opcode, length, channel, sequence, log_time, publish_time
-
-
-class LogError(CosimError, ValueError):
-    """A file that is not a readable cosim run log."""
 
 
 @dataclass
@@ -135,8 +131,6 @@ class RunLog:
     def agent_periods(self) -> dict[str, tuple[int, int]]:
         """Each agent's controller ``(period, phase)`` in base steps (run metadata ``agent_periods``,
         issue 27; :mod:`cosim.log.periods`): ``(1, 0)`` for agents it does not name and in single-rate logs."""
-        from .periods import AGENT_PERIODS_KEY, parse_agent_periods
-
         return parse_agent_periods(self.meta.get(AGENT_PERIODS_KEY), self.agents, str(self.path))
 
     @property
