@@ -18,6 +18,11 @@ period is not 1. Every runner -- the in-process loop, the distributed nodes, rep
 reference -- steps the participants, so a multi-rate run gives the same log in each; an agent with period
 1 gets no wrapper (the single-rate fast path, today's logs bit for bit). The nodes still exchange values
 at every base step (a held value is sent again), so the wire protocol is unchanged.
+
+Manipulators (docs/MANIPULATORS.md, Multi-rate agents) count base steps: the wrapper sits outside the
+manipulated participant, hands it the base step, and at the steps it skips calls its ``idle`` (the wires and
+the fault of that step), so a wire sees every value as sent, held ones included, and the law reads its
+manipulated inputs at its own steps.
 """
 
 from __future__ import annotations
@@ -55,7 +60,7 @@ def agent_h(s: Scenario, name: str) -> float:
 def rate_problems(spec: ScenarioModel) -> list[str]:
     """The checks of ``period`` / ``phase`` across tables (the first round checks each is a whole number,
     period >= 1, phase >= 0): phase below the period, the horizon a whole number of periods, and what does
-    not support multi-rate agents (the discontinuous law, manipulators)."""
+    not support multi-rate agents (the discontinuous law)."""
     out: list[str] = []
     h_ns = round(spec.run.step * NS_PER_S)
     steps = round(spec.run.t_end * NS_PER_S) // h_ns if h_ns > 0 else 0
@@ -73,9 +78,6 @@ def rate_problems(spec: ScenarioModel) -> list[str]:
             out.append(f"{where}.period: the discontinuous law (sscdis) cannot run at a period of {a.period} steps: "
                        "its g_hat has infinite gain at w = 0, so no hold time is faithful (it chatters at any macro "
                        "step and the chattering grows with the hold); use period = 1 or a continuous law")
-    if is_multirate(spec) and spec.manipulators:
-        out.append("manipulators: not supported with multi-rate agents (some agent has period != 1): a manipulator "
-                   "counts the base steps of its controller's calls, which a multi-rate controller skips")
     return out
 
 
@@ -85,16 +87,25 @@ class HeldController:
 
     The same interface as :class:`~cosim.lockstep.participants.ControllerParticipant` (``exchanged``,
     ``command``, ``advance``, ``internals``, ``neighbors``, ``k``, ``law``, ``laws``); ``advance`` ignores the
-    ``h`` it is handed and advances the law over its own period ``period * h``."""
+    ``h`` it is handed and advances the law over its own period ``period * h``. ``windows``: the ``rate``
+    manipulators of this agent, ``(k0, k1, period, phase)`` (``k1`` None: to the end), each giving the
+    (period, phase) active at its steps ``k0 <= k < k1`` (:mod:`cosim.manipulators.rate`).
 
-    def __init__(self, inner: Any, period: int, phase: int, h_ns: int, p: int) -> None:
+    With manipulators the inner participant sees every base step: at a step this controller skips, its
+    ``idle(y, V)`` runs the wires and the fault of the step (docs/MANIPULATORS.md, Multi-rate agents)."""
+
+    def __init__(self, inner: Any, period: int, phase: int, h_ns: int, p: int,
+                 windows: Sequence[tuple[int, int | None, int, int]] = ()) -> None:
         self.inner = inner
         self.period, self.phase = int(period), int(phase)
+        self.h_ns = int(h_ns)
         self.h = (self.period * h_ns) * 1e-9  # agent_h: the key of the law's ZOH maps
+        self.windows = [(int(k0), None if k1 is None else int(k1), int(q), int(m)) for k0, k1, q, m in windows]
         self.agent, self.role = inner.agent, inner.role
         self.exchange_dim = inner.exchange_dim
         self.neighbors: tuple[str, ...] = tuple(inner.neighbors)
         self.k = 0  # the step in progress (a replay sets it)
+        self._idle = getattr(inner, "idle", None)  # a manipulated participant's skipped step (else None)
         self._v: Any = None  # the held exchanged value (None: not yet sent)
         self._u: Any = (0.0,) * p  # the held command: zero before the first step
         self._held: dict[str, Any] = inner.internals()
@@ -107,24 +118,40 @@ class HeldController:
     def laws(self) -> list[Any]:
         return self.inner.laws
 
+    def rate(self, k: int) -> tuple[int, int]:
+        """The (period, phase) active at step ``k``: a ``rate`` manipulator's in its window, else the agent's."""
+        for k0, k1, q, m in self.windows:
+            if k >= k0 and (k1 is None or k < k1):
+                return q, m
+        return self.period, self.phase
+
     def acts(self, k: int) -> bool:
         """Whether this controller acts at step ``k``."""
-        return controller_acts(k, self.period, self.phase)
+        return controller_acts(k, *self.rate(k))
+
+    def _sync(self) -> None:
+        self.inner.k = self.k  # the inner participant's wires count base steps, not this controller's steps
 
     def exchanged(self, y: Any) -> Any:
-        if self._v is None or controller_acts(self.k, self.period, self.phase):
+        if self._v is None or self.acts(self.k):
+            self._sync()
             self._v = self.inner.exchanged(y)
         return self._v
 
     def command(self, t: float, y: Any, V: Sequence[Any]) -> Any:
-        if controller_acts(self.k, self.period, self.phase):
+        self._sync()
+        if self.acts(self.k):
             self._u = self.inner.command(t, y, V)
             self._held = self.inner.internals()
+        elif self._idle is not None:
+            self._idle(y, V)
         return self._u
 
     def advance(self, h: float, y: Any, u: Any) -> None:
-        if controller_acts(self.k, self.period, self.phase):
-            self.inner.advance(self.h, y, u)
+        q, m = self.rate(self.k)
+        if controller_acts(self.k, q, m):
+            self._sync()
+            self.inner.advance(self.h if q == self.period else (q * self.h_ns) * 1e-9, y, u)
         self.k += 1
 
     def internals(self) -> dict[str, Any]:

@@ -89,7 +89,7 @@ def test_overridden_horizon_must_fit_the_periods():
     assert load_scenario(MULTIRATE).with_overrides(t_end=1.01).steps == 1010
 
 
-def test_discontinuous_law_and_manipulators_refuse_multirate():
+def test_discontinuous_law_refuses_multirate_and_manipulators_do_not():
     text = (EXAMPLES / "paper_discontinuous.toml").read_text().replace('name = "3"', 'name = "3"\nperiod = 2', 1)
     with pytest.raises(ScenarioError) as ei:
         parse_scenario(text, Path("d.toml"))
@@ -98,10 +98,9 @@ def test_discontinuous_law_and_manipulators_refuse_multirate():
     # its leaders have no g_hat: they may be slower
     parse_scenario((EXAMPLES / "paper_discontinuous.toml").read_text().replace(
         'role = "leader"', 'role = "leader"\nperiod = 2'), Path("d.toml"))
-    text = MULTIRATE.read_text() + '\n[[manipulators]]\nkind = "noise"\nsigma = 0.01\n'
-    with pytest.raises(ScenarioError) as ei:
-        parse_scenario(text, Path("m.toml"))
-    assert any(p.startswith("m.toml: manipulators: not supported with multi-rate agents") for p in ei.value.problems)
+    # manipulators act on multi-rate agents (tests/multirate/test_multirate_manipulators.py)
+    assert parse_scenario(MULTIRATE.read_text() + '\n[[manipulators]]\nkind = "noise"\nsigma = 0.01\n',
+                          Path("m.toml")).spec.manipulators
 
 
 # ------------------------------------------------------------------------------------- in process

@@ -163,6 +163,7 @@ class ControllerParticipant:
         self.exchanged: Callable[[Any], Any]
         self.command: Callable[[float, Any, Any], Any]
         self.advance: Callable[[float, Any, Any], None]
+        self.idle: Callable[[Any, Any], None] | None = None  # a step the controller skips (multi-rate)
         if plain:
             self.exchanged = base.exchanged_values
             self.command = base.command_values
@@ -171,6 +172,7 @@ class ControllerParticipant:
             self.exchanged = self._exchanged
             self.command = self._command
             self.advance = self._advance
+            self.idle = self._idle
 
     def internals(self) -> dict[str, Any]:
         return self.law.internals()
@@ -219,6 +221,22 @@ class ControllerParticipant:
         self.law.advance_values(h, self._see(y), u)
         self.k += 1
 
+    def _idle(self, y, V) -> None:
+        """Base step ``self.k`` at which a multi-rate controller does not act (:class:`cosim.multirate.HeldController`
+        calls it instead of ``command``): the manipulators see the step as at every base step -- the fault fires,
+        the graph switches, the wires of ``V`` and ``y`` take the values as sent (they hold state: a delay's
+        history, a loss's last value) -- and the law does nothing (docs/MANIPULATORS.md, Multi-rate agents)."""
+        k = self.k
+        if self._fault is not None and self._fault.step == k:
+            self._fault.fire()
+        self._switch(k)
+        vw = self._vwires
+        if vw is not None:
+            for w, v in zip(vw, V, strict=True):
+                if w is not None:
+                    w(k, v)
+        self._see(y)
+
 
 def in_neighbors(s: Any, graph: Any) -> dict[str, tuple[str, ...]]:
     """Every agent's senders of v: the scenario graph's in-neighbours, then those only a switching graph
@@ -251,16 +269,13 @@ def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],
     from controllers.graph import ContainmentGraph
     from cosim.build import build_laws
     from cosim.manipulators import Manipulation
+    from cosim.multirate import wrap_controllers  # cosim.multirate loads cosim.lockstep (its rules) first
 
     agents = list(agents) if agents is not None else list(s.agent_names)
     h = s.h_ns * 1e-9
     if not s.spec.manipulators:
         plain = {i: ControllerParticipant([laws[i]], h) for i in agents}
-        if s.multirate:  # controllers acting at their own periods (no manipulators then: the scenario refuses them)
-            from cosim.multirate import wrap_controllers
-
-            return wrap_controllers(s, plain)
-        return plain
+        return wrap_controllers(s, plain) if s.multirate else plain
     nbrs = in_neighbors(s, graph)
     manip = Manipulation(s, {i: nb for i, nb in nbrs.items()})
     schedule = manip.graph_schedule()
@@ -274,7 +289,8 @@ def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],
         # a leader receives from no one: one law whatever the graph
         chain = [graph_laws[i] for graph_laws in per_graph] if laws[i].role == "follower" else [laws[i]]
         out[i] = ControllerParticipant(chain, h, manip.for_agent(i), schedule, nbrs[i])
-    return out
+    # multi-rate agents: the held wrapper outside, so the manipulators see every base step (ControllerParticipant.idle)
+    return wrap_controllers(s, out) if s.multirate else out
 
 
 def make_plant_participant(s: Any, plant: Any, graph: Any = None) -> PlantParticipant:
