@@ -31,11 +31,12 @@ from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 from cosim.lockstep.rules import controller_acts
+from cosim.manipulators.base import window_ns
 
 if TYPE_CHECKING:
     from cosim.scenario import Scenario, ScenarioModel
 
-__all__ = ["HeldController", "agent_h", "agent_rates", "is_multirate", "rate_problems",
+__all__ = ["HeldController", "agent_h", "agent_rates", "is_multirate", "rate_problems", "rate_windows",
            "wrap_controllers"]
 
 NS_PER_S = 1_000_000_000
@@ -78,6 +79,78 @@ def rate_problems(spec: ScenarioModel) -> list[str]:
             out.append(f"{where}.period: the discontinuous law (sscdis) cannot run at a period of {a.period} steps: "
                        "its g_hat has infinite gain at w = 0, so no hold time is faithful (it chatters at any macro "
                        "step and the chattering grows with the hold); use period = 1 or a continuous law")
+    return out + _window_problems(spec, h_ns, steps)
+
+
+def rate_windows(spec: ScenarioModel) -> dict[str, list[tuple[int, int | None, int, int]]]:
+    """Each agent's ``rate`` manipulator windows (:mod:`cosim.manipulators.rate`), ``(k0, k1, period, phase)``
+    in base steps: the steps ``k0 <= k < k1`` (``k1`` None: to the end) with the first base step at or after
+    the window's times, as every manipulator's window (:class:`cosim.manipulators.Manipulation`)."""
+    h_ns = round(spec.run.step * NS_PER_S)
+    out: dict[str, list[tuple[int, int | None, int, int]]] = {}
+    for m in spec.manipulators:
+        if m.kind != "rate" or m.period is None or h_ns <= 0:
+            continue
+        t0, t1 = window_ns(m)
+        k0, k1 = -(-t0 // h_ns), (None if t1 is None else -(-t1 // h_ns))
+        for a in m.agents or ():
+            out.setdefault(a, []).append((k0, k1, int(m.period), int(m.phase or 0)))
+    return out
+
+
+def _window_problems(spec: ScenarioModel, h_ns: int, steps: int) -> list[str]:
+    """A ``rate`` window must start and end on the agent's own step grid and on the grid of the period it sets,
+    so that every hold -- the last one before the window, those in it, the first one after it -- is whole;
+    and the period must be one the law supports (the checks of a static period)."""
+    out: list[str] = []
+    agents = {a.name: a for a in spec.agents}
+    busy: dict[str, list[tuple[int, tuple[int, int]]]] = {}  # agent -> (manipulator, its window [k0, end))
+    for i, m in enumerate(spec.manipulators):
+        if m.kind != "rate" or m.period is None or not steps:
+            continue
+        at, q, ph = f"manipulators[{i}]", int(m.period), int(m.phase or 0)
+        if ph >= q:
+            out.append(f"{at}.phase: {ph} must be below the period ({q}): over the window the controller acts at "
+                       "the steps k >= phase with (k - phase) % period == 0")
+            continue
+        t0, t1 = window_ns(m)
+        k0, k1 = -(-t0 // h_ns), (None if t1 is None else -(-t1 // h_ns))
+        end = steps if k1 is None or k1 >= steps else k1
+        for name in m.agents or ():
+            a = agents.get(name)
+            if a is None:  # named by the manipulator checks
+                continue
+            out += _grid_problems(at, name, (a.period, a.phase), (q, ph), k0, end, end < steps, h_ns)
+            if q != 1 and a.role == "follower" and spec.law.kind == "discontinuous":
+                out.append(f"{at}.period: the discontinuous law (sscdis) cannot run agent {name}'s controller at a "
+                           f"period of {q} steps: its g_hat has infinite gain at w = 0, so no hold time is faithful; "
+                           "use period = 1 or a continuous law")
+            for j, (b0, b1) in busy.get(name, []):
+                if k0 < b1 and b0 < end:
+                    out.append(f"{at}.window: overlaps manipulators[{j}]'s rate window for agent {name}")
+            busy.setdefault(name, []).append((i, (k0, end)))
+    return out
+
+
+def _grid_problems(at: str, name: str, own: tuple[int, int], new: tuple[int, int], k0: int, end: int,
+                   ends_early: bool, h_ns: int) -> list[str]:
+    """The window ``[k0, end)`` on agent ``name``'s own grid ``own`` and on the grid ``new`` it sets."""
+    out: list[str] = []
+    (P, p), (q, ph) = own, new
+    t = lambda k: f"{k * h_ns / NS_PER_S:.9g} s"  # noqa: E731
+    if not controller_acts(k0, P, p):
+        out.append(f"{at}.window: it starts at step {k0} (t = {t(k0)}), not a step of agent {name}'s controller "
+                   f"(period {P}, phase {p}): its hold before the window would be cut short")
+    if not controller_acts(k0, q, ph):
+        out.append(f"{at}.window: it starts at step {k0} (t = {t(k0)}), not a step of its period {q} with phase "
+                   f"{ph}: agent {name}'s controller would not act when the window opens")
+    if (end - k0) % q:
+        what = f"its end (step {end}, t = {t(end)})" if ends_early else f"the run's end (step {end})"
+        out.append(f"{at}.window: from its start to {what} is {end - k0} steps, not a whole number of its "
+                   f"periods of {q} steps: agent {name}'s last hold in the window would be cut short")
+    elif ends_early and not controller_acts(end, P, p):
+        out.append(f"{at}.window: it ends at step {end} (t = {t(end)}), not a step of agent {name}'s controller "
+                   f"(period {P}, phase {p}): the controller would not act when the window closes")
     return out
 
 
@@ -159,7 +232,12 @@ class HeldController:
 
 
 def wrap_controllers(s: Scenario, ctrls: Mapping[str, Any]) -> dict[str, Any]:
-    """``ctrls`` with every controller whose agent's period is not 1 wrapped in a :class:`HeldController`."""
+    """``ctrls`` with every controller whose agent's period is not 1, or that a ``rate`` manipulator re-times,
+    wrapped in a :class:`HeldController` (the others as they are: the single-rate path)."""
+    windows = rate_windows(s.spec)
+    if not windows and not s.multirate:
+        return dict(ctrls)
     p = int(s.model_matrices()["B"].shape[1])
-    return {i: c if s.period_of(i) == 1 else HeldController(c, s.period_of(i), s.phase_of(i), s.h_ns, p)
+    return {i: c if s.period_of(i) == 1 and i not in windows
+            else HeldController(c, s.period_of(i), s.phase_of(i), s.h_ns, p, windows.get(i, ()))
             for i, c in ctrls.items()}

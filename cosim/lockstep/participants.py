@@ -289,8 +289,9 @@ def make_controllers(s: Any, design: Any, graph: Any, laws: dict[str, AgentLaw],
         # a leader receives from no one: one law whatever the graph
         chain = [graph_laws[i] for graph_laws in per_graph] if laws[i].role == "follower" else [laws[i]]
         out[i] = ControllerParticipant(chain, h, manip.for_agent(i), schedule, nbrs[i])
-    # multi-rate agents: the held wrapper outside, so the manipulators see every base step (ControllerParticipant.idle)
-    return wrap_controllers(s, out) if s.multirate else out
+    # multi-rate agents and rate manipulators: the held wrapper outside, so the manipulators see every base step
+    # (ControllerParticipant.idle); nothing wrapped when every agent acts at every step
+    return wrap_controllers(s, out)
 
 
 def make_plant_participant(s: Any, plant: Any, graph: Any = None) -> PlantParticipant:

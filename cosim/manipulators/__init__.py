@@ -13,7 +13,8 @@ out-neighbours hold its last v_i), ``noise`` (seeded Gaussian added to y). ``sat
 ``quantization`` shape the command u as the controller emits it (the actuator's limits: the logged u
 and the u the controller's observer uses are the shaped ones). ``switching`` replaces the graph over a
 window (the laws use the active graph's neighbours and weights). ``fault`` makes a node fail (raise,
-hang, or kill its process) at a step: the failure-detection tests' fault injection.
+hang, or kill its process) at a step: the failure-detection tests' fault injection. ``rate`` runs an
+agent's controller at another period over a window (multi-rate agents, :mod:`cosim.multirate`).
 
 Everything here is pure (no I/O, no Zenoh): the step driver applies it the same way in every runner, so a
 manipulated run gives the same log in process and distributed. Random draws are counter based -- a hash of
@@ -22,13 +23,14 @@ processes compute. docs/MANIPULATORS.md describes each kind.
 
 The package: ``spec`` (the ``[[manipulators]]`` table), ``base`` (the :class:`~cosim.manipulators.base.Kind`
 every kind implements, and the registry ``KINDS`` keyed by kind), one module per kind (``delay``, ``loss``
-with ``dropout``, ``noise``, ``shaping`` with ``saturation`` and ``quantization``, ``switching``, ``fault``),
+with ``dropout``, ``noise``, ``shaping`` with ``saturation`` and ``quantization``, ``switching``, ``fault``,
+``rate``),
 ``draws`` (the keyed random draws), ``checks`` (load-time problems and run warnings), ``events`` (the log's
 ``manipulator`` events) and ``manipulation`` (the kinds applied to each agent's wires). A new kind is one
 module with a :class:`Kind` registered under its name, and its name in ``ManipulatorSpec.kind``.
 """
 
-from cosim.manipulators import delay, fault, loss, noise, shaping, switching  # noqa: F401 - each registers its kinds
+from cosim.manipulators import delay, fault, loss, noise, rate, shaping, switching  # noqa: F401 - each registers its kinds
 from cosim.manipulators.base import KINDS, Kind, kind_of, window_ns, window_text
 from cosim.manipulators.checks import assumption1_warnings, horizon_warnings, manipulator_problems
 from cosim.manipulators.draws import gaussian, uniform

@@ -67,11 +67,12 @@ class CheckContext:
 
 
 class Kind:
-    """One manipulator kind. ``needs``: the parameters it requires (it takes no other); ``targets``: which of
-    ``agents``, ``edges``, ``signal`` it takes."""
+    """One manipulator kind. ``needs``: the parameters it requires (it takes no other but ``optional``);
+    ``targets``: which of ``agents``, ``edges``, ``signal`` it takes."""
 
     name: ClassVar[str]
     needs: ClassVar[frozenset[str]] = frozenset()
+    optional: ClassVar[frozenset[str]] = frozenset()  # the parameters it takes but does not require
     targets: ClassVar[frozenset[str]] = frozenset()
     switches_graph: ClassVar[bool] = False  # replaces the graph over its window (the laws' neighbours)
     logs_window: ClassVar[bool] = True  # the log marks its window's start and end (``manipulator`` events)

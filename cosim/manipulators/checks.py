@@ -18,8 +18,9 @@ def _common_problems(at: str, m: ManipulatorSpec, ctx: CheckContext) -> list[str
     kind = kind_of(m)
     out = [f"{at}.{key}: a {m.kind!r} manipulator needs {key}" for key in sorted(kind.needs)
            if getattr(m, key) is None]
-    every = set().union(*(k.needs for k in KINDS.values()))
-    out += [f"{at}.{key}: not a parameter of a {m.kind!r} manipulator" for key in sorted(every - kind.needs)
+    every = set().union(*(k.needs | k.optional for k in KINDS.values()))
+    takes = kind.needs | kind.optional
+    out += [f"{at}.{key}: not a parameter of a {m.kind!r} manipulator" for key in sorted(every - takes)
             if getattr(m, key) is not None]
     out += [f"{at}.{key}: a {m.kind!r} manipulator does not take {key}" for key in _TARGETS
             if getattr(m, key) is not None and key not in kind.targets]

@@ -15,7 +15,7 @@ __all__ = ["ManipulatorSpec"]
 class ManipulatorSpec(StrictModel):
     """One ``[[manipulators]]`` table (docs/MANIPULATORS.md)."""
 
-    kind: Literal["delay", "loss", "dropout", "switching", "saturation", "quantization", "noise", "fault"]
+    kind: Literal["delay", "loss", "dropout", "switching", "saturation", "quantization", "noise", "fault", "rate"]
     # target: agents, edges [from, to], or a signal (y, u, v) of the agents
     agents: list[str] | None = None
     edges: list[tuple[str, str]] | None = None
@@ -31,6 +31,8 @@ class ManipulatorSpec(StrictModel):
     action: Literal["raise", "hang", "kill"] | None = None
     role: Literal["plant", "controller"] | None = None
     step: int | None = Field(None, ge=0, description="fault: the macro step at which the node fails")
+    period: int | None = Field(None, ge=1, description="rate: the controller period over the window [macro steps]")
+    phase: int | None = Field(None, ge=0, description="rate: the first step of that period [macro steps]")
 
     @model_validator(mode="before")
     @classmethod

@@ -1,6 +1,7 @@
 """A manipulated multi-rate run distributed (real node processes over Zenoh) gives the in-process log bit for
 bit (docs/MANIPULATORS.md, Multi-rate agents): examples/multirate.toml, follower 3 at period 10 with phase 3,
-with every wire kind of tests/runtime/test_manipulators_distributed.py at once."""
+with every wire kind of tests/runtime/test_manipulators_distributed.py at once, with switching graphs, and with
+``rate`` windows."""
 
 from __future__ import annotations
 
@@ -10,6 +11,31 @@ from runtime_helpers import EXAMPLES, assert_no_leftovers, with_manipulators
 from test_manipulators_distributed import SWITCHING, WIRES
 
 pytestmark = pytest.mark.distributed  # real node processes over Zenoh
+
+# rate windows (cosim/manipulators/rate.py): follower 3 (period 10, phase 3) at 20 ms, leader 7 (period 5) at
+# every step, follower 1 (period 1: wrapped only for its window) at 4 ms; a loss on every v besides
+RATE = """
+[[manipulators]]
+kind = "rate"
+agents = ["3"]
+period = 20
+phase = 3
+window = [0.203, 0.603]
+[[manipulators]]
+kind = "rate"
+agents = ["7"]
+period = 1
+window = [0.5, 1.0]
+[[manipulators]]
+kind = "rate"
+agents = ["1"]
+period = 4
+window = [0.4, 0.8]
+[[manipulators]]
+kind = "loss"
+signal = "v"
+p = 0.3
+"""
 
 
 def _signals_equal(a, b, s) -> None:
@@ -24,7 +50,8 @@ def _events(log) -> list[tuple[int, str]]:
     return [(e["t_ns"], e["message"]) for e in log.events if e["kind"] in ("manipulator", "warning")]
 
 
-@pytest.mark.parametrize("tables,group_size", [(WIRES, 3), (SWITCHING, 0)], ids=["wires", "switching"])
+@pytest.mark.parametrize("tables,group_size", [(WIRES, 3), (SWITCHING, 0), (RATE, 4)],
+                         ids=["wires", "switching", "rate"])
 def test_manipulated_multirate_run_equals_inprocess_bit_for_bit(tmp_path, tables, group_size):
     from cosim.inprocess import run_inprocess
     from cosim.log import read_log
