@@ -116,6 +116,8 @@ def _window_problems(spec: ScenarioModel, h_ns: int, steps: int) -> list[str]:
         t0, t1 = window_ns(m)
         k0, k1 = -(-t0 // h_ns), (None if t1 is None else -(-t1 // h_ns))
         end = steps if k1 is None or k1 >= steps else k1
+        if k0 >= steps:  # it never acts in this run (a horizon warning says so)
+            continue
         for name in m.agents or ():
             a = agents.get(name)
             if a is None:  # named by the manipulator checks

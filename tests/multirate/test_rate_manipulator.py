@@ -58,7 +58,8 @@ def _update_steps(log, agent: str) -> list[int]:
     (_rate("[0.1]", period=40, phase=20), "manipulators[0].window: from its start to the run's end (step 400) is "
                                           "300 steps, not a whole number of its periods of 40 steps"),
     (_rate("[0.1, 0.3]", phase=20), "manipulators[0].phase: 20 must be below the period (20)"),
-    ('\n[[manipulators]]\nkind = "rate"\nagents = ["3"]\n', "manipulators[0].period: a 'rate' manipulator needs period"),
+    ('\n[[manipulators]]\nkind = "rate"\nagents = ["3"]\n',
+     "manipulators[0].period: a 'rate' manipulator needs period"),
     ('\n[[manipulators]]\nkind = "rate"\nperiod = 5\n', "manipulators[0].agents: a rate manipulator names the agents"),
     (_rate("[0.1, 0.3]") + _rate("[0.2, 0.4]"), "manipulators[1].window: overlaps manipulators[0]'s rate window"),
     (_rate("[0.1, 0.3]", period=5) + '\n[[manipulators]]\nkind = "noise"\nsigma = 0.1\nphase = 1\n',
