@@ -27,17 +27,18 @@ manipulated inputs at its own steps.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 from cosim.lockstep.rules import controller_acts
 from cosim.manipulators.base import window_ns
 
 if TYPE_CHECKING:
+    from cosim.manipulators.spec import ManipulatorSpec
     from cosim.scenario import Scenario, ScenarioModel
 
-__all__ = ["HeldController", "agent_h", "agent_rates", "is_multirate", "rate_problems", "rate_windows",
-           "wrap_controllers"]
+__all__ = ["HeldController", "Window", "acting_steps", "agent_h", "agent_rates", "is_multirate", "rate_at",
+           "rate_problems", "rate_windows", "step_windows", "wrap_controllers"]
 
 NS_PER_S = 1_000_000_000
 
@@ -86,9 +87,17 @@ def rate_windows(spec: ScenarioModel) -> dict[str, list[tuple[int, int | None, i
     """Each agent's ``rate`` manipulator windows (:mod:`cosim.manipulators.rate`), ``(k0, k1, period, phase)``
     in base steps: the steps ``k0 <= k < k1`` (``k1`` None: to the end) with the first base step at or after
     the window's times, as every manipulator's window (:class:`cosim.manipulators.Manipulation`)."""
-    h_ns = round(spec.run.step * NS_PER_S)
-    out: dict[str, list[tuple[int, int | None, int, int]]] = {}
-    for m in spec.manipulators:
+    return step_windows(spec.manipulators, round(spec.run.step * NS_PER_S))
+
+
+Window = tuple[int, int | None, int, int]  # (k0, k1, period, phase): a rate window in base steps
+
+
+def step_windows(manipulators: Iterable[ManipulatorSpec], h_ns: int) -> dict[str, list[Window]]:
+    """:func:`rate_windows` of a list of manipulator tables and a base step ``h_ns`` (a log's scenario: the
+    analysis, :mod:`cosim.analysis.rates`)."""
+    out: dict[str, list[Window]] = {}
+    for m in manipulators:
         if m.kind != "rate" or m.period is None or h_ns <= 0:
             continue
         t0, t1 = window_ns(m)
@@ -96,6 +105,19 @@ def rate_windows(spec: ScenarioModel) -> dict[str, list[tuple[int, int | None, i
         for a in m.agents or ():
             out.setdefault(a, []).append((k0, k1, int(m.period), int(m.phase or 0)))
     return out
+
+
+def rate_at(k: int, period: int, phase: int, windows: Sequence[Window] = ()) -> tuple[int, int]:
+    """The (period, phase) active at step ``k``: a ``rate`` window's in it, else the agent's ``period``/``phase``."""
+    for k0, k1, q, m in windows:
+        if k >= k0 and (k1 is None or k < k1):
+            return q, m
+    return period, phase
+
+
+def acting_steps(period: int, phase: int, windows: Sequence[Window], steps: int) -> list[int]:
+    """The base steps ``k < steps`` at which the controller acts (:func:`controller_acts` at :func:`rate_at`)."""
+    return [k for k in range(int(steps)) if controller_acts(k, *rate_at(k, period, phase, windows))]
 
 
 def _window_problems(spec: ScenarioModel, h_ns: int, steps: int) -> list[str]:
@@ -195,10 +217,7 @@ class HeldController:
 
     def rate(self, k: int) -> tuple[int, int]:
         """The (period, phase) active at step ``k``: a ``rate`` manipulator's in its window, else the agent's."""
-        for k0, k1, q, m in self.windows:
-            if k >= k0 and (k1 is None or k < k1):
-                return q, m
-        return self.period, self.phase
+        return rate_at(k, self.period, self.phase, self.windows)
 
     def acts(self, k: int) -> bool:
         """Whether this controller acts at step ``k``."""

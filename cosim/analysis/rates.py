@@ -18,13 +18,17 @@ analysis treats the samples (stated in ``docs/ARCHITECTURE.md``, section Log):
 """
 from __future__ import annotations
 
+import tomllib
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from cosim.analysis.textfmt import table_text, wrap
 from cosim.log import RunLog
 from cosim.log.periods import update_steps
+from cosim.manipulators.spec import ManipulatorSpec
+from cosim.multirate import Window, acting_steps, step_windows
 
 __all__ = ["COMMON_RATE_ASSUMPTION", "advisor_verdict", "annotate_followers", "column_rate_meta", "mark_bounds",
            "rates_lines", "rates_section"]
@@ -33,8 +37,10 @@ COMMON_RATE_ASSUMPTION = ("a common sampling rate for every agent (the continuou
                           "updated at every step)")
 
 
-def _u_check(log: RunLog, agent: str, h_ns: int, period: int, phase: int) -> dict[str, Any]:
-    """Update instants within the logged span and logged changes of ``u`` that no update explains."""
+def _u_check(log: RunLog, agent: str, h_ns: int, period: int, phase: int,
+             acts: list[int] | None = None) -> dict[str, Any]:
+    """Update instants within the logged span and logged changes of ``u`` that no update explains (``acts``:
+    the agent's acting steps when ``rate`` windows re-time it, :func:`cosim.multirate.acting_steps`)."""
     if not log.has(agent, "u"):
         return {"u_samples": 0, "u_changes": None, "u_changes_between_updates": None}
     t_ns, U = log.signals(agent, "u")
@@ -45,9 +51,24 @@ def _u_check(log: RunLog, agent: str, h_ns: int, period: int, phase: int) -> dic
     # an update instant j with k_prev < j <= k_cur explains a change between the two samples
     first = np.maximum(k[:-1] + 1 - phase, 0)
     last = k[1:] - phase
-    n_upd = np.where(last >= 0, last // period - (first + period - 1) // period + 1, 0)
+    if acts is not None:
+        a = np.asarray(acts, dtype=np.int64)
+        n_upd = np.searchsorted(a, k[1:], side="right") - np.searchsorted(a, k[:-1], side="right")
+    else:
+        n_upd = np.where(last >= 0, last // period - (first + period - 1) // period + 1, 0)
     return {"u_samples": int(k.size), "u_changes": int(changed.sum()),
             "u_changes_between_updates": int(np.sum(changed & (n_upd <= 0)))}
+
+
+def _rate_windows(log: RunLog, h_ns: int) -> dict[str, list[Window]]:
+    """The ``rate`` manipulator windows of the log's scenario (:mod:`cosim.manipulators.rate`), in base steps;
+    ``{}`` when it has none (or its scenario text does not read: its tables are then not judged here)."""
+    try:
+        tables = tomllib.loads(log.scenario_text or "").get("manipulators") or []
+        specs = [ManipulatorSpec.model_validate(t) for t in tables if isinstance(t, dict) and t.get("kind") == "rate"]
+    except (tomllib.TOMLDecodeError, ValidationError):
+        return {}
+    return step_windows(specs, h_ns)
 
 
 def rates_section(log: RunLog, h_ns: int | None, steps: int | None = None) -> dict[str, Any]:
@@ -63,9 +84,15 @@ def rates_section(log: RunLog, h_ns: int | None, steps: int | None = None) -> di
         steps = min(last // h_ns, steps) if steps is not None else last // h_ns
     agents: dict[str, Any] = {}
     groups: dict[int, list[str]] = {}
+    windows = _rate_windows(log, h_ns)
     for a, (q, m) in periods.items():
-        agents[a] = {"period": q, "phase": m, "period_s": q * h_ns * 1e-9,
-                     "updates": int(update_steps(q, m, steps).size), **_u_check(log, a, h_ns, q, m)}
+        # through step `steps` itself: the last recorded step's command is computed (and logged) too
+        acts = acting_steps(q, m, windows[a], steps + 1) if a in windows else None
+        n_updates = sum(k < steps for k in acts) if acts is not None else int(update_steps(q, m, steps).size)
+        agents[a] = {"period": q, "phase": m, "period_s": q * h_ns * 1e-9, "updates": n_updates,
+                     **_u_check(log, a, h_ns, q, m, acts)}
+        if a in windows:  # re-timed over windows (rate manipulators): the update instants count them
+            agents[a]["rate_windows"] = [[k0, k1, pq, pm] for k0, k1, pq, pm in windows[a]]
         groups.setdefault(q, []).append(a)
     slow = max(periods, key=lambda a: periods[a][0])
     note = (f"the agents run at {len(groups)} different periods ("

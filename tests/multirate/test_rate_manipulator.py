@@ -107,3 +107,9 @@ def test_the_window_changes_when_u_updates(tmp_path):
     assert np.array_equal(u[:101], u_plain[:101]) and not np.array_equal(u[101:], u_plain[101:])
     events = [e["message"] for e in log.events if e["kind"] == "manipulator"]
     assert "manipulators[0] rate on controllers 3 (period = 20, phase = 0): active" in events
+    # the analysis counts the re-timed update instants: k = 0, 10, .., 90; 100, 120, .., 280; 300, 305, .., 395
+    from cosim.analysis.containment import analyze
+
+    r3 = analyze(tmp_path / "w.mcap").rates["agents"]["3"]
+    assert r3["updates"] == 10 + 10 + 20 and r3["u_changes_between_updates"] == 0
+    assert r3["rate_windows"] == [[100, 300, 20, 0], [300, None, 5, 0]]
