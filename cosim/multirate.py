@@ -221,6 +221,8 @@ class HeldController:
 
     def acts(self, k: int) -> bool:
         """Whether this controller acts at step ``k``."""
+        if not self.windows:  # the usual case: its own period only
+            return controller_acts(k, self.period, self.phase)
         return controller_acts(k, *self.rate(k))
 
     def _sync(self) -> None:
