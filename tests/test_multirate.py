@@ -89,7 +89,7 @@ def test_overridden_horizon_must_fit_the_periods():
     assert load_scenario(MULTIRATE).with_overrides(t_end=1.01).steps == 1010
 
 
-def test_discontinuous_law_and_manipulators_refuse_multirate():
+def test_discontinuous_law_refuses_multirate_and_manipulators_do_not():
     text = (EXAMPLES / "paper_discontinuous.toml").read_text().replace('name = "3"', 'name = "3"\nperiod = 2', 1)
     with pytest.raises(ScenarioError) as ei:
         parse_scenario(text, Path("d.toml"))
@@ -98,10 +98,9 @@ def test_discontinuous_law_and_manipulators_refuse_multirate():
     # its leaders have no g_hat: they may be slower
     parse_scenario((EXAMPLES / "paper_discontinuous.toml").read_text().replace(
         'role = "leader"', 'role = "leader"\nperiod = 2'), Path("d.toml"))
-    text = MULTIRATE.read_text() + '\n[[manipulators]]\nkind = "noise"\nsigma = 0.01\n'
-    with pytest.raises(ScenarioError) as ei:
-        parse_scenario(text, Path("m.toml"))
-    assert any(p.startswith("m.toml: manipulators: not supported with multi-rate agents") for p in ei.value.problems)
+    # manipulators act on multi-rate agents (tests/multirate/test_multirate_manipulators.py)
+    assert parse_scenario(MULTIRATE.read_text() + '\n[[manipulators]]\nkind = "noise"\nsigma = 0.01\n',
+                          Path("m.toml")).spec.manipulators
 
 
 # ------------------------------------------------------------------------------------- in process
@@ -122,9 +121,9 @@ def test_held_values_change_only_at_the_agents_steps(phased_log):
     log = phased_log
     assert json.loads(log.meta["agent_periods"]) == {"1": [1, 0], "2": [1, 0], "3": [10, 3], "4": [1, 0],
                                                      "5": [1, 0], "6": [1, 0], "7": [5, 0], "8": [5, 0]}
-    from cosim.multirate import logged_rates
+    from cosim.log.periods import parse_agent_periods
 
-    assert logged_rates(log.meta, log.agents)["3"] == (10, 3) and logged_rates({}, ["1"]) == {"1": (1, 0)}
+    assert log.agent_periods["3"] == (10, 3) and parse_agent_periods(None, ["1"]) == {"1": (1, 0)}
     t, u3 = log.signals("3", "u")
     assert t.size == 201
     assert np.all(u3[:3] == 0.0)  # before its first step (phase 3): zero input
