@@ -169,21 +169,22 @@ def roles(log: RunLog) -> tuple[list[str], list[str], list[str]]:
     warns: list[str] = []
     scen = _parse_scenario(log.scenario_text)
     if scen is not None and isinstance(scen.get("agents"), list):
-        f, l = [], []
+        fol: list[str] = []
+        lead: list[str] = []
         for a in scen["agents"]:
             name = str(a.get("name"))
-            (l if a.get("role", "follower") == "leader" else f).append(name)
-        if f and l:
-            return f, l, warns
+            (lead if a.get("role", "follower") == "leader" else fol).append(name)
+        if fol and lead:
+            return fol, lead, warns
     if log.scenario_text is not None and scen is None:
         warns.append(f"{log.path}: the scenario.toml attachment is not valid TOML")
     mf, ml = log.meta.get("followers"), log.meta.get("leaders")
     if mf and ml:
         return mf.split(","), ml.split(","), warns
-    f = [a for a in log.agents if log.has(a, "d")]
-    l = [a for a in log.agents if a not in f]
-    warns.append(f"{log.path}: no agent roles in the log; guessed followers {f} (they have a gain d)")
-    return f, l, warns
+    fol = [a for a in log.agents if log.has(a, "d")]
+    lead = [a for a in log.agents if a not in fol]
+    warns.append(f"{log.path}: no agent roles in the log; guessed followers {fol} (they have a gain d)")
+    return fol, lead, warns
 
 
 def _hull_weights(log: RunLog, followers: list[str], leaders: list[str]) -> tuple[np.ndarray | None, str, list[str]]:
@@ -261,8 +262,8 @@ def load_run(source: str | Path | RunLog) -> RunData:
         dims = {s[1].shape[1] for s in series}
         if len(dims) != 1:
             raise ValueError(f"{log.path}: the agents' {sig} signals have different dimensions {sorted(dims)}")
-        X = np.stack([s[1][i] for s, i in zip(series, idx)], axis=1)
-        dd = {f: (t_common, v[1][i][:, 0]) for (f, v), i in zip(dser.items(), idx[len(series) :])}
+        X = np.stack([s[1][i] for s, i in zip(series, idx[: len(series)], strict=True)], axis=1)
+        dd = {f: (t_common, v[1][i][:, 0]) for (f, v), i in zip(dser.items(), idx[len(series) :], strict=True)}
     else:
         t_common, X, dd = np.zeros(0, np.int64), np.zeros((0, 0, 0)), {}
     W, wsrc, w = _hull_weights(log, followers, leaders) if not cut_short else (None, "", [])
@@ -570,22 +571,57 @@ def analyze(
     """
     run = source if isinstance(source, RunData) else load_run(source)
     log = run.log
-    t = run.t
-    T = t.size
+    T = run.t.size
     warns = list(run.warnings)
-    t0 = float(t[0]) if T else 0.0
-    span = (run.horizon_ns * 1e-9) if run.horizon_ns else (float(t[-1]) - t0 if T else 0.0)
-    tr = DEFAULT_TRANSIENT_FRACTION * span if transient is None else float(transient)
+    tr = _transient_s(run, transient)
     # in integer nanoseconds: 20 % of 3 s is 0.6000000000000001 in floats, and the sample at 0.6 s belongs in
     post = run.t_ns >= (int(run.t_ns[0]) if T else 0) + round(tr * 1e9)
     n_post = int(post.sum())
     if T and n_post == 0:
         warns.append(f"{log.path}: no samples after the transient ({tr:g} s); post-transient figures omitted")
+    run_info = _run_info(run, tr, tol)
+    series, followers, cont = _containment(run, post, tol)
+    gains = _gains(run, post, series)
+    bounds = _bounds(run.design, run_info["law"], cont.get("xi_norm_post_max"), cont.get("xi_norm_final"), tol)
+    verdict = _verdict(run, series, bounds, tol, window, run_info["banner"] is None)
+    manipulation = _manipulation(run, series, verdict, tol)
+    _follower_verdicts(run, series, verdict, followers, tol)
+    return Analysis(
+        path=str(log.path),
+        run=run_info,
+        containment=cont,
+        followers=followers,
+        gains=gains,
+        bounds=bounds,
+        timing=_timing(log),
+        events=_events(log),
+        summary=log.summary,
+        warnings=warns,
+        series=series,
+        manipulation=manipulation,
+        verdict=verdict,
+    )
 
+
+def _transient_s(run: RunData, transient: float | None) -> float:
+    """The transient excluded from the post-transient maxima: given, else 20 % of the horizon (or span)."""
+    t = run.t
+    T = t.size
+    t0 = float(t[0]) if T else 0.0
+    span = (run.horizon_ns * 1e-9) if run.horizon_ns else (float(t[-1]) - t0 if T else 0.0)
+    return DEFAULT_TRANSIENT_FRACTION * span if transient is None else float(transient)
+
+
+def _run_info(run: RunData, tr: float, tol: float) -> dict[str, Any]:
+    """The ``run`` section of an :class:`Analysis`: what the log says about the run, and the options used."""
+    log = run.log
+    t = run.t
+    T = t.size
+    t0 = float(t[0]) if T else 0.0
     decim = run.log_every
     if decim is None and run.h_ns and T > 1:
         decim = int(round(np.median(np.diff(run.t_ns)) / run.h_ns))
-    run_info = {
+    return {
         "run_id": log.meta.get("run_id"),
         "name": log.meta.get("name"),
         "mode": log.meta.get("mode"),
@@ -610,88 +646,97 @@ def analyze(
         **_outcome(log),
     }
 
+
+def _containment(run: RunData, post: np.ndarray, tol: float
+                 ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]], dict[str, Any]]:
+    """``(series, followers, containment)``: the hull distance and ``||xi||`` over time, per follower and for
+    the worst one (empty without samples, followers or leaders)."""
+    t = run.t
     series: dict[str, np.ndarray] = {"t": t}
     followers: dict[str, dict[str, Any]] = {}
     cont: dict[str, Any] = {}
-    if T and run.M and run.leaders:
-        dist = hull_distance(run.Xf, run.Xl[:, None, :, :])  # (T, M)
-        series["hull_distance"] = dist
-        xi = containment_error(run.W, run.Xf, run.Xl) if run.W is not None else None
-        if xi is not None:
-            xin = np.linalg.norm(xi, axis=2)  # (T, M)
-            xi_tot = np.sqrt(np.sum(xin**2, axis=1))
-            series["xi_norm_i"] = xin
-            series["xi_norm"] = xi_tot
-        for i, f in enumerate(run.followers):
-            row: dict[str, Any] = {
-                "hull_distance_final": float(dist[-1, i]),
-                "hull_distance_max": float(dist[:, i].max()),
-                "hull_distance_post_max": _fmax(dist[post, i]),
-                "entered_tol_at_s": entered_band(t, dist[:, i], tol),
-            }
-            if xi is not None:
-                row.update(
-                    xi_norm_final=float(xin[-1, i]),
-                    xi_norm_post_max=_fmax(xin[post, i]),
-                    xi_entered_tol_at_s=entered_band(t, xin[:, i], tol),
-                )
-            followers[f] = row
-        worst = dist.max(axis=1)
-        cont = {
-            "hull_distance_final_max": float(worst[-1]),
-            "hull_distance_post_max": _fmax(worst[post]),
-            "all_entered_tol_at_s": entered_band(t, worst, tol),
-            "contained_at_end": bool(worst[-1] <= tol),
+    if not (t.size and run.M and run.leaders):
+        return series, followers, cont
+    dist = hull_distance(run.Xf, run.Xl[:, None, :, :])  # (T, M)
+    series["hull_distance"] = dist
+    xi = containment_error(run.W, run.Xf, run.Xl) if run.W is not None else None
+    if xi is not None:
+        xin = np.linalg.norm(xi, axis=2)  # (T, M)
+        xi_tot = np.sqrt(np.sum(xin**2, axis=1))
+        series["xi_norm_i"] = xin
+        series["xi_norm"] = xi_tot
+    for i, f in enumerate(run.followers):
+        row: dict[str, Any] = {
+            "hull_distance_final": float(dist[-1, i]),
+            "hull_distance_max": float(dist[:, i].max()),
+            "hull_distance_post_max": _fmax(dist[post, i]),
+            "entered_tol_at_s": entered_band(t, dist[:, i], tol),
         }
         if xi is not None:
-            cont.update(
-                xi_norm_final=float(xi_tot[-1]),
-                xi_norm_max=float(xi_tot.max()),
-                xi_norm_post_max=_fmax(xi_tot[post]),
-                xi_entered_tol_at_s=entered_band(t, xi_tot, tol),
+            row.update(
+                xi_norm_final=float(xin[-1, i]),
+                xi_norm_post_max=_fmax(xin[post, i]),
+                xi_entered_tol_at_s=entered_band(t, xin[:, i], tol),
             )
+        followers[f] = row
+    worst = dist.max(axis=1)
+    cont = {
+        "hull_distance_final_max": float(worst[-1]),
+        "hull_distance_post_max": _fmax(worst[post]),
+        "all_entered_tol_at_s": entered_band(t, worst, tol),
+        "contained_at_end": bool(worst[-1] <= tol),
+    }
+    if xi is not None:
+        cont.update(
+            xi_norm_final=float(xi_tot[-1]),
+            xi_norm_max=float(xi_tot.max()),
+            xi_norm_post_max=_fmax(xi_tot[post]),
+            xi_entered_tol_at_s=entered_band(t, xi_tot, tol),
+        )
+    return series, followers, cont
+
+
+def _gains(run: RunData, post: np.ndarray, series: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+    """The adaptive gains' figures per follower; each gain's samples go into ``series`` as ``d:NAME``."""
     gains: dict[str, dict[str, Any]] = {}
-    for f, (td, dv) in run.d.items():
+    for f, (_td, dv) in run.d.items():
         if dv.size:
             gains[f] = {
                 "d_initial": float(dv[0]),
                 "d_final": float(dv[-1]),
                 "d_max": float(dv.max()),
-                "d_post_max": _fmax(dv[post]) if dv.size == T else None,
+                "d_post_max": _fmax(dv[post]) if dv.size == run.t.size else None,
                 "d_growth_last_10pct": float(dv[-1] - dv[int(0.9 * (dv.size - 1))]),
             }
             series[f"d:{f}"] = dv
-    bounds = _bounds(run.design, run_info["law"], cont.get("xi_norm_post_max"), cont.get("xi_norm_final"), tol)
-    verdict = _verdict(run, series, bounds, tol, window, run_info["banner"] is None)
+    return gains
+
+
+def _manipulation(run: RunData, series: dict[str, np.ndarray], verdict: dict[str, Any],
+                  tol: float) -> list[dict[str, Any]]:
+    """Containment per manipulation window of the log (:func:`cosim.analysis.manipulation.per_window`)."""
     from cosim.analysis.manipulation import log_windows, per_window
 
-    windows = log_windows(log.events)
+    windows = log_windows(run.log.events)
     level = verdict["entry_level"] if verdict.get("settled") else tol  # recovery into the run's own band
-    manipulation = per_window(t, series["hull_distance"], series.get("xi_norm_i"), run.followers, windows, level) \
-        if windows and "hull_distance" in series else []
-    for f, u in zip(followers, verdict.get("followers_ultimate") or ()):
-        followers[f]["hull_distance_ultimate"] = u
+    if not (windows and "hull_distance" in series):
+        return []
+    return per_window(run.t, series["hull_distance"], series.get("xi_norm_i"), run.followers, windows, level)
+
+
+def _follower_verdicts(run: RunData, series: dict[str, np.ndarray], verdict: dict[str, Any],
+                       followers: dict[str, dict[str, Any]], tol: float) -> None:
+    """Each follower's ultimate hull distance and entry time, from the verdict, into its ``followers`` row."""
+    ultimate = verdict.get("followers_ultimate")
+    if ultimate:  # one per follower column of the hull distance, as the rows
+        for f, u in zip(followers, ultimate, strict=True):
+            followers[f]["hull_distance_ultimate"] = u
     if verdict:
         from cosim.analysis.ultimate import follower_entry
 
         for i, f in enumerate(run.followers):
-            followers[f]["entry_time_s"] = follower_entry(t, series["hull_distance"][:, i], verdict.get("window_s"),
+            followers[f]["entry_time_s"] = follower_entry(run.t, series["hull_distance"][:, i], verdict.get("window_s"),
                                                           tol)[1]
-    return Analysis(
-        path=str(log.path),
-        run=run_info,
-        containment=cont,
-        followers=followers,
-        gains=gains,
-        bounds=bounds,
-        timing=_timing(log),
-        events=_events(log),
-        summary=log.summary,
-        warnings=warns,
-        series=series,
-        manipulation=manipulation,
-        verdict=verdict,
-    )
 
 
 def _verdict(run: RunData, series: dict[str, np.ndarray], bounds: list[dict[str, Any]], tol: float,
@@ -735,8 +780,11 @@ def _wrap(text: str, indent: str, width: int = TEXT_WIDTH) -> list[str]:
 
 def _table_text(header: list[str], rows: list[list[str]], indent: str = "  ") -> list[str]:
     """Left-aligned columns (two spaces apart), as wide as their widest cell."""
-    widths = [max(len(c) for c in col) for col in zip(header, *rows)]
-    fmt = lambda cells: (indent + "  ".join(c.ljust(w) for c, w in zip(cells, widths))).rstrip()  # noqa: E731
+    widths = [max(len(c) for c in col) for col in zip(header, *rows, strict=True)]
+
+    def fmt(cells: list[str]) -> str:
+        return (indent + "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True))).rstrip()
+
     return [fmt(header)] + [fmt(r) for r in rows]
 
 
@@ -762,6 +810,22 @@ def verdict_lines(v: dict[str, Any]) -> list[str]:
 def format_text(a: Analysis) -> str:
     """A human-readable report of an :class:`Analysis`: a failed or interrupted run's banner first,
     left-aligned tables within :data:`TEXT_WIDTH` columns, only the bounds of the run's own law."""
+    lines = _header_lines(a)
+    if a.verdict:
+        lines += verdict_lines(a.verdict)
+    lines += _containment_lines(a) + _bounds_lines(a) + _timing_lines(a) + _manipulation_lines(a)
+    lines += _event_lines(a)
+    for w in a.warnings:
+        lines += _wrap(f"warning: {w}", "")
+    out = []
+    for line in lines:  # any line still too long (a long path, a long header) wraps at its own indent
+        ind = line[: len(line) - len(line.lstrip())]
+        out += _wrap(line.strip(), ind) if len(line) > TEXT_WIDTH else [line]
+    return "\n".join(out)
+
+
+def _header_lines(a: Analysis) -> list[str]:
+    """The banner of a failed or interrupted run, the log, the run and the analysis options."""
     r = a.run
     lines: list[str] = []
     if r.get("banner"):
@@ -777,9 +841,13 @@ def format_text(a: Analysis) -> str:
         sec = r["security"]
         lines.append(f"  authentication: messages {sec.get('integrity', '-')}; zenoh user/password "
                      f"{'on' if sec.get('zenoh_auth', 'none') != 'none' else 'off'}; tls {sec.get('tls', '-')}")
+    return lines
+
+
+def _containment_lines(a: Analysis) -> list[str]:
+    """``||xi||`` and the hull distance of the worst follower, a table per follower, the adaptive gains."""
     c = a.containment
-    if a.verdict:
-        lines += verdict_lines(a.verdict)
+    lines: list[str] = []
     if c:
         lines.append("containment")
         if "xi_norm_final" in c:
@@ -798,10 +866,16 @@ def format_text(a: Analysis) -> str:
         lines.append("adaptive gains d_i")
         rows = [[f, f"{g['d_initial']:.4g}", f"{g['d_final']:.4g}", f"{g['d_max']:.4g}"] for f, g in a.gains.items()]
         lines += _table_text(["follower", "d(0)", "final", "max"], rows)
+    return lines
+
+
+def _bounds_lines(a: Analysis) -> list[str]:
+    """The bounds of the run's own law against the observed ``||xi||``; the other laws' bounds by name only."""
+    lines: list[str] = []
     own = [b for b in a.bounds if b["applies"]]
     other = [b for b in a.bounds if not b["applies"]]
     if own:
-        law = r.get("law") or "this run's law"
+        law = a.run.get("law") or "this run's law"
         lines.append(f"bound of the {law} law (design) vs observed post-transient ||xi||")
         rows = [[b["name"], _f(b.get("bound_xi_norm")), _f(b.get("observed_post_max")), _f(b.get("holds"))]
                 for b in own]
@@ -814,39 +888,50 @@ def format_text(a: Analysis) -> str:
     if other:
         lines += _wrap("bounds of other laws (not this run's; --json or --html shows them): "
                        + ", ".join(b["name"] for b in other), "")
-    tm = a.timing
-    if tm.get("records"):
-        lines.append("timing")
-        text = (f"{tm['records']} records, wall {_f(tm.get('wall_s'), '.3f')} s, "
-                f"{_f(tm.get('steps_per_s'), ',.0f')} steps/s, real-time factor {_f(tm.get('realtime_factor'), '.3g')}")
-        lines += _wrap(text, "  ")
-        more = []
-        if "compute_s" in tm:
-            more.append(f"compute per step: median {_f(tm['compute_s']['p50'], '.3g')} s, "
-                        f"max {_f(tm['compute_s']['max'], '.3g')} s")
-        if "lateness_s" in tm:
-            more.append(f"overruns {tm['overruns']} (max lateness {_f(tm['lateness_s']['max'], '.3g')} s)")
-        if more:
-            lines += _wrap("; ".join(more), "  ")
-    if a.manipulation:
-        from cosim.analysis.manipulation import format_rows
+    return lines
 
-        lvl = a.manipulation[0].get("recovery_level", r["tol"])
-        lines += _wrap("containment per manipulation window (worst concerned follower; recovery: back within "
-                       f"{lvl:.4g} until the next window or the end)", "")
-        header, rows = format_rows(a.manipulation, _f)
-        lines += _table_text(header, rows)
+
+def _timing_lines(a: Analysis) -> list[str]:
+    """Records, wall time, steps per second, compute time per step and overruns."""
+    tm = a.timing
+    if not tm.get("records"):
+        return []
+    lines = ["timing"]
+    text = (f"{tm['records']} records, wall {_f(tm.get('wall_s'), '.3f')} s, "
+            f"{_f(tm.get('steps_per_s'), ',.0f')} steps/s, real-time factor {_f(tm.get('realtime_factor'), '.3g')}")
+    lines += _wrap(text, "  ")
+    more = []
+    if "compute_s" in tm:
+        more.append(f"compute per step: median {_f(tm['compute_s']['p50'], '.3g')} s, "
+                    f"max {_f(tm['compute_s']['max'], '.3g')} s")
+    if "lateness_s" in tm:
+        more.append(f"overruns {tm['overruns']} (max lateness {_f(tm['lateness_s']['max'], '.3g')} s)")
+    if more:
+        lines += _wrap("; ".join(more), "  ")
+    return lines
+
+
+def _manipulation_lines(a: Analysis) -> list[str]:
+    """Containment per manipulation window, as a table."""
+    if not a.manipulation:
+        return []
+    from cosim.analysis.manipulation import format_rows
+
+    lvl = a.manipulation[0].get("recovery_level", a.run["tol"])
+    lines = _wrap("containment per manipulation window (worst concerned follower; recovery: back within "
+                  f"{lvl:.4g} until the next window or the end)", "")
+    header, rows = format_rows(a.manipulation, _f)
+    return lines + _table_text(header, rows)
+
+
+def _event_lines(a: Analysis) -> list[str]:
+    """The event counts, the stop reason and the first ten faults."""
     ev = a.events
-    if ev["counts"]:
-        lines += _wrap("events " + ", ".join(f"{k}: {v}" for k, v in ev["counts"].items())
-                       + (f"; stop reason: {ev['stop_reason']}" if ev["stop_reason"] else ""), "")
-        for e in ev["faults"][:10]:
-            who = f" [{e['node']}]" if e.get("node") else ""
-            lines += _wrap(f"t={_f(e.get('t'), 'g')} {e.get('kind')}{who}: {e.get('message')}", "  ")
-    for w in a.warnings:
-        lines += _wrap(f"warning: {w}", "")
-    out = []
-    for line in lines:  # any line still too long (a long path, a long header) wraps at its own indent
-        ind = line[: len(line) - len(line.lstrip())]
-        out += _wrap(line.strip(), ind) if len(line) > TEXT_WIDTH else [line]
-    return "\n".join(out)
+    if not ev["counts"]:
+        return []
+    lines = _wrap("events " + ", ".join(f"{k}: {v}" for k, v in ev["counts"].items())
+                  + (f"; stop reason: {ev['stop_reason']}" if ev["stop_reason"] else ""), "")
+    for e in ev["faults"][:10]:
+        who = f" [{e['node']}]" if e.get("node") else ""
+        lines += _wrap(f"t={_f(e.get('t'), 'g')} {e.get('kind')}{who}: {e.get('message')}", "  ")
+    return lines
