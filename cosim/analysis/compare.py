@@ -183,5 +183,6 @@ def format_text(r: CompareResult) -> str:
     for w in r.warnings:
         lines.append(f"warning: {w}")
     n_bad = len(r.failures) + len(r.missing_in_a) + len(r.missing_in_b)
-    lines.append("MATCH" if r.passed else f"DIFFER ({n_bad} of {len(r.signals) + len(r.missing_in_a) + len(r.missing_in_b)} signals)")
+    n_all = len(r.signals) + len(r.missing_in_a) + len(r.missing_in_b)
+    lines.append("MATCH" if r.passed else f"DIFFER ({n_bad} of {n_all} signals)")
     return "\n".join(lines)

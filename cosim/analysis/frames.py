@@ -67,9 +67,9 @@ def _column_meta(log: RunLog, agent: str, signal: str, dim: int) -> list[dict[st
 
 
 def _roles(log: RunLog) -> dict[str, str]:
-    f = (log.meta.get("followers") or "").split(",")
-    l = (log.meta.get("leaders") or "").split(",")
-    return {**{a: "follower" for a in f if a}, **{a: "leader" for a in l if a}}
+    fol = (log.meta.get("followers") or "").split(",")
+    lead = (log.meta.get("leaders") or "").split(",")
+    return {**{a: "follower" for a in fol if a}, **{a: "leader" for a in lead if a}}
 
 
 def load(source: str | Path | RunLog) -> dict[str, pd.DataFrame]:

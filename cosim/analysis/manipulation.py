@@ -39,7 +39,7 @@ def _concerned(w: dict[str, Any], followers: list[str]) -> list[str]:
     names = set()
     if w.get("agents"):
         names |= set(w["agents"])
-    for a, b in w.get("edges") or ():
+    for _a, b in w.get("edges") or ():
         names.add(b)  # the receiver of the edge
     if not names:
         return list(followers)

@@ -257,7 +257,7 @@ def fig_timing(run: RunData) -> Figure:
     axes = fig.subplots(1, max(len(panels), 1), squeeze=False)[0]
     if not panels:
         axes[0].text(0.5, 0.5, "no timing measured", ha="center", va="center", transform=axes[0].transAxes)
-    for ax, (key, label) in zip(axes, panels):
+    for ax, (key, label) in zip(axes[: len(panels)], panels, strict=True):  # one axis is there without panels
         v = tm.get(key, np.zeros(0))
         v = v[np.isfinite(v)]
         if v.size and np.ptp(v) > 0:

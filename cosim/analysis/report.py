@@ -188,7 +188,8 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
     if d["run"].get("banner"):  # a failed or interrupted run says so before anything else
         parts.append(f'<p class="banner">{html.escape(d["run"]["banner"])}</p>')
     elif not d["run"]["complete"]:
-        parts.append('<p class="bad">The log is incomplete (truncated or damaged); analysed up to its last complete record.</p>')
+        parts.append('<p class="bad">The log is incomplete (truncated or damaged); analysed up to its last complete '
+                     'record.</p>')
     if d["warnings"]:
         parts.append("<ul>" + "".join(f'<li class="warn">{html.escape(w)}</li>' for w in d["warnings"]) + "</ul>")
     parts += ["<h2>Verdict</h2>", _verdict(d.get("verdict") or {})]
@@ -198,7 +199,8 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         rows = [{"follower": f, **r} for f, r in d["followers"].items()]
         parts.append(_table(rows))
     if d["gains"]:
-        parts += ["<h2>Adaptive gains d<sub>i</sub></h2>", _table([{"follower": f, **g} for f, g in d["gains"].items()])]
+        parts += ["<h2>Adaptive gains d<sub>i</sub></h2>",
+                  _table([{"follower": f, **g} for f, g in d["gains"].items()])]
     own = [b for b in d["bounds"] if b.get("applies")]
     other = [b for b in d["bounds"] if not b.get("applies")]
     if own:
@@ -234,7 +236,8 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         parts += ["<h2>Run summary (cosim.summary)</h2>", _kv(d["summary"])]
     parts.append("<h2>Figures</h2>")
     for name, fig in figs.items():
-        parts.append(f"<h3>{html.escape(name)}</h3><img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")
+        parts.append(f"<h3>{html.escape(name)}</h3>"
+                     f"<img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")
     parts.append("</body></html>")
     return "\n".join(parts)
 

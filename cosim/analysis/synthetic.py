@@ -64,7 +64,8 @@ class SyntheticRun:
         for name in self.names:
             lines += ["[[agents]]", f'name = "{name}"']
             if name in self.leaders:
-                lines += ['role = "leader"', "K = [[0.0, -2.0]]", 'input = [{ kind = "sin", amplitude = 1.0, omega = 1.0 }]']
+                lines += ['role = "leader"', "K = [[0.0, -2.0]]",
+                          'input = [{ kind = "sin", amplitude = 1.0, omega = 1.0 }]']
             lines += [f"x0 = {list(map(float, _X0[name]))}", ""]
         return "\n".join(lines)
 

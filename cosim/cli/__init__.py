@@ -6,9 +6,9 @@ import json
 import os
 import sys
 import time
-from enum import Enum, StrEnum
+from enum import StrEnum
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from cosim.runtime.launch import BLAS_THREAD_VARS
 
@@ -17,6 +17,11 @@ for _var in BLAS_THREAD_VARS:  # before numpy loads (cosim.runtime.launch says w
 
 import numpy as np  # noqa: E402
 import typer  # noqa: E402
+
+if TYPE_CHECKING:
+    from cosim.live import LiveView
+    from cosim.result import RunResult
+    from cosim.scenario import Scenario
 
 # Help texts are plain text (no Rich markup): units are written as "[s]", which Rich would take for a
 # markup tag and drop; plain help also shows flags without a "<bool>" value and degrades to any terminal.
@@ -50,7 +55,7 @@ class Mode(StrEnum):
     inprocess = "inprocess"
 
 
-def fail(message: str, code: int = 2) -> None:
+def fail(message: str, code: int = 2) -> NoReturn:
     typer.echo(f"cosim: error: {message}", err=True)
     raise typer.Exit(code)
 
@@ -147,9 +152,10 @@ def run(
     lease: float | None = typer.Option(None, "--lease", help=_node_help("LEASE")),
     step_timeout: float | None = typer.Option(None, "--step-timeout", help=_node_help("STEP")),
     stall_timeout: float | None = typer.Option(None, "--stall-timeout", help=_node_help("STALL")),
-    startup_timeout: float | None = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to be "
-                                                    "alive and ready (default: the scenario's network.startup_timeout, else "
-                                                    "120 + 2 per process)"),
+    startup_timeout: float | None = typer.Option(None, "--startup-timeout",
+                                                 help="[s] how long to wait for every node to be alive and ready "
+                                                      "(default: the scenario's network.startup_timeout, else "
+                                                      "120 + 2 per process)"),
     live: str | None = typer.Option(None, "--live", metavar="[HOST:PORT]",
                                        help="serve the run to Foxglove over WebSocket while it runs; the "
                                             f"value is optional, in any position (default {LIVE_DEFAULT}; "
@@ -165,10 +171,8 @@ def run(
     zenoh_auth: str | None = typer.Option(None, "--zenoh-auth", help=_node_help("ZENOH_AUTH")),
 ) -> None:
     """Run a scenario end to end and write its MCAP log."""
-    from cosim.analysis.metrics import write_metrics
     from cosim.build import StepSizeError
     from cosim.errors import ControlError, CosimError
-    from cosim.fmu.stdio import StdoutToStderr
     from cosim.paths import OutputPathError, check_output_file
 
     s = load_or_exit(scenario, t_end, step)
@@ -182,20 +186,10 @@ def run(
     runstop.handle_sigterm()  # issue 9: SIGTERM ends the run like Ctrl-C (exit 143)
     view = _start_live(s, live, live_rate) if live is not None else None
     try:
-        with StdoutToStderr():  # what FMUs print goes to stderr: stdout is the run's summary (--json) only
-            if mode is Mode.inprocess:
-                from cosim.inprocess import run_inprocess
-
-                result = run_inprocess(s, out=out, progress=progress, live=view, log_finish=[write_metrics])
-            else:
-                from cosim.runtime.execution import DistributedOptions, run_distributed
-
-                result = run_distributed(s, DistributedOptions(
-                    out=out, progress=progress, connect=connect, listen=listen, group_size=group_size, pacing=pacing,
-                    rt_factor=rt_factor, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
-                    stall_timeout=stall_timeout, startup_timeout=startup_timeout, live=view,
-                    log_finish=[write_metrics], cluster=cluster, topology=topology,
-                    zenoh_auth=zenoh_auth))
+        result = _run_scenario(s, mode, out, progress, view, dict(
+            connect=connect, listen=listen, group_size=group_size, pacing=pacing, rt_factor=rt_factor,
+            heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout, stall_timeout=stall_timeout,
+            startup_timeout=startup_timeout, cluster=cluster, topology=topology, zenoh_auth=zenoh_auth))
     except StepSizeError as exc:
         fail(str(exc))
     except runstop.Terminated:
@@ -212,6 +206,24 @@ def run(
         if view is not None:
             view.stop()
     echo_result(result, as_json)
+
+
+def _run_scenario(s: Scenario, mode: Mode, out: Path, progress: bool | None, view: LiveView | None,
+                  distributed: dict[str, Any]) -> RunResult:
+    """The run of ``cosim run``, in process or distributed (``distributed``: the rest of its
+    :class:`~cosim.runtime.execution.DistributedOptions`); the metrics channels are added to its log."""
+    from cosim.analysis.metrics import write_metrics
+    from cosim.fmu.stdio import StdoutToStderr
+
+    with StdoutToStderr():  # what FMUs print goes to stderr: stdout is the run's summary (--json) only
+        if mode is Mode.inprocess:
+            from cosim.inprocess import run_inprocess
+
+            return run_inprocess(s, out=out, progress=progress, live=view, log_finish=[write_metrics])
+        from cosim.runtime.execution import DistributedOptions, run_distributed
+
+        return run_distributed(s, DistributedOptions(out=out, progress=progress, live=view,
+                                                     log_finish=[write_metrics], **distributed))
 
 
 def echo_result(result, as_json: bool = False) -> None:

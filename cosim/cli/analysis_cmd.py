@@ -40,7 +40,8 @@ def analyze_cmd(
     as_json: bool = typer.Option(False, "--json", help="print the analysis as JSON"),
     plots: Path | None = typer.Option(None, "--plots", help="write the figures (PNG) into this directory"),
     html: Path | None = typer.Option(None, "--html", help="write a self-contained HTML report"),
-    tol: float = typer.Option(DEFAULT_TOL, "--tol", help="tolerance band for the hull distance and ||xi|| (in the state's units)"),
+    tol: float = typer.Option(DEFAULT_TOL, "--tol",
+                              help="tolerance band for the hull distance and ||xi|| (in the state's units)"),
     transient: float | None = typer.Option(
         None, "--transient", help="time excluded from the post-transient maxima [s] (default: 20 % of the horizon)"
     ),
@@ -102,7 +103,8 @@ def export_cmd(
     csv: Path | None = typer.Option(None, "--csv", help="write one CSV per signal family into this directory"),
     parquet: Path | None = typer.Option(None, "--parquet", help="write one Parquet file per signal family"),
 ) -> None:
-    """Export the log's signals as DataFrames (index: t in seconds; columns like 1.x[1], components from 1) to CSV or Parquet."""
+    """Export the log's signals as DataFrames (index: t in seconds; columns like 1.x[1], components from 1) to CSV or
+    Parquet."""
     from cosim.analysis.frames import export
 
     if (csv is None) == (parquet is None):

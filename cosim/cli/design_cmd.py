@@ -86,7 +86,8 @@ def bound_rows(bounds: dict[str, Any], law: str | None) -> list[list[str]]:
     rows = []
     for name, key, value, extra in _bound_rows(bounds):
         own = key == applies and (key != "theorem4" or not law or name.endswith("adaptive") == ("adaptive" in law))
-        rows.append([name, "-" if value is None else f"{value:.4g}", _num(extra.get("rate")) if "rate" in extra else "-",
+        rate = _num(extra.get("rate")) if "rate" in extra else "-"
+        rows.append([name, "-" if value is None else f"{value:.4g}", rate,
                      "yes" if own else "", str(extra.get("formula") or extra.get("reason") or "")])
     return rows
 
@@ -112,7 +113,8 @@ def format_design(info: dict[str, Any], scenario: Path) -> str:
             scalars.append([k, _num(v)])
     lines += ["quantities"] + _table_text(["name", "value"], scalars + mats + maps)
     if info.get("hull_weights") is not None:
-        rows = [[f, *(f"{x:.4g}" for x in w)] for f, w in zip(g.get("followers", []), info["hull_weights"])]
+        weights = zip(g.get("followers", []), info["hull_weights"], strict=True)  # a row per follower
+        rows = [[f, *(f"{x:.4g}" for x in w)] for f, w in weights]
         lines += ["hull weights W = -L1^-1 L2 (Lemma 1; rows: followers, columns: leaders)"]
         lines += _table_text(["follower", *g.get("leaders", [])], rows)
     b = info.get("bounds") or {}

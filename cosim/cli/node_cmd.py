@@ -17,11 +17,15 @@ import inspect
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from cosim.runtime.node_main import SHARED_FLAGS, NodeArgs, run_node
+
+if TYPE_CHECKING:
+    from cosim.runtime.execution import DistributedOptions
+    from cosim.scenario import Scenario
 
 node_app = typer.Typer(help="Run one participant (plant, controller, worker, scheduler) of a distributed run.",
                        no_args_is_help=True, add_completion=False)
@@ -143,9 +147,10 @@ def scheduler(
                                               "seconds per wall-clock second (2 = twice as fast)"),
     user: str | None = _USER,
     password_env: str | None = _PASSWORD_ENV,
-    startup_timeout: float | None = typer.Option(None, "--startup-timeout", help="[s] how long to wait for every node to "
-                                                    "be alive and ready (default: the scenario's network.startup_timeout, else 600 "
-                                                    "with --external)"),
+    startup_timeout: float | None = typer.Option(None, "--startup-timeout",
+                                                 help="[s] how long to wait for every node to be alive and ready "
+                                                      "(default: the scenario's network.startup_timeout, else 600 "
+                                                      "with --external)"),
     heartbeat_timeout: float | None = typer.Option(None, "--heartbeat-timeout", help=HELP_HEARTBEAT),
     lease: float | None = typer.Option(None, "--lease", help=HELP_LEASE),
     step_timeout: float | None = typer.Option(None, "--step-timeout", help=HELP_STEP),
@@ -159,10 +164,25 @@ def scheduler(
     zenoh_auth: str | None = typer.Option(None, "--zenoh-auth", help=HELP_ZENOH_AUTH),
 ) -> None:
     """The master scheduler (+ recorder) of one run; prints the run id and how to start nodes."""
-    import time as _time
+    from cosim.runtime.execution import DistributedOptions, _run_id
 
-    from cosim.errors import CosimError
-    from cosim.runtime.execution import DistributedOptions, _run_id, run_distributed
+    s = _scheduler_scenario(scenario, t_end, step)
+    password = os.environ.get(password_env) if password_env else None
+    rid = run_id or _run_id(s.name)
+    out = _scheduler_log(out, s.name)
+    if external and secret_file is None:
+        secret_file = Path(f"{rid}.secret")
+    on_listening = _listening_hint(external, rid, secret_file, zenoh_auth)
+    _run_scheduler(s, DistributedOptions(
+        out=out, listen=listen, connect=connect, external=external, run_id=rid, group_size=group_size,
+        pacing=pacing, rt_factor=rt_factor, user=user, password=password, startup_timeout=startup_timeout,
+        progress=progress, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
+        stall_timeout=stall_timeout, on_listening=on_listening, secret_file=secret_file, zenoh_auth=zenoh_auth), out)
+
+
+def _scheduler_scenario(scenario: Path, t_end: float | None, step: float | None) -> Scenario:
+    """The scenario of ``cosim node scheduler``, with its overrides; exit 2 on a bad one."""
+    from cosim.cli import fail
     from cosim.scenario import ScenarioError, load_scenario
 
     try:
@@ -170,20 +190,28 @@ def scheduler(
         if t_end or step:
             s = s.with_overrides(t_end=t_end, step=step)
     except ScenarioError as exc:
-        typer.echo(f"cosim: error: {exc}", err=True)
-        raise typer.Exit(2)
-    password = os.environ.get(password_env) if password_env else None
-    rid = run_id or _run_id(s.name)
-    out = out or Path("logs") / f"{s.name}-{_time.strftime('%Y%m%d-%H%M%S')}.mcap"
+        fail(str(exc))
+    return s
+
+
+def _scheduler_log(out: Path | None, name: str) -> Path:
+    """The log ``cosim node scheduler`` writes (default logs/NAME-TIME.mcap); exit 2 if it cannot be written."""
+    import time as _time
+
+    from cosim.cli import fail
     from cosim.paths import OutputPathError, check_output_file
 
+    out = out or Path("logs") / f"{name}-{_time.strftime('%Y%m%d-%H%M%S')}.mcap"
     try:
         check_output_file(out, "LOG")
     except OutputPathError as exc:
-        typer.echo(f"cosim: error: {exc}", err=True)
-        raise typer.Exit(2)
-    if external and secret_file is None:
-        secret_file = Path(f"{rid}.secret")
+        fail(str(exc))
+    return out
+
+
+def _listening_hint(external: bool, rid: str, secret_file: Path | None,
+                    zenoh_auth: str | None) -> Callable[[list[str]], None]:
+    """What the scheduler prints once the hub accepts connections: with ``--external``, how to start nodes."""
 
     def on_listening(eps: list[str]) -> None:  # called once the hub accepts connections
         if external:
@@ -197,26 +225,25 @@ def scheduler(
             if there != here:
                 typer.echo(f"  (from another host: --connect {there})", err=True)
 
+    return on_listening
+
+
+def _run_scheduler(s: Scenario, options: DistributedOptions, out: Path) -> None:
+    """Run the scheduler (SIGTERM ends it like Ctrl-C) and print the result; exit 1, 130 or 143 on a failure."""
+    from cosim.cli import echo_result, fail
+    from cosim.errors import CosimError
     from cosim.runstop import Terminated, handle_sigterm
+    from cosim.runtime.execution import run_distributed
 
     handle_sigterm()
     try:
-        result = run_distributed(s, DistributedOptions(
-            out=out, listen=listen, connect=connect, external=external, run_id=rid, group_size=group_size,
-            pacing=pacing, rt_factor=rt_factor, user=user, password=password, startup_timeout=startup_timeout,
-            progress=progress, heartbeat_timeout=heartbeat_timeout, lease=lease, step_timeout=step_timeout,
-            stall_timeout=stall_timeout, on_listening=on_listening, secret_file=secret_file, zenoh_auth=zenoh_auth))
+        result = run_distributed(s, options)
     except (CosimError, OSError) as exc:
-        typer.echo(f"cosim: error: {exc} (the log written so far is in {out})", err=True)
-        raise typer.Exit(1)
+        fail(f"{exc} (the log written so far is in {out})", 1)
     except Terminated:  # issue 9: SIGTERM like Ctrl-C
-        typer.echo(f"cosim: error: terminated (SIGTERM); the log written so far is in {out}", err=True)
-        raise typer.Exit(143)
+        fail(f"terminated (SIGTERM); the log written so far is in {out}", 143)
     except KeyboardInterrupt:
-        typer.echo(f"cosim: error: interrupted; the log written so far is in {out}", err=True)
-        raise typer.Exit(130)
-    from cosim.cli import echo_result
-
+        fail(f"interrupted; the log written so far is in {out}", 130)
     echo_result(result)
 
 
@@ -256,7 +283,7 @@ def generate(
         check_output_file(out, "SCENARIO")
     except OutputPathError as exc:
         typer.echo(f"cosim: error: {exc}", err=True)
-        raise typer.Exit(2)
+        raise typer.Exit(2) from None
     text = generate_scenario(followers, leaders, seed=seed, law=law, t_end=t_end, step=step,
                              extra_edges=extra_edges, kappa=kappa, step_check=step_check)
     out.parent.mkdir(parents=True, exist_ok=True)

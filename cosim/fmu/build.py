@@ -89,7 +89,8 @@ def fmi_headers_dir() -> Path:
         d = cand if cand.is_dir() else cand.parent
         if (d / "fmi2Functions.h").is_file() and (d / "fmi3Functions.h").is_file():
             return d
-    raise FMUBuildError(f"the FMI headers (fmi2Functions.h, fmi3Functions.h) were not found in the fmpy package at {root}")
+    raise FMUBuildError("the FMI headers (fmi2Functions.h, fmi3Functions.h) were not found in the fmpy package "
+                        f"at {root}")
 
 
 def binary_platform(fmi: int) -> str:
@@ -344,7 +345,8 @@ def _model_description3(lay: LinearLayout, token: str, arrays: bool = False) -> 
                        f'variability="continuous" initial="calculated">{dims_of(name, *shape)}</Float64>')
         else:
             out.append(f'    <Float64 name="der(x)" valueReference="{vr["der(x)"]}" causality="local" '
-                       f'variability="continuous" initial="calculated" derivative="{vr["x"]}">{dims_of(name, *shape)}</Float64>')
+                       f'variability="continuous" initial="calculated" derivative="{vr["x"]}">'
+                       f'{dims_of(name, *shape)}</Float64>')
     out += [
         "  </ModelVariables>",
         "  <ModelStructure>",

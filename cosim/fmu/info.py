@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import difflib
 import re
+import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -46,7 +47,6 @@ def _fmi3_fixups(p: Path, md) -> None:
     """FMPy 0.3 does not copy FMI 3's ``providesDirectionalDerivatives`` (plural) into its
     ``providesDirectionalDerivative`` field; read it from the XML so callers see one name."""
     import xml.etree.ElementTree as ET
-    import zipfile
 
     try:
         if p.is_dir():
@@ -54,7 +54,7 @@ def _fmi3_fixups(p: Path, md) -> None:
         else:
             with zipfile.ZipFile(p) as zf:
                 root = ET.fromstring(zf.read("modelDescription.xml"))
-    except Exception:  # pragma: no cover - fmpy just read it
+    except (OSError, KeyError, ET.ParseError, zipfile.BadZipFile):  # pragma: no cover - fmpy just read it
         return
     for tag, it in (("ModelExchange", md.modelExchange), ("CoSimulation", md.coSimulation)):
         el = root.find(tag)
@@ -136,11 +136,11 @@ def resolve(md, name: str) -> tuple[Any, list[int] | None] | None:
         return None
     idx = [int(x) for x in m.group("idx").split(",")]
     shape = [int(d) for d in v.shape]
-    if len(idx) != len(shape) or any(i < 1 or i > d for i, d in zip(idx, shape)):
+    if len(idx) != len(shape) or any(i < 1 or i > d for i, d in zip(idx, shape, strict=True)):
         raise ElementError(f"{name!r}: {m.group('base')!r} has shape {tuple(shape)} (1-based indices "
                            f"{', '.join(f'1..{d}' for d in shape)})")
     flat = 0
-    for i, d in zip(idx, shape):
+    for i, d in zip(idx, shape, strict=True):
         flat = flat * d + (i - 1)
     return v, [flat]
 
@@ -396,12 +396,13 @@ def fmu_info(path: str | Path) -> FMUInfo:
     de = md.defaultExperiment
     dexp = None
     if de is not None:
-        dexp = {k: getattr(de, k) for k in ("startTime", "stopTime", "tolerance", "stepSize") if getattr(de, k) is not None}
+        dexp = {k: getattr(de, k) for k in ("startTime", "stopTime", "tolerance", "stepSize")
+                if getattr(de, k) is not None}
     try:
         from fmpy import supported_platforms
 
         platforms = list(supported_platforms(str(path)))
-    except Exception:
+    except (OSError, zipfile.BadZipFile):  # the FMU's file list cannot be read: no platform is known
         platforms = []
     variables = []
     by_vr = {int(v.valueReference): v for v in md.modelVariables if v.causality == "structuralParameter"}
@@ -438,7 +439,7 @@ def fmu_quirks(md, path: Path, platforms: list[str]) -> list[str]:
         import fmpy
 
         here = fmpy.platform if fmi == 2 else fmpy.platform_tuple
-    except Exception:  # pragma: no cover - fmpy is a dependency
+    except (ImportError, AttributeError):  # pragma: no cover - fmpy is a dependency
         here = None
     if here and binaries is not None and here not in binaries and not has_sources:
         out.append(f"no binary for this platform (binaries/{here}; the FMU has "

@@ -97,8 +97,8 @@ def foxglove_layout(*, followers: list[str], leaders: list[str], topics: Iterabl
     if state_dim >= 2 and state:
         import foxglove.layouts as fl
 
-        s = [series(a, f"/agent/{a}/{state_signal}.value[1]", r) | {"x_value_path": f"/agent/{a}/{state_signal}.value[0]"}
-             for a, r in state]
+        s = [series(a, f"/agent/{a}/{state_signal}.value[1]", r)
+             | {"x_value_path": f"/agent/{a}/{state_signal}.value[0]"} for a, r in state]
         configs["Plot!cosim_phase"] = _plot(
             f"phase plane {state_signal}[2] vs {state_signal}[1]", s, x_axis_val="custom",
             x_axis_path=fl.PlotXAxisPath(value=f"/agent/{state[0][0]}/{state_signal}.value[0]", enabled=True),

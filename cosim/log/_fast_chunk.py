@@ -34,7 +34,7 @@ class _FastMessageIndex:
     @property
     def records(self) -> list[tuple[int, int]]:
         e = self.entries
-        return list(zip(e[0::2], e[1::2]))
+        return list(zip(e[0::2], e[1::2], strict=True))  # (time, offset) pairs
 
     def write(self, stream: RecordBuilder) -> None:
         n = len(self.entries) * 8

@@ -423,7 +423,7 @@ class _Reader:
             self.warnings.append(
                 f"{self.path}: {ch.topic}: {int((~keep).sum())} samples whose length differs from {dim} dropped"
             )
-        values = np.array([v for v, k in zip(vals, keep) if k], np.float64).reshape(-1, dim)
+        values = np.array([v for v, k in zip(vals, keep, strict=True) if k], np.float64).reshape(-1, dim)
         times = times[keep]
         order = np.argsort(times, kind="stable")
         return times[order], values[order]

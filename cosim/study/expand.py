@@ -98,7 +98,8 @@ def expand_runs(study: Study, *, overrides: dict[str, Any] | None = None, valida
         base_text = study.base_path.read_text(encoding="utf-8")
         base = tomllib.loads(base_text)
     except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise StudyError([f"{where}: study.base: cannot read the base scenario {study.base_path.name}: {exc}"]) from None
+        raise StudyError([f"{where}: study.base: cannot read the base scenario {study.base_path.name}: "
+                          f"{exc}"]) from None
     grid_keys = list(spec.grid)
     grid_points = list(itertools.product(*(spec.grid[k] for k in grid_keys))) if grid_keys else [()]
     samples = range(study.random_samples) if study.random_factors else [None]
@@ -118,7 +119,7 @@ def expand_runs(study: Study, *, overrides: dict[str, Any] | None = None, valida
         factors: dict[str, Any] = {}
         for key, value in spec.overrides.items():
             set_path(data, key, value)
-        for key, value in zip(grid_keys, point):
+        for key, value in zip(grid_keys, point, strict=True):
             set_path(data, key, value)
             factors[key] = value
         if r is not None:

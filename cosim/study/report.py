@@ -39,7 +39,8 @@ SEED_FACTORS = ("sample", "x0_seed", "graph_seed")
 LABELS = {
     "factor": "factor", "value": "value", "runs": "runs", "contained": "contained (share / verdict)",
     "diverged": "diverged", "failed": "failed", "xi_ultimate_mean": "||ξ|| post-transient max, mean",
-    "xi_ultimate_worst": "||ξ|| post-transient max, worst", "hull_ultimate_mean": "hull distance post-transient max, mean",
+    "xi_ultimate_worst": "||ξ|| post-transient max, worst",
+    "hull_ultimate_mean": "hull distance post-transient max, mean",
     "hull_ultimate_worst": "hull distance post-transient max, worst", "band_mean": "ultimate band, mean",
     "band_worst": "ultimate band, worst", "entry_time_mean": "entry time, mean [s]",
     "entry_time_worst": "entry time, worst [s]", "bound_holds": "within the theorem's bound (share)",
@@ -125,8 +126,8 @@ class StepMap:
             k = b["kappa"]
             if b["h_first_bad"] is None:
                 lines.append(f"kappa = {k:g}: every h up to {b['h_last_ok']:g} s is faithful; the advisor's "
-                             f"h_faithful = {b['h_faithful']:.3g} s (grid ends at {b['h_last_ok'] / b['h_faithful']:.2g}"
-                             " x h_faithful)")
+                             f"h_faithful = {b['h_faithful']:.3g} s (grid ends at "
+                             f"{b['h_last_ok'] / b['h_faithful']:.2g} x h_faithful)")
                 continue
             if b["h_last_ok"] is None:
                 lines.append(f"kappa = {k:g}: no h of the grid is faithful (the finest, {b['h_first_bad']:g} s, is "
@@ -333,7 +334,8 @@ def format_text(r: StudyReport) -> str:
         cols = ["factor", "value", "runs", "contained", "band_worst", "entry_time_mean", "entry_time_worst",
                 "diverged", "failed", "xi_ultimate_mean", "xi_ultimate_worst", "hull_ultimate_worst", "bound_holds"]
         frame = pd.DataFrame([{c: _fmt_cell(row.get(c)) for c in cols} for row in r.summary])
-        lines += ["per-factor summary (shares of runs; mean/worst over the runs that finished)", frame.to_string(index=False)]
+        lines += ["per-factor summary (shares of runs; mean/worst over the runs that finished)",
+                  frame.to_string(index=False)]
     if r.step_map is not None:
         lines += ["step map: divergence boundary vs the macro-step advisor "
                   f"(faithful = final ||xi|| within {FAITHFUL_RTOL:.0%} of the finest step's)", r.step_map.statement()]
@@ -349,12 +351,14 @@ def render_html(r: StudyReport) -> str:
         "<!DOCTYPE html><html><head><meta charset='utf-8'>",
         f"<title>cosim study {html.escape(r.name)}</title><style>{_CSS}</style></head><body>",
         f"<h1>cosim study report: <code>{html.escape(r.name)}</code></h1>",
-        f"<p>{len(r.table)} of {r.planned} planned runs: " + ", ".join(f"{html.escape(k)} {v}" for k, v in sorted(r.counts.items()))
+        f"<p>{len(r.table)} of {r.planned} planned runs: "
+        + ", ".join(f"{html.escape(k)} {v}" for k, v in sorted(r.counts.items()))
         + f"; tolerance band {r.tol:g}; factors: {html.escape(', '.join(r.factors) or 'none')}</p>",
     ]
     if r.summary:
         parts += ["<h2>Per-factor summary</h2>",
-                  "<p>Shares of runs; mean and worst over the runs that finished. Ultimate = post-transient maximum.</p>",
+                  "<p>Shares of runs; mean and worst over the runs that finished. "
+                  "Ultimate = post-transient maximum.</p>",
                   _table(r.summary, labels=LABELS)]
     if r.step_map is not None:
         parts += ["<h2>Step map: divergence boundary vs the macro-step advisor</h2>",
@@ -363,7 +367,8 @@ def render_html(r: StudyReport) -> str:
                   "<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in r.step_map.statement().splitlines()) + "</ul>"]
     parts.append("<h2>Figures</h2>")
     for name, fig in figs.items():
-        parts.append(f"<h3>{html.escape(name)}</h3><img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")
+        parts.append(f"<h3>{html.escape(name)}</h3>"
+                     f"<img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")
     cols = ["run_id", *r.factors, "status", "contained", "ultimate_band", "entry_time_s", "xi_ultimate",
             "hull_distance_ultimate",
             "d_max", "bound_name", "bound_xi_norm", "bound_holds", "diverged_at_s", "step_advice", "wall_s", "error"]

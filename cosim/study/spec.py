@@ -183,7 +183,8 @@ def parse_study(text: str, path: Path | None = None) -> Study:
     if spec.graphs is not None and any(k.startswith("graph.") for k in [*spec.grid, *dists, *spec.overrides]):
         problems.append(f"{where}: graphs: [graphs] generates the graph; do not also set graph.* keys")
     base_dir = path.parent if path is not None else Path.cwd()
-    base_path = (base_dir / spec.study.base).resolve() if not Path(spec.study.base).is_absolute() else Path(spec.study.base)
+    base = Path(spec.study.base)
+    base_path = base if base.is_absolute() else (base_dir / spec.study.base).resolve()
     if not base_path.is_file():
         problems.append(f"{where}: study.base: no scenario file {spec.study.base!r} (relative to the study file)")
     if problems:
