@@ -55,7 +55,7 @@ def _index(t_ns: np.ndarray) -> pd.Index:
 def _column_meta(log: RunLog, agent: str, signal: str, dim: int) -> list[dict[str, object]]:
     role = _roles(log).get(agent)
     what = _SIGNALS.get(signal, f"signal {signal}")
-    out = []
+    out: list[dict[str, object]] = []
     for k, col in enumerate(_columns(agent, signal, dim)):
         comp = None if col.endswith(".d") else k + 1  # as in the column name
         desc = f"agent {agent}" + (f" ({role})" if role else "") + f": {what}"

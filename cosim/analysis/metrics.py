@@ -115,6 +115,8 @@ def write_back(path: str | Path) -> list[str]:
         with open(path, "rb") as src, open(tmp, "wb") as dst:
             reader = make_reader(src)
             summary = reader.get_summary()
+            if summary is None:  # a finished MCAP may omit it; the copy needs its schemas and channels
+                raise LogError(f"{path}: the log has no summary section; write-back needs one")
             header = reader.get_header()
             w = Writer(dst, compression=CompressionType.ZSTD)
             install_fast_chunks(w)
@@ -131,9 +133,9 @@ def write_back(path: str | Path) -> list[str]:
             for a in reader.iter_attachments():
                 w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
             for _schema, ch, msg in reader.iter_messages(log_time_order=False):
-                cid = cids.get(ch.id)
-                if cid is not None:
-                    w.add_message(cid, msg.log_time, msg.data, msg.publish_time, msg.sequence)
+                copy_cid = cids.get(ch.id)
+                if copy_cid is not None:
+                    w.add_message(copy_cid, msg.log_time, msg.data, msg.publish_time, msg.sequence)
             sample_sid = next(s for s, sc in summary.schemas.items() if sc.name == SAMPLE_SCHEMA_NAME)
             metric_cids: dict = {}
 

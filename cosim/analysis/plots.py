@@ -116,7 +116,7 @@ def fig_gains(run: RunData) -> Figure:
     for i, f, td, dv in series:
         s = _stride(td.size)
         ax.plot(td[::s] * 1e-9, dv[::s], color=colors[i], label=f"$d_{{{f}}}$", **_style(i))
-        if zoom is not None:
+        if zoom is not None and t_zoom is not None:  # a zoom panel is there only with a zoom span
             k = td <= td[0] + round(t_zoom * 1e9)
             zoom.plot(td[k] * 1e-9, dv[k], color=colors[i], **_style(i))
     if zoom is not None:

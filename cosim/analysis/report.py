@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -170,14 +171,14 @@ def _png(fig: Figure | bytes, dpi: int = 130) -> str:
     return base64.b64encode(fig).decode("ascii")
 
 
-def render_html(source, analysis: Analysis | None = None, figures: dict[str, Figure | bytes] | None = None) -> str:
+def render_html(source, analysis: Analysis | None = None, figures: Mapping[str, Figure | bytes] | None = None) -> str:
     """The report page as a string (``source``: log path, RunLog or RunData; ``figures``:
     matplotlib figures or PNG bytes, default :func:`cosim.analysis.plots.make_figures`)."""
     from .plots import make_figures
 
     run = source if isinstance(source, RunData) else load_run(source)
     a = analysis or analyze(run)
-    figs = figures if figures is not None else make_figures(run, a)
+    figs: Mapping[str, Figure | bytes] = figures if figures is not None else make_figures(run, a)
     d = a.to_dict()
     parts = [
         "<!DOCTYPE html><html><head><meta charset='utf-8'>",
@@ -243,7 +244,7 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
 
 
 def write_html(source, path: str | Path, analysis: Analysis | None = None,
-               figures: dict[str, Figure | bytes] | None = None) -> Path:
+               figures: Mapping[str, Figure | bytes] | None = None) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(render_html(source, analysis, figures), encoding="utf-8")

@@ -36,7 +36,8 @@ def _usage_name(self) -> str:
     return name + ("..." if self.nargs != 1 else "")
 
 
-typer.core.TyperArgument._usage_display_name = _usage_name  # checked with the typer range in pyproject.toml
+# a deliberate patch of typer's method (checked with the typer range in pyproject.toml)
+typer.core.TyperArgument._usage_display_name = _usage_name  # type: ignore[method-assign]
 
 app = typer.Typer(help="Co-simulation of multi-agent containment control: FMU plants, controllers over "
                        "Zenoh, MCAP logs.", no_args_is_help=True, add_completion=False,

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NoReturn
 
 import typer
 
 from cosim.analysis.containment import DEFAULT_TOL
 
 
-def _fail(message: str, code: int = 2) -> None:
+def _fail(message: str, code: int = 2) -> NoReturn:
     typer.echo(f"cosim: error: {message}", err=True)
     raise typer.Exit(code)
 
@@ -107,18 +108,22 @@ def export_cmd(
     Parquet."""
     from cosim.analysis.frames import export
 
-    if (csv is None) == (parquet is None):
+    if csv is not None and parquet is None:
+        target, fmt = csv, "csv"
+    elif parquet is not None and csv is None:
+        target, fmt = parquet, "parquet"
+    else:
         _fail("give exactly one of --csv DIR or --parquet DIR")
     from cosim.paths import OutputPathError, check_output_dir
 
     try:
-        check_output_dir(csv if csv is not None else parquet, "CSV" if csv is not None else "PARQUET")
+        check_output_dir(target, fmt.upper())
     except OutputPathError as exc:
         _fail(str(exc))
     rl = _read(log)
     _warn(rl.warnings)
     try:
-        paths = export(rl, csv if csv is not None else parquet, "csv" if csv is not None else "parquet")
+        paths = export(rl, target, fmt)
     except ImportError as exc:
         _fail(str(exc))
     for p in paths:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NoReturn
 
 import typer
 
@@ -20,7 +21,7 @@ fmu_app = typer.Typer(help="Build the project's FMUs, inspect and linearise FMUs
                       add_completion=False)
 
 
-def _fail(message: str, code: int = 2) -> None:
+def _fail(message: str, code: int = 2) -> NoReturn:
     typer.echo(f"cosim: error: {message}", err=True)
     raise typer.Exit(code)
 
@@ -134,14 +135,15 @@ def linearize_cmd(
     point = _parse_assignments(at, "--at")
     params = _parse_assignments(param, "--param")
     struct = _parse_assignments(structural, "--structural")
-    bad = [k for k, v in struct.items() if isinstance(v, bool) or not isinstance(v, (int, float))
-           or not float(v).is_integer()]
+    ints = {k: int(v) for k, v in struct.items()
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and float(v).is_integer()}
+    bad = [k for k in struct if k not in ints]
     if bad:
         _fail(f"--structural takes integers: {', '.join(bad)}")
     try:
         lin = linearize_model(file, point, inputs=input_ or None, outputs=output or None, states=state or None,
                               parameters=params, interface=interface, method=method,  # type: ignore[arg-type]
-                              eps=eps, cs_step=cs_step, structural={k: int(float(v)) for k, v in struct.items()},
+                              eps=eps, cs_step=cs_step, structural=ints,
                               event_iteration_limit=event_limit, proceed_on_event_limit=proceed)
     except PlantError as e:
         _fail(str(e))

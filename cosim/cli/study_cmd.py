@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import typer
 
@@ -22,7 +22,7 @@ study_app = typer.Typer(help="Studies: parameter sweeps and Monte Carlo over sce
                              "(docs/STUDIES.md).", no_args_is_help=True)
 
 
-def _fail(message: str, code: int = 2) -> None:
+def _fail(message: str, code: int = 2) -> NoReturn:
     typer.echo(f"cosim: error: {message}", err=True)
     raise typer.Exit(code)
 

@@ -47,9 +47,10 @@ class FoxgloveClient:
 
     def __post_init__(self) -> None:
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
-        self._connection = connect(self.url, subprotocols=self.subprotocols, open_timeout=self.open_timeout,
-                                   max_size=None)
+        self._connection = connect(self.url, subprotocols=[Subprotocol(p) for p in self.subprotocols],
+                                   open_timeout=self.open_timeout, max_size=None)
         self.ws = self._connection.__enter__()
         self.server_info: dict | None = None
 

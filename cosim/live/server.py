@@ -30,6 +30,8 @@ from cosim.log.schema import SAMPLE_SCHEMA_NAME, decode_sample, encode_sample, f
 from cosim.log.writer import ChannelInfo, metric_topic
 
 if TYPE_CHECKING:
+    import foxglove
+
     from cosim.scenario import Scenario
 
 DEFAULT_HOST = "127.0.0.1"
@@ -78,15 +80,16 @@ class LiveView:
         self._foxglove = foxglove
         self._ctx = foxglove.Context()
         try:
-            self.server = foxglove.start_server(name=name, host=host, port=int(port), context=self._ctx,
-                                                message_backlog_size=int(backlog), server_listener=listener)
+            server = foxglove.start_server(name=name, host=host, port=int(port), context=self._ctx,
+                                           message_backlog_size=int(backlog), server_listener=listener)
         except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types; named here
             raise LiveViewError(f"cannot serve the live view on {host}:{port}: {exc}") from exc
+        self.server: foxglove.WebSocketServer | None = server  # None once stopped
         self.host = host
-        self.port = int(self.server.port)
+        self.port = int(server.port)
         self.period = 1.0 / float(rate_hz) if rate_hz > 0 else 0.0
         self._next_due = 0.0
-        self._channels: dict[int, object] = {}
+        self._channels: dict[int, foxglove.Channel] = {}
         self._on = True
         self.forwarded = 0  # messages handed to the server (for tests and the benchmark)
         # containment metrics: the state channel of each agent, the latest state of the served step

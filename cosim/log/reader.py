@@ -401,12 +401,12 @@ class _Reader:
             rows = [r for p in ch.pieces for r in self._payloads(p[1])]
             return times[order], [rows[i] for i in order]
         if not loose and len(sizes) == 1:
-            rows = np.concatenate(arrays) if len(arrays) > 1 else arrays[0]
+            fixed = np.concatenate(arrays) if len(arrays) > 1 else arrays[0]
             try:
                 if ch.schema_name == TIMING_SCHEMA_NAME:
-                    d = decode_timing_fixed(rows)
+                    d = decode_timing_fixed(fixed)
                     return times[order], {k: v[order] for k, v in d.items()}
-                _, values = decode_samples_fixed(rows)
+                _, values = decode_samples_fixed(fixed)
                 return times[order], values[order]
             except SchemaDecodeError:
                 pass

@@ -198,6 +198,7 @@ def _fields(buf: bytes):
     while pos < n:
         key, pos = _read_varint(buf, pos)
         number, wt = key >> 3, key & 7
+        v: int | bytes
         if wt == 0:
             v, pos = _read_varint(buf, pos)
         elif wt == 1:

@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -232,7 +232,7 @@ class RunLogWriter:
     def __enter__(self) -> RunLogWriter:
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> Literal[False]:
         if exc is not None and not self._closed:
             try:
                 kind = "stop" if isinstance(exc, KeyboardInterrupt) else "error"
@@ -273,7 +273,7 @@ class RunLogWriter:
             self._channels[key] = cid
         return cid
 
-    def write_sample(self, channel_id: int, t_ns: int, values: np.ndarray | float) -> None:
+    def write_sample(self, channel_id: int, t_ns: int, values: np.ndarray | Sequence[float] | float) -> None:
         """One ``cosim.Sample`` (``t = t_ns / 1e9``, ``value = values`` flattened, float64)."""
         if type(values) is not np.ndarray or values.dtype is not _F8:
             values = np.asarray(values, dtype=np.float64)

@@ -53,13 +53,16 @@ def set_path(data: dict[str, Any], key: str, value: Any) -> None:
 
 
 def draw(dist: Distribution, rng: np.random.Generator) -> Any:
-    """One value of a ``[random]`` factor."""
-    if dist.dist == "uniform":
-        return float(rng.uniform(dist.low, dist.high))
-    if dist.dist == "loguniform":
+    """One value of a ``[random]`` factor (:class:`Distribution` has checked that its parameters are given)."""
+    if dist.dist in ("uniform", "loguniform"):
+        assert dist.low is not None and dist.high is not None
+        if dist.dist == "uniform":
+            return float(rng.uniform(dist.low, dist.high))
         return float(np.exp(rng.uniform(np.log(dist.low), np.log(dist.high))))
     if dist.dist == "normal":
+        assert dist.mean is not None and dist.std is not None
         return float(rng.normal(dist.mean, dist.std))
+    assert dist.values
     v = dist.values[int(rng.integers(0, len(dist.values)))]
     return v.item() if isinstance(v, np.generic) else v
 
@@ -67,6 +70,7 @@ def draw(dist: Distribution, rng: np.random.Generator) -> Any:
 def _generated_agents(study: Study, graph_seed: int, base: dict[str, Any]) -> dict[str, Any]:
     """``[graph]`` and ``[[agents]]`` of the generator's scenario for ``graph_seed``."""
     g = study.spec.graphs
+    assert g is not None  # called for the seeds of [graphs] only
     law = base.get("law", {}).get("kind", "static")
     text = generate_scenario(g.followers, g.leaders, seed=graph_seed, law=law, extra_edges=g.extra_edges)
     gen = tomllib.loads(text)
@@ -75,6 +79,7 @@ def _generated_agents(study: Study, graph_seed: int, base: dict[str, Any]) -> di
 
 def _random_x0(study: Study, seed: int, agents: list[dict[str, Any]]) -> None:
     ini = study.spec.initial_states
+    assert ini is not None  # called for the seeds of [initial_states] only
     rng = np.random.default_rng([study.spec.study.seed, _STREAM_X0, seed])
     for a in agents:
         if ini.agents == "all" or a.get("role", "follower") == "follower":
