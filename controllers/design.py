@@ -435,7 +435,7 @@ def design_observer(A: np.ndarray, C: np.ndarray, poles: Sequence[complex] | Non
     distinct (``place`` needs multiplicity <= rank C) and 2x-(n+1)x faster than the plant's fastest
     mode, fast enough for the estimate to settle before the leaders' transients, slow enough not to
     dominate the macro-step limit. For the paper example (``|eig A| = 1``) this is ``{-2, -3}`` and
-    gives PAPER_NOTES' ``L = [[-6], [-11]]``.
+    gives ``L = [[-6], [-11]]`` (PAPER_NOTES, the example).
     """
     import control  # local import keeps module import light
 

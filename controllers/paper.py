@@ -1,4 +1,4 @@
-"""The paper's simulation example (Section 6) completed by PAPER_NOTES, for tests and benchmarks.
+"""The paper's simulation example (Section 6) completed by PAPER_NOTES (the example), for tests and benchmarks.
 
 Agents "1".."6" are followers, "7" and "8" leaders; followers form the undirected ring 1-2-...-6-1
 and the leaders feed in as 7 -> 1, 7 -> 2, 8 -> 4 (edges written (from, to)).
@@ -18,7 +18,7 @@ __all__ = [
 A = np.array([[0.0, 1.0], [-1.0, 1.0]])          # eigenvalues 0.5 +/- 0.866j (open-loop unstable)
 B = np.array([[0.0], [1.0]])
 C_STATE = np.eye(2)                               # state feedback: y = x
-C_OUTPUT = np.array([[1.0, 0.0]])                 # output feedback (PAPER_NOTES)
+C_OUTPUT = np.array([[1.0, 0.0]])                 # output feedback (PAPER_NOTES, the example)
 L_OBSERVER = np.array([[-6.0], [-11.0]])          # poles of A + L C at -2, -3
 
 FOLLOWERS = ["1", "2", "3", "4", "5", "6"]
@@ -47,7 +47,7 @@ GAMMA_PAPER = np.array([[2.6255, 7.7075], [7.7075, 22.6266]])
 
 
 def graph() -> ContainmentGraph:
-    """The PAPER_NOTES graph (validated)."""
+    """The graph of PAPER_NOTES, the example (validated)."""
     return ContainmentGraph(FOLLOWERS, LEADERS, EDGES)
 
 

@@ -1,6 +1,6 @@
 """Synthetic but physically meaningful run logs, for tests and benchmarks of the analysis.
 
-The paper's graph (PAPER_NOTES: followers 1..6 on a ring, leaders 7 -> 1, 7 -> 2, 8 -> 4; with
+The paper's graph (PAPER_NOTES, the example: followers 1..6 on a ring, leaders 7 -> 1, 7 -> 2, 8 -> 4; with
 ``leaders=3`` a third leader 9 -> 5 is added). Leaders move on known circles; every follower
 converges exponentially to its Lemma 1 target ``sum_j W_ij x_j(t)`` (``W = -L1^{-1} L2``) plus a
 small bounded residual, so the containment error is known in closed form:
