@@ -82,7 +82,7 @@ class LiveView:
         try:
             server = foxglove.start_server(name=name, host=host, port=int(port), context=self._ctx,
                                            message_backlog_size=int(backlog), server_listener=listener)
-        except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types; named here
+        except Exception as exc:  # the SDK raises its own error types; re-raised, named, here
             raise LiveViewError(f"cannot serve the live view on {host}:{port}: {exc}") from exc
         self.server: foxglove.WebSocketServer | None = server  # None once stopped
         self.host = host

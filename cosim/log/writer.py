@@ -21,7 +21,7 @@ from mcap.writer import CompressionType, Writer
 from ._fast_chunk import install as install_fast_chunks
 from ._fast_chunk import sample_writer
 from .schema import (
-    _T_PACK,  # noqa: PLC2701 - the hot path packs (tag, t) itself
+    _T_PACK,  # private to schema: the hot path packs (tag, t) itself
     EVENT_SCHEMA_NAME,
     SAMPLE_SCHEMA_NAME,
     TIMING_SCHEMA_NAME,
