@@ -55,7 +55,7 @@ def _index(t_ns: np.ndarray) -> pd.Index:
 def _column_meta(log: RunLog, agent: str, signal: str, dim: int) -> list[dict[str, object]]:
     role = _roles(log).get(agent)
     what = _SIGNALS.get(signal, f"signal {signal}")
-    out = []
+    out: list[dict[str, object]] = []
     for k, col in enumerate(_columns(agent, signal, dim)):
         comp = None if col.endswith(".d") else k + 1  # as in the column name
         desc = f"agent {agent}" + (f" ({role})" if role else "") + f": {what}"
@@ -72,9 +72,9 @@ def _column_meta(log: RunLog, agent: str, signal: str, dim: int) -> list[dict[st
 
 
 def _roles(log: RunLog) -> dict[str, str]:
-    f = (log.meta.get("followers") or "").split(",")
-    l = (log.meta.get("leaders") or "").split(",")
-    return {**{a: "follower" for a in f if a}, **{a: "leader" for a in l if a}}
+    fol = (log.meta.get("followers") or "").split(",")
+    lead = (log.meta.get("leaders") or "").split(",")
+    return {**{a: "follower" for a in fol if a}, **{a: "leader" for a in lead if a}}
 
 
 def load(source: str | Path | RunLog) -> dict[str, pd.DataFrame]:

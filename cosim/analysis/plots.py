@@ -116,7 +116,7 @@ def fig_gains(run: RunData) -> Figure:
     for i, f, td, dv in series:
         s = _stride(td.size)
         ax.plot(td[::s] * 1e-9, dv[::s], color=colors[i], label=f"$d_{{{f}}}$", **_style(i))
-        if zoom is not None:
+        if zoom is not None and t_zoom is not None:  # a zoom panel is there only with a zoom span
             k = td <= td[0] + round(t_zoom * 1e9)
             zoom.plot(td[k] * 1e-9, dv[k], color=colors[i], **_style(i))
     if zoom is not None:
@@ -257,7 +257,7 @@ def fig_timing(run: RunData) -> Figure:
     axes = fig.subplots(1, max(len(panels), 1), squeeze=False)[0]
     if not panels:
         axes[0].text(0.5, 0.5, "no timing measured", ha="center", va="center", transform=axes[0].transAxes)
-    for ax, (key, label) in zip(axes, panels):
+    for ax, (key, label) in zip(axes[: len(panels)], panels, strict=True):  # one axis is there without panels
         v = tm.get(key, np.zeros(0))
         v = v[np.isfinite(v)]
         if v.size and np.ptp(v) > 0:

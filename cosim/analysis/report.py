@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -181,14 +182,14 @@ def _png(fig: Figure | bytes, dpi: int = 130) -> str:
     return base64.b64encode(fig).decode("ascii")
 
 
-def render_html(source, analysis: Analysis | None = None, figures: dict[str, Figure | bytes] | None = None) -> str:
+def render_html(source, analysis: Analysis | None = None, figures: Mapping[str, Figure | bytes] | None = None) -> str:
     """The report page as a string (``source``: log path, RunLog or RunData; ``figures``:
     matplotlib figures or PNG bytes, default :func:`cosim.analysis.plots.make_figures`)."""
     from .plots import make_figures
 
     run = source if isinstance(source, RunData) else load_run(source)
     a = analysis or analyze(run)
-    figs = figures if figures is not None else make_figures(run, a)
+    figs: Mapping[str, Figure | bytes] = figures if figures is not None else make_figures(run, a)
     d = a.to_dict()
     parts = [
         "<!DOCTYPE html><html><head><meta charset='utf-8'>",
@@ -199,7 +200,8 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
     if d["run"].get("banner"):  # a failed or interrupted run says so before anything else
         parts.append(f'<p class="banner">{html.escape(d["run"]["banner"])}</p>')
     elif not d["run"]["complete"]:
-        parts.append('<p class="bad">The log is incomplete (truncated or damaged); analysed up to its last complete record.</p>')
+        parts.append('<p class="bad">The log is incomplete (truncated or damaged); analysed up to its last complete '
+                     'record.</p>')
     if d["warnings"]:
         parts.append("<ul>" + "".join(f'<li class="warn">{html.escape(w)}</li>' for w in d["warnings"]) + "</ul>")
     parts += ["<h2>Verdict</h2>", _verdict(d.get("verdict") or {})]
@@ -211,7 +213,8 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         rows = [{"follower": f, **r} for f, r in d["followers"].items()]
         parts.append(_table(rows))
     if d["gains"]:
-        parts += ["<h2>Adaptive gains d<sub>i</sub></h2>", _table([{"follower": f, **g} for f, g in d["gains"].items()])]
+        parts += ["<h2>Adaptive gains d<sub>i</sub></h2>",
+                  _table([{"follower": f, **g} for f, g in d["gains"].items()])]
     own = [b for b in d["bounds"] if b.get("applies")]
     other = [b for b in d["bounds"] if not b.get("applies")]
     if own:
@@ -247,13 +250,14 @@ def render_html(source, analysis: Analysis | None = None, figures: dict[str, Fig
         parts += ["<h2>Run summary (cosim.summary)</h2>", _kv(d["summary"])]
     parts.append("<h2>Figures</h2>")
     for name, fig in figs.items():
-        parts.append(f"<h3>{html.escape(name)}</h3><img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")
+        parts.append(f"<h3>{html.escape(name)}</h3>"
+                     f"<img alt='{html.escape(name)}' src='data:image/png;base64,{_png(fig)}'>")
     parts.append("</body></html>")
     return "\n".join(parts)
 
 
 def write_html(source, path: str | Path, analysis: Analysis | None = None,
-               figures: dict[str, Figure | bytes] | None = None) -> Path:
+               figures: Mapping[str, Figure | bytes] | None = None) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(render_html(source, analysis, figures), encoding="utf-8")

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NoReturn
 
 import typer
 
 from cosim.analysis.containment import DEFAULT_TOL
 
 
-def _fail(message: str, code: int = 2) -> None:
+def _fail(message: str, code: int = 2) -> NoReturn:
     typer.echo(f"cosim: error: {message}", err=True)
     raise typer.Exit(code)
 
@@ -40,7 +41,8 @@ def analyze_cmd(
     as_json: bool = typer.Option(False, "--json", help="print the analysis as JSON"),
     plots: Path | None = typer.Option(None, "--plots", help="write the figures (PNG) into this directory"),
     html: Path | None = typer.Option(None, "--html", help="write a self-contained HTML report"),
-    tol: float = typer.Option(DEFAULT_TOL, "--tol", help="tolerance band for the hull distance and ||xi|| (in the state's units)"),
+    tol: float = typer.Option(DEFAULT_TOL, "--tol",
+                              help="tolerance band for the hull distance and ||xi|| (in the state's units)"),
     transient: float | None = typer.Option(
         None, "--transient", help="time excluded from the post-transient maxima [s] (default: 20 % of the horizon)"
     ),
@@ -102,21 +104,26 @@ def export_cmd(
     csv: Path | None = typer.Option(None, "--csv", help="write one CSV per signal family into this directory"),
     parquet: Path | None = typer.Option(None, "--parquet", help="write one Parquet file per signal family"),
 ) -> None:
-    """Export the log's signals as DataFrames (index: t in seconds; columns like 1.x[1], components from 1) to CSV or Parquet."""
+    """Export the log's signals as DataFrames (index: t in seconds; columns like 1.x[1], components from 1) to CSV or
+    Parquet."""
     from cosim.analysis.frames import export
 
-    if (csv is None) == (parquet is None):
+    if csv is not None and parquet is None:
+        target, fmt = csv, "csv"
+    elif parquet is not None and csv is None:
+        target, fmt = parquet, "parquet"
+    else:
         _fail("give exactly one of --csv DIR or --parquet DIR")
     from cosim.paths import OutputPathError, check_output_dir
 
     try:
-        check_output_dir(csv if csv is not None else parquet, "CSV" if csv is not None else "PARQUET")
+        check_output_dir(target, fmt.upper())
     except OutputPathError as exc:
         _fail(str(exc))
     rl = _read(log)
     _warn(rl.warnings)
     try:
-        paths = export(rl, csv if csv is not None else parquet, "csv" if csv is not None else "parquet")
+        paths = export(rl, target, fmt)
     except ImportError as exc:
         _fail(str(exc))
     for p in paths:

@@ -408,12 +408,12 @@ class _Reader:
             rows = [r for p in ch.pieces for r in self._payloads(p[1])]
             return times[order], [rows[i] for i in order]
         if not loose and len(sizes) == 1:
-            rows = np.concatenate(arrays) if len(arrays) > 1 else arrays[0]
+            fixed = np.concatenate(arrays) if len(arrays) > 1 else arrays[0]
             try:
                 if ch.schema_name == TIMING_SCHEMA_NAME:
-                    d = decode_timing_fixed(rows)
+                    d = decode_timing_fixed(fixed)
                     return times[order], {k: v[order] for k, v in d.items()}
-                _, values = decode_samples_fixed(rows)
+                _, values = decode_samples_fixed(fixed)
                 return times[order], values[order]
             except SchemaDecodeError:
                 pass
@@ -430,7 +430,7 @@ class _Reader:
             self.warnings.append(
                 f"{self.path}: {ch.topic}: {int((~keep).sum())} samples whose length differs from {dim} dropped"
             )
-        values = np.array([v for v, k in zip(vals, keep) if k], np.float64).reshape(-1, dim)
+        values = np.array([v for v, k in zip(vals, keep, strict=True) if k], np.float64).reshape(-1, dim)
         times = times[keep]
         order = np.argsort(times, kind="stable")
         return times[order], values[order]

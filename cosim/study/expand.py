@@ -68,13 +68,16 @@ def set_agent_key(agents: list[dict[str, Any]], key: str, value: Any) -> None:
 
 
 def draw(dist: Distribution, rng: np.random.Generator) -> Any:
-    """One value of a ``[random]`` factor."""
-    if dist.dist == "uniform":
-        return float(rng.uniform(dist.low, dist.high))
-    if dist.dist == "loguniform":
+    """One value of a ``[random]`` factor (:class:`Distribution` has checked that its parameters are given)."""
+    if dist.dist in ("uniform", "loguniform"):
+        assert dist.low is not None and dist.high is not None
+        if dist.dist == "uniform":
+            return float(rng.uniform(dist.low, dist.high))
         return float(np.exp(rng.uniform(np.log(dist.low), np.log(dist.high))))
     if dist.dist == "normal":
+        assert dist.mean is not None and dist.std is not None
         return float(rng.normal(dist.mean, dist.std))
+    assert dist.values
     v = dist.values[int(rng.integers(0, len(dist.values)))]
     return v.item() if isinstance(v, np.generic) else v
 
@@ -82,6 +85,7 @@ def draw(dist: Distribution, rng: np.random.Generator) -> Any:
 def _generated_agents(study: Study, graph_seed: int, base: dict[str, Any]) -> dict[str, Any]:
     """``[graph]`` and ``[[agents]]`` of the generator's scenario for ``graph_seed``."""
     g = study.spec.graphs
+    assert g is not None  # called for the seeds of [graphs] only
     law = base.get("law", {}).get("kind", "static")
     text = generate_scenario(g.followers, g.leaders, seed=graph_seed, law=law, extra_edges=g.extra_edges)
     gen = tomllib.loads(text)
@@ -90,6 +94,7 @@ def _generated_agents(study: Study, graph_seed: int, base: dict[str, Any]) -> di
 
 def _random_x0(study: Study, seed: int, agents: list[dict[str, Any]]) -> None:
     ini = study.spec.initial_states
+    assert ini is not None  # called for the seeds of [initial_states] only
     rng = np.random.default_rng([study.spec.study.seed, _STREAM_X0, seed])
     for a in agents:
         if ini.agents == "all" or a.get("role", "follower") == "follower":
@@ -113,7 +118,8 @@ def expand_runs(study: Study, *, overrides: dict[str, Any] | None = None, valida
         base_text = study.base_path.read_text(encoding="utf-8")
         base = tomllib.loads(base_text)
     except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise StudyError([f"{where}: study.base: cannot read the base scenario {study.base_path.name}: {exc}"]) from None
+        raise StudyError([f"{where}: study.base: cannot read the base scenario {study.base_path.name}: "
+                          f"{exc}"]) from None
     grid_keys = list(spec.grid)
     grid_points = list(itertools.product(*(spec.grid[k] for k in grid_keys))) if grid_keys else [()]
     samples = range(study.random_samples) if study.random_factors else [None]
@@ -133,7 +139,7 @@ def expand_runs(study: Study, *, overrides: dict[str, Any] | None = None, valida
         factors: dict[str, Any] = {}
         for key, value in spec.overrides.items():
             set_path(data, key, value)
-        for key, value in zip(grid_keys, point):
+        for key, value in zip(grid_keys, point, strict=True):
             set_path(data, key, value)
             factors[key] = value
         if r is not None:
