@@ -169,7 +169,8 @@ def _rates_html(rates: dict[str, Any]) -> list[str]:
     return ["<h2>Agent periods (multi-rate run)</h2>",
             f"<p class=\"warn\">{html.escape(rates['note'])}.</p>",
             f"<p>Held values: {html.escape(rates['held_values'])}.</p>",
-            f"<p>Macro-step advisor per agent: {html.escape(str((rates.get('advisor') or {}).get('message', '-')))}</p>",
+            "<p>Macro-step advisor per agent: "
+            f"{html.escape(str((rates.get('advisor') or {}).get('message', '-')))}</p>",
             _table(rows, ["agent", "period", "period_s", "phase", "updates", "u_samples", "u_changes",
                           "u_changes_between_updates"])]
 
