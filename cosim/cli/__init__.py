@@ -18,6 +18,8 @@ for _var in BLAS_THREAD_VARS:  # before numpy loads (cosim.runtime.launch says w
 import numpy as np  # noqa: E402
 import typer  # noqa: E402
 
+from cosim.cli import option_help  # noqa: E402
+
 if TYPE_CHECKING:
     from cosim.live import LiveView
     from cosim.result import RunResult
@@ -90,9 +92,7 @@ def _jsonable(obj):
 
 def _node_help(knob: str) -> str:
     """The failure-detector options share their help texts with ``cosim node scheduler``."""
-    from cosim.cli import node_cmd
-
-    return getattr(node_cmd, f"HELP_{knob}")
+    return str(getattr(option_help, f"HELP_{knob}"))
 
 
 LIVE_DEFAULT = "127.0.0.1:8765"
