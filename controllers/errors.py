@@ -18,6 +18,7 @@ __all__ = [
     "ControlError",
     "GraphError",
     "DesignError",
+    "MissingMapError",
     "InfeasibleLMIError",
     "UnstabilizableError",
     "UndetectableError",
@@ -49,6 +50,11 @@ class GraphError(ControlError):
 
 class DesignError(ControlError):
     """A controller design step failed (gains, LMI, observer, hand-given matrices)."""
+
+
+class MissingMapError(DesignError):
+    """A law handed its discrete-time maps (a scheduler's, from CONFIG) is asked to step over a period it has
+    no map for: it computes no matrix exponential itself (docs/PROTOCOL.md, section 3b)."""
 
 
 class InfeasibleLMIError(DesignError):

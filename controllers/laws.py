@@ -59,7 +59,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .design import Design
-from .errors import DesignError
+from .errors import DesignError, MissingMapError
 from .floatops import affine
 from .graph import ContainmentGraph
 from .registry import LAW_KINDS, LawKind, law_kind
@@ -246,6 +246,7 @@ class _ObserverMixin:
         self._zoh_cache: dict[float, Callable[..., Any]] = {}
         # maps handed in (a scheduler's scipy maps, from CONFIG): used as given, never recomputed
         self._maps: dict[float, np.ndarray] = {float(k): np.asarray(M, float) for k, M in (zoh or {}).items()}
+        self._maps_given = zoh is not None  # then a period without a map is an error, not an exponential here
 
     @property
     def L(self) -> np.ndarray:
@@ -259,8 +260,17 @@ class _ObserverMixin:
 
     def observer_map(self, h: float) -> np.ndarray:
         """The matrix this agent's observer applies to ``[v_k; u_k; y_k]`` over a step h (handed in, or
-        :func:`agent_observer_zoh`)."""
+        :func:`agent_observer_zoh` when no maps were handed in). A law handed maps has one for every period it
+        steps over (its own and its ``rate`` windows', :func:`cosim.build.zoh_maps`); any other period raises
+        :class:`MissingMapError` rather than compute an exponential on a node."""
         M = self._maps.get(h)
+        if M is None and self._maps_given:
+            have = ", ".join(f"{k:.9g} s" for k in sorted(self._maps)) or "none"
+            raise MissingMapError(
+                f"{type(self).__name__} {getattr(self, 'agent', '?')}: no observer map for a controller period "
+                f"of {h:.9g} s was handed in (maps for: {have}); the scheduler ships one per period the agent "
+                "steps over (CONFIG node.agents[i].law.observer_zoh for its own period, node.agents[i].rate_maps "
+                "for a rate window's), and a node computes no matrix exponential")
         if M is None:
             M = self._maps[h] = agent_observer_zoh(self._A, self._B, self._C, self._L, h, self._measures_state)
         return M
@@ -321,7 +331,7 @@ class LeaderLaw(AgentLaw):
 class ObserverLeaderLaw(_ObserverMixin, LeaderLaw):
     """Leader with its own observer (eq. (observer)): ``u_j = K_j v_j + w_j(t)``, exchanged value ``v_j``."""
 
-    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache", "_maps")
+    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache", "_maps", "_maps_given")
 
     def __init__(self, agent: str, K_j: np.ndarray, signal: LeaderSignal, A: np.ndarray, B: np.ndarray,
                  C: np.ndarray, L: np.ndarray, v0: np.ndarray | None = None,
@@ -611,7 +621,7 @@ class ObserverLaw(_ObserverMixin, StaticLaw):
     ``e_i = sum_j a_ij (v_i - v_j)``; the exchanged value is ``v_i`` (it does not depend on ``y_i(t_k)``).
     """
 
-    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache", "_maps")
+    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache", "_maps", "_maps_given")
 
     def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray, c1: float,
                  c2: float, kappa: float, A: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray,
@@ -663,7 +673,7 @@ class ObserverAdaptiveLaw(_ObserverMixin, AdaptiveLaw):
     ``internals()`` gives both ``{"v": ..., "d": ...}``; the state vector is ``[v, d]``.
     """
 
-    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache", "_maps")
+    __slots__ = ("_A", "_B", "_C", "_L", "_v0", "_v", "_h", "_zoh", "_zoh_cache", "_maps", "_maps_given")
 
     def __init__(self, agent: str, neighbors: tuple[str, ...], weights: np.ndarray, K: np.ndarray,
                  Gamma: np.ndarray, kappa: float, phi: float, tau: float, d0: float, A: np.ndarray,

@@ -16,7 +16,7 @@ from controllers.laws import AgentLaw, make_laws
 from controllers.registry import law_kind
 from controllers.signals import LeaderSignal, SignalTerm
 from cosim.errors import CosimError
-from cosim.multirate import agent_h
+from cosim.multirate import agent_h, window_periods
 from cosim.plants.base import Plant
 from cosim.scenario import Scenario
 
@@ -140,15 +140,18 @@ def build_design(s: Scenario, graph: ContainmentGraph | None = None) -> Design:
     return design
 
 
-#: the discrete-time maps of one agent: ``{"plant": [Phi, Gamma] or None, "observer": matrix or None}``
-ZohMaps = dict[str, dict[str, "np.ndarray | None"]]
+#: the discrete-time maps of one agent: ``{"plant": [Phi, Gamma] or None, "observer": matrix or None}``, and
+#: with ``rate`` windows of other periods ``"observer_rates": {period in base steps: matrix}`` (observer laws)
+ZohMaps = dict[str, dict[str, Any]]
 
 
 def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
     """Every agent's discrete-time maps for the run's macro step, computed once with ``scipy.linalg.expm``:
     ``"plant"`` the state-space plant's ``[Phi, Gamma]`` (``x_{k+1} = Phi x_k + Gamma u_k``; None for an FMU,
     which steps its own model) and ``"observer"`` the observer map on ``[v_k; u_k; y_k]`` over the agent's
-    controller period (``period * h``, :func:`cosim.multirate.agent_h`; observer laws; else None). The runners
+    controller period (``period * h``, :func:`cosim.multirate.agent_h`; observer laws; else None); for an
+    observer law with ``rate`` windows of other periods (:func:`cosim.multirate.window_periods`) also
+    ``"observer_rates"``, the map over each such period q, ``{q: map over (q * h_ns) * 1e-9 s}``. The runners
     hand them to the plants and laws (``maps=``), the scheduler to the nodes (CONFIG's
     ``node`` section), so every runner and node steps with the same numbers and no node computes an exponential."""
     from controllers.laws import agent_observer_zoh
@@ -166,13 +169,21 @@ def zoh_maps(s: Scenario, design: Design) -> ZohMaps:
         obs = agent_observer_zoh(design.A, design.B, C, L, agent_h(s, name), measures_state(s, name)) \
             if observer and C is not None and L is not None else None
         out[name] = {"plant": plant, "observer": obs}
+        rates = window_periods(s, name) if obs is not None else []
+        if rates and C is not None and L is not None:  # a rate window re-times it (cosim.manipulators.rate)
+            out[name]["observer_rates"] = {
+                q: agent_observer_zoh(design.A, design.B, C, L, (q * s.h_ns) * 1e-9, measures_state(s, name))
+                for q in rates}
     return out
 
 
 def _observer_zoh_of(s: Scenario, maps: ZohMaps | None) -> dict[str, dict[float, np.ndarray]] | None:
     if maps is None:
         return None
-    return {a: {agent_h(s, a): m["observer"]} for a, m in maps.items() if m.get("observer") is not None}
+    # keyed by the step the law is handed (agent_h; HeldController: (q * h_ns) * 1e-9 in a rate window)
+    return {a: {agent_h(s, a): m["observer"], **{(q * s.h_ns) * 1e-9: M
+                                                   for q, M in m.get("observer_rates", {}).items()}}
+            for a, m in maps.items() if m.get("observer") is not None}
 
 
 def build_laws(s: Scenario, design: Design, graph: ContainmentGraph | None = None,

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from cosim.scenario import Scenario, ScenarioModel
 
 __all__ = ["HeldController", "Window", "acting_steps", "agent_h", "agent_rates", "is_multirate", "rate_at",
-           "rate_problems", "rate_windows", "step_windows", "wrap_controllers"]
+           "rate_problems", "rate_windows", "step_windows", "window_periods", "wrap_controllers"]
 
 NS_PER_S = 1_000_000_000
 
@@ -91,6 +91,14 @@ def rate_windows(spec: ScenarioModel) -> dict[str, list[tuple[int, int | None, i
 
 
 Window = tuple[int, int | None, int, int]  # (k0, k1, period, phase): a rate window in base steps
+
+
+def window_periods(s: Scenario, name: str) -> list[int]:
+    """The periods (in base steps, ascending, each once) other than agent ``name``'s own that its ``rate``
+    windows set: the periods beyond its own its law steps over, whose maps the scheduler computes
+    (:func:`cosim.build.zoh_maps`) and ships (CONFIG ``node.agents[i].rate_maps``). Empty without a window."""
+    own = s.period_of(name)
+    return sorted({q for _k0, _k1, q, _m in rate_windows(s.spec).get(name, ()) if q != own})
 
 
 def step_windows(manipulators: Iterable[ManipulatorSpec], h_ns: int) -> dict[str, list[Window]]:

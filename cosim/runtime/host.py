@@ -460,13 +460,20 @@ def make_nodes(host: Any, s: Any, graph: Any, plants: list[str], controllers: li
     return nodes
 
 
-def _zoh_maps(node: dict[str, Any]) -> dict[str, dict[str, np.ndarray | None]]:
-    """The discrete-time maps of CONFIG's ``node`` section, per agent (``cosim.build.zoh_maps``'s layout)."""
+def _zoh_maps(node: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The discrete-time maps of CONFIG's ``node`` section, per agent (``cosim.build.zoh_maps``'s layout;
+    ``rate_maps``' observer maps as ``"observer_rates"``)."""
     def arr(m: Any) -> np.ndarray | None:
         return None if m is None else np.array(m, dtype=float)
 
-    return {a: {"plant": arr(e["plant"].get("zoh")), "observer": arr(e.get("law", {}).get("observer_zoh"))}
-            for a, e in node.get("agents", {}).items()}
+    out: dict[str, dict[str, Any]] = {}
+    for a, e in node.get("agents", {}).items():
+        out[a] = {"plant": arr(e["plant"].get("zoh")), "observer": arr(e.get("law", {}).get("observer_zoh"))}
+        rates = {int(r["period"]): arr(r["observer_zoh"]) for r in e.get("rate_maps", ())
+                 if r.get("observer_zoh") is not None}
+        if rates:  # the observer maps over its rate windows' periods (cosim.build.zoh_maps)
+            out[a]["observer_rates"] = rates
+    return out
 
 
 def run_host(name: str, run_id: str, opts: NetworkOptions, plants: list[str], controllers: list[str],

@@ -4,7 +4,8 @@ A node need not parse the scenario (``spec``, ``source_text``) or the design to 
 section holds the run's figures (steps, macro step, decimation, window, ACK cadence, heartbeat period)
 and, per agent, the plant model, x0, signal sizes, graph neighbours, record layouts, the law with every
 gain and initial state, and the discrete-time maps of the plant and the observer
-(:func:`cosim.build.zoh_maps`, computed once with scipy: a node needs no matrix exponential). The law's
+(:func:`cosim.build.zoh_maps`, computed once with scipy: a node needs no matrix exponential), also over the
+periods of an agent's ``rate`` windows (``rate_maps``). The law's
 numbers are read off the law objects every runner builds, so they are the numbers cosim steps with. Its
 layout is specified in ``docs/PROTOCOL.md`` (section CONFIG) and is versioned by ``"format"``; keys are
 only ever added.
@@ -65,6 +66,23 @@ def _law_entry(s, law, h: float) -> dict[str, Any]:
     return e
 
 
+def _rate_maps(s, law, name: str) -> list[dict[str, Any]]:
+    """``rate_maps`` of agent ``name`` (present only when its ``rate`` windows set periods other than its own,
+    :func:`cosim.multirate.window_periods`): per such period q, the maps over ``(q * h_ns) * 1e-9`` s that its
+    law steps with in those windows, read off the law as ``_law_entry``'s (``observer_zoh`` from the scheduler's
+    :func:`cosim.build.zoh_maps`, ``d_zoh`` from ``adaptive_zoh``; null where the law has none)."""
+    from controllers.laws import AdaptiveLaw, adaptive_zoh
+    from cosim.multirate import window_periods
+
+    out: list[dict[str, Any]] = []
+    for q in window_periods(s, name):
+        hq = (q * s.h_ns) * 1e-9  # the step HeldController hands the law in such a window
+        out.append({"period": int(q),
+                    "observer_zoh": _rows(law.observer_map(hq)) if hasattr(law, "observer_map") else None,
+                    "d_zoh": list(adaptive_zoh(law.phi, law.tau, hq)) if isinstance(law, AdaptiveLaw) else None})
+    return out
+
+
 def _plant_entry(s, name: str, step_map) -> dict[str, Any]:
     from cosim.build import measures_state
     from cosim.plants.factory import effective_model
@@ -119,6 +137,9 @@ def node_section(s, graph, *, design, steps: int, h_ns: int, every: int, window:
             "law": _law_entry(s, laws[i], agent_h(s, i)),  # its maps over its own period (cosim.multirate)
             "period": s.period_of(i), "phase": s.phase_of(i),
         }
+        rate_maps = _rate_maps(s, laws[i], i)
+        if rate_maps:  # only with a rate window of another period: every other CONFIG stays as it was
+            agents[i]["rate_maps"] = rate_maps
     return {"format": NODE_SECTION_FORMAT, "steps": int(steps), "h_ns": int(h_ns), "every": int(every),
             "window": int(window), "ack_every": int(ack_every), "early_exchange": bool(early_exchange),
             "heartbeat_s": HEARTBEAT_S, "agents": agents}
