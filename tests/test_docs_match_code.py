@@ -85,7 +85,8 @@ def test_protocol_md_node_section_keys_are_the_keys_sent():
         sec = _node_section(example)
         assert _table_keys(top) == set(sec)
         for name, agent in sec["agents"].items():
-            assert _table_keys(per_agent) == set(agent), (example, name)
+            # rate_maps: only for an agent with a rate window of another period (tests/multirate/test_rate_maps.py)
+            assert _table_keys(per_agent) - {"rate_maps"} == set(agent), (example, name)
             assert set(agent["plant"]) - {"type"} <= documented_plant, (example, sorted(set(agent["plant"])))
             assert _table_keys(law_text) == set(agent["law"]) == set(LAW_KEYS), (example, name)
             assert agent["law"]["v0"] is not None and len(agent["law"]["v0"]) == agent["n_states"]

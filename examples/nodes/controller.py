@@ -115,6 +115,8 @@ ADAPTIVE = law["d_zoh"] is not None
 v = np.array(law["v0"], dtype=float)  # observer state v_i(t_0)
 d = law["d0"] if ADAPTIVE else None  # adaptive gain d_i(t_0)
 PERIOD, PHASE = me.get("period", 1), me.get("phase", 0)  # section 3b, Multi-rate controllers (absent: 1, 0)
+if me.get("rate_maps"):  # section 3b: a rate window's steps come from spec.manipulators, not applied here
+    sys.exit(f"controller {AGENT}: this node applies no manipulators, and its agent has rate windows (rate_maps)")
 held = {"v": None, "u": np.zeros(p), "d": d}  # what the controller holds between its steps
 
 
