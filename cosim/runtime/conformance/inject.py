@@ -93,13 +93,18 @@ class Injector:
             self._note(f"an out-of-window {sig}(t_{old}) on {key} with other values (valid tag; step {k} next)")
 
     # ---------------------------------------------------------------- verdicts
-    def _last_before(self, t: float) -> str | None:
+    def _last_before(self, t: float, cause: str | None) -> str | None:
         before = [what for ts, what in self.sent if ts <= t]
-        return before[-1] if before else None
+        # an effect that names its cause (running beyond the grant: a GRANT) is blamed on the last injection
+        # of that kind; which other injection went out last depends on the machine's timing
+        of_kind = [what for what in before if cause is not None and cause in what]
+        pick = of_kind or before
+        return pick[-1] if pick else None
 
-    def blame(self, t: float, effect: str) -> None:
-        """The node deviated at time ``t`` (``effect`` says how): the last injection before it is why."""
-        what = self._last_before(t)
+    def blame(self, t: float, effect: str, cause: str | None = None) -> None:
+        """The node deviated at time ``t`` (``effect`` says how): the last injection before it (of the
+        ``cause`` kind, e.g. ``"GRANT"``, when one was sent) is why."""
+        what = self._last_before(t, cause)
         if what is None or self.blamed:
             return
         self.blamed = True

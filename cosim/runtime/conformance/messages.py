@@ -85,7 +85,7 @@ class MessageChecks(SessionState):
             rep.fail("grant", f"{L}{sig}(t_{step}) on {key} before the first GRANT")
         elif step > limit:
             rep.fail("grant", f"{L}{sig}(t_{step}) beyond the granted step {self.granted}")
-            self.inject.blame(t, f"it sent {sig}(t_{step}) beyond the granted step {self.granted}")
+            self.inject.blame(t, f"it sent {sig}(t_{step}) beyond the granted step {self.granted}", cause="GRANT")
         last = self.last_step.get(key, -1)
         first = self.sent_values.setdefault(key, {})
         if step in first:  # re-sent after a pause (recovery from lapsed links): must be the same value
