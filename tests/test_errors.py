@@ -33,7 +33,7 @@ def _framework_error_classes() -> list[type]:
             fbuild.CompilerNotFoundError, info.FMUReadError, info.ElementError, build.StepSizeError,
             build.NominalModelError, server.LiveViewError, spec.StudyError, ce.ControlError, ce.GraphError,
             ce.DesignError, ce.InfeasibleLMIError, ce.UnstabilizableError, ce.UndetectableError, cluster.ClusterError,
-            placement.PlacementError, loopback.LoopbackError]
+            placement.PlacementError, loopback.LoopbackError, ce.MissingMapError]
 
 
 def _instance(cls: type) -> BaseException:

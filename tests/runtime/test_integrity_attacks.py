@@ -59,6 +59,15 @@ def _listen_port_of(pids: list[int], role_agent: str) -> str:
     raise AssertionError(f"no process {role_agent} among {[cmdline(p) for p in pids]}")
 
 
+def _port_of(info: dict, role_agent: str) -> str:
+    """The node's listening port, found in the first round (before the first grant, every node alive) and
+    kept: the second round's thread may start after a short run and its processes ended."""
+    ports = info.setdefault("ports", {})
+    if role_agent not in ports:
+        ports[role_agent] = _listen_port_of(info["pids"], role_agent)
+    return ports[role_agent]
+
+
 def _rejected(log_path) -> list[dict]:
     from cosim.log import read_log
 
@@ -110,7 +119,7 @@ def test_injected_measurements_and_forged_control_through_a_node_port_are_droppe
 
     def attack(info, round_):
         keys = info["keys"]
-        port = _listen_port_of(info["pids"], "controller --agent 1")
+        port = _port_of(info, "controller --agent 1")
         z = _stranger(port, peer=True)
         sessions.append(z)
         time.sleep(0.3)  # the link is up (a peer connects in the background)
@@ -294,7 +303,7 @@ def test_without_the_secret_a_stranger_cannot_open_a_session_slow_reader_and_flo
 
             Transport("stranger", NetworkOptions(mode="client", connect=tuple(info["connect"]),
                                                  connect_timeout_ms=1500))
-        port = _listen_port_of(info["pids"], "controller --agent 1")
+        port = _port_of(info, "controller --agent 1")
         z = _stranger(port, peer=True)
         sessions.append(z)
         _slow_subscriber(z, keys, s.agent_names)
@@ -330,7 +339,7 @@ def test_a_flood_of_distinct_keys_is_dropped_cheaply_without_zenoh_auth(tmp_path
 
     def attack(info, round_):
         keys = info["keys"]
-        via_node = _stranger(_listen_port_of(info["pids"], "controller --agent 1"), peer=True)
+        via_node = _stranger(_port_of(info, "controller --agent 1"), peer=True)
         via_hub = _stranger(info["connect"][0], peer=False)
         sessions.extend([via_node, via_hub])
         time.sleep(0.3)
@@ -498,7 +507,7 @@ def test_a_previous_runs_acks_and_stop_replayed_into_a_run_with_the_same_id_and_
 
     def replay(info, round_):
         via_hub = _stranger(info["connect"][0], peer=False)
-        via_node = _stranger(_listen_port_of(info["pids"], "plant --agent 2"), peer=True)
+        via_node = _stranger(_port_of(info, "plant --agent 2"), peer=True)
         sessions.extend([via_hub, via_node])
         time.sleep(0.3)
         for k, msg in acks:
