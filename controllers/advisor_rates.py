@@ -34,6 +34,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from controllers.sampling import controller_acts
+
 from .advisor import StepAdvice, advise_step
 from .design import OBSERVER_KINDS, Design
 from .graph import ContainmentGraph
@@ -43,13 +45,8 @@ __all__ = ["AgentRateAdvice", "RateAdvice", "acts", "advise_per_agent", "check_p
 
 #: relative slack of the "n h <= h_faithful" comparison (h and h_faithful are floats)
 _RTOL = 1e-9
-
-
-def acts(k: int, period: int, phase: int) -> bool:
-    """Does an agent with this period and phase act at base step ``k``? The rule of
-    ``cosim.lockstep.rules.controller_acts`` (``controllers`` imports no ``cosim`` module;
-    ``tests/multirate/test_advisor_rates.py`` checks the two agree)."""
-    return k >= phase and (k - phase) % period == 0
+#: does an agent with this period and phase act at base step k (the runners' rule, one definition)
+acts = controller_acts
 
 
 @dataclass

@@ -16,6 +16,7 @@ import these instead of retyping them, so they cannot drift apart.
 from __future__ import annotations
 
 from controllers.registry import law_kind
+from controllers.sampling import controller_acts  # the rule of multi-rate agents, one place
 
 __all__ = ["HEARTBEAT_S", "SIGNALS", "ack_due", "controller_acts", "controller_record_layout", "is_recorded",
            "logged_internals", "next_ack", "next_recorded", "plant_record_layout", "recorded_steps"]
@@ -62,13 +63,6 @@ def next_ack(prev: int, ack_every: int, steps: int) -> int:
     while k < steps and not ack_due(k, ack_every, steps):
         k += 1
     return min(k, steps)
-
-
-def controller_acts(k: int, period: int = 1, phase: int = 0) -> bool:
-    """A controller with sampling ``period`` (in macro steps) and ``phase`` computes a new command at step
-    ``k``: ``k >= phase`` and ``(k - phase) % period == 0``. With period 1 (the single-rate lockstep) and
-    phase 0: at every step."""
-    return k >= phase and (k - phase) % period == 0
 
 
 def logged_internals(kind: str, role: str) -> tuple[str, ...]:

@@ -134,7 +134,8 @@ def test_node_failure_is_detected_and_everything_shut_down(tmp_path, paper_obser
 
     s = paper_observer.with_overrides(t_end=50.0)
     err, took, step, out, rid = _run_with_fault(tmp_path, s, victim, sig)
-    assert took < 120.0, f"hang guard: the run took {took:.2f} s to end after the fault"
+    # hang guard only: the slowest legitimate end is stall_timeout (30 s) on a machine running 10x slower
+    assert took < 300.0, f"hang guard: the run took {took:.2f} s to end after the fault"
     assert victim in str(err) and "step" in str(err), str(err)
     assert ("died" if sig == signal.SIGKILL else "stopped") in str(err), str(err)
     assert err.step is not None and err.step >= step - 64 - 16

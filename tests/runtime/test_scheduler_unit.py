@@ -1,17 +1,14 @@
 """The scheduler's message handling without Zenoh: real plant and controller nodes on the loopback host
-(cosim.lockstep.loopback) send their READY and ACK bytes to a real Scheduler through an in-process
-stand-in for its transport. A node's FAIL ends the run with the named error its kind says; a truncated
+(cosim.lockstep.loopback) send their READY and ACK bytes to a real Scheduler through the loopback
+transport. A node's FAIL ends the run with the named error its kind says; a truncated
 ACK is a ProtocolError naming its sender (docs/PROTOCOL.md, sections 3 and 6a)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
-
 import pytest
 
 from cosim.build import build_graph
-from cosim.lockstep.loopback import LoopbackHost, loopback_config
+from cosim.lockstep.loopback import LoopbackHost, LoopbackTransport, loopback_config
 from cosim.lockstep.participants import DivergenceError
 from cosim.runtime import protocol as P
 from cosim.runtime.host import make_nodes
@@ -47,45 +44,6 @@ input = [{ kind = "sin", amplitude = 1.0, omega = 2.0 }]
 """
 
 
-class _Publisher:
-    def __init__(self, sent: list[tuple[str, bytes]], key: str) -> None:
-        self.sent, self.key = sent, key
-
-    def put(self, payload: bytes) -> None:
-        self.sent.append((self.key, payload))
-
-
-class _InProcessTransport:
-    """What the scheduler uses of :class:`cosim.runtime.transport.Transport`, in process: the node-key
-    subscription is kept so that the test delivers the nodes' messages to it (integrity off: the bytes
-    the tag check would hand on)."""
-
-    integrity = None
-
-    def __init__(self) -> None:
-        self.sent: list[tuple[str, bytes]] = []
-        self.on_node: Callable[[str, bytes], None] | None = None
-
-    def publisher(self, key: str) -> _Publisher:
-        return _Publisher(self.sent, key)
-
-    def put(self, key: str, payload: bytes) -> None:
-        self.sent.append((key, payload))
-
-    def queryable(self, key: str, reply: Any, on_unchallenged: Any = None) -> None:
-        pass
-
-    def watch_liveliness(self, key: str, callback: Any) -> None:
-        pass
-
-    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> None:
-        self.on_node = callback
-
-    def deliver(self, key: str, payload: bytes) -> None:
-        assert self.on_node is not None
-        self.on_node(key, payload)
-
-
 class _Run:
     """A scheduler and the scenario's nodes on one loopback host; the nodes' messages reach the scheduler."""
 
@@ -93,8 +51,8 @@ class _Run:
         s = parse_scenario(PAIR)
         self.s = s
         self.cfg = loopback_config(s, window=window, ack_every=ack_every)
-        self.net = _InProcessTransport()
         self.host = LoopbackHost(self.cfg)
+        self.net = LoopbackTransport(self.host)
         self.keys = self.host.keys
         nodes = [(role, a) for a in s.agent_names for role in ("plant", "controller")]
         self.sched = Scheduler(self.net, self.keys, nodes, steps=s.steps, window=window, ack_every=ack_every,
@@ -103,18 +61,15 @@ class _Run:
                                pacing=AsapPacing())
         self.acks: list[tuple[str, bytes]] = []
         self.forward = forward
-        self.host.on_node_message = self._from_node
+        self.host.on_node_message = self._from_node  # seen by the test first, then (if forward) the scheduler
         names = list(s.agent_names)
         self.host.nodes = make_nodes(self.host, s, build_graph(s), names, names)
-        for node in self.host.nodes:  # the start-up handshake: READY from every node
-            for phase in (P.Phase.ALIVE, P.Phase.READY):
-                node.life.to(phase)
-            self.net.deliver(node._node_key, P.encode_json(P.Kind.READY, -1, node.ready_info()))
+        self.net.announce()  # the start-up handshake: liveliness token and READY from every node
 
     def _from_node(self, key: str, payload: bytes) -> None:
         self.acks.append((key, payload))
         if self.forward:
-            self.net.deliver(key, payload)
+            self.net.from_node(key, payload)
 
     def grant(self, k: int) -> None:
         self.sched.granted = k  # what the scheduler's grant thread would have published
@@ -150,7 +105,7 @@ def test_real_nodes_acks_reach_the_scheduler(run):
 def test_a_nodes_fail_ends_the_run_with_its_kind_and_words(run, exc, role, error):
     run.grant(5)
     fail = P.failure_of(exc, f"{role} 1", role, 6)  # what the node's host sends (host.Host._fail)
-    run.net.deliver(run.keys.node(role, "1"), P.encode_fail(fail))
+    run.net.from_node(run.keys.node(role, "1"), P.encode_fail(fail))
     f = run.sched.failure
     assert type(f) is RunFailure and (f.node, f.step) == (f"{role} 1", 6)
     assert str(f) == f"{role} 1 failed at step 6: {error}"
@@ -160,14 +115,14 @@ def test_a_nodes_fail_ends_the_run_with_its_kind_and_words(run, exc, role, error
 def test_a_plants_termination_ends_the_run_cleanly_at_its_time(run):
     run.grant(5)
     fail = P.FailReport(P.FailKind.TERMINATED, 4, "plant 2", "the FMU requested termination", 0.004)
-    run.net.deliver(run.keys.node("plant", "2"), P.encode_fail(fail))
+    run.net.from_node(run.keys.node("plant", "2"), P.encode_fail(fail))
     f = run.sched.failure
     assert isinstance(f, RunTerminated) and (f.node, f.step, f.t) == ("plant 2", 4, 0.004)
     assert str(f) == "the FMU requested termination"
 
 
 def test_a_text_fail_of_an_earlier_node_ends_the_run_with_its_text(run):
-    run.net.deliver(run.keys.node("controller", "2"),
+    run.net.from_node(run.keys.node("controller", "2"),
                     P.encode_control(P.Kind.FAIL, 3, "controller 2 failed at step 3: the scheduler is gone"))
     f = run.sched.failure
     assert type(f) is RunFailure and f.kind is P.FailKind.ERROR and f.node == "controller 2"
@@ -181,7 +136,7 @@ def test_a_truncated_ack_is_a_protocol_error_naming_the_sender(cut):
         r.grant(3)
         key, ack = next((k, m) for k, m in r.acks if k == r.keys.node("plant", "1"))
         assert P.decode_header(ack)[0] == P.Kind.ACK
-        r.net.deliver(key, ack[:cut])
+        r.net.from_node(key, ack[:cut])
         f = r.sched.failure
         assert type(f) is RunFailure and f.node == "plant 1", f
         assert str(f) == (f"refused a message from plant 1 on {key}: ProtocolError: ACK message of {cut} bytes, "
